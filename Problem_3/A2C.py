@@ -1,0 +1,545 @@
+"""Problem 3: an actor-critic agent for Gymnasium's CartPole-v0, in TensorFlow 2.
+
+    python A2C.py                          # train 90 episodes, plot, run 3 test episodes, export
+    python A2C.py --episodes 30 --seed 5   # shorter run, another seed
+    python A2C.py --render gif             # test episodes as ../plots/p3_test_episodes.gif
+
+The actor (given) is a softmax policy pi(a|s); the critic (Problem 3 (v)) learns the
+reward-to-go V(s) from the TD error r + GAMMA * V(s') - V(s), which also scales the
+actor's policy-gradient step. Each episode's reward is printed (a failed episode counts
+FAILURE_REWARD for its last step, as in the original), the reward history is plotted to
+../plots/p3_reward_history.png, and the trained actor is exported to frozen_actor.pb.
+Ctrl+C stops training early; the plot, the test episodes and the export still happen.
+Test episodes render in a window when there is a display, otherwise to an animated GIF.
+"""
+import argparse
+import os
+import sys
+import warnings
+
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")  # keep TensorFlow's start-up chatter out
+
+
+def has_display():
+    """Whether a window can be opened (an X11 or Wayland session, or macOS / Windows)."""
+    if sys.platform in ("darwin", "win32"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+import matplotlib
+
+if not has_display():
+    matplotlib.use("Agg")  # no screen: the plot is only written to a file
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # pygame draws GIF frames off-screen
+import gymnasium as gym
+import keras
+import matplotlib.pyplot as plt
+import numpy as np
+import tensorflow as tf
+from tensorflow.python.framework.convert_to_constants import convert_variables_to_constants_v2
+
+ENV_ID = "CartPole-v0"
+# maximum number of training episodes
+NUM_EPISODES = 90
+# maximum number of steps per episode (CartPole-v0 truncates episodes at 200 steps)
+MAX_EP_STEPS = 200
+# reward discount factor
+GAMMA = .6
+# once NUM_EPISODES or ctrl-c is reached, number of test episodes to run
+NUM_TEST_EPISODES = 3
+# batch size used for the training
+BATCH_SIZE = 1000
+# maximum number of transitions stored in the replay buffer
+MAX_REPLAY_BUFFER_SIZE = BATCH_SIZE * 10
+# reward that is returned when the episode terminates early (i.e. the controller fails)
+FAILURE_REWARD = -10.
+# path where to save the actor after training
+FROZEN_ACTOR_PATH = 'frozen_actor.pb'
+# where the test episodes go when there is no display
+TEST_GIF_PATH = '../plots/p3_test_episodes.gif'
+RENDER_CHOICES = ("auto", "window", "gif", "none")
+
+# setting the random seed makes things reproducible (train_actor_critic seeds Python,
+# NumPy and TensorFlow with it)
+random_seed = 2
+
+
+class Actor:
+    def __init__(self, state_dim, action_dim):
+        """
+        An actor for Actor-Critic reinforcement learning. This actor represents
+        a stochastic policy. It predicts a distribution over actions conditioned
+        on a given state. The distribution can then be sampled to produce
+        a single control action.
+
+        arguments:
+            state_dim: an integer, number of states of the system
+            action_dim: an integer, number of possible actions of the system
+        """
+        self.state_dim = state_dim
+        self.action_dim = action_dim
+
+        # the neural network (input will be state, output is unscaled probability distribution)
+        # note: the neural network must be entirely linear to support verification
+        self.nn = tf.keras.Sequential([
+            tf.keras.Input(shape=(state_dim,), name='actor_state_input'),
+            tf.keras.layers.Dense(128, activation='relu',
+                                  kernel_initializer=tf.keras.initializers.RandomNormal(0., .1),
+                                  bias_initializer=tf.keras.initializers.Constant(.1),
+                                  name='actor_h1'),
+            tf.keras.layers.Dense(action_dim, activation=None,
+                                  kernel_initializer=tf.keras.initializers.RandomNormal(0., .1),
+                                  bias_initializer=tf.keras.initializers.Constant(.1),
+                                  name='actor_outputs'),
+        ], name='actor')
+        self.optimizer = tf.keras.optimizers.Adam(.01)
+
+    def loss(self, state, action, td_error):
+        """The policy-gradient loss -mean(log pi(a|s) * td_error) and its terms (Eq. 11, 13).
+
+        returns: (loss, expected_v) where expected_v = log pi(a|s) * td_error (batch_size X 1)
+        """
+        # probability distribution over potential actions
+        action_probs = tf.math.softmax(self.nn(state))
+        # convert action label to one_hot format
+        action_one_hot = tf.one_hot(action[:, 0], self.action_dim, dtype=tf.float32)
+        # log of the action probability, clipped for numerical stability
+        log_action_prob = tf.reduce_sum(
+            tf.math.log(tf.clip_by_value(action_probs, 1e-14, 1.)) * action_one_hot,
+            axis=1, keepdims=True)
+        # the expected reward to go for this sample (J(theta)) (Eqn. 11)
+        expected_v = log_action_prob * td_error
+        # taking the negative so that we effectively maximize
+        return -tf.reduce_mean(expected_v), expected_v
+
+    @tf.function(reduce_retracing=True)
+    def _train_step(self, state, action, td_error):
+        with tf.GradientTape() as tape:
+            loss, expected_v = self.loss(state, action, td_error)
+        variables = self.nn.trainable_variables
+        self.optimizer.apply_gradients(zip(tape.gradient(loss, variables), variables))
+        return expected_v
+
+    def train_step(self, state, action, td_error):
+        """
+        Runs the training step
+
+        arguments:
+            state: a batch of states (batch_size X state_dim)
+            action: a batch of integers (batch_size X 1), the actions taken (0 indexed)
+            td_error: a batch of floats (batch_size X 1), the temporal differences
+        returns:
+            expected_v: the expected reward for each of the samples in the batch,
+            as a numpy array (batch_size X 1)
+        """
+        return self._train_step(tf.convert_to_tensor(state, tf.float32),
+                                tf.convert_to_tensor(action, tf.int32),
+                                tf.convert_to_tensor(td_error, tf.float32)).numpy()
+
+    @tf.function(reduce_retracing=True)
+    def _action_probs(self, state):
+        return tf.math.softmax(self.nn(state))
+
+    def action_probs(self, state):
+        """The policy pi(.|s) for a batch of states (batch_size X state_dim), as numpy."""
+        return self._action_probs(tf.convert_to_tensor(state, tf.float32)).numpy()
+
+    def get_action(self, state):
+        """
+        Get an action for a given state by predicting a probability distribution
+        over actions and sampling one.
+
+        arguments:
+            state: an array of size (state_dim) representing the current state
+        returns:
+            action: an integer (0 indexed) corresponding to the action taken by the actor
+        """
+        action_probs = self.action_probs(np.asarray(state, np.float32)[np.newaxis, :])[0]
+        # float64 so that the probabilities pass NumPy's sums-to-one check
+        action_probs = action_probs.astype(np.float64)
+        return int(np.random.choice(self.action_dim, p=action_probs / action_probs.sum()))
+
+    def export(self, frozen_actor_path):
+        """
+        Exports the neural network underlying the actor and its weights as a frozen
+        TensorFlow graph (a GraphDef whose variables are constants): feed a float32 batch
+        of states to 'actor_state_input:0', read the unscaled action scores (logits)
+        from 'actor_outputs:0'.
+
+        arguments:
+            frozen_actor_path: a string, the path where to save the actor network
+        """
+        logits = tf.function(lambda state: tf.identity(self.nn(state), name='actor_outputs'))
+        concrete = logits.get_concrete_function(
+            tf.TensorSpec([None, self.state_dim], tf.float32, name='actor_state_input'))
+        graph_def = convert_variables_to_constants_v2(concrete).graph.as_graph_def()
+        directory, name = os.path.split(os.path.abspath(frozen_actor_path))
+        tf.io.write_graph(graph_def, directory, name, as_text=False)
+
+
+class Critic:
+    def __init__(self, state_dim):
+        """
+        A critic for Actor-Critic reinforcement learning. This critic works
+        by estimating a value function (expected reward-to-go) for given
+        states. It is trained using Temporal Difference error learning (TD error).
+
+        arguments:
+            state_dim: an integer, number of states of the system
+        """
+        self.state_dim = state_dim
+
+        ######### Your code starts here #########
+        # Problem 3 (v): build self.nn, the value network: a Keras model that maps a batch of
+        # states (batch_size X state_dim) to the estimated reward-to-go V(s) (batch_size X 1).
+        # Hint: look at the implementation of the actor. A neural network architecture like
+        # the actor's, with a single output, should do the trick, but feel free to experiment!
+        # Hint: the given train_step trains exactly the variables of self.nn.
+        critic_hidden = tf.keras.layers.Dense(
+            128, activation="relu", name="critic_h1",
+            kernel_initializer=tf.keras.initializers.RandomNormal(0., .1),
+            bias_initializer=tf.keras.initializers.Constant(.1))
+        critic_value = tf.keras.layers.Dense(1, name="critic_value")
+        self.nn = tf.keras.Sequential(
+            [tf.keras.Input(shape=(state_dim,)), critic_hidden, critic_value], name="critic")
+        ######### Your code ends here #########
+
+        # the optimizer of the given train_step
+        self.optimizer = tf.keras.optimizers.Adam(.01)
+
+    def td_error_and_loss(self, state, reward, state_next):
+        """
+        The TD errors of a batch of transitions and the loss that trains the critic.
+
+        arguments (float32 tensors):
+            state: a batch of initial states (batch_size X state_dim)
+            reward: a batch of rewards (batch_size X 1)
+            state_next: a batch of 'future states' (batch_size X state_dim)
+        returns:
+            td_error: the TD error of each transition (batch_size X 1)
+            loss: the loss to minimize (a scalar)
+        """
+        ######### Your code starts here #########
+        # Problem 3 (v): compute td_error, the TD error of Eq. (14), and loss, the squared TD
+        # error of Eq. (16) averaged over the batch.
+        # Hint: V(s') serves as a 'label' (Eq. 15), even though it is produced by the neural
+        # network as well: no gradient may flow through it (see tf.stop_gradient).
+        # Hint: keep every tensor batch_size X 1; mixing (batch_size,) with (batch_size, 1)
+        # broadcasts silently to batch_size X batch_size.
+        value_next = tf.stop_gradient(self.nn(state_next))
+        value = self.nn(state)
+        td_error = reward + GAMMA * value_next - value
+        loss = tf.reduce_mean(tf.square(td_error))
+        ######### Your code ends here #########
+        return td_error, loss
+
+    @tf.function(reduce_retracing=True)
+    def _train_step(self, state, reward, state_next):
+        with tf.GradientTape() as tape:
+            td_error, loss = self.td_error_and_loss(state, reward, state_next)
+        variables = self.nn.trainable_variables
+        self.optimizer.apply_gradients(zip(tape.gradient(loss, variables), variables))
+        return td_error
+
+    def train_step(self, state, reward, state_next):
+        """
+        Runs the training step
+
+        arguments:
+            state: a batch of initial states (batch_size X state_dim)
+            reward: a batch of rewards (batch_size X 1)
+            state_next: a batch of 'future states' (batch_size X state_dim)
+            each sample (state, reward, state_next) corresponds to a given transition
+        returns:
+            td_error: the td errors of the batch, as a numpy array (batch_size X 1)
+        """
+        return self._train_step(tf.convert_to_tensor(state, tf.float32),
+                                tf.convert_to_tensor(reward, tf.float32),
+                                tf.convert_to_tensor(state_next, tf.float32)).numpy()
+
+
+class ReplayBuffer:
+    """The last `capacity` transitions (s, a, r, s'), in arrays allocated once.
+
+    A ring: the newest transition overwrites the oldest once the buffer is full
+    (the original grew one array with np.vstack at every step, copying it each time).
+    Batches come from a NumPy Generator (several times faster than np.random.choice
+    without replacement) seeded from NumPy's global generator, so seeding NumPy
+    makes them reproducible.
+    """
+
+    def __init__(self, capacity, state_dim):
+        self.capacity = capacity
+        self.rng = np.random.default_rng(np.random.randint(2 ** 31 - 1))
+        self.states = np.zeros((capacity, state_dim), np.float32)
+        self.actions = np.zeros((capacity, 1), np.int32)
+        self.rewards = np.zeros((capacity, 1), np.float32)
+        self.states_next = np.zeros((capacity, state_dim), np.float32)
+        self.size = 0   # number of transitions held
+        self.next = 0   # row the next transition goes to
+
+    def __len__(self):
+        return self.size
+
+    def add(self, state, action, reward, state_next):
+        i = self.next
+        self.states[i], self.actions[i, 0] = state, action
+        self.rewards[i, 0], self.states_next[i] = reward, state_next
+        self.next = (i + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def sample(self, batch_size):
+        """batch_size distinct transitions drawn uniformly: (states, actions, rewards, states_next)."""
+        i = self.rng.choice(self.size, batch_size, replace=False)
+        return self.states[i], self.actions[i], self.rewards[i], self.states_next[i]
+
+
+def run_actor(env, actor, num_episodes, render=True, frames=None, seed=None):
+    """
+    Runs the actor on the environment for num_episodes and prints each episode's reward
+
+    arguments:
+        env: the gymnasium environment (made with the render_mode to use)
+        actor: an instance of the Actor class
+        num_episodes: number of episodes to run the actor for
+        render: whether to collect the frames of an 'rgb_array' environment (a 'human'
+            one draws its window by itself)
+        frames: a list that the rendered frames are appended to (every other frame, at
+            half size, to keep the GIF small)
+        seed: seeds the environment's first reset
+    returns:
+        the list of episode rewards
+    """
+    collect = render and frames is not None and env.render_mode == "rgb_array"
+    rewards = []
+    for i_episode in range(num_episodes):
+        state, _ = env.reset(seed=seed if i_episode == 0 else None)
+        total_reward = 0.
+        for t in range(MAX_EP_STEPS):
+            if collect and t % 2 == 0:
+                frames.append(env.render()[::2, ::2])
+            action = actor.get_action(state)
+            state, reward, terminated, truncated, _ = env.step(action)
+            total_reward += reward
+            if terminated or truncated:
+                break
+        print("Reward: ", str(total_reward))
+        rewards.append(total_reward)
+    return rewards
+
+
+def train(env, actor, critic, num_episodes=NUM_EPISODES, batch_size=BATCH_SIZE,
+          buffer_size=MAX_REPLAY_BUFFER_SIZE, replay_buffer=None, seed=None):
+    """
+    The actor-critic training loop. Ctrl+C stops it early.
+
+    arguments:
+        env: the gymnasium environment
+        actor, critic: an Actor and a Critic (anything with their train_step)
+        num_episodes: number of episodes to train for
+        batch_size: transitions per training step; training starts once the replay
+            buffer holds that many
+        buffer_size: how many of the latest transitions the replay buffer keeps
+        replay_buffer: the ReplayBuffer to fill (default: a new one of buffer_size)
+        seed: seeds the environment's first reset
+    returns:
+        the reward of each finished episode, as a numpy array
+    """
+    state_dim = env.observation_space.shape[0]
+    if replay_buffer is None:
+        replay_buffer = ReplayBuffer(buffer_size, state_dim)
+    reward_history = []
+    try:
+        for i_episode in range(num_episodes):
+            # reset the environment to a random initial state for each episode
+            state, _ = env.reset(seed=seed if i_episode == 0 else None)
+            episode_reward = 0.
+            for t in range(MAX_EP_STEPS):
+                # uses the actor to get an action at the current state
+                action = actor.get_action(state)
+                # the environment returns the next state and reward, given we take action at the current state
+                state_next, reward, terminated, truncated, _ = env.step(action)
+                # terminated: the pole fell or the cart left the track (a failure);
+                # truncated: the 200-step limit was reached (a success, no penalty)
+                if terminated:
+                    reward = FAILURE_REWARD
+                # accumulate the reward for this whole episode
+                episode_reward += reward
+                # store the observed transition in our replay buffer for training
+                replay_buffer.add(state, action, reward, state_next)
+
+                # once the replay buffer holds enough samples, we train the critic then the actor
+                if len(replay_buffer) >= batch_size:
+                    # we sample batch_size transitions from our replay buffer
+                    states, actions, rewards, states_next = replay_buffer.sample(batch_size)
+                    # compute the TD error using the critic (and train it)
+                    td_error = critic.train_step(states, rewards, states_next)
+                    # train the actor (we don't need the expected value unless you want to log it)
+                    actor.train_step(states, actions, td_error)
+
+                # update current state for next iteration
+                state = state_next
+                if terminated or truncated:
+                    break
+            reward_history.append(episode_reward)
+            # print how well we did on this episode
+            print(f"Episode {i_episode + 1:3d}/{num_episodes}: reward {episode_reward:6.1f}", flush=True)
+    except KeyboardInterrupt:
+        print(f"training interrupted after {len(reward_history)} episodes")
+    return np.array(reward_history)
+
+
+def plot_reward_history(reward_history, path='../plots/p3_reward_history.png'):
+    plt.figure()
+    plt.plot(np.arange(1, len(reward_history) + 1), reward_history)
+    plt.xlabel('Number of Episodes')
+    plt.ylabel('Episode Reward')
+    plt.title('History of Episode Reward')
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    plt.savefig(path)
+    print(f"Reward history plotted to {path}")
+    if matplotlib.get_backend().lower() != "agg":
+        print("Close the plot window to go on.")
+        plt.show()
+    plt.close()
+
+
+def make_env(env_id=ENV_ID, render_mode=None):
+    """gym.make with a clear error for an unknown id or an environment A2C cannot drive."""
+    try:
+        with warnings.catch_warnings():
+            # the handout's CartPole-v0 (200 steps); Gymnasium flags it as superseded by v1
+            warnings.filterwarnings("ignore", message=r".*CartPole-v0 is out of date")
+            env = gym.make(env_id, render_mode=render_mode)
+    except gym.error.Error as exc:
+        sys.exit(f"error: cannot make the environment {env_id!r}: {exc}")
+    if not (isinstance(env.observation_space, gym.spaces.Box)
+            and len(env.observation_space.shape) == 1
+            and isinstance(env.action_space, gym.spaces.Discrete)):
+        env.close()
+        sys.exit(f"error: {env_id!r} needs a vector of observations and discrete actions "
+                 f"(it has {env.observation_space} and {env.action_space})")
+    return env
+
+
+def gif_writer():
+    """A function (frames, path, fps) that writes an animated GIF, or None without Pillow/imageio."""
+    try:
+        from PIL import Image
+
+        def write(frames, path, fps):
+            images = [Image.fromarray(f).convert("P", palette=Image.Palette.ADAPTIVE, colors=32)
+                      for f in frames]
+            images[0].save(path, save_all=True, append_images=images[1:],
+                           duration=round(1000 / fps), loop=0)
+        return write
+    except ImportError:
+        pass
+    try:
+        import imageio.v2 as imageio
+
+        def write(frames, path, fps):
+            imageio.mimsave(path, frames, duration=1000 / fps, loop=0)
+        return write
+    except ImportError:
+        return None
+
+
+def resolve_render(render):
+    """The render mode to use ('window', 'gif' or 'none'): 'auto' picks a window where there is
+    a display, else a GIF; a mode that cannot work stops here, before any training."""
+    if render not in RENDER_CHOICES:
+        sys.exit(f"error: unknown render mode {render!r} (choose from {', '.join(RENDER_CHOICES)})")
+    if render == "auto":
+        render = "window" if has_display() else "gif"
+    if render == "window" and not has_display():
+        sys.exit("error: --render window needs a display (DISPLAY or WAYLAND_DISPLAY is not set); "
+                 "use --render gif or --render none")
+    if render == "gif" and gif_writer() is None:
+        print("note: neither Pillow nor imageio is installed, so the test episodes cannot be "
+              "written as a GIF; they run without rendering (pip install pillow)")
+        render = "none"
+    return render
+
+
+def run_test_episodes(actor, env_id, render, seed):
+    """Runs the test episodes, rendered as `render` says; a rendering failure only warns."""
+    render_mode = {"window": "human", "gif": "rgb_array", "none": None}[render]
+    frames = []
+    env = make_env(env_id, render_mode)
+    try:
+        run_actor(env, actor, NUM_TEST_EPISODES, render=render != "none", frames=frames, seed=seed)
+    except KeyboardInterrupt:
+        print("test episodes interrupted")
+    except Exception as exc:  # a broken display or renderer must not lose the trained actor
+        print(f"warning: the test episodes stopped: {type(exc).__name__}: {exc}")
+    finally:
+        env.close()
+    if frames:
+        try:
+            os.makedirs(os.path.dirname(TEST_GIF_PATH), exist_ok=True)
+            gif_writer()(frames, TEST_GIF_PATH, fps=env.metadata.get("render_fps", 50) / 2)
+            print(f"Test episodes written to {TEST_GIF_PATH}")
+        except Exception as exc:
+            print(f"warning: could not write {TEST_GIF_PATH}: {type(exc).__name__}: {exc}")
+
+
+def train_actor_critic(num_episodes=NUM_EPISODES, seed=random_seed, render="auto", env_id=ENV_ID):
+    render = resolve_render(render)
+    # setup the gymnasium environment
+    env = make_env(env_id)
+    state_dim = env.observation_space.shape[0]
+    action_dim = env.action_space.n
+
+    # seeds Python, NumPy and TensorFlow: the networks' initial weights and every sample
+    keras.utils.set_random_seed(seed)
+    # create an actor and a critic network
+    actor = Actor(state_dim, action_dim)
+    critic = Critic(state_dim)
+
+    # you can stop the training at any time using ctrl+c (the actor will
+    # still be tested and its network exported for verification)
+    reward_history = train(env, actor, critic, num_episodes, seed=seed)
+    env.close()
+
+    # plot reward history, run the test episodes, export the actor network and its weights
+    # (for the verification in the next homework)
+    try:
+        plot_reward_history(reward_history)
+        run_test_episodes(actor, env_id, render, seed=seed + 1)
+    finally:
+        actor.export(FROZEN_ACTOR_PATH)
+        print(f"Actor exported to {FROZEN_ACTOR_PATH}")
+    return reward_history
+
+
+def parse_args(argv=None):
+    def positive_int(text):
+        value = int(text)
+        if value < 1:
+            raise argparse.ArgumentTypeError(f"must be at least 1, not {value}")
+        return value
+
+    parser = argparse.ArgumentParser(description="Train an actor-critic agent on CartPole.")
+    parser.add_argument("--episodes", type=positive_int, default=NUM_EPISODES,
+                        help="number of training episodes (default: %(default)s)")
+    parser.add_argument("--seed", type=int, default=random_seed,
+                        help="random seed (default: %(default)s)")
+    parser.add_argument("--render", choices=RENDER_CHOICES, default="auto",
+                        help="how to show the test episodes: a window, ../plots/p3_test_episodes.gif, "
+                             "or not at all; auto = window if there is a display, else gif")
+    parser.add_argument("--env", default=ENV_ID, help="gymnasium environment id (default: %(default)s)")
+    return parser.parse_args(argv)
+
+
+def main(argv=None):
+    args = parse_args(argv)
+    try:
+        train_actor_critic(args.episodes, args.seed, args.render, args.env)
+    except NotImplementedError as exc:  # the starter kit: say which part is still to do
+        sys.exit(f"A2C.py: {exc}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,450 @@
+"""Problem 3 (actor-critic on CartPole): the given code, and outcome checks of the Critic.
+
+Tests without a part marker check the given code (Actor, replay buffer, training loop,
+rendering, export, command lines) and must pass on the starter kit; they never need the
+student's Critic. The graded outcome checks (3.v, 3.vi) train the submitted Critic.
+"""
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import kit
+from kit import load, make_problem_dir, run_script
+
+STATE_DIM, ACTION_DIM = 4, 2
+
+
+@pytest.fixture(scope="module")
+def a2c():
+    return load(3, "A2C")
+
+
+@pytest.fixture(scope="module")
+def tf():
+    import tensorflow
+    return tensorflow
+
+
+def ref_problem_dir(tmp_path):
+    """A runnable copy of the repository's Problem_3 (the reference Critic) in tmp_path."""
+    dst = tmp_path / "Problem_3"
+    dst.mkdir()
+    for f in (kit.REPO_ROOT / "Problem_3").glob("*.py"):
+        shutil.copy2(f, dst / f.name)
+    return dst
+
+
+class ScriptedEnv:
+    """A stand-in environment: episode k lasts lengths[k] steps and ends as ends[k] says
+    ('terminated', 'truncated' or 'both'); states count the steps taken."""
+
+    def __init__(self, lengths, ends, interrupt_at=None):
+        import gymnasium as gym
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32)
+        self.action_space = gym.spaces.Discrete(ACTION_DIM)
+        self.lengths, self.ends, self.interrupt_at = lengths, ends, interrupt_at
+        self.episode, self.t, self.steps = -1, 0, 0
+        self.render_mode = None
+
+    def _obs(self):
+        return np.full(STATE_DIM, self.steps, np.float32)
+
+    def reset(self, seed=None):
+        self.episode, self.t = self.episode + 1, 0
+        return self._obs(), {}
+
+    def step(self, action):
+        assert action in (0, 1)
+        if self.steps == self.interrupt_at:
+            raise KeyboardInterrupt
+        self.t, self.steps = self.t + 1, self.steps + 1
+        last = self.t == self.lengths[self.episode]
+        end = self.ends[self.episode] if last else None
+        return self._obs(), 1.0, end in ("terminated", "both"), end in ("truncated", "both"), {}
+
+
+class RecordingActor:
+    def __init__(self):
+        self.calls = []
+
+    def get_action(self, state):
+        return 1
+
+    def train_step(self, state, action, td_error):
+        self.calls.append((np.array(state), np.array(action), np.array(td_error)))
+
+
+class RecordingCritic:
+    """Returns a recognisable TD error so the test can see it reach the actor."""
+
+    def __init__(self):
+        self.calls = []
+
+    def train_step(self, state, reward, state_next):
+        self.calls.append((np.array(state), np.array(reward), np.array(state_next)))
+        return np.arange(len(state), dtype=np.float32)[:, None]
+
+
+# ----------------------------------------------------------------- given code: constants, Actor
+
+def test_constants_as_in_the_handout(a2c):
+    assert (a2c.NUM_EPISODES, a2c.MAX_EP_STEPS, a2c.GAMMA, a2c.NUM_TEST_EPISODES) == (90, 200, .6, 3)
+    assert (a2c.BATCH_SIZE, a2c.MAX_REPLAY_BUFFER_SIZE, a2c.FAILURE_REWARD) == (1000, 10000, -10.)
+    assert a2c.FROZEN_ACTOR_PATH == "frozen_actor.pb" and a2c.random_seed == 2
+    assert a2c.make_env(a2c.ENV_ID).spec.max_episode_steps == 200
+
+
+def test_actor_network_and_initialisation(a2c, tf):
+    actor = a2c.Actor(STATE_DIM, ACTION_DIM)
+    hidden, out = actor.nn.layers
+    assert hidden.kernel.shape == (STATE_DIM, 128) and out.kernel.shape == (128, ACTION_DIM)
+    assert hidden.activation.__name__ == "relu" and out.activation.__name__ == "linear"
+    np.testing.assert_allclose(hidden.bias.numpy(), .1)
+    np.testing.assert_allclose(out.bias.numpy(), .1)
+    w = np.concatenate([hidden.kernel.numpy().ravel(), out.kernel.numpy().ravel()])
+    assert abs(w.mean()) < .01 and abs(w.std() - .1) < .01  # N(0, 0.1), 768 draws
+
+
+def _policy_loss(tf, nn, state, action, td_error):
+    """The Actor's loss, written out: -mean(log clip(pi(a|s), 1e-14, 1) * td_error)."""
+    probs = tf.clip_by_value(tf.nn.softmax(nn(state)), 1e-14, 1.)
+    log_pi_a = tf.gather(tf.math.log(probs), action[:, 0], axis=1, batch_dims=1)[:, None]
+    return -tf.reduce_mean(log_pi_a * td_error), log_pi_a * td_error
+
+
+def test_actor_train_step_is_one_adam_step_on_the_policy_gradient(a2c, tf):
+    rng = np.random.default_rng(1)
+    actor = a2c.Actor(STATE_DIM, ACTION_DIM)
+    state = rng.normal(size=(64, STATE_DIM)).astype(np.float32)
+    action = rng.integers(0, ACTION_DIM, size=(64, 1)).astype(np.int32)
+    td_error = rng.normal(size=(64, 1)).astype(np.float32)
+    variables = actor.nn.trainable_variables
+    before = [v.numpy() for v in variables]
+    with tf.GradientTape() as tape:
+        loss, expected_v = _policy_loss(tf, actor.nn, tf.constant(state), tf.constant(action),
+                                        tf.constant(td_error))
+    grads = [g.numpy() for g in tape.gradient(loss, variables)]
+
+    got = actor.train_step(state, action, td_error)
+    np.testing.assert_allclose(np.asarray(got), expected_v.numpy(), rtol=1e-5, atol=1e-6)
+    # Adam's first step, lr 0.01: -lr * g * sqrt(1 - beta2) / (sqrt(1 - beta2) * |g| + eps)
+    c = np.sqrt(1 - .999)
+    for b, g, v in zip(before, grads, variables):
+        np.testing.assert_allclose(v.numpy() - b, -.01 * g * c / (c * np.abs(g) + 1e-7), atol=2e-6)
+
+
+def test_actor_samples_from_its_softmax_policy(a2c, tf):
+    actor = a2c.Actor(STATE_DIM, ACTION_DIM)
+    out = actor.nn.layers[1]
+    out.kernel.assign(np.zeros((128, ACTION_DIM), np.float32))
+    out.bias.assign(np.array([0., np.log(3.)], np.float32))  # pi = (0.25, 0.75)
+    state = np.array([.1, -.2, .03, .4], np.float32)
+    np.testing.assert_allclose(actor.action_probs(state[None]), [[.25, .75]], atol=1e-6)
+    np.random.seed(0)
+    actions = [actor.get_action(state) for _ in range(3000)]
+    assert set(actions) == {0, 1} and all(type(a) is int for a in actions[:5])
+    assert abs(np.mean(actions) - .75) < 4 * np.sqrt(.75 * .25 / 3000)
+    # with random weights, action_probs is the softmax of the network
+    actor = a2c.Actor(STATE_DIM, ACTION_DIM)
+    states = np.random.default_rng(2).normal(size=(8, STATE_DIM)).astype(np.float32)
+    np.testing.assert_allclose(actor.action_probs(states), tf.nn.softmax(actor.nn(states)).numpy(),
+                               rtol=1e-5, atol=1e-7)
+
+
+def load_frozen_graph(tf, path):
+    graph_def = tf.compat.v1.GraphDef()
+    graph_def.ParseFromString(path.read_bytes())
+    wrapped = tf.compat.v1.wrap_function(
+        lambda: tf.compat.v1.import_graph_def(graph_def, name=""), [])
+    return graph_def, wrapped.prune("actor_state_input:0", "actor_outputs:0")
+
+
+def test_export_writes_a_frozen_graph_that_matches_the_actor(a2c, tf, tmp_path):
+    actor = a2c.Actor(STATE_DIM, ACTION_DIM)
+    # train a little so the exported weights are not the initial ones
+    rng = np.random.default_rng(3)
+    state = rng.normal(size=(32, STATE_DIM)).astype(np.float32)
+    actor.train_step(state, rng.integers(0, 2, (32, 1)), rng.normal(size=(32, 1)))
+    path = tmp_path / "frozen_actor.pb"
+    actor.export(str(path))
+    graph_def, frozen = load_frozen_graph(tf, path)
+    ops = {n.op for n in graph_def.node}
+    assert not ops & {"VarHandleOp", "ReadVariableOp", "VariableV2"}, f"not frozen: {ops}"
+    states = rng.normal(size=(16, STATE_DIM)).astype(np.float32)
+    np.testing.assert_allclose(frozen(tf.constant(states)).numpy(), actor.nn(states).numpy(),
+                               rtol=1e-5, atol=1e-6)
+
+
+# ----------------------------------------------------------------- given code: replay buffer
+
+def test_replay_buffer_keeps_the_last_transitions_in_place(a2c):
+    buf = a2c.ReplayBuffer(5, STATE_DIM)
+    arrays = [buf.states, buf.actions, buf.rewards, buf.states_next]
+    addresses = [a.ctypes.data for a in arrays]
+    for k in range(12):
+        buf.add(np.full(STATE_DIM, k), k % 2, float(k), np.full(STATE_DIM, k + .5))
+        assert len(buf) == min(k + 1, 5)
+    assert [a.ctypes.data for a in (buf.states, buf.actions, buf.rewards, buf.states_next)] == addresses
+    states, actions, rewards, states_next = buf.sample(5)
+    assert states.shape == (5, STATE_DIM) and actions.shape == (5, 1) and rewards.shape == (5, 1)
+    assert states_next.shape == (5, STATE_DIM) and actions.dtype.kind == "i"
+    assert sorted(rewards[:, 0]) == [7., 8., 9., 10., 11.]  # the last five, each once
+    np.testing.assert_array_equal(states[:, 0], rewards[:, 0])  # rows stay whole transitions
+    np.testing.assert_array_equal(states_next[:, 0], rewards[:, 0] + .5)
+    np.testing.assert_array_equal(actions[:, 0], rewards[:, 0] % 2)
+
+
+def test_replay_buffer_samples_uniformly_without_replacement(a2c):
+    buf = a2c.ReplayBuffer(40, 1)
+    for k in range(60):  # wraps around: holds transitions 20..59
+        buf.add([k], 0, float(k), [k])
+    np.random.seed(0)
+    counts = np.zeros(60)
+    for _ in range(2000):
+        _, _, rewards, _ = buf.sample(10)
+        assert len(set(rewards[:, 0])) == 10
+        np.add.at(counts, rewards[:, 0].astype(int), 1)
+    assert counts[:20].sum() == 0
+    expected = 2000 * 10 / 40
+    chi2 = ((counts[20:] - expected) ** 2 / expected).sum()
+    assert chi2 < 80, f"chi-square {chi2:.1f} with 39 degrees of freedom: not uniform"
+
+
+# ----------------------------------------------------------------- given code: training loop
+
+def test_failure_reward_only_when_the_episode_terminates(a2c, capsys):
+    env = ScriptedEnv(lengths=[3, 4, 2], ends=["terminated", "truncated", "both"])
+    buf = a2c.ReplayBuffer(100, STATE_DIM)
+    history = a2c.train(env, RecordingActor(), RecordingCritic(), num_episodes=3, batch_size=50,
+                        replay_buffer=buf)
+    f = a2c.FAILURE_REWARD
+    np.testing.assert_array_equal(buf.rewards[:9, 0], [1, 1, f, 1, 1, 1, 1, 1, f])
+    np.testing.assert_array_equal(history, [2 + f, 4, 1 + f])
+    # (s, a, s') as observed: s' of one step is s of the next within an episode
+    np.testing.assert_array_equal(buf.states[:3, 0], [0, 1, 2])
+    np.testing.assert_array_equal(buf.states_next[:3, 0], [1, 2, 3])
+    np.testing.assert_array_equal(buf.actions[:9, 0], 1)
+    out = capsys.readouterr().out
+    assert out.count("reward") == 3, out
+
+
+def test_training_starts_once_a_batch_is_stored(a2c):
+    env = ScriptedEnv(lengths=[6, 6], ends=["truncated", "terminated"])
+    actor, critic = RecordingActor(), RecordingCritic()
+    a2c.train(env, actor, critic, num_episodes=2, batch_size=4, buffer_size=8)
+    assert len(critic.calls) == len(actor.calls) == 12 - 4 + 1
+    for (s, r, s2), (sa, a, td) in zip(critic.calls, actor.calls):
+        assert s.shape == s2.shape == (4, STATE_DIM) and r.shape == a.shape == (4, 1)
+        np.testing.assert_array_equal(sa, s)                    # the same batch for both
+        np.testing.assert_array_equal(td[:, 0], np.arange(4))   # the critic's TD errors
+        np.testing.assert_array_equal(s2[:, 0], s[:, 0] + 1)    # whole transitions
+    # the buffer keeps the last 8: the last batch comes from steps 4..11
+    assert critic.calls[-1][0][:, 0].min() >= 4
+
+
+def test_ctrl_c_stops_training_and_keeps_the_finished_episodes(a2c, capsys):
+    env = ScriptedEnv(lengths=[3, 3, 3, 3], ends=["terminated"] * 4, interrupt_at=7)
+    history = a2c.train(env, RecordingActor(), RecordingCritic(), num_episodes=4, batch_size=50)
+    assert len(history) == 2
+    assert "interrupted" in capsys.readouterr().out
+
+
+def test_run_actor_prints_and_returns_episode_rewards(a2c, capsys):
+    env = ScriptedEnv(lengths=[5, 2], ends=["truncated", "terminated"])
+    rewards = a2c.run_actor(env, RecordingActor(), 2, render=False)
+    assert rewards == [5., 2.]  # the environment's own rewards: no failure penalty here
+    assert capsys.readouterr().out.count("Reward") == 2
+
+
+# ----------------------------------------------------------------- given code: options, rendering
+
+def test_bad_options_give_clear_errors_before_training(a2c, capsys, monkeypatch):
+    with pytest.raises(SystemExit) as exc:
+        a2c.parse_args(["--render", "sideways"])
+    assert exc.value.code == 2 and "invalid choice" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        a2c.parse_args(["--episodes", "0"])
+    assert exc.value.code == 2
+    # an unknown environment stops before any network is built
+    monkeypatch.setattr(a2c, "Critic", None)
+    with pytest.raises(SystemExit) as exc:
+        a2c.main(["--env", "NoSuchEnv-v0", "--render", "none"])
+    assert "NoSuchEnv-v0" in str(exc.value.code) and "cannot make" in str(exc.value.code)
+
+
+def test_render_modes_without_a_display(a2c, monkeypatch, capsys):
+    monkeypatch.setattr(a2c, "has_display", lambda: False)
+    assert a2c.resolve_render("auto") == "gif"
+    assert a2c.resolve_render("none") == "none"
+    with pytest.raises(SystemExit) as exc:
+        a2c.resolve_render("window")
+    assert "display" in str(exc.value.code)
+    monkeypatch.setattr(a2c, "gif_writer", lambda: None)
+    assert a2c.resolve_render("auto") == "none"
+    assert "Pillow" in capsys.readouterr().out
+    monkeypatch.setattr(a2c, "has_display", lambda: True)
+    assert a2c.resolve_render("auto") == "window"
+
+
+def test_test_episodes_become_a_gif_and_failures_only_warn(a2c, tmp_path, monkeypatch, capsys):
+    from PIL import Image
+    (tmp_path / "Problem_3").mkdir()
+    monkeypatch.chdir(tmp_path / "Problem_3")
+    actor = a2c.Actor(STATE_DIM, ACTION_DIM)
+    a2c.run_test_episodes(actor, a2c.ENV_ID, "gif", seed=0)
+    gif = tmp_path / "plots" / "p3_test_episodes.gif"
+    with Image.open(gif) as im:
+        assert im.n_frames > 3 * 4  # three episodes of at least 8 steps, every other frame
+    assert capsys.readouterr().out.count("Reward") == a2c.NUM_TEST_EPISODES
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("no video device")
+    monkeypatch.setattr(a2c, "run_actor", broken)
+    a2c.run_test_episodes(actor, a2c.ENV_ID, "none", seed=0)
+    assert "no video device" in capsys.readouterr().out
+
+
+def test_cartpole_test_script_writes_a_gif(tmp_path):
+    from PIL import Image
+    cwd = make_problem_dir(tmp_path, 3)
+    res = run_script(cwd, ["cartpole-test.py", "--episodes", "2"], timeout=120)
+    assert res.returncode == 0, res.stderr
+    rewards = [float(m.group(1)) for m in re.finditer(r"^Episode \d+: reward (\d+)$", res.stdout, re.M)]
+    assert len(rewards) == 2 and all(8 <= r <= 200 for r in rewards), res.stdout
+    with Image.open(tmp_path / "plots" / "cartpole-test.gif") as im:
+        assert im.n_frames >= sum(rewards) // 2
+
+
+def test_cartpole_test_script_bad_input(tmp_path):
+    cwd = make_problem_dir(tmp_path, 3)
+    res = run_script(cwd, ["cartpole-test.py", "--env", "NoSuchEnv-v0"], timeout=120)
+    assert res.returncode != 0 and "NoSuchEnv-v0" in res.stderr and "Traceback" not in res.stderr
+    res = run_script(cwd, ["cartpole-test.py", "--render", "window"], timeout=120)
+    assert res.returncode == 2 and "display" in res.stderr
+    # no GIF writer at all: a note, not a crash
+    blocker = tmp_path / "blocked"
+    for name in ("PIL", "imageio"):
+        (blocker / name).mkdir(parents=True)
+        (blocker / name / "__init__.py").write_text(f"raise ImportError('{name} blocked')\n")
+    env = dict(kit.script_env(), PYTHONPATH=str(blocker))
+    res = subprocess.run([sys.executable, "cartpole-test.py", "--episodes", "1"], cwd=cwd, env=env,
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0 and "Pillow" in res.stdout, res.stdout + res.stderr
+
+
+@pytest.mark.slow
+def test_a2c_script_trains_plots_tests_and_exports(tmp_path, tf):
+    from PIL import Image
+    cwd = ref_problem_dir(tmp_path)
+    res = run_script(cwd, ["A2C.py", "--episodes", "3", "--seed", "1"], timeout=240)
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    assert [ln.split(":")[0] for ln in res.stdout.splitlines() if ln.startswith("Episode")] == \
+        [f"Episode {k:3d}/3" for k in (1, 2, 3)], res.stdout
+    assert res.stdout.count("Reward:") == 3
+    assert (tmp_path / "plots" / "p3_reward_history.png").stat().st_size > 1000
+    with Image.open(tmp_path / "plots" / "p3_test_episodes.gif") as im:
+        assert im.n_frames > 1
+    _, frozen = load_frozen_graph(tf, cwd / "frozen_actor.pb")
+    assert frozen(tf.zeros((2, STATE_DIM))).shape == (2, ACTION_DIM)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(sys.platform == "win32", reason="SIGINT to a child process")
+def test_a2c_script_ctrl_c_still_plots_tests_and_exports(tmp_path):
+    cwd = ref_problem_dir(tmp_path)
+    proc = subprocess.Popen([sys.executable, "A2C.py", "--episodes", "100000", "--render", "none"],
+                            cwd=cwd, env=kit.script_env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    lines, deadline = [], time.monotonic() + 120
+    try:
+        for line in proc.stdout:  # wait until training is under way
+            lines.append(line)
+            if line.startswith("Episode") or time.monotonic() > deadline:
+                break
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    out = "".join(lines) + out
+    assert proc.returncode == 0, out[-3000:]
+    assert "training interrupted" in out and out.count("Reward:") == 3, out[-3000:]
+    assert (tmp_path / "plots" / "p3_reward_history.png").is_file()
+    assert (cwd / "frozen_actor.pb").is_file()
+
+
+# ----------------------------------------------------------------- graded outcome checks (Critic)
+
+def _transitions(n, seed):
+    rng = np.random.default_rng(seed)
+    state = rng.normal(size=(n, STATE_DIM)).astype(np.float32)
+    state_next = (state + .3 * rng.normal(size=(n, STATE_DIM))).astype(np.float32)
+    reward = rng.choice([1., -10.], p=[.9, .1], size=(n, 1)).astype(np.float32)
+    return state, reward, state_next
+
+
+@pytest.mark.part("3.v", points=1)
+def test_critic_value_network_and_td_error_shapes(a2c):
+    critic = a2c.Critic(STATE_DIM)
+    state, reward, state_next = _transitions(37, 0)
+    assert tuple(np.shape(critic.nn(state))) == (37, 1), "V(s) must be batch_size x 1"
+    td_error = np.asarray(critic.train_step(state, reward, state_next))
+    assert td_error.shape == (37, 1), f"td_error must be batch_size x 1, not {td_error.shape}"
+    assert np.all(np.isfinite(td_error))
+
+
+@pytest.mark.part("3.v", points=1)
+def test_critic_loss_falls_on_a_fixed_batch(a2c):
+    """A closed batch (each s' is one of the batch's s), so a value function with zero TD
+    error exists; training on it must at least halve the mean squared TD error."""
+    critic = a2c.Critic(STATE_DIM)
+    state, reward, _ = _transitions(128, 1)
+    state_next = state[np.random.default_rng(1).permutation(128)]
+    losses = [float(np.mean(np.square(critic.train_step(state, reward, state_next))))
+              for _ in range(200)]
+    assert np.mean(losses[-10:]) < .5 * losses[0], \
+        f"mean squared TD error went from {losses[0]:.3g} to {losses[-1]:.3g} in 200 steps"
+
+
+@pytest.mark.part("3.v", points=2)
+def test_critic_learns_the_value_of_a_constant_reward(a2c):
+    """Reward 1 at every step and s' = s: the TD fixed point is V = 1 / (1 - GAMMA) = 2.5."""
+    critic = a2c.Critic(STATE_DIM)
+    state = np.random.default_rng(2).normal(size=(64, STATE_DIM)).astype(np.float32)
+    reward = np.ones((64, 1), np.float32)
+    for _ in range(400):
+        critic.train_step(state, reward, state)
+    value = np.asarray(critic.nn(state))
+    target = 1 / (1 - a2c.GAMMA)
+    assert np.abs(value - target).max() < .1, f"V(s) in [{value.min():.3f}, {value.max():.3f}], not {target}"
+
+
+@pytest.mark.part("3.vi", points=2)
+def test_short_training_run_beats_a_random_policy(a2c):
+    """A short seeded run of the training loop (the given Actor and loop, the submitted Critic)."""
+    ref = load(3, "A2C", source="ref")
+    import keras
+    keras.utils.set_random_seed(0)
+    env = ref.make_env()
+    try:
+        critic = a2c.Critic(STATE_DIM)
+    except NotImplementedError as exc:
+        pytest.fail(f"Problem 3 (vi): the training run needs the Critic: {exc}", pytrace=False)
+    actor = ref.Actor(STATE_DIM, ACTION_DIM)
+    ref.train(env, actor, critic, num_episodes=40, batch_size=256, seed=0)
+    trained = ref.run_actor(ref.make_env(), actor, 20, render=False, seed=100)
+    random_rewards = ref.run_actor(ref.make_env(), RandomActor(), 20, render=False, seed=100)
+    margin = 4 * np.hypot(np.std(trained), np.std(random_rewards)) / np.sqrt(20)
+    assert np.mean(trained) > np.mean(random_rewards) + max(margin, 30), (
+        f"trained policy {np.mean(trained):.1f} vs random {np.mean(random_rewards):.1f} "
+        f"(needs a margin of {max(margin, 30):.1f})")
+
+
+class RandomActor:
+    def get_action(self, state):
+        return int(np.random.randint(ACTION_DIM))

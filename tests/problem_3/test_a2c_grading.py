@@ -1,0 +1,127 @@
+"""Problem 3 (v), grader-only: the Critic's TD error and its semi-gradient update, checked
+against computations made here from the critic's own network (they reveal the solution,
+so this file is not shipped), and the starter kit's stubbed Critic."""
+import importlib.util
+
+import numpy as np
+import pytest
+
+import kit
+from kit import load
+
+STATE_DIM = 4
+
+
+@pytest.fixture(scope="module")
+def a2c():
+    return load(3, "A2C")
+
+
+@pytest.fixture(scope="module")
+def tf():
+    import tensorflow
+    return tensorflow
+
+
+def _transitions(n, seed):
+    rng = np.random.default_rng(seed)
+    state = rng.normal(size=(n, STATE_DIM)).astype(np.float32)
+    state_next = rng.normal(size=(n, STATE_DIM)).astype(np.float32)
+    reward = rng.choice([1., -10.], p=[.8, .2], size=(n, 1)).astype(np.float32)
+    return state, reward, state_next
+
+
+def _values(critic, states):
+    return np.asarray(critic.nn(states), np.float64).reshape(len(states), 1)
+
+
+def _flat(variables):
+    return np.concatenate([np.asarray(v).ravel() for v in variables])
+
+
+@pytest.mark.part("3.v", points=2)
+def test_td_error_is_reward_plus_discounted_next_value_minus_value(a2c):
+    critic = a2c.Critic(STATE_DIM)
+    # make V vary strongly with the state, so each term of the TD error is visible
+    for v in critic.nn.trainable_variables:
+        v.assign(np.random.default_rng(5).normal(0, .5, v.shape).astype(np.float32))
+    state, reward, state_next = _transitions(50, 0)
+    v, v_next = _values(critic, state), _values(critic, state_next)
+    assert np.std(v) > .3 and np.std(v_next) > .3
+    expected = reward + a2c.GAMMA * v_next - v   # Eq. (14), with the network before the step
+    td_error = np.asarray(critic.train_step(state, reward, state_next))
+    assert td_error.shape == (50, 1), f"td_error must be batch_size x 1, not {td_error.shape}"
+    np.testing.assert_allclose(td_error, expected, rtol=1e-4, atol=1e-4)
+
+
+@pytest.mark.part("3.v", points=2)
+def test_train_step_is_a_semi_gradient_step(a2c, tf):
+    """With plain SGD in place of Adam, one train_step must move the parameters along
+    -grad of sum (r + GAMMA * V(s') - V(s))^2 with V(s') held constant (any positive scale:
+    a mean, a sum or half of either), and not along the full gradient through V(s')."""
+    critic = a2c.Critic(STATE_DIM)
+    if not hasattr(critic, "optimizer"):
+        pytest.fail("Problem 3 (v): the given train_step applies self.optimizer; the Critic has none",
+                    pytrace=False)
+    critic.optimizer = tf.keras.optimizers.SGD(1e-3)
+    state, reward, state_next = _transitions(64, 1)
+    variables = critic.nn.trainable_variables
+    before = _flat(variables)
+
+    def gradient(semi):
+        with tf.GradientTape() as tape:
+            v_next = critic.nn(state_next)
+            if semi:
+                v_next = tf.stop_gradient(v_next)
+            loss = tf.reduce_sum(tf.square(reward + a2c.GAMMA * v_next - critic.nn(state)))
+        return _flat(tape.gradient(loss, variables))
+
+    semi, full = gradient(True), gradient(False)
+    cos = lambda a, b: float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)))
+    assert cos(semi, full) < .95  # the data tell the two apart
+    critic.train_step(state, reward, state_next)
+    step = _flat(variables) - before
+    assert np.linalg.norm(step) > 0, "train_step did not change the value network"
+    assert cos(step, -semi) > .999, (
+        f"the update is not a gradient step on the squared TD error with V(s') fixed "
+        f"(cosine with it {cos(step, -semi):.3f}, with the full gradient {cos(step, -full):.3f})")
+
+
+def _load_make_starter():
+    path = kit.REPO_ROOT / "tools" / "make_starter.py"
+    if not path.is_file():
+        pytest.skip("tools/make_starter.py is not in this checkout")
+    spec = importlib.util.spec_from_file_location("make_starter_p3", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_starter_critic_fails_naming_its_part(tmp_path, tf):
+    """The starter kit's A2C.py: the Actor and the loop work, every Critic region names 3 (v)."""
+    make_starter = _load_make_starter()
+    source = (kit.REPO_ROOT / "Problem_3" / "A2C.py").read_text(encoding="utf-8")
+    starter, regions = make_starter.strip_source(source, "Problem_3/A2C.py")
+    assert [r.label for r in regions] == ["Problem 3 (v)"] * len(regions) and len(regions) >= 2
+    assert all(r.can_raise for r in regions)
+    assert all(line not in starter.splitlines()
+               for line in make_starter.solution_lines(source) if len(line) > 3)
+    path = tmp_path / "A2C.py"
+    path.write_text(starter, encoding="utf-8")
+    spec = importlib.util.spec_from_file_location("p3_A2C_starter", path)
+    stub = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(stub)
+
+    actor = stub.Actor(STATE_DIM, 2)
+    assert actor.get_action(np.zeros(STATE_DIM, np.float32)) in (0, 1)
+    with pytest.raises(NotImplementedError, match=r"Problem 3 \(v\)"):
+        stub.Critic(STATE_DIM)
+    # the second region raises too, even with a value network in place
+    critic = stub.Critic.__new__(stub.Critic)
+    critic.state_dim, critic.nn = STATE_DIM, load(3, "A2C", source="ref").Critic(STATE_DIM).nn
+    critic.optimizer = tf.keras.optimizers.Adam(.01)
+    with pytest.raises(NotImplementedError, match=r"Problem 3 \(v\)"):
+        critic.train_step(*_transitions(8, 2))
+    # and `python A2C.py` says so instead of a traceback
+    with pytest.raises(SystemExit, match=r"Problem 3 \(v\)"):
+        stub.main(["--episodes", "1", "--render", "none"])

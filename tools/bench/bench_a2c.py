@@ -1,0 +1,171 @@
+"""Benchmark of Problem 3: the reference actor-critic on CartPole-v0, five seeds.
+
+    python tools/bench/bench_a2c.py [--seeds 2 3 4 5 6] [--episodes 90] [--long 0]
+
+Per seed: the mean reward of the last 10 of 90 training episodes, the rewards of the
+NUM_TEST_EPISODES test episodes (as `python A2C.py` runs them, unrendered) and the
+training wall time. Bars (handout: "above 100 somewhat consistently"): last-10 mean >= 100
+on at least 4 of 5 seeds, every test episode reaches 200 on at least 3 of 5, <= 120 s per
+training run. In the same run, the replay buffer against the original's (one np.vstack per
+step, a trim to the last MAX_REPLAY_BUFFER_SIZE rows at each episode start), replaying the
+first seed's episode lengths with its add/sample pattern. --long N also trains the first
+seed for N episodes and reports the first episode at which the 100-episode moving average
+reaches 195 (CartPole's "solved").
+Prints markdown tables.
+"""
+import argparse
+import importlib.util
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[2]
+PROBLEM = REPO / "Problem_3"
+
+
+def load_a2c():
+    spec = importlib.util.spec_from_file_location("a2c_bench", PROBLEM / "A2C.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+class VStackBuffer:
+    """The original's replay buffer: one (n, 2*state_dim + 2) array grown with np.vstack per
+    step. The original trimmed it to the last max_size rows at each episode start; here the
+    trim happens once it holds a full episode more than that (the same cost and contents)."""
+
+    def __init__(self, max_size, state_dim, max_ep_steps):
+        self.data = np.zeros((0, 2 * state_dim + 2))
+        self.max_size, self.state_dim, self.slack = max_size, state_dim, max_ep_steps
+
+    def __len__(self):
+        return self.data.shape[0]
+
+    def add(self, state, action, reward, state_next):
+        if self.data.shape[0] >= self.max_size + self.slack:
+            self.data = self.data[-self.max_size:, :]
+        self.data = np.vstack((self.data, np.hstack((state, action, reward, state_next))))
+
+    def sample(self, batch_size):
+        d = self.state_dim
+        rows = self.data[np.random.choice(self.data.shape[0], batch_size, replace=False)]
+        return (rows[:, 0:d], rows[:, d:d + 1].astype(np.int32), rows[:, d + 1:d + 2],
+                rows[:, d + 2:2 * d + 2])
+
+
+class CountingEnv:
+    """Records the length of every episode of the wrapped environment."""
+
+    def __init__(self, env):
+        self.env, self.lengths = env, []
+        self.observation_space, self.action_space = env.observation_space, env.action_space
+
+    def reset(self, **kwargs):
+        self.lengths.append(0)
+        return self.env.reset(**kwargs)
+
+    def step(self, action):
+        self.lengths[-1] += 1
+        return self.env.step(action)
+
+
+def train_seed(a2c, seed, episodes, replay_buffer=None):
+    import keras
+    env = CountingEnv(a2c.make_env())
+    keras.utils.set_random_seed(seed)
+    actor = a2c.Actor(4, 2)
+    critic = a2c.Critic(4)
+    start = time.perf_counter()
+    history = a2c.train(env, actor, critic, episodes, seed=seed, replay_buffer=replay_buffer)
+    seconds = time.perf_counter() - start
+    return history, seconds, actor, env.lengths
+
+
+def buffer_pattern_seconds(make_buffer, lengths, batch_size, rng_seed=0):
+    """Time the buffer operations of a training run (add every step, sample once full)."""
+    np.random.seed(rng_seed)
+    buffer = make_buffer()
+    state = np.random.randn(4).astype(np.float32)
+    start = time.perf_counter()
+    for n in lengths:
+        for _ in range(n):
+            buffer.add(state, 1, 1.0, state)
+            if len(buffer) >= batch_size:
+                buffer.sample(batch_size)
+    return time.perf_counter() - start
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[2, 3, 4, 5, 6])
+    parser.add_argument("--episodes", type=int, default=90)
+    parser.add_argument("--long", type=int, default=0,
+                        help="also train the first seed this many episodes (moving average 195)")
+    args = parser.parse_args(argv)
+
+    os.chdir(PROBLEM)  # as `cd Problem_3 && python A2C.py` does
+    a2c = load_a2c()
+    import contextlib
+    import io
+
+    rows, lengths0 = [], None
+    for seed in args.seeds:
+        with contextlib.redirect_stdout(io.StringIO()):  # the per-episode lines
+            history, seconds, actor, lengths = train_seed(a2c, seed, args.episodes)
+            test_env = a2c.make_env()
+            tests = a2c.run_actor(test_env, actor, a2c.NUM_TEST_EPISODES, render=False, seed=seed + 1)
+        lengths0 = lengths0 or lengths
+        at_200 = next((i + 1 for i, r in enumerate(history) if r >= 200), None)
+        rows.append((seed, history[-10:].mean(), tests, seconds, at_200, sum(lengths)))
+        print(f"seed {seed}: last-10 mean {history[-10:].mean():.1f}, tests {tests}, "
+              f"{seconds:.1f} s", file=sys.stderr, flush=True)
+
+    print(f"### A2C reference, {args.episodes} training episodes per seed (CartPole-v0)\n")
+    print("| seed | mean of last 10 episodes | test episodes | first episode at 200 "
+          "| env steps | training time (s) |")
+    print("|---:|---:|---|---:|---:|---:|")
+    for seed, last10, tests, seconds, at_200, steps in rows:
+        print(f"| {seed} | {last10:.1f} | {', '.join(f'{t:.0f}' for t in tests)} | "
+              f"{at_200 or '-'} | {steps} | {seconds:.1f} |")
+    n = len(rows)
+    ok_last10 = sum(r[1] >= 100 for r in rows)
+    ok_tests = sum(min(r[2]) >= 200 for r in rows)
+    ok_time = sum(r[3] <= 120 for r in rows)
+    print(f"\nBars: last-10 mean >= 100 on {ok_last10}/{n} seeds (bar 4/5): "
+          f"{'pass' if ok_last10 >= 0.8 * n else 'FAIL'}; "
+          f"all {a2c.NUM_TEST_EPISODES} test episodes reach 200 on {ok_tests}/{n} (bar 3/5): "
+          f"{'pass' if ok_tests >= 0.6 * n else 'FAIL'} (at least one does on "
+          f"{sum(max(r[2]) >= 200 for r in rows)}/{n}); "
+          f"training <= 120 s on {ok_time}/{n}: {'pass' if ok_time == n else 'FAIL'}.\n")
+
+    # The replay buffer against the original's np.vstack growth, on the first seed's episodes.
+    ring = buffer_pattern_seconds(lambda: a2c.ReplayBuffer(a2c.MAX_REPLAY_BUFFER_SIZE, 4),
+                                  lengths0, a2c.BATCH_SIZE)
+    vstack = buffer_pattern_seconds(
+        lambda: VStackBuffer(a2c.MAX_REPLAY_BUFFER_SIZE, 4, a2c.MAX_EP_STEPS), lengths0, a2c.BATCH_SIZE)
+    train_s = rows[0][3]
+    print(f"### Replay buffer: preallocated ring vs the original's per-step np.vstack "
+          f"(seed {args.seeds[0]}: {sum(lengths0)} steps, {a2c.BATCH_SIZE}-sample batches)\n")
+    print("| | original (np.vstack, np.random.choice) | ring buffer | speed-up |")
+    print("|---|---:|---:|---:|")
+    print(f"| buffer operations of one training run (s) | {vstack:.2f} | {ring:.2f} | "
+          f"{vstack / ring:.1f}x |")
+    print(f"| share of the {train_s:.0f} s training run | {vstack / train_s:.1%} | "
+          f"{ring / train_s:.1%} | |")
+
+    if args.long:
+        with contextlib.redirect_stdout(io.StringIO()):
+            history, seconds, _, _ = train_seed(a2c, args.seeds[0], args.long)
+        moving = np.convolve(history, np.ones(100) / 100, mode="valid")
+        solved = next((i + 100 for i, m in enumerate(moving) if m >= 195), None)
+        print(f"\nSeed {args.seeds[0]}, {args.long} episodes ({seconds:.0f} s): the 100-episode moving "
+              f"average first reaches 195 at episode {solved or 'never'}"
+              f" (best {moving.max() if len(moving) else float('nan'):.1f}).")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,53 @@
+"""Pack your solution for Gradescope.
+
+    python tools/make_submission.py            # writes submission.zip in the kit's root
+
+The zip holds the Problem folders' code and notebook (no data, no trained models, no
+plots), laid out as the kit is, so graders run `pytest --kit-root <unzipped folder>`.
+"""
+import argparse
+import py_compile
+import re
+import sys
+import zipfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+GRADED = ["Problem_1/svm_tf.py", "Problem_2/retrain.py", "Problem_2/classify.py",
+          "Problem_2/detect.py", "Problem_3/A2C.py"]
+STUB = re.compile(r'raise NotImplementedError\("(Problem \d+ \([ivx]+\)[^"]*)"\)')
+
+
+def check(root: Path) -> list[str]:
+    """Problems a grader would hit: missing or broken graded files, parts left to do."""
+    notes = []
+    for rel in GRADED:
+        path = root / rel
+        if not path.is_file():
+            notes.append(f"{rel} is missing")
+            continue
+        try:
+            py_compile.compile(str(path), doraise=True, cfile=None)
+        except py_compile.PyCompileError as exc:
+            notes.append(f"{rel} does not compile: {exc.msg.strip()}")
+        for m in STUB.finditer(path.read_text(encoding="utf-8")):
+            notes.append(f"{rel}: still a stub: {m.group(1)}")
+    return notes
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description="Pack your solution for Gradescope.")
+    parser.add_argument("--out", default=str(ROOT / "submission.zip"), help="zip file to write")
+    args = parser.parse_args(argv)
+    for note in check(ROOT):
+        print(f"warning: {note}", file=sys.stderr)
+    files = [p for n in (1, 2, 3) for p in sorted((ROOT / f"Problem_{n}").glob("*"))
+             if p.is_file() and p.suffix in {".py", ".ipynb"}]
+    with zipfile.ZipFile(args.out, "w", zipfile.ZIP_DEFLATED) as zf:
+        for p in files:
+            zf.write(p, p.relative_to(ROOT))
+    print(f"Wrote {args.out} ({len(files)} files). Upload it to Gradescope.")
+
+
+if __name__ == "__main__":
+    main()
