@@ -33,9 +33,6 @@ much faster than a loop over images.
 import numpy as np
 import tensorflow as tf
 
-_CHUNK = 1024  # images per compiled call: bounds the memory used; big batches compile twice at most
-
-
 def tf_histogram_of_oriented_gradients(img_raw, x_kernel=[-1.0, 0.0, 1.0], y_kernel=[-1.0, 0.0, 1.0],
                                        pixels_in_cell=8, cells_in_block=1, n_angle_bins=9,
                                        hard_binning=False):
@@ -58,8 +55,10 @@ def tf_histogram_of_oriented_gradients(img_raw, x_kernel=[-1.0, 0.0, 1.0], y_ker
     if count == 0:
         blocks = (height // p - b + 1) * (width // p - b + 1)
         return tf.zeros([0, height // p, width // p, n]), tf.zeros([0, blocks * b * b * n])
-    outputs = [_hog_chunk(images[i:i + _CHUNK], kx, ky, p, b, n, bool(hard_binning))
-               for i in range(0, count, _CHUNK)]
+    xla = _use_xla and count * height * width >= _XLA_MIN_PIXELS
+    chunk = 1024 if xla else 128  # bounds the memory used (plain TensorFlow stores more)
+    outputs = [_hog_chunk(images[i:i + chunk], kx, ky, p, b, n, bool(hard_binning), xla)
+               for i in range(0, count, chunk)]
     if len(outputs) == 1:
         return outputs[0]
     return tuple(tf.concat(parts, axis=0) for parts in zip(*outputs))
@@ -225,18 +224,17 @@ def _normalised_blocks(cell_hogs, cells_in_block):
 
 
 # XLA fuses the elementwise work and the one-hot votes into a few loops (several times faster
-# on a big batch), but compiles anew for every image shape, which costs more than it saves on
-# a few images: those run as plain (eager) TensorFlow, which gives the same numbers.
+# and leaner on a big batch), but compiles anew for every image shape, which costs more than it
+# saves on a few images: those run as plain (eager) TensorFlow, which gives the same numbers.
 _XLA_MIN_PIXELS = 1 << 19  # about 64 images of 128x64
 _gradient_xla = tf.function(_dominant_gradient, jit_compile=True)
 _histogram_xla = tf.function(_cell_histograms, jit_compile=True)
-_use_xla = True  # False after XLA failed once here
+_use_xla = True  # False once XLA failed here
 
 
-def _hog_chunk(images, x_kernel, y_kernel, pixels_in_cell, cells_in_block, n_angle_bins, hard_binning):
+def _hog_chunk(images, x_kernel, y_kernel, pixels_in_cell, cells_in_block, n_angle_bins, hard_binning, xla):
     global _use_xla
-    n, height, width = images.shape[:3]
-    if _use_xla and n * height * width >= _XLA_MIN_PIXELS:
+    if xla:
         try:
             mag2, gx, gy = _gradient_xla(images, x_kernel, y_kernel)
             cell_hogs = _histogram_xla(mag2, tf.atan2(gy, gx), pixels_in_cell, n_angle_bins, hard_binning)

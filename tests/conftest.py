@@ -1,7 +1,7 @@
 """Grading suite plumbing: --kit-root, part markers and the per-part score table.
 
     pytest                                   # this repository (reference or your own kit)
-    pytest --kit-root path/to/submission     # grade a submission
+    pytest --kit-root=path/to/submission     # grade a submission
     pytest --gradescope-json results.json    # also write Gradescope's results format
 """
 import json
@@ -22,6 +22,9 @@ import kit
 
 def pytest_addoption(parser):
     group = parser.getgroup("grading")
+    if any(o.dest == "kit_root" for o in group.options):
+        # pytest also loads conftest.py files of path-like option values: a second kit's.
+        raise pytest.UsageError("write the kit root as --kit-root=DIR (with '='), not --kit-root DIR")
     group.addoption("--kit-root", default=str(kit.REPO_ROOT),
                     help="kit whose graded files are tested (default: this repository)")
     group.addoption("--gradescope-json", default=None,

@@ -3,7 +3,7 @@
     python tools/make_submission.py            # writes submission.zip in the kit's root
 
 The zip holds the Problem folders' code and notebook (no data, no trained models, no
-plots), laid out as the kit is, so graders run `pytest --kit-root <unzipped folder>`.
+plots), laid out as the kit is, so graders run `pytest --kit-root=<unzipped folder>`.
 """
 import argparse
 import py_compile

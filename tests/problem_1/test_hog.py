@@ -200,9 +200,10 @@ def test_a_batch_equals_its_images_one_by_one(images):
         np.testing.assert_allclose(np.asarray(d1)[0], np.asarray(descriptor)[i], rtol=0, atol=1e-6)
 
 
-def test_the_plain_tensorflow_fallback_gives_the_same_numbers(images, monkeypatch):
-    # Used where XLA cannot compile; it must compute the same HOG.
+def test_xla_and_plain_tensorflow_give_the_same_numbers(images, monkeypatch):
+    # Big batches run XLA-compiled, small ones (and any where XLA fails) as plain TensorFlow.
     for hard in (False, True):
+        monkeypatch.setattr(HOG, "_XLA_MIN_PIXELS", 0)
         xla = HOG.tf_histogram_of_oriented_gradients(images[:2], cells_in_block=2, hard_binning=hard)
         monkeypatch.setattr(HOG, "_use_xla", False)
         plain = HOG.tf_histogram_of_oriented_gradients(images[:2], cells_in_block=2, hard_binning=hard)

@@ -53,8 +53,11 @@ def test_svm_separates_the_linear_data_set():
 
 @pytest.mark.part("1.vi", points=1)
 @pytest.mark.parametrize("kind, phi", [("circle", "circle_phi"), ("inner_circle", "inner_circle_phi")])
-def test_custom_features_reach_97_percent(kind, phi):
+def test_custom_features_make_the_data_separable(kind, phi):
+    """A linear classifier (scikit-learn's, so this checks only your basis function)."""
+    from sklearn.svm import LinearSVC
     data, y_true = toy(lambda n: utils.generate_data_basis(kind, n))
-    y_pred = np.asarray(svm_tf.svm(data, basis_function=getattr(svm_tf, phi), epochs=10))
-    accuracy = np.mean(y_pred.reshape(-1, 1) == y_true)
-    assert accuracy >= 0.97, f"{phi}: {100 * accuracy:.1f}% on {kind}"
+    features = lambda x: np.asarray(getattr(svm_tf, phi)(x), dtype=np.float64)
+    clf = LinearSVC(loss="hinge", max_iter=50000).fit(features(data["x_train"]), data["y_train"].ravel())
+    accuracy = np.mean(clf.predict(features(data["x_pred"])) == y_true.ravel())
+    assert accuracy >= 0.97, f"{phi}: a linear classifier reaches only {100 * accuracy:.1f}% on {kind}"

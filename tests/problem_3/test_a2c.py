@@ -430,13 +430,12 @@ def test_short_training_run_beats_a_random_policy(a2c):
     ref = load(3, "A2C", source="ref")
     import keras
     keras.utils.set_random_seed(0)
-    env = ref.make_env()
+    actor = ref.Actor(STATE_DIM, ACTION_DIM)
     try:
         critic = a2c.Critic(STATE_DIM)
+        ref.train(ref.make_env(), actor, critic, num_episodes=40, batch_size=256, seed=0)
     except NotImplementedError as exc:
         pytest.fail(f"Problem 3 (vi): the training run needs the Critic: {exc}", pytrace=False)
-    actor = ref.Actor(STATE_DIM, ACTION_DIM)
-    ref.train(env, actor, critic, num_episodes=40, batch_size=256, seed=0)
     trained = ref.run_actor(ref.make_env(), actor, 20, render=False, seed=100)
     random_rewards = ref.run_actor(ref.make_env(), RandomActor(), 20, render=False, seed=100)
     margin = 4 * np.hypot(np.std(trained), np.std(random_rewards)) / np.sqrt(20)

@@ -2,6 +2,7 @@
 against computations made here from the critic's own network (they reveal the solution,
 so this file is not shipped), and the starter kit's stubbed Critic."""
 import importlib.util
+import sys
 
 import numpy as np
 import pytest
@@ -93,6 +94,7 @@ def _load_make_starter():
         pytest.skip("tools/make_starter.py is not in this checkout")
     spec = importlib.util.spec_from_file_location("make_starter_p3", path)
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up there
     spec.loader.exec_module(module)
     return module
 
