@@ -117,14 +117,18 @@ def fit_classifier(retrain_model, loss, metric, train_batches, steps):
 def write_graph(model, log_dir=LOG_DIR):
     """Write the op graph of model to log_dir/graph for TensorBoard's GRAPHS tab.
 
-    Keras 3's TensorBoard callback writes no op graph, so trace one forward pass.
+    Keras 3's TensorBoard callback writes no op graph, so trace one forward pass (tag
+    "full_model"), and also write the graph with tensor shapes ("?" = any batch size).
     """
     forward = tf.function(lambda images: model(images, training=False))
+    input_spec = tf.TensorSpec((None, *model.layers[0].input.shape[1:]), tf.float32)
     writer = tf.summary.create_file_writer(os.path.join(log_dir, "graph"))
     tf.summary.trace_on(graph=True)
-    forward(tf.zeros((1, *model.layers[0].input.shape[1:])))
+    forward(tf.zeros((1, *input_spec.shape[1:])))
     with writer.as_default():
         tf.summary.trace_export(name="full_model", step=0)
+        graph = forward.get_concrete_function(input_spec).graph
+        tf.summary.graph(graph.as_graph_def(add_shapes=True))
     writer.close()
 
 

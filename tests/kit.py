@@ -84,13 +84,53 @@ def _sibling_imports(path: Path, problem: int) -> list[str]:
     return found
 
 
+class LazyModule:
+    """Stands for a kit module and imports it on first use, inside the test that uses it.
+
+    Test files say `svm_tf = load(1, "svm_tf")` at module level; a submission that does not
+    import (or hangs importing) then fails the tests that use it, not the collection of the
+    whole run. Attribute reads and writes (monkeypatch.setattr) go to the real module.
+    """
+
+    def __init__(self, problem, name, source):
+        object.__setattr__(self, "_spec", (problem, name, source))
+
+    def _module(self):
+        return _load_now(*object.__getattribute__(self, "_spec"))
+
+    def __getattr__(self, attr):
+        # pytest's collection probes every module-level object for markers and dunders:
+        # those probes must not import the submission.
+        if attr.startswith("_") or attr == "pytestmark":
+            raise AttributeError(attr)
+        return getattr(self._module(), attr)
+
+    def __setattr__(self, attr, value):
+        setattr(self._module(), attr, value)
+
+    def __delattr__(self, attr):
+        delattr(self._module(), attr)
+
+    def __dir__(self):
+        return dir(self._module())
+
+    def __repr__(self):
+        problem, name, source = object.__getattribute__(self, "_spec")
+        return f"<kit module Problem_{problem}/{name}.py ({source})>"
+
+
 def load(problem: int, name: str, source: str = "auto"):
-    """Import Problem_<problem>/<name>.py from the kit root (graded) or the repository (given).
+    """Problem_<problem>/<name>.py from the kit root (graded) or the repository (given).
 
     source: "auto" (graded files from the kit root, given files from the repository),
-    "kit" or "ref" (this repository: the reference solution).
-    A file that does not import fails the calling test with a readable message.
+    "kit" or "ref" (this repository: the reference solution). The import happens on
+    first use; a file that does not import fails the using test with a readable message.
     """
+    _root_for(problem, name, source)  # check the arguments now
+    return LazyModule(problem, name, source)
+
+
+def _load_now(problem: int, name: str, source: str):
     root = _root_for(problem, name, source)
     key = (problem, name, str(root))
     if key not in _cache:
@@ -112,7 +152,7 @@ def _import(problem: int, name: str, root: Path, source: str):
     for sib in _sibling_imports(path, problem):
         if sib == name:
             continue
-        mod = load(problem, sib, "auto" if sib in GIVEN[problem] else sib_source)
+        mod = _load_now(problem, sib, "auto" if sib in GIVEN[problem] else sib_source)
         siblings[sib] = mod
     tag = "ref" if root == REPO_ROOT else "kit"
     modname = f"p{problem}_{name.replace('-', '_')}_{tag}"
@@ -123,7 +163,9 @@ def _import(problem: int, name: str, root: Path, source: str):
         module = importlib.util.module_from_spec(spec)
         sys.modules[modname] = module
         spec.loader.exec_module(module)
-    except (Exception, SystemExit) as exc:  # a broken submission fails only its own tests
+    except KeyboardInterrupt:
+        raise
+    except BaseException as exc:  # a broken or hanging submission fails only its own tests
         sys.modules.pop(modname, None)
         tb = "".join(traceback.format_exception(exc, limit=-3))
         return f"Could not import {path}:\n{tb}"

@@ -109,3 +109,9 @@ def read_normalised(path, size=IMG_SIZE):
     if img.shape[:2] != (size, size):
         img = tf.image.resize(img, (size, size)).numpy()
     return img / 127.5 - 1.0
+
+
+def real_module(mod):
+    """The module behind kit.load()'s lazy proxy: monkeypatch.setattr must patch the module
+    itself (on the proxy, pytest's undo would delete the attribute instead of restoring it)."""
+    return mod._module() if hasattr(type(mod), "_module") else mod

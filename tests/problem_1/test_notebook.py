@@ -1,0 +1,77 @@
+"""hog_visualization.ipynb runs top to bottom headless, before and after training.
+
+The notebook runs in a copy of Problem_1 on a tiny data set made here, with a stand-in for the
+trained model (the reference SVM with known weights, saved as `python svm_tf.py --type hog` does).
+"""
+import json
+
+import numpy as np
+import pytest
+
+from kit import load, make_problem_dir
+
+nbformat = pytest.importorskip("nbformat")
+nbclient = pytest.importorskip("nbclient")
+
+KEYS = ("train_pos", "train_neg", "eval_pos", "eval_neg", "test_pos", "test_neg")
+
+
+def write_tiny_dataset(path, n=3):
+    rng = np.random.default_rng(0)
+    np.savez(path, **{k: rng.integers(0, 256, (n, 128, 64, 3), dtype=np.uint8) for k in KEYS})
+
+
+def execute(problem_dir):
+    nb = nbformat.read(problem_dir / "hog_visualization.ipynb", as_version=4)
+    client = nbclient.NotebookClient(nb, timeout=120, kernel_name="python3",
+                                     resources={"metadata": {"path": str(problem_dir)}})
+    client.execute()
+    return nb
+
+
+def text_of(nb):
+    """Everything the cells printed or returned, and how many figures they drew."""
+    texts, figures = [], 0
+    for cell in nb.cells:
+        for out in cell.get("outputs", []):
+            if out.get("output_type") == "stream":
+                texts.append(out["text"])
+            elif out.get("output_type") in ("execute_result", "display_data"):
+                figures += "image/png" in out.get("data", {})
+                texts.append(out.get("data", {}).get("text/plain", ""))
+    return "\n".join(texts), figures
+
+
+def test_the_saved_notebook_has_no_outputs():
+    from kit import REPO_ROOT
+    nb = json.loads((REPO_ROOT / "Problem_1" / "hog_visualization.ipynb").read_text())
+    assert all(not c.get("outputs") and c.get("execution_count") is None
+               for c in nb["cells"] if c["cell_type"] == "code")
+
+
+@pytest.mark.slow
+def test_notebook_runs_before_and_after_training(tmp_path, monkeypatch):
+    problem = make_problem_dir(tmp_path, 1)
+
+    # Before training: the data set comes from HOG_DATA; the SVM cells say what to run.
+    write_tiny_dataset(tmp_path / "elsewhere.npz")
+    monkeypatch.setenv("HOG_DATA", str(tmp_path / "elsewhere.npz"))
+    text, figures = text_of(execute(problem))
+    assert "run `python svm_tf.py --type hog` first" in text
+    assert figures >= 2, "the static cells draw the data set and its HOG"
+
+    # After training: the default pedestrian_dataset.npz and a saved model.
+    monkeypatch.delenv("HOG_DATA")
+    write_tiny_dataset(problem / "pedestrian_dataset.npz")
+    svm_tf = load(1, "svm_tf", source="ref")
+    model = svm_tf.SVM(dim=1152)
+    model(np.zeros((1, 1152), np.float32))
+    model.W.assign(np.linspace(-1, 1, 1152, dtype=np.float32).reshape(1152, 1))
+    (problem / "hog_model").mkdir()
+    model.save_weights(str(problem / "hog_model" / "svm.weights.h5"))
+    np.save(problem / "hog_misclass_idx.npy", np.array([1, 4]))
+    text, figures = text_of(execute(problem))
+    assert "run `python svm_tf.py --type hog` first" not in text
+    assert "Loaded the trained SVM" in text and "576 positive, 576 negative" in text
+    assert "2 of 6 test images misclassified" in text
+    assert figures >= 4, "data set, HOG, SVM-weighted HOG and misclassified images"
