@@ -203,6 +203,9 @@ def main(argv=None):
     if flags.steps < 1:
         parser.error("--steps must be at least 1")
     weights = None if flags.weights.lower() == "none" else flags.weights
+    if not os.path.isdir(flags.image_dir):  # before the minutes of loading Inception-v3
+        sys.exit(f"error: image folder not found: {flags.image_dir} (it must hold one "
+                 f"sub-folder per class: {', '.join(LABELS)})")
     try:
         retrain(flags.image_dir, weights=weights, steps=flags.steps)
     except InputError as exc:

@@ -33,7 +33,6 @@ if not has_display():
     matplotlib.use("Agg")  # no screen: the plot is only written to a file
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # pygame draws GIF frames off-screen
 import gymnasium as gym
-import keras
 import matplotlib.pyplot as plt
 import numpy as np
 import tensorflow as tf
@@ -92,7 +91,7 @@ class Actor:
                                   kernel_initializer=tf.keras.initializers.RandomNormal(0., .1),
                                   bias_initializer=tf.keras.initializers.Constant(.1),
                                   name='actor_outputs'),
-        ], name='actor')
+        ], name='sequential')  # the original's name: its graph ends in 'sequential/actor_outputs/BiasAdd'
         self.optimizer = tf.keras.optimizers.Adam(.01)
 
     def loss(self, state, action, td_error):
@@ -165,7 +164,8 @@ class Actor:
         Exports the neural network underlying the actor and its weights as a frozen
         TensorFlow graph (a GraphDef whose variables are constants): feed a float32 batch
         of states to 'actor_state_input:0', read the unscaled action scores (logits)
-        from 'actor_outputs:0'.
+        from 'actor_outputs:0' (the same tensor as the original's
+        'sequential/actor_outputs/BiasAdd:0').
 
         arguments:
             frozen_actor_path: a string, the path where to save the actor network
@@ -493,7 +493,7 @@ def train_actor_critic(num_episodes=NUM_EPISODES, seed=random_seed, render="auto
     action_dim = env.action_space.n
 
     # seeds Python, NumPy and TensorFlow: the networks' initial weights and every sample
-    keras.utils.set_random_seed(seed)
+    tf.keras.utils.set_random_seed(seed)
     # create an actor and a critic network
     actor = Actor(state_dim, action_dim)
     critic = Critic(state_dim)

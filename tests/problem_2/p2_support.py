@@ -115,3 +115,16 @@ def real_module(mod):
     """The module behind kit.load()'s lazy proxy: monkeypatch.setattr must patch the module
     itself (on the proxy, pytest's undo would delete the attribute instead of restoring it)."""
     return mod._module() if hasattr(type(mod), "_module") else mod
+
+
+def is_probability(a, atol=1e-4):
+    """Non-negative entries that sum to 1 along the last axis."""
+    a = np.asarray(a, np.float64)
+    return bool(np.all(a >= -atol) and np.allclose(a.sum(axis=-1), 1.0, atol=atol))
+
+
+def as_log_scores(out):
+    """Class scores as logits: probabilities become log-probabilities (the logits up to a
+    constant per row); anything else is taken as logits already."""
+    out = np.asarray(out, np.float64)
+    return np.log(np.clip(out, 1e-30, None)) if is_probability(out) else out

@@ -16,9 +16,10 @@ import numpy as np
 import pytest
 
 from kit import load
-from problem_2.p2_support import (GREEN, GREY, IMG_SIZE, K, RED, colour_base, make_class_folders,
-                                  noise_image, read_normalised, real_module, smooth_image,
-                                  tiny_base, write_image)
+from problem_2.p2_support import (GREEN, GREY, IMG_SIZE, K, RED, as_log_scores, colour_base,
+                                  is_probability, make_class_folders, noise_image,
+                                  read_normalised, real_module, smooth_image, tiny_base,
+                                  write_image)
 
 tf = pytest.importorskip("tensorflow")
 keras = pytest.importorskip("keras")
@@ -79,11 +80,6 @@ def on_some_layout(part, check, base, kernel, bias, layouts=LAYOUTS):
 def softmax(z):
     e = np.exp(z - z.max(axis=-1, keepdims=True))
     return e / e.sum(axis=-1, keepdims=True)
-
-
-def is_probability(a, atol=1e-4):
-    a = np.asarray(a, np.float64)
-    return bool(np.all(a >= -atol) and np.allclose(a.sum(axis=-1), 1.0, atol=atol))
 
 
 # ---- (i) get_bottleneck_dataset ------------------------------------------------------------
@@ -220,8 +216,9 @@ def test_full_model_is_the_classifier_on_the_base(monkeypatch, tmp_path):
     except NotImplementedError as exc:
         if "(iii)" in str(exc):
             raise
-        pytest.fail("Problem 2 (iii) could not be checked: retrain() stops before the full "
-                    f"model, in an unfinished earlier part ({exc})", pytrace=False)
+        pytest.fail("Problem 2 (iii) could not be checked: retrain() raises "
+                    "NotImplementedError before the full model (an earlier part is unfinished)",
+                    pytrace=False)
     path = tmp_path / "trained_models" / "trained.keras"
     assert path.is_file(), "retrain() must save the full model (given code after the part)"
     model = keras.models.load_model(path)
@@ -301,45 +298,44 @@ def test_brute_force_shape_and_probabilities(tmp_path):
         assert is_probability(out), "each window's entry must be class probabilities"
 
 
-def planted_image(height, width, cells, grid):
-    """A grey image with a patch of colour in the middle of some cells of a grid of windows."""
-    img = noise_image(height, width, seed=5, base=GREY, spread=8)
+def planted_image(height, width, cells, grid, margin=False):
+    """A grey image with patches of colour filling some cells of a grid of windows (less
+    1/8 of a cell on each side with margin)."""
+    img = np.full((height, width, 3), GREY, np.uint8)
     ch, cw = height // grid[0], width // grid[1]
+    mh, mw = (ch // 8, cw // 8) if margin else (0, 0)
     for (i, j), colour in cells.items():
-        img[i * ch + ch // 8: (i + 1) * ch - ch // 8, j * cw + cw // 8: (j + 1) * cw - cw // 8] = colour
+        img[i * ch + mh: (i + 1) * ch - mh, j * cw + mw: (j + 1) * cw - mw] = colour
     return img
 
 
 @pytest.mark.part("2.vii", points=3)
 def test_brute_force_finds_the_window_holding_a_pattern(tmp_path):
     detect = load(2, "detect")
-    grid = (3, 5)
-    cells = {(0, 3): RED, (2, 1): GREEN}
-    path = write_image(tmp_path / "planted.jpg", planted_image(240, 400, cells, grid))
+    # Patterns two windows away from the border: with any padding up to a whole window, no
+    # window around them is clipped by the border (a clipped window would see more of them).
+    grid = (6, 8)
+    cells = {(2, 5): RED, (3, 2): GREEN}
+    path = write_image(tmp_path / "planted.jpg", planted_image(240, 320, cells, grid), quality=100)
     model = full_model(colour_base(), *colour_head())
     out = np.asarray(detect.compute_brute_force_classification(model, str(path), *grid))
-    assert out.shape == (3, 5, 3), f"expected shape (3, 5, 3), got {out.shape}"
-    for (i, j), k in [((0, 3), 0), ((2, 1), 1)]:
+    assert out.shape == (6, 8, 3), f"expected shape (6, 8, 3), got {out.shape}"
+    for (i, j), k in [((2, 5), 0), ((3, 2), 1)]:
         scores = out[:, :, k]
         label = ["cat", "dog"][k]
-        assert scores[i, j] >= scores.max() - 1e-3, (
-            f"the {label} pattern is in window (row {i}, column {j}), but the highest "
-            f"{label} probability is at {np.unravel_index(scores.argmax(), scores.shape)}:\n"
-            f"{np.round(scores, 2)}")
+        top = tuple(int(v) for v in np.unravel_index(scores.argmax(), scores.shape))
+        # Padded by a whole window, a neighbour sees as much of the pattern: a tie is fine.
+        assert scores[i, j] >= scores.max() - 0.02, (
+            f"the {label} pattern fills window (row {i}, column {j}), but the highest "
+            f"{label} probability is at {top}:\n{np.round(scores, 2)}")
         # Windows two or more cells away never overlap the pattern (padding <= one window).
-        far = [scores[a, b] for a in range(3) for b in range(5) if max(abs(a - i), abs(b - j)) >= 2]
+        far = [scores[a, b] for a in range(6) for b in range(8) if max(abs(a - i), abs(b - j)) >= 2]
         assert max(far) < scores[i, j] - 0.2, (
             f"windows far from the {label} pattern score as high as the one holding it:\n"
             f"{np.round(scores, 2)}")
 
 
 # ---- (x) convolutional KxK -----------------------------------------------------------------
-
-def as_log_scores(out):
-    """Logits, or log-probabilities (logits up to a constant per region)."""
-    out = np.asarray(out, np.float64)
-    return np.log(np.clip(out, 1e-30, None)) if is_probability(out) else out
-
 
 def check_linearity(detect, model, base, kernel, bias, path):
     out = np.asarray(detect.compute_convolutional_KxK_classification(model, str(path)))
@@ -370,7 +366,7 @@ def test_conv_region_holding_a_pattern_scores_highest(tmp_path):
     detect = load(2, "detect")
     cells = {(1, 6): RED, (6, 2): GREEN}
     # 296 = 8 cells of 37 pixels: the image's cells are the last convolution's regions.
-    path = write_image(tmp_path / "planted.jpg", planted_image(296, 296, cells, (8, 8)))
+    path = write_image(tmp_path / "planted.jpg", planted_image(296, 296, cells, (8, 8), margin=True))
     base = colour_base()
     kernel, bias = colour_head()
 

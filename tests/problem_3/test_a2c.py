@@ -157,12 +157,12 @@ def test_actor_samples_from_its_softmax_policy(a2c, tf):
                                rtol=1e-5, atol=1e-7)
 
 
-def load_frozen_graph(tf, path):
+def load_frozen_graph(tf, path, output="actor_outputs:0"):
     graph_def = tf.compat.v1.GraphDef()
     graph_def.ParseFromString(path.read_bytes())
     wrapped = tf.compat.v1.wrap_function(
         lambda: tf.compat.v1.import_graph_def(graph_def, name=""), [])
-    return graph_def, wrapped.prune("actor_state_input:0", "actor_outputs:0")
+    return graph_def, wrapped.prune("actor_state_input:0", output)
 
 
 def test_export_writes_a_frozen_graph_that_matches_the_actor(a2c, tf, tmp_path):
@@ -178,6 +178,10 @@ def test_export_writes_a_frozen_graph_that_matches_the_actor(a2c, tf, tmp_path):
     assert not ops & {"VarHandleOp", "ReadVariableOp", "VariableV2"}, f"not frozen: {ops}"
     states = rng.normal(size=(16, STATE_DIM)).astype(np.float32)
     np.testing.assert_allclose(frozen(tf.constant(states)).numpy(), actor.nn(states).numpy(),
+                               rtol=1e-5, atol=1e-6)
+    # the original's output node (the next homework's verification reads it) is there too
+    _, original = load_frozen_graph(tf, path, "sequential/actor_outputs/BiasAdd:0")
+    np.testing.assert_allclose(original(tf.constant(states)).numpy(), actor.nn(states).numpy(),
                                rtol=1e-5, atol=1e-6)
 
 

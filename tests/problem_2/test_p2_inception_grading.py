@@ -1,0 +1,236 @@
+"""Problem 2 on the real network and the real tools (grader-only, slower).
+
+- Inception-v3 (weights=None, no download) has the interface the kit relies on: a 2048
+  bottleneck, its last convolution block mixed10 at layers[-2] with K = 8 at 299 x 299.
+- The TensorBoard logs that retrain.py writes (given code) are read back by a real
+  `tensorboard` server: per-batch scalars, and an op graph in which mixed10, the global
+  average pooling it feeds and the classifier can be found (handout parts iv and ix).
+- End to end: retrain, classify and the three detect schemes, as commands, on a few images
+  of the course data set with an untrained backbone.
+"""
+import json
+import shutil
+import socket
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.parse
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kit import load, make_problem_dir, run_script, shared_dataset
+from problem_2.p2_support import IMG_SIZE, as_log_scores, real_module, smooth_image, write_image
+
+tf = pytest.importorskip("tensorflow")
+keras = pytest.importorskip("keras")
+
+
+@pytest.fixture(scope="module")
+def inception():
+    """Inception-v3 as retrain.py builds it (random weights) and a full model on it."""
+    base = keras.applications.InceptionV3(input_shape=(IMG_SIZE, IMG_SIZE, 3), include_top=False,
+                                          pooling="avg", weights=None)
+    rng = np.random.default_rng(0)
+    classifier = keras.layers.Dense(3, name="classifier")
+    model = keras.Sequential([base, classifier, keras.layers.Softmax()])
+    model(np.zeros((1, IMG_SIZE, IMG_SIZE, 3), np.float32))
+    kernel = rng.normal(0, 0.05, (2048, 3)).astype(np.float32)
+    bias = np.zeros(3, np.float32)
+    classifier.set_weights([kernel, bias])
+    return base, model, kernel, bias
+
+
+def test_inception_v3_has_the_interface_the_kit_uses(inception):
+    base, _, _, _ = inception
+    assert tuple(base.output.shape) == (None, 2048), "bottleneck vectors of size 2048"
+    last_conv = base.layers[-2]
+    assert last_conv.name == "mixed10"
+    assert tuple(last_conv.output.shape) == (None, 8, 8, 2048), "K = 8 at 299 x 299"
+    assert isinstance(base.layers[-1], keras.layers.GlobalAveragePooling2D)
+
+
+@pytest.mark.slow
+@pytest.mark.part("2.x", points=1)
+def test_conv_on_inception_v3_gives_8x8_regions(inception, tmp_path):
+    detect = load(2, "detect")
+    base, model, kernel, bias = inception
+    path = write_image(tmp_path / "img.jpg", smooth_image(240, 320, seed=1))
+    out = np.asarray(detect.compute_convolutional_KxK_classification(model, str(path)))
+    assert out.shape == (8, 8, 3), f"K = 8 for Inception-v3 at 299 x 299, got shape {out.shape}"
+    image = tf.image.resize(tf.io.decode_jpeg(tf.io.read_file(str(path))), (IMG_SIZE, IMG_SIZE))
+    pooled = np.asarray(base.predict_on_batch(image[None] / 127.5 - 1), np.float64)[0]
+    d = as_log_scores(out).reshape(64, 3).mean(0) - (pooled @ kernel + bias)
+    assert np.allclose(d - d.mean(), 0, atol=1e-3), (
+        "the mean of the 8x8 regions' logits must be the logits of the pooled image")
+
+
+# ---- TensorBoard ---------------------------------------------------------------------------
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def tensorboard_command(logdir, port):
+    exe = Path(sys.executable).with_name("tensorboard")
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "tensorboard.main"]
+    return cmd + ["--logdir", str(logdir), "--host", "127.0.0.1", "--port", str(port),
+                  "--reload_interval", "1"]
+
+
+class TensorBoard:
+    """A real `tensorboard` server on 127.0.0.1 for the test's duration (always stopped)."""
+
+    def __init__(self, logdir, tmp_path):
+        self.port = free_port()
+        self.log = open(tmp_path / "tensorboard.log", "w+")
+        self.proc = subprocess.Popen(tensorboard_command(logdir, self.port), stdout=self.log,
+                                     stderr=subprocess.STDOUT)
+
+    def get(self, route, **params):
+        url = f"http://127.0.0.1:{self.port}{route}"
+        if params:
+            url += "?" + urllib.parse.urlencode(params)
+        with urllib.request.urlopen(url, timeout=30) as response:
+            return response.read().decode("utf-8")
+
+    def wait_for(self, ready, what, timeout=90):
+        """Poll ready() (None until ready) while the server starts and loads the logs."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                pytest.fail(f"tensorboard exited ({self.proc.returncode}):\n{self.output()}")
+            try:
+                result = ready()
+                if result is not None:
+                    return result
+            except (urllib.error.URLError, ConnectionError, socket.timeout, ValueError):
+                pass  # not listening or not loaded yet
+            time.sleep(0.5)
+        pytest.fail(f"tensorboard did not serve {what} within {timeout} s:\n{self.output()}")
+
+    def output(self):
+        self.log.seek(0)
+        return self.log.read()[-3000:]
+
+    def stop(self):
+        self.proc.terminate()
+        try:
+            self.proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(timeout=15)
+        self.log.close()
+
+
+def test_tensorboard_serves_scalars_and_the_full_model_graph(inception, tmp_path, monkeypatch):
+    retrain = real_module(load(2, "retrain", source="ref"))
+    _, model, _, _ = inception
+    logdir = tmp_path / "retrain_logs"
+    monkeypatch.setattr(retrain, "LOG_DIR", str(logdir))
+    # The given logging code of retrain(): per-batch scalars of a short training run ...
+    features = keras.Input((2048,))
+    head = keras.Model(features, keras.layers.Softmax()(keras.layers.Dense(3, name="classifier")(features)))
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(40, 2048)).astype(np.float32)
+    y = np.eye(3, dtype=np.float32)[rng.integers(0, 3, 40)]
+    batches = tf.data.Dataset.from_tensor_slices((x, y)).batch(10).repeat()
+    retrain.fit_classifier(head, keras.losses.CategoricalCrossentropy(),
+                           keras.metrics.CategoricalAccuracy(), batches, 6)
+    # ... and the op graph of the full model.
+    retrain.write_graph(model, str(logdir))
+
+    board = TensorBoard(logdir, tmp_path)
+    try:
+        def graph_listed():
+            info = json.loads(board.get("/data/plugin/graphs/info"))
+            tags = info.get("graph", {}).get("tags", {})
+            return info if tags.get("full_model", {}).get("op_graph") else None
+
+        info = board.wait_for(graph_listed, "the op graph of run 'graph'")
+        assert info["graph"]["run_graph"], "the graph with tensor shapes is written too"
+        pbtxt = board.get("/data/plugin/graphs/graph", run="graph", tag="full_model")
+
+        def batch_loss():
+            values = json.loads(board.get("/data/plugin/scalars/scalars", run="train",
+                                          tag="batch_loss"))
+            return values if len(values) >= 6 else None
+
+        losses = board.wait_for(batch_loss, "the per-batch loss of run 'train'")
+        accuracy = json.loads(board.get("/data/plugin/scalars/scalars", run="train",
+                                        tag="batch_categorical_accuracy"))
+        shaped = board.get("/data/plugin/graphs/graph", run="graph")
+    finally:
+        board.stop()
+
+    assert [step for _, step, _ in losses[:6]] == list(range(6)), "one loss value per batch"
+    assert len(accuracy) >= 6
+    from google.protobuf import text_format
+    from tensorboard.compat.proto import graph_pb2
+
+    graph = text_format.Parse(pbtxt, graph_pb2.GraphDef())
+    nodes = {n.name: n for n in graph.node}
+    mixed10 = [name for name in nodes if "/mixed10/" in name and nodes[name].op == "ConcatV2"]
+    assert mixed10, "the graph has the last convolution block mixed10"
+    pooling = [n for n in graph.node if n.op == "Mean"
+               and any(inp.split(":")[0] in mixed10 for inp in n.input)]
+    assert pooling and "global_average_pooling" in pooling[0].name, \
+        "mixed10 feeds the global average pooling (a Mean over the K x K regions)"
+    matmul = [n for n in graph.node if n.op == "MatMul" and "classifier" in n.name]
+    assert matmul and matmul[0].input[0].split(":")[0] == pooling[0].name, \
+        "the pooled 2048-vector feeds the classifier"
+    assert any(n.op == "Softmax" for n in graph.node), "the softmax ends the model"
+    # The run graph carries tensor shapes: the bottleneck of ? x 2048 feeds the classifier.
+    shaped_graph = text_format.Parse(shaped, graph_pb2.GraphDef())
+    mean = next(n for n in shaped_graph.node if n.name == pooling[0].name)
+    dims = [d.size for d in mean.attr["_output_shapes"].list.shape[0].dim]
+    assert dims == [-1, 2048], f"the bottleneck's shape in the graph is {dims}"
+
+
+# ---- end to end ------------------------------------------------------------------------------
+
+def copy_subset(src, dst, per_class):
+    for cls in ("cat", "dog", "neg"):
+        (dst / cls).mkdir(parents=True)
+        for f in sorted((src / cls).glob("*.jpg"))[:per_class]:
+            shutil.copy2(f, dst / cls / f.name)
+
+
+@pytest.mark.slow
+@pytest.mark.needs_shared
+@pytest.mark.part("2.iv", points=1)
+def test_end_to_end_commands_on_the_course_images(tmp_path):
+    data = shared_dataset("P2_cats_and_dogs")
+    work = make_problem_dir(tmp_path, 2)
+    copy_subset(data / "train", work / "datasets" / "train", 2)
+    copy_subset(data / "test", work / "datasets" / "test", 2)
+    image = sorted((data / "catswithdogs").glob("*.jpg"))[0]
+    plots = tmp_path / "plots"
+
+    def run(args, timeout=180):
+        result = run_script(work, args, timeout=timeout)
+        if result.returncode != 0:
+            pytest.fail(f"Problem 2 (iv): `python {' '.join(map(str, args))}` failed "
+                        f"({result.returncode}):\n{(result.stdout + result.stderr)[-3000:]}",
+                        pytrace=False)
+        return result.stdout + result.stderr
+
+    out = run(["retrain.py", "--image_dir", "datasets/train", "--weights", "none", "--steps", "20"])
+    assert "near chance" in out, "an untrained backbone must say accuracy will be near chance"
+    assert (work / "trained_models" / "trained.keras").is_file()
+    for run_dir in ("train", "graph"):
+        assert list((work / "retrain_logs" / run_dir).glob("events.out.tfevents.*")), run_dir
+
+    out = run(["classify.py", "--test_image_dir", "datasets/test/"])
+    assert "Evaluated on 6 samples." in out and "Accuracy:" in out
+
+    for scheme, plot in [("brute", "detect.png"), ("conv", "detect.png"),
+                         ("saliency", "saliency.png")]:
+        (plots / plot).unlink(missing_ok=True)
+        run(["detect.py", "--scheme", scheme, "--image", str(image)])
+        assert (plots / plot).is_file(), f"--scheme {scheme} must write ../plots/{plot}"
