@@ -33,6 +33,14 @@ much faster than a loop over images.
 import numpy as np
 import tensorflow as tf
 
+# Big batches run XLA-compiled: XLA fuses the elementwise work and the one-hot votes into a few
+# loops, several times faster and leaner. It compiles anew for every image shape, though, which
+# costs more than it saves on a few images: those (and all images with USE_XLA = False, or where
+# XLA fails) run as plain TensorFlow, which gives the same numbers.
+USE_XLA = True
+XLA_MIN_PIXELS = 1 << 19  # about 64 images of 128x64
+
+
 def tf_histogram_of_oriented_gradients(img_raw, x_kernel=[-1.0, 0.0, 1.0], y_kernel=[-1.0, 0.0, 1.0],
                                        pixels_in_cell=8, cells_in_block=1, n_angle_bins=9,
                                        hard_binning=False):
@@ -55,9 +63,9 @@ def tf_histogram_of_oriented_gradients(img_raw, x_kernel=[-1.0, 0.0, 1.0], y_ker
     if count == 0:
         blocks = (height // p - b + 1) * (width // p - b + 1)
         return tf.zeros([0, height // p, width // p, n]), tf.zeros([0, blocks * b * b * n])
-    xla = _use_xla and count * height * width >= _XLA_MIN_PIXELS
-    chunk = 1024 if xla else 128  # bounds the memory used (plain TensorFlow stores more)
-    outputs = [_hog_chunk(images[i:i + chunk], kx, ky, p, b, n, bool(hard_binning), xla)
+    # Chunks bound the memory used (plain TensorFlow stores more than XLA).
+    chunk = 1024 if USE_XLA and count * height * width >= XLA_MIN_PIXELS else 128
+    outputs = [_hog_chunk(images[i:i + chunk], kx, ky, p, b, n, bool(hard_binning))
                for i in range(0, count, chunk)]
     if len(outputs) == 1:
         return outputs[0]
@@ -223,18 +231,13 @@ def _normalised_blocks(cell_hogs, cells_in_block):
     return tf.reshape(tf.math.l2_normalize(blocks, axis=-1), [tf.shape(blocks)[0], -1])
 
 
-# XLA fuses the elementwise work and the one-hot votes into a few loops (several times faster
-# and leaner on a big batch), but compiles anew for every image shape, which costs more than it
-# saves on a few images: those run as plain (eager) TensorFlow, which gives the same numbers.
-_XLA_MIN_PIXELS = 1 << 19  # about 64 images of 128x64
 _gradient_xla = tf.function(_dominant_gradient, jit_compile=True)
 _histogram_xla = tf.function(_cell_histograms, jit_compile=True)
-_use_xla = True  # False once XLA failed here
 
 
-def _hog_chunk(images, x_kernel, y_kernel, pixels_in_cell, cells_in_block, n_angle_bins, hard_binning, xla):
-    global _use_xla
-    if xla:
+def _hog_chunk(images, x_kernel, y_kernel, pixels_in_cell, cells_in_block, n_angle_bins, hard_binning):
+    global USE_XLA
+    if USE_XLA and images.shape[0] * images.shape[1] * images.shape[2] >= XLA_MIN_PIXELS:
         try:
             mag2, gx, gy = _gradient_xla(images, x_kernel, y_kernel)
             cell_hogs = _histogram_xla(mag2, tf.atan2(gy, gx), pixels_in_cell, n_angle_bins, hard_binning)
@@ -242,7 +245,7 @@ def _hog_chunk(images, x_kernel, y_kernel, pixels_in_cell, cells_in_block, n_ang
         except (tf.errors.UnimplementedError, tf.errors.InvalidArgumentError, tf.errors.NotFoundError) as exc:
             # Some TensorFlow builds or devices (e.g. plugin GPUs) cannot compile with XLA.
             print(f"HOG.py: XLA unavailable here ({type(exc).__name__}); using plain TensorFlow")
-            _use_xla = False
+            USE_XLA = False
     mag2, gx, gy = _dominant_gradient(images, x_kernel, y_kernel)
     cell_hogs = _cell_histograms(mag2, tf.atan2(gy, gx), pixels_in_cell, n_angle_bins, hard_binning)
     return cell_hogs, _normalised_blocks(cell_hogs, cells_in_block)

@@ -104,8 +104,8 @@ def svm(data, basis_function=identity_phi, epochs=10, ret_dec_p=False):
         ######### Your code starts here #########
         # Problem 1 (ii): choose the hyperparameters: the learning rate 'lr' of the SGD
         # optimizer and the regularisation weight 'lam' of the loss.
-        "lr": 0.5,
-        "lam": 1e-3,
+        "lr": 0.1,
+        "lam": 5e-3,
         ######### Your code ends here #########
     }
     missing = [k for k in ("lr", "lam") if k not in params]

@@ -8,6 +8,7 @@ brute and conv plot class probability maps to ../plots/detect.png, saliency plot
 saliency map to ../plots/saliency.png. Needs trained_models/trained.keras (run retrain.py).
 """
 import argparse
+import functools
 import os
 import sys
 
@@ -79,10 +80,9 @@ def compute_convolutional_KxK_classification(model, image_path):
     """
     raw_image = decode_jpeg(image_path).numpy()
     resized_patch = normalize_resize_image(raw_image, IMG_SIZE)
-    # model.layers[0] is Inception-v3; its layers[-2] is the last convolution block
-    # (mixed10), whose output [batch, K, K, L] feeds the global average pooling.
-    base_model = model.layers[0]
-    conv_model = keras.Model(base_model.inputs, base_model.layers[-2].output)
+    # The base model (Inception-v3) up to its last convolution block (mixed10), whose
+    # output [batch, K, K, L] feeds the global average pooling.
+    conv_model = get_conv_model(model)
 
     ######### Your code starts here #########
     # Problem 2 (x): classify each of the K x K regions of the last convolution's output.
@@ -102,6 +102,14 @@ def compute_convolutional_KxK_classification(model, image_path):
     ######### Your code ends here #########
 
     return np.reshape(predictionsKxK, [K, K, -1])
+
+
+@functools.lru_cache(maxsize=4)
+def get_conv_model(model):
+    """model.layers[0] (the base model) up to its layers[-2], the last convolution.
+    Built once per model, so that repeated calls reuse its compiled predict function."""
+    base_model = model.layers[0]
+    return keras.Model(base_model.inputs, base_model.layers[-2].output)
 
 
 def get_logits_model(model):

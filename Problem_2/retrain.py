@@ -124,11 +124,11 @@ def write_graph(model, log_dir=LOG_DIR):
     input_spec = tf.TensorSpec((None, *model.layers[0].input.shape[1:]), tf.float32)
     writer = tf.summary.create_file_writer(os.path.join(log_dir, "graph"))
     tf.summary.trace_on(graph=True)
-    forward(tf.zeros((1, *input_spec.shape[1:])))
+    concrete = forward.get_concrete_function(input_spec)
+    concrete(tf.zeros((1, *input_spec.shape[1:])))
     with writer.as_default():
         tf.summary.trace_export(name="full_model", step=0)
-        graph = forward.get_concrete_function(input_spec).graph
-        tf.summary.graph(graph.as_graph_def(add_shapes=True))
+        tf.summary.graph(concrete.graph.as_graph_def(add_shapes=True))
     writer.close()
 
 

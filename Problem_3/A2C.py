@@ -81,6 +81,7 @@ class Actor:
 
         # the neural network (input will be state, output is unscaled probability distribution)
         # note: the neural network must be entirely linear to support verification
+        # ('sequential' as in the original, whose graph output was 'sequential/actor_outputs/BiasAdd')
         self.nn = tf.keras.Sequential([
             tf.keras.Input(shape=(state_dim,), name='actor_state_input'),
             tf.keras.layers.Dense(128, activation='relu',
@@ -91,7 +92,7 @@ class Actor:
                                   kernel_initializer=tf.keras.initializers.RandomNormal(0., .1),
                                   bias_initializer=tf.keras.initializers.Constant(.1),
                                   name='actor_outputs'),
-        ], name='sequential')  # the original's name: its graph ends in 'sequential/actor_outputs/BiasAdd'
+        ], name='sequential')
         self.optimizer = tf.keras.optimizers.Adam(.01)
 
     def loss(self, state, action, td_error):
@@ -198,7 +199,7 @@ class Critic:
         # Hint: the given train_step trains exactly the variables of self.nn.
         critic_hidden = tf.keras.layers.Dense(
             128, activation="relu", name="critic_h1",
-            kernel_initializer=tf.keras.initializers.RandomNormal(0., .1),
+            kernel_initializer=tf.keras.initializers.RandomNormal(stddev=.1),
             bias_initializer=tf.keras.initializers.Constant(.1))
         critic_value = tf.keras.layers.Dense(1, name="critic_value")
         self.nn = tf.keras.Sequential(

@@ -92,8 +92,18 @@ class LazyModule:
     whole run. Attribute reads and writes (monkeypatch.setattr) go to the real module.
     """
 
+    __slots__ = ("_spec",)
+
     def __init__(self, problem, name, source):
         object.__setattr__(self, "_spec", (problem, name, source))
+
+    @property
+    def __dict__(self):
+        # monkeypatch reads target.__dict__ to restore attributes: give it the module's.
+        problem, name, source = object.__getattribute__(self, "_spec")
+        key = (problem, name, str(_root_for(problem, name, source)))
+        module = _cache.get(key)
+        return module.__dict__ if module is not None and not isinstance(module, str) else {}
 
     def _module(self):
         return _load_now(*object.__getattribute__(self, "_spec"))

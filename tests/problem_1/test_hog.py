@@ -83,7 +83,7 @@ def test_hard_binning_equals_skimage(images, cells_in_block):
     np.testing.assert_allclose(ours, expected, rtol=0, atol=2e-6)
 
 
-def test_hard_binning_equals_skimage_on_other_sizes_and_float_images():
+def test_hard_binning_equals_skimage_on_other_sizes_grey_and_float_images():
     img = natural_images(1, height=48, width=80, seed=3)[0]
     ours = np.asarray(HOG.hog_descriptor(img, hard_binning=True))[0]
     np.testing.assert_allclose(ours, skimage_descriptor(img), rtol=0, atol=2e-6)
@@ -91,6 +91,11 @@ def test_hard_binning_equals_skimage_on_other_sizes_and_float_images():
     expected16 = skimage_hog(img, orientations=9, pixels_per_cell=(16, 16), cells_per_block=(1, 1),
                              block_norm="L2", channel_axis=-1)
     np.testing.assert_allclose(ours16, expected16, rtol=0, atol=2e-6)
+    # A grey image (one channel) equals skimage's grey-level HOG.
+    grey = np.asarray(HOG.hog_descriptor(img[..., 1:2], hard_binning=True))[0]
+    expected_grey = skimage_hog(img[..., 1], orientations=9, pixels_per_cell=(8, 8),
+                                cells_per_block=(1, 1), block_norm="L2")
+    np.testing.assert_allclose(grey, expected_grey, rtol=0, atol=2e-6)
     # Float images: the same pixel values give the same descriptor; scaled to [0, 1] too, up
     # to round-off, which may break a tie between two channels' equal magnitudes differently.
     from_uint8 = np.asarray(HOG.hog_descriptor(img))[0]
@@ -203,9 +208,9 @@ def test_a_batch_equals_its_images_one_by_one(images):
 def test_xla_and_plain_tensorflow_give_the_same_numbers(images, monkeypatch):
     # Big batches run XLA-compiled, small ones (and any where XLA fails) as plain TensorFlow.
     for hard in (False, True):
-        monkeypatch.setattr(HOG, "_XLA_MIN_PIXELS", 0)
+        monkeypatch.setattr(HOG, "XLA_MIN_PIXELS", 0)
         xla = HOG.tf_histogram_of_oriented_gradients(images[:2], cells_in_block=2, hard_binning=hard)
-        monkeypatch.setattr(HOG, "_use_xla", False)
+        monkeypatch.setattr(HOG, "USE_XLA", False)
         plain = HOG.tf_histogram_of_oriented_gradients(images[:2], cells_in_block=2, hard_binning=hard)
         monkeypatch.undo()
         for a, b in zip(xla, plain):

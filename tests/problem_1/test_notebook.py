@@ -25,7 +25,13 @@ def execute(problem_dir):
     nb = nbformat.read(problem_dir / "hog_visualization.ipynb", as_version=4)
     client = nbclient.NotebookClient(nb, timeout=120, kernel_name="python3",
                                      resources={"metadata": {"path": str(problem_dir)}})
+    import time
+    t = time.time()
+    client.record_timing = True
     client.execute()
+    print("EXEC", time.time() - t)
+    for i, cell in enumerate(nb.cells):
+        print(i, cell.metadata.get("execution"))
     return nb
 
 

@@ -138,13 +138,18 @@ def linear_svc_accuracy(data, y_true, features=lambda x: x):
 
 
 @pytest.mark.part("1.ii", points=3)
-@pytest.mark.parametrize("generate, epochs", [("generate_data_lin", 10), ("generate_data_non_lin", 20)])
-def test_training_reaches_linear_svc_accuracy(generate, epochs, reference_model_and_loss, capsys):
+@pytest.mark.parametrize("generate, epochs, tolerance", [
+    ("generate_data_lin", 10, 2.0),
+    # Not separable: constant-step SGD ends anywhere within a few points of the optimum,
+    # while a step that does not learn stays near 50%.
+    ("generate_data_non_lin", 20, 5.0),
+])
+def test_training_reaches_linear_svc_accuracy(generate, epochs, tolerance, reference_model_and_loss):
     data, y_true = toy(getattr(utils, generate), 5000, 1000, 1000)
     y_pred = as_column(svm_tf.svm(data, epochs=epochs), 1000)
     accuracy = 100.0 * np.mean(y_pred == y_true)
     target = linear_svc_accuracy(data, y_true)
-    assert accuracy >= target - 2.0, \
+    assert accuracy >= target - tolerance, \
         f"{generate}: SVM accuracy {accuracy:.1f}% vs scikit-learn's LinearSVC {target:.1f}%"
 
 

@@ -168,7 +168,8 @@ def test_tensorboard_serves_scalars_and_the_full_model_graph(inception, tmp_path
     finally:
         board.stop()
 
-    assert [step for _, step, _ in losses[:6]] == list(range(6)), "one loss value per batch"
+    steps = [step for _, step, _ in losses]
+    assert steps[:6] == list(range(steps[0], steps[0] + 6)), "one loss value per batch"
     assert len(accuracy) >= 6
     from google.protobuf import text_format
     from tensorboard.compat.proto import graph_pb2

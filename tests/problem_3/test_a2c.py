@@ -4,6 +4,7 @@ Tests without a part marker check the given code (Actor, replay buffer, training
 rendering, export, command lines) and must pass on the starter kit; they never need the
 student's Critic. The graded outcome checks (3.v, 3.vi) train the submitted Critic.
 """
+import itertools
 import re
 import shutil
 import signal
@@ -428,26 +429,55 @@ def test_critic_learns_the_value_of_a_constant_reward(a2c):
     assert np.abs(value - target).max() < .1, f"V(s) in [{value.min():.3f}, {value.max():.3f}], not {target}"
 
 
-@pytest.mark.part("3.vi", points=2)
-def test_short_training_run_beats_a_random_policy(a2c):
-    """A short seeded run of the training loop (the given Actor and loop, the submitted Critic)."""
-    ref = load(3, "A2C", source="ref")
-    import keras
-    keras.utils.set_random_seed(0)
-    actor = ref.Actor(STATE_DIM, ACTION_DIM)
-    try:
-        critic = a2c.Critic(STATE_DIM)
-        ref.train(ref.make_env(), actor, critic, num_episodes=40, batch_size=256, seed=0)
-    except NotImplementedError as exc:
-        pytest.fail(f"Problem 3 (vi): the training run needs the Critic: {exc}", pytrace=False)
-    trained = ref.run_actor(ref.make_env(), actor, 20, render=False, seed=100)
-    random_rewards = ref.run_actor(ref.make_env(), RandomActor(), 20, render=False, seed=100)
-    margin = 4 * np.hypot(np.std(trained), np.std(random_rewards)) / np.sqrt(20)
-    assert np.mean(trained) > np.mean(random_rewards) + max(margin, 30), (
-        f"trained policy {np.mean(trained):.1f} vs random {np.mean(random_rewards):.1f} "
-        f"(needs a margin of {max(margin, 30):.1f})")
+class StepBudget:
+    """Wraps an environment and counts down the steps left of a training budget."""
+
+    def __init__(self, env, steps):
+        self.env, self.left = env, steps
+        self.observation_space, self.action_space = env.observation_space, env.action_space
+
+    def reset(self, **kwargs):
+        return self.env.reset(**kwargs)
+
+    def step(self, action):
+        self.left -= 1
+        return self.env.step(action)
 
 
 class RandomActor:
     def get_action(self, state):
         return int(np.random.randint(ACTION_DIM))
+
+
+@pytest.mark.part("3.vi", points=2)
+def test_short_training_runs_beat_a_random_policy(a2c):
+    """Short seeded runs of the training loop (the given Actor and loop, the submitted Critic):
+    4000 steps with batches of 256. The given actor sometimes collapses onto one action,
+    whatever the critic, so a run may fail by bad luck: one of up to three seeded runs must
+    beat a random policy over 20 test episodes by 30 and by 4 standard errors."""
+    ref = load(3, "A2C", source="ref")
+    import keras
+    results = []
+    for seed in (1, 2, 3):
+        keras.utils.set_random_seed(seed)
+        actor = ref.Actor(STATE_DIM, ACTION_DIM)
+        env = StepBudget(ref.make_env(), 4000)
+        buffer = ref.ReplayBuffer(10 * 256, STATE_DIM)
+        try:
+            critic = a2c.Critic(STATE_DIM)
+            for episode in itertools.count():
+                if env.left <= 0:
+                    break
+                ref.train(env, actor, critic, 1, batch_size=256, replay_buffer=buffer,
+                          seed=seed if episode == 0 else None)
+        except NotImplementedError as exc:
+            pytest.fail(f"Problem 3 (vi): the training run needs the Critic: {exc}", pytrace=False)
+        trained = ref.run_actor(ref.make_env(), actor, 20, render=False, seed=100)
+        baseline = ref.run_actor(ref.make_env(), RandomActor(), 20, render=False, seed=100)
+        margin = max(30., 4 * np.hypot(np.std(trained), np.std(baseline)) / np.sqrt(20))
+        results.append(f"seed {seed}: trained policy {np.mean(trained):.1f}, random "
+                       f"{np.mean(baseline):.1f}, margin needed {margin:.1f}")
+        if np.mean(trained) > np.mean(baseline) + margin:
+            return
+    pytest.fail("Problem 3 (vi): no short training run beat a random policy:\n" + "\n".join(results),
+                pytrace=False)

@@ -106,8 +106,9 @@ def test_starter_critic_fails_naming_its_part(tmp_path, tf):
     starter, regions = make_starter.strip_source(source, "Problem_3/A2C.py")
     assert [r.label for r in regions] == ["Problem 3 (v)"] * len(regions) and len(regions) >= 2
     assert all(r.can_raise for r in regions)
-    assert all(line not in starter.splitlines()
-               for line in make_starter.solution_lines(source) if len(line) > 3)
+    starter_lines = {line.strip() for line in starter.splitlines()}
+    leaked = [line for line in make_starter.solution_lines(source) if line in starter_lines]
+    assert not leaked, f"solution lines left in the starter A2C.py: {leaked}"
     path = tmp_path / "A2C.py"
     path.write_text(starter, encoding="utf-8")
     spec = importlib.util.spec_from_file_location("p3_A2C_starter", path)

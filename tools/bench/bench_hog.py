@@ -96,11 +96,11 @@ def main():
     opencv = cv2.HOGDescriptor((64, 128), (8, 8), (8, 8), (8, 8), 9)
 
     def kit_plain():
-        HOG._use_xla = False
+        HOG.USE_XLA = False
         try:
             return np.asarray(HOG.hog_descriptor(batch))
         finally:
-            HOG._use_xla = True
+            HOG.USE_XLA = True
 
     start = time.perf_counter()
     np.asarray(HOG.hog_descriptor(batch))

@@ -1,0 +1,152 @@
+"""Benchmark of Problem 2's pipelines on Inception-v3 (random weights: nothing to download).
+
+    python tools/bench/bench_p2.py [--images 96] [--repeat 3]
+
+Side by side, in one run, on the same model:
+1. bottleneck extraction: the raw model on in-memory batches of 32 vs the kit's real
+   pipeline, get_bottleneck_dataset() reading JPEG files (decode, resize, normalise);
+2. detection of one image: the original's brute force, one model.predict per window (8 x 8),
+   vs the kit's conv scheme (one pass to mixed10) and the kit's batched brute force.
+Times are the best of --repeat runs after a warm-up (tf.function tracing excluded).
+Uses the course images of ../shared/datasets/P2_cats_and_dogs when present, else
+generated 500 x 375 JPEGs. Prints a markdown table with the ratios and the bars.
+"""
+import argparse
+import contextlib
+import io
+import os
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+os.environ.setdefault("MPLBACKEND", "Agg")
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO / "Problem_2"))
+
+import keras  # noqa: E402
+import numpy as np  # noqa: E402
+import tensorflow as tf  # noqa: E402
+
+import detect  # noqa: E402
+import retrain  # noqa: E402
+from utils import IMG_SIZE, LABELS, decode_jpeg, normalize_resize_image  # noqa: E402
+
+DATA = Path(os.environ.get("KIT_DATASETS", REPO.parent / "shared" / "datasets")) / "P2_cats_and_dogs"
+
+
+def best_time(fn, repeat):
+    fn()  # warm-up: tf.function tracing, file caches
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def image_folder(root, n_images):
+    """root/{cat,dog,neg}/ with n_images in all: links to the course images, or generated."""
+    per_class = n_images // 3
+    real = (DATA / "train").is_dir()
+    rng = np.random.default_rng(0)
+    for label in LABELS:
+        (root / label).mkdir(parents=True)
+        if real:
+            for f in sorted((DATA / "train" / label).glob("*.jpg"))[:per_class]:
+                os.symlink(f, root / label / f.name)
+        else:
+            from PIL import Image
+            for k in range(per_class):
+                img = rng.integers(0, 256, (375, 500, 3), dtype=np.uint8)
+                Image.fromarray(img).save(root / label / f"{k:03d}.jpg", quality=90)
+    return real
+
+
+def detection_image(tmp):
+    images = sorted((DATA / "catswithdogs").glob("*.jpg"))
+    if images:
+        return str(images[0])
+    from PIL import Image
+    path = Path(tmp) / "detect.jpg"
+    Image.fromarray(np.random.default_rng(1).integers(0, 256, (375, 500, 3), np.uint8)).save(path)
+    return str(path)
+
+
+def brute_force_one_call_per_window(model, image_path, nH=8, nW=8):
+    """The original starter's way: crop, resize and model.predict each window on its own."""
+    image = decode_jpeg(image_path).numpy()
+    height, width, _ = image.shape
+    win_h, win_w = height / nH, width / nW
+    result = np.zeros((nH, nW, 3))
+    for row in range(nH):
+        for col in range(nW):
+            top, bottom = int(max(0, (row - 0.25) * win_h)), int(min(height, (row + 1.25) * win_h))
+            left, right = int(max(0, (col - 0.25) * win_w)), int(min(width, (col + 1.25) * win_w))
+            window = normalize_resize_image(image[top:bottom, left:right], IMG_SIZE)
+            result[row, col] = model.predict(window[np.newaxis], verbose=0)[0]
+    return result
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--images", type=int, default=96,
+                        help="images for bottleneck extraction (a multiple of 3 * 32)")
+    parser.add_argument("--repeat", type=int, default=3)
+    args = parser.parse_args()
+
+    base = keras.applications.InceptionV3(input_shape=(IMG_SIZE, IMG_SIZE, 3), include_top=False,
+                                          pooling="avg", weights=None)
+    classifier = keras.layers.Dense(3, name="classifier")
+    model = keras.Sequential([base, classifier, keras.layers.Softmax()])
+    model(np.zeros((1, IMG_SIZE, IMG_SIZE, 3), np.float32))
+    batch = retrain.BOTTLENECK_BATCH_SIZE
+
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp) / "train"
+        real = image_folder(folder, args.images)
+        n = 3 * (args.images // 3)
+        x = np.random.default_rng(0).uniform(-1, 1, (batch, IMG_SIZE, IMG_SIZE, 3)).astype(np.float32)
+
+        def raw_model():
+            for _ in range(n // batch):
+                base.predict_on_batch(x)
+
+        def kit_pipeline():
+            with contextlib.redirect_stdout(io.StringIO()):
+                retrain.get_bottleneck_dataset(base, str(folder), IMG_SIZE)
+
+        # Alternate the two, so that a busy machine slows both alike.
+        t_raw, t_kit = [], []
+        for _ in range(args.repeat):
+            t_raw.append(best_time(raw_model, 1))
+            t_kit.append(best_time(kit_pipeline, 1))
+        raw_ips, kit_ips = n / min(t_raw), n / min(t_kit)
+
+        image = detection_image(tmp)
+        t_loop = best_time(lambda: brute_force_one_call_per_window(model, image), args.repeat)
+        t_brute = best_time(lambda: detect.compute_brute_force_classification(model, image),
+                            args.repeat)
+        t_conv = best_time(lambda: detect.compute_convolutional_KxK_classification(model, image),
+                           args.repeat)
+
+    source = "course JPEGs" if real else "generated JPEGs"
+    print(f"Inception-v3 (weights=None), TensorFlow {tf.__version__}, Keras {keras.__version__}, "
+          f"{os.cpu_count()} CPU cores ({platform.processor() or platform.machine()}); "
+          f"best of {args.repeat} after a warm-up\n")
+    print("| what | baseline | kit | ratio | bar |")
+    print("| --- | --- | --- | --- | --- |")
+    print(f"| bottleneck extraction, {n} images | raw model, in-memory batches of {batch}: "
+          f"{raw_ips:.1f} img/s | get_bottleneck_dataset on {source} (decode, resize, "
+          f"normalise): {kit_ips:.1f} img/s | {kit_ips / raw_ips:.0%} | >= 90% |")
+    print(f"| detection of one image, 8 x 8 | brute force, one model.predict per window: "
+          f"{t_loop:.2f} s | conv scheme (one pass to mixed10): {t_conv:.3f} s | "
+          f"{t_loop / t_conv:.0f}x | >= 40x |")
+    print(f"| brute force, 8 x 8 windows | one model.predict per window: {t_loop:.2f} s | "
+          f"batched (one predict call): {t_brute:.2f} s | {t_loop / t_brute:.1f}x | >= 2x |")
+
+
+if __name__ == "__main__":
+    main()
