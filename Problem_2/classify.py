@@ -41,9 +41,9 @@ def classify(model, test_dir):
     for filename in test_img_gen.filenames:
         image, label = next(test_img_gen)
         predicted = int(np.argmax(model.predict_on_batch(image)[0]))
-        if predicted == int(np.argmax(label[0])):
-            correct += 1
-        else:
+        is_correct = predicted == int(np.argmax(label[0]))
+        correct += int(is_correct)
+        if not is_correct:
             print(f"{filename} (predicted {LABELS[predicted]})")
     accuracy = correct / num_test
     ######### Your code ends here #########

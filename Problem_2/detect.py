@@ -161,12 +161,12 @@ def compute_and_plot_saliency(model, image_path):
     # from logits_model, the top class (top_class, an int) and its score.
     # Then take the gradient w_ijc of that score with respect to the image and reduce it to
     # M_ij (a 2-D [H, W] map) as section 3.1 says.
-    with tf.GradientTape() as tape:
-        tape.watch(raw_image)
+    with tf.GradientTape() as t:
+        t.watch(raw_image)
         class_scores = logits_model(normalize_resize_image(raw_image, IMG_SIZE)[tf.newaxis])[0]
         top_class = int(tf.argmax(class_scores))
         top_score = class_scores[top_class]
-    w_ijc = tape.gradient(top_score, raw_image)
+    w_ijc = t.gradient(top_score, raw_image)
     M = tf.reduce_max(tf.abs(w_ijc), axis=-1)
     ######### Your code ends here #########
 

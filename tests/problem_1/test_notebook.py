@@ -2,6 +2,8 @@
 
 The notebook runs in a copy of Problem_1 on a tiny data set made here, with a stand-in for the
 trained model (the reference SVM with known weights, saved as `python svm_tf.py --type hog` does).
+The notebook needs nothing of the graded code: it builds the SVM without calling it, so it runs
+on the starter kit as well.
 """
 import json
 
@@ -25,13 +27,7 @@ def execute(problem_dir):
     nb = nbformat.read(problem_dir / "hog_visualization.ipynb", as_version=4)
     client = nbclient.NotebookClient(nb, timeout=120, kernel_name="python3",
                                      resources={"metadata": {"path": str(problem_dir)}})
-    import time
-    t = time.time()
-    client.record_timing = True
     client.execute()
-    print("EXEC", time.time() - t)
-    for i, cell in enumerate(nb.cells):
-        print(i, cell.metadata.get("execution"))
     return nb
 
 
@@ -58,12 +54,16 @@ def test_the_saved_notebook_has_no_outputs():
 @pytest.mark.slow
 def test_notebook_runs_before_and_after_training(tmp_path, monkeypatch):
     problem = make_problem_dir(tmp_path, 1)
+    # Static figures only: executing widget cells can stall nbclient (jupyter/nbclient#312);
+    # the static cells call the same functions the sliders do.
+    monkeypatch.setenv("HOG_NO_WIDGETS", "1")
 
     # Before training: the data set comes from HOG_DATA; the SVM cells say what to run.
     write_tiny_dataset(tmp_path / "elsewhere.npz")
     monkeypatch.setenv("HOG_DATA", str(tmp_path / "elsewhere.npz"))
     text, figures = text_of(execute(problem))
     assert "run `python svm_tf.py --type hog` first" in text
+    assert "Sliders off" in text
     assert figures >= 2, "the static cells draw the data set and its HOG"
 
     # After training: the default pedestrian_dataset.npz and a saved model.

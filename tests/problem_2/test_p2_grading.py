@@ -213,9 +213,12 @@ def test_full_model_is_the_classifier_on_the_base(monkeypatch, tmp_path):
     try:
         seen, base, _, _ = run_retrain(monkeypatch, tmp_path, steps=1, stop_after_fit=False,
                                        train=False)
+        earlier_part_unfinished = False
     except NotImplementedError as exc:
         if "(iii)" in str(exc):
             raise
+        earlier_part_unfinished = True
+    if earlier_part_unfinished:  # (outside the except: the report shows only this message)
         pytest.fail("Problem 2 (iii) could not be checked: retrain() raises "
                     "NotImplementedError before the full model (an earlier part is unfinished)",
                     pytrace=False)

@@ -175,20 +175,23 @@ def test_tensorboard_serves_scalars_and_the_full_model_graph(inception, tmp_path
     from tensorboard.compat.proto import graph_pb2
 
     graph = text_format.Parse(pbtxt, graph_pb2.GraphDef())
+    # (In one pytest process the trace may also hold graphs traced by earlier tests.)
     nodes = {n.name: n for n in graph.node}
-    mixed10 = [name for name in nodes if "/mixed10/" in name and nodes[name].op == "ConcatV2"]
+    mixed10 = {name for name in nodes if "/mixed10/" in name and nodes[name].op == "ConcatV2"}
     assert mixed10, "the graph has the last convolution block mixed10"
-    pooling = [n for n in graph.node if n.op == "Mean"
-               and any(inp.split(":")[0] in mixed10 for inp in n.input)]
-    assert pooling and "global_average_pooling" in pooling[0].name, \
+    pooling = {n.name for n in graph.node if n.op == "Mean"
+               and any(inp.split(":")[0] in mixed10 for inp in n.input)}
+    assert pooling and all("global_average_pooling" in name for name in pooling), \
         "mixed10 feeds the global average pooling (a Mean over the K x K regions)"
-    matmul = [n for n in graph.node if n.op == "MatMul" and "classifier" in n.name]
-    assert matmul and matmul[0].input[0].split(":")[0] == pooling[0].name, \
-        "the pooled 2048-vector feeds the classifier"
-    assert any(n.op == "Softmax" for n in graph.node), "the softmax ends the model"
+    matmul = [n for n in graph.node if n.op == "MatMul" and "/classifier/" in n.name
+              and n.input[0].split(":")[0] in pooling]
+    assert matmul, "the pooled 2048-vector feeds the classifier"
+    prefix = matmul[0].name.split("/classifier/")[0]
+    assert any(n.op == "Softmax" and n.name.startswith(prefix) for n in graph.node), \
+        "the softmax ends the model"
     # The run graph carries tensor shapes: the bottleneck of ? x 2048 feeds the classifier.
     shaped_graph = text_format.Parse(shaped, graph_pb2.GraphDef())
-    mean = next(n for n in shaped_graph.node if n.name == pooling[0].name)
+    mean = next(n for n in shaped_graph.node if n.op == "Mean" and "global_average_pooling" in n.name)
     dims = [d.size for d in mean.attr["_output_shapes"].list.shape[0].dim]
     assert dims == [-1, 2048], f"the bottleneck's shape in the graph is {dims}"
 

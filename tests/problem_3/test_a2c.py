@@ -318,7 +318,7 @@ def test_test_episodes_become_a_gif_and_failures_only_warn(a2c, tmp_path, monkey
 def test_cartpole_test_script_writes_a_gif(tmp_path):
     from PIL import Image
     cwd = make_problem_dir(tmp_path, 3)
-    res = run_script(cwd, ["cartpole-test.py", "--episodes", "2"], timeout=120)
+    res = run_script(cwd, ["cartpole-test.py", "--episodes", "2", "--render", "gif"], timeout=120)
     assert res.returncode == 0, res.stderr
     rewards = [float(m.group(1)) for m in re.finditer(r"^Episode \d+: reward (\d+)$", res.stdout, re.M)]
     assert len(rewards) == 2 and all(8 <= r <= 200 for r in rewards), res.stdout
@@ -338,8 +338,8 @@ def test_cartpole_test_script_bad_input(tmp_path):
         (blocker / name).mkdir(parents=True)
         (blocker / name / "__init__.py").write_text(f"raise ImportError('{name} blocked')\n")
     env = dict(kit.script_env(), PYTHONPATH=str(blocker))
-    res = subprocess.run([sys.executable, "cartpole-test.py", "--episodes", "1"], cwd=cwd, env=env,
-                         capture_output=True, text=True, timeout=120)
+    res = subprocess.run([sys.executable, "cartpole-test.py", "--episodes", "1", "--render", "gif"],
+                         cwd=cwd, env=env, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0 and "Pillow" in res.stdout, res.stdout + res.stderr
 
 
@@ -347,7 +347,7 @@ def test_cartpole_test_script_bad_input(tmp_path):
 def test_a2c_script_trains_plots_tests_and_exports(tmp_path, tf):
     from PIL import Image
     cwd = ref_problem_dir(tmp_path)
-    res = run_script(cwd, ["A2C.py", "--episodes", "3", "--seed", "1"], timeout=240)
+    res = run_script(cwd, ["A2C.py", "--episodes", "3", "--seed", "1", "--render", "gif"], timeout=240)
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
     assert [ln.split(":")[0] for ln in res.stdout.splitlines() if ln.startswith("Episode")] == \
         [f"Episode {k:3d}/3" for k in (1, 2, 3)], res.stdout

@@ -2,7 +2,6 @@
 against computations made here from the critic's own network (they reveal the solution,
 so this file is not shipped), and the starter kit's stubbed Critic."""
 import importlib.util
-import sys
 
 import numpy as np
 import pytest
@@ -89,18 +88,14 @@ def test_train_step_is_a_semi_gradient_step(a2c, tf):
 
 
 def _load_make_starter():
-    path = kit.REPO_ROOT / "tools" / "make_starter.py"
-    if not path.is_file():
+    if not (kit.REPO_ROOT / "tools" / "make_starter.py").is_file():
         pytest.skip("tools/make_starter.py is not in this checkout")
-    spec = importlib.util.spec_from_file_location("make_starter_p3", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
+    return kit.load_tool("make_starter")
 
 
 def test_starter_critic_fails_naming_its_part(tmp_path, tf):
-    """The starter kit's A2C.py: the Actor and the loop work, every Critic region names 3 (v)."""
+    """The starter kit's A2C.py: no solution line left, the Actor works, each Critic region
+    raises naming part 3 (v), and `python A2C.py` says so."""
     make_starter = _load_make_starter()
     source = (kit.REPO_ROOT / "Problem_3" / "A2C.py").read_text(encoding="utf-8")
     starter, regions = make_starter.strip_source(source, "Problem_3/A2C.py")

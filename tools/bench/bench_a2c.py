@@ -1,6 +1,6 @@
 """Benchmark of Problem 3: the reference actor-critic on CartPole-v0, five seeds.
 
-    python tools/bench/bench_a2c.py [--seeds 2 3 4 5 6] [--episodes 90] [--long 0]
+    python tools/bench/bench_a2c.py [--seeds 2 3 4 5 6] [--episodes 90] [--long 0] [--a2c PATH]
 
 Per seed: the mean reward of the last 10 of 90 training episodes, the rewards of the
 NUM_TEST_EPISODES test episodes (as `python A2C.py` runs them, unrendered) and the
@@ -26,8 +26,8 @@ REPO = Path(__file__).resolve().parents[2]
 PROBLEM = REPO / "Problem_3"
 
 
-def load_a2c():
-    spec = importlib.util.spec_from_file_location("a2c_bench", PROBLEM / "A2C.py")
+def load_a2c(path=PROBLEM / "A2C.py"):
+    spec = importlib.util.spec_from_file_location("a2c_bench", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -105,10 +105,12 @@ def main(argv=None):
     parser.add_argument("--episodes", type=int, default=90)
     parser.add_argument("--long", type=int, default=0,
                         help="also train the first seed this many episodes (moving average 195)")
+    parser.add_argument("--a2c", type=Path, default=PROBLEM / "A2C.py",
+                        help="the A2C.py to benchmark (default: the reference, %(default)s)")
     args = parser.parse_args(argv)
 
+    a2c = load_a2c(args.a2c.resolve())
     os.chdir(PROBLEM)  # as `cd Problem_3 && python A2C.py` does
-    a2c = load_a2c()
     import contextlib
     import io
 
