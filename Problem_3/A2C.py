@@ -81,7 +81,7 @@ class Actor:
 
         # the neural network (input will be state, output is unscaled probability distribution)
         # note: the neural network must be entirely linear to support verification
-        # ('sequential' as in the original, whose graph output was 'sequential/actor_outputs/BiasAdd')
+        # (named 'sequential' as in the original: its graph output is 'sequential/actor_outputs/BiasAdd')
         self.nn = tf.keras.Sequential([
             tf.keras.Input(shape=(state_dim,), name='actor_state_input'),
             tf.keras.layers.Dense(128, activation='relu',
@@ -94,6 +94,10 @@ class Actor:
                                   name='actor_outputs'),
         ], name='sequential')
         self.optimizer = tf.keras.optimizers.Adam(.01)
+        # the policy pi(.|s) as one concrete graph function: get_action calls it at every
+        # environment step, and a concrete function skips tf.function's per-call checks
+        self._action_probs = tf.function(lambda state: tf.math.softmax(self.nn(state))) \
+            .get_concrete_function(tf.TensorSpec([None, state_dim], tf.float32))
 
     def loss(self, state, action, td_error):
         """The policy-gradient loss -mean(log pi(a|s) * td_error) and its terms (Eq. 11, 13).
@@ -136,10 +140,6 @@ class Actor:
         return self._train_step(tf.convert_to_tensor(state, tf.float32),
                                 tf.convert_to_tensor(action, tf.int32),
                                 tf.convert_to_tensor(td_error, tf.float32)).numpy()
-
-    @tf.function(reduce_retracing=True)
-    def _action_probs(self, state):
-        return tf.math.softmax(self.nn(state))
 
     def action_probs(self, state):
         """The policy pi(.|s) for a batch of states (batch_size X state_dim), as numpy."""
@@ -359,7 +359,7 @@ def train(env, actor, critic, num_episodes=NUM_EPISODES, batch_size=BATCH_SIZE,
             for t in range(MAX_EP_STEPS):
                 # uses the actor to get an action at the current state
                 action = actor.get_action(state)
-                # the environment returns the next state and reward, given we take action at the current state
+                # the next state and reward, given we take action at the current state
                 state_next, reward, terminated, truncated, _ = env.step(action)
                 # terminated: the pole fell or the cart left the track (a failure);
                 # truncated: the 200-step limit was reached (a success, no penalty)

@@ -1,7 +1,7 @@
 """hog_visualization.ipynb runs top to bottom headless, before and after training.
 
 The notebook runs in a copy of Problem_1 on a tiny data set made here, with a stand-in for the
-trained model (the reference SVM with known weights, saved as `python svm_tf.py --type hog` does).
+trained model (svm_tf.SVM with known weights, saved as `python svm_tf.py --type hog` does).
 The notebook needs nothing of the graded code: it builds the SVM without calling it, so it runs
 on the starter kit as well.
 """
@@ -69,9 +69,9 @@ def test_notebook_runs_before_and_after_training(tmp_path, monkeypatch):
     # After training: the default pedestrian_dataset.npz and a saved model.
     monkeypatch.delenv("HOG_DATA")
     write_tiny_dataset(problem / "pedestrian_dataset.npz")
-    svm_tf = load(1, "svm_tf", source="ref")
+    svm_tf = load(1, "svm_tf")  # the same SVM class the notebook loads the weights into
     model = svm_tf.SVM(dim=1152)
-    model(np.zeros((1, 1152), np.float32))
+    model.build((None, 1152))  # not model(x): that would run SVM.call, a graded part
     model.W.assign(np.linspace(-1, 1, 1152, dtype=np.float32).reshape(1152, 1))
     (problem / "hog_model").mkdir()
     model.save_weights(str(problem / "hog_model" / "svm.weights.h5"))

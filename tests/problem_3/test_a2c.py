@@ -33,7 +33,15 @@ def tf():
 
 
 def ref_problem_dir(tmp_path):
-    """A runnable copy of the repository's Problem_3 (the reference Critic) in tmp_path."""
+    """A runnable copy of the repository's Problem_3 (the reference Critic) in tmp_path.
+    In a student's own checkout the repository's Critic is theirs: until it is written,
+    the end-to-end runs skip."""
+    ref = load(3, "A2C", source="ref")
+    try:
+        ref.Critic(STATE_DIM).train_step(np.zeros((2, STATE_DIM)), np.zeros((2, 1)),
+                                         np.zeros((2, STATE_DIM)))
+    except NotImplementedError as exc:
+        pytest.skip(f"runs A2C.py end to end once the Critic is written ({exc})")
     dst = tmp_path / "Problem_3"
     dst.mkdir()
     for f in (kit.REPO_ROOT / "Problem_3").glob("*.py"):
@@ -426,7 +434,8 @@ def test_critic_learns_the_value_of_a_constant_reward(a2c):
         critic.train_step(state, reward, state)
     value = np.asarray(critic.nn(state))
     target = 1 / (1 - a2c.GAMMA)
-    assert np.abs(value - target).max() < .1, f"V(s) in [{value.min():.3f}, {value.max():.3f}], not {target}"
+    assert np.abs(value - target).max() < .1, \
+        f"V(s) in [{value.min():.3f}, {value.max():.3f}], not {target}"
 
 
 class StepBudget:

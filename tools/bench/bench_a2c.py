@@ -14,7 +14,9 @@ reaches 195 (CartPole's "solved").
 Prints markdown tables.
 """
 import argparse
+import contextlib
 import importlib.util
+import io
 import os
 import sys
 import time
@@ -36,7 +38,7 @@ def load_a2c(path=PROBLEM / "A2C.py"):
 class VStackBuffer:
     """The original's replay buffer: one (n, 2*state_dim + 2) array grown with np.vstack per
     step. The original trimmed it to the last max_size rows at each episode start; here the
-    trim happens once it holds a full episode more than that (the same cost and contents)."""
+    trim happens once it holds a full episode more than that (about the same cost)."""
 
     def __init__(self, max_size, state_dim, max_ep_steps):
         self.data = np.zeros((0, 2 * state_dim + 2))
@@ -73,14 +75,14 @@ class CountingEnv:
         return self.env.step(action)
 
 
-def train_seed(a2c, seed, episodes, replay_buffer=None):
+def train_seed(a2c, seed, episodes):
     import keras
     env = CountingEnv(a2c.make_env())
     keras.utils.set_random_seed(seed)
     actor = a2c.Actor(4, 2)
     critic = a2c.Critic(4)
     start = time.perf_counter()
-    history = a2c.train(env, actor, critic, episodes, seed=seed, replay_buffer=replay_buffer)
+    history = a2c.train(env, actor, critic, episodes, seed=seed)
     seconds = time.perf_counter() - start
     return history, seconds, actor, env.lengths
 
@@ -111,8 +113,6 @@ def main(argv=None):
 
     a2c = load_a2c(args.a2c.resolve())
     os.chdir(PROBLEM)  # as `cd Problem_3 && python A2C.py` does
-    import contextlib
-    import io
 
     rows, lengths0 = [], None
     for seed in args.seeds:

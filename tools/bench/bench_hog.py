@@ -7,7 +7,7 @@ a re-creation of the original starter's TensorFlow HOG (the same ops: SAME-padde
 convolutions, image patches, one-hot votes), skimage.feature.hog and OpenCV's HOGDescriptor,
 all with 8x8 cells, 1x1 blocks and 9 bins. Images: the real-photo stand-in
 ../shared/datasets/P1_pedestrians/pedestrian_dataset.npz when present, else random pixels.
-Prints a markdown table (best of --repeat runs, after one warm-up call).
+Prints a markdown table (best of --repeat interleaved rounds, after one warm-up call each).
 """
 import argparse
 import importlib.util
@@ -68,14 +68,19 @@ def original_hog(img_raw, pixels_in_cell=8, cells_in_block=1, n_angle_bins=9):
     return tf.reshape(tf.nn.l2_normalize(blocks, -1), [blocks.shape[0], -1])
 
 
-def best_time(fn, repeat):
-    fn()  # warm-up: tracing, XLA compilation, caches
-    times = []
+def best_times(functions, repeat):
+    """Best wall and CPU (all threads) seconds of each function. Rounds interleave them, so that
+    a machine busy for a while slows every one alike rather than whichever ran then; CPU time
+    is the steadier measure on a shared machine."""
+    for fn in functions.values():
+        fn()  # warm-up: tracing, XLA compilation, caches
+    times = {name: [] for name in functions}
     for _ in range(repeat):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return min(times)
+        for name, fn in functions.items():
+            wall, cpu = time.perf_counter(), time.process_time()
+            fn()
+            times[name].append((time.perf_counter() - wall, time.process_time() - cpu))
+    return {name: (min(w for w, _ in t), min(c for _, c in t)) for name, t in times.items()}
 
 
 def main():
@@ -105,36 +110,36 @@ def main():
     start = time.perf_counter()
     np.asarray(HOG.hog_descriptor(batch))
     kit_first = time.perf_counter() - start
-    rows = [
-        ("kit HOG.py (XLA)", best_time(lambda: np.asarray(HOG.hog_descriptor(batch)), args.repeat)),
-        ("kit HOG.py, plain TensorFlow (fallback without XLA)", best_time(kit_plain, args.repeat)),
-        ("original starter HOG, re-created (TF, eager)",
-         best_time(lambda: np.asarray(original_hog(batch)), args.repeat)),
-        ("skimage.feature.hog", best_time(lambda: [skimage_hog(
+    functions = {
+        "kit HOG.py (XLA)": lambda: np.asarray(HOG.hog_descriptor(batch)),
+        "kit HOG.py, plain TensorFlow (fallback without XLA)": kit_plain,
+        "original starter HOG, re-created (TF, eager)": lambda: np.asarray(original_hog(batch)),
+        "skimage.feature.hog": lambda: [skimage_hog(
             img, orientations=9, pixels_per_cell=(8, 8), cells_per_block=(1, 1), block_norm="L2",
-            channel_axis=-1) for img in images], args.repeat)),
-        (f"OpenCV {cv2.__version__} HOGDescriptor", best_time(lambda: [opencv.compute(img) for img in bgr],
-                                                             args.repeat)),
-    ]
+            channel_axis=-1) for img in images],
+        f"OpenCV {cv2.__version__} HOGDescriptor": lambda: [opencv.compute(img) for img in bgr],
+    }
+    times = best_times(functions, args.repeat)
+    rows = list(times.items())
 
     # Sanity: with hard binning the kit equals skimage.
     ours = np.asarray(HOG.hog_descriptor(images[:100], hard_binning=True))
     ref = np.stack([skimage_hog(img, orientations=9, pixels_per_cell=(8, 8), cells_per_block=(1, 1),
                                 block_norm="L2", channel_axis=-1) for img in images[:100]])
 
-    times = dict(rows)
-    original = times["original starter HOG, re-created (TF, eager)"]
-    skimage_s = times["skimage.feature.hog"]
-    opencv_s = times[rows[-1][0]]
+    original = times["original starter HOG, re-created (TF, eager)"][0]
+    skimage_s = times["skimage.feature.hog"][0]
+    opencv_s = times[rows[-1][0]][0]
     print(f"HOG of {n} RGB 128x64 images ({source}); 8x8 cells, 1x1 blocks, 9 bins; best of "
-          f"{args.repeat} after a warm-up; {os.cpu_count()} CPU cores, {platform.processor() or platform.machine()}, "
-          f"TensorFlow {tf.__version__}.\n")
-    print("| implementation | seconds | speed-up vs original (re-created) | vs skimage | time / OpenCV's |")
-    print("|---|---:|---:|---:|---:|")
-    for name, seconds in rows:
-        print(f"| {name} | {seconds:.3f} | {original / seconds:.1f}x | {skimage_s / seconds:.1f}x | "
-              f"{seconds / opencv_s:.2f} |")
-    kit = times["kit HOG.py (XLA)"]
+          f"{args.repeat} interleaved rounds after a warm-up; {os.cpu_count()} CPU cores "
+          f"({platform.machine()}), TensorFlow {tf.__version__}.\n")
+    print("| implementation | seconds | CPU seconds | speed-up vs original (re-created) | vs skimage "
+          "| time / OpenCV's |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for name, (seconds, cpu) in rows:
+        print(f"| {name} | {seconds:.3f} | {cpu:.3f} | {original / seconds:.1f}x | "
+              f"{skimage_s / seconds:.1f}x | {seconds / opencv_s:.2f} |")
+    kit = times["kit HOG.py (XLA)"][0]
     print(f"\nKit first call (tracing + XLA compilation included): {kit_first:.2f} s. "
           f"Original as measured in issue 2: {ORIGINAL_MEASURED_S} s, i.e. the kit is "
           f"{ORIGINAL_MEASURED_S / kit:.0f}x faster than that.")

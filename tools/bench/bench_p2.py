@@ -7,7 +7,8 @@ Side by side, in one run, on the same model:
    pipeline, get_bottleneck_dataset() reading JPEG files (decode, resize, normalise);
 2. detection of one image: the original's brute force, one model.predict per window (8 x 8),
    vs the kit's conv scheme (one pass to mixed10) and the kit's batched brute force.
-Times are the best of --repeat runs after a warm-up (tf.function tracing excluded).
+Times are the best of --repeat runs after a warm-up (tf.function tracing excluded); the
+baseline and the kit alternate, so that other work on the machine slows both alike.
 Uses the course images of ../shared/datasets/P2_cats_and_dogs when present, else
 generated 500 x 375 JPEGs. Prints a markdown table with the ratios and the bars.
 """
@@ -96,6 +97,7 @@ def main():
                         help="images for bottleneck extraction (a multiple of 3 * 32)")
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args()
+    load_before = os.getloadavg()[0]  # other work on the machine skews every timing
 
     base = keras.applications.InceptionV3(input_shape=(IMG_SIZE, IMG_SIZE, 3), include_top=False,
                                           pooling="avg", weights=None)
@@ -118,7 +120,6 @@ def main():
             with contextlib.redirect_stdout(io.StringIO()):
                 retrain.get_bottleneck_dataset(base, str(folder), IMG_SIZE)
 
-        # Alternate the two, so that a busy machine slows both alike.
         t_raw, t_kit = [], []
         for _ in range(args.repeat):
             t_raw.append(best_time(raw_model, 1))
@@ -126,16 +127,20 @@ def main():
         raw_ips, kit_ips = n / min(t_raw), n / min(t_kit)
 
         image = detection_image(tmp)
-        t_loop = best_time(lambda: brute_force_one_call_per_window(model, image), args.repeat)
-        t_brute = best_time(lambda: detect.compute_brute_force_classification(model, image),
-                            args.repeat)
-        t_conv = best_time(lambda: detect.compute_convolutional_KxK_classification(model, image),
-                           args.repeat)
+        t_loop, t_brute, t_conv = [], [], []
+        for _ in range(args.repeat):
+            t_loop.append(best_time(lambda: brute_force_one_call_per_window(model, image), 1))
+            t_brute.append(best_time(
+                lambda: detect.compute_brute_force_classification(model, image), 1))
+            t_conv.append(best_time(
+                lambda: detect.compute_convolutional_KxK_classification(model, image), 1))
+        t_loop, t_brute, t_conv = min(t_loop), min(t_brute), min(t_conv)
 
     source = "course JPEGs" if real else "generated JPEGs"
     print(f"Inception-v3 (weights=None), TensorFlow {tf.__version__}, Keras {keras.__version__}, "
           f"{os.cpu_count()} CPU cores ({platform.processor() or platform.machine()}); "
-          f"best of {args.repeat} after a warm-up\n")
+          f"best of {args.repeat} after a warm-up; load average before and after: "
+          f"{load_before:.1f}, {os.getloadavg()[0]:.1f}\n")
     print("| what | baseline | kit | ratio | bar |")
     print("| --- | --- | --- | --- | --- |")
     print(f"| bottleneck extraction, {n} images | raw model, in-memory batches of {batch}: "
