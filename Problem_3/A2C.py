@@ -119,10 +119,10 @@ class Actor:
 
     @tf.function(reduce_retracing=True)
     def _train_step(self, state, action, td_error):
-        with tf.GradientTape() as tape:
+        with tf.GradientTape() as actor_tape:
             loss, expected_v = self.loss(state, action, td_error)
         variables = self.nn.trainable_variables
-        self.optimizer.apply_gradients(zip(tape.gradient(loss, variables), variables))
+        self.optimizer.apply_gradients(zip(actor_tape.gradient(loss, variables), variables))
         return expected_v
 
     def train_step(self, state, action, td_error):
@@ -237,10 +237,10 @@ class Critic:
 
     @tf.function(reduce_retracing=True)
     def _train_step(self, state, reward, state_next):
-        with tf.GradientTape() as tape:
+        with tf.GradientTape() as critic_tape:
             td_error, loss = self.td_error_and_loss(state, reward, state_next)
         variables = self.nn.trainable_variables
-        self.optimizer.apply_gradients(zip(tape.gradient(loss, variables), variables))
+        self.optimizer.apply_gradients(zip(critic_tape.gradient(loss, variables), variables))
         return td_error
 
     def train_step(self, state, reward, state_next):

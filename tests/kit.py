@@ -219,6 +219,7 @@ def script_env() -> dict:
     env.update(MPLBACKEND="Agg", TF_CPP_MIN_LOG_LEVEL="2", PYTHONUNBUFFERED="1",
                SDL_VIDEODRIVER="dummy")
     env.pop("DISPLAY", None)
+    env.pop("WAYLAND_DISPLAY", None)
     return env
 
 

@@ -161,7 +161,7 @@ def exit_message(excinfo):
 
 
 def test_detect_command_line_errors(tmp_path, monkeypatch, capsys):
-    detect = load(2, "detect", source="ref")
+    detect = load(2, "detect")
     monkeypatch.chdir(tmp_path)
     with pytest.raises(SystemExit) as e:
         detect.main(["--scheme", "conv"])
@@ -179,7 +179,7 @@ def test_detect_command_line_errors(tmp_path, monkeypatch, capsys):
 
 
 def test_classify_without_a_model_says_run_retrain_first(tmp_path, monkeypatch):
-    classify = load(2, "classify", source="ref")
+    classify = load(2, "classify")
     monkeypatch.chdir(tmp_path)
     with pytest.raises(SystemExit) as e:
         classify.main(["--test_image_dir", "datasets/test/"])
@@ -187,7 +187,7 @@ def test_classify_without_a_model_says_run_retrain_first(tmp_path, monkeypatch):
 
 
 def test_retrain_command_line_errors(tmp_path, monkeypatch, capsys):
-    retrain = load(2, "retrain", source="ref")
+    retrain = load(2, "retrain")
     monkeypatch.chdir(tmp_path)
     with pytest.raises(SystemExit) as e:
         retrain.main(["--image_dir", "datasets/train", "--weights", "none"])
@@ -203,7 +203,7 @@ def test_retrain_command_line_errors(tmp_path, monkeypatch, capsys):
 
 def test_retrain_offline_names_the_options(monkeypatch):
     """No network: the ImageNet download fails with a message that names what to do."""
-    retrain = load(2, "retrain", source="ref")
+    retrain = load(2, "retrain")
     home = Path(os.environ.get("KERAS_HOME", Path.home() / ".keras"))
     if (home / "models" / retrain.WEIGHTS_FILE).exists():
         pytest.skip("the ImageNet weights are cached here: nothing to download")

@@ -1,12 +1,11 @@
 """Problem 3 (actor-critic on CartPole): the given code, and outcome checks of the Critic.
 
 Tests without a part marker check the given code (Actor, replay buffer, training loop,
-rendering, export, command lines) and must pass on the starter kit; they never need the
-student's Critic. The graded outcome checks (3.v, 3.vi) train the submitted Critic.
+rendering, export, command lines) with stand-ins for the Critic; only the two end-to-end
+runs of A2C.py need a real one (they skip until it is written). The graded outcome checks
+(3.v, 3.vi) train the submitted Critic.
 """
-import itertools
 import re
-import shutil
 import signal
 import subprocess
 import sys
@@ -32,21 +31,15 @@ def tf():
     return tensorflow
 
 
-def ref_problem_dir(tmp_path):
-    """A runnable copy of the repository's Problem_3 (the reference Critic) in tmp_path.
-    In a student's own checkout the repository's Critic is theirs: until it is written,
-    the end-to-end runs skip."""
-    ref = load(3, "A2C", source="ref")
+def runnable_problem_dir(a2c, tmp_path):
+    """make_problem_dir, for the end-to-end runs of A2C.py: they need a Critic, so they skip
+    until it is written (in the starter kit)."""
     try:
-        ref.Critic(STATE_DIM).train_step(np.zeros((2, STATE_DIM)), np.zeros((2, 1)),
+        a2c.Critic(STATE_DIM).train_step(np.zeros((2, STATE_DIM)), np.zeros((2, 1)),
                                          np.zeros((2, STATE_DIM)))
     except NotImplementedError as exc:
         pytest.skip(f"runs A2C.py end to end once the Critic is written ({exc})")
-    dst = tmp_path / "Problem_3"
-    dst.mkdir()
-    for f in (kit.REPO_ROOT / "Problem_3").glob("*.py"):
-        shutil.copy2(f, dst / f.name)
-    return dst
+    return make_problem_dir(tmp_path, 3)
 
 
 class ScriptedEnv:
@@ -135,10 +128,10 @@ def test_actor_train_step_is_one_adam_step_on_the_policy_gradient(a2c, tf):
     td_error = rng.normal(size=(64, 1)).astype(np.float32)
     variables = actor.nn.trainable_variables
     before = [v.numpy() for v in variables]
-    with tf.GradientTape() as tape:
+    with tf.GradientTape() as policy_tape:
         loss, expected_v = _policy_loss(tf, actor.nn, tf.constant(state), tf.constant(action),
                                         tf.constant(td_error))
-    grads = [g.numpy() for g in tape.gradient(loss, variables)]
+    grads = [g.numpy() for g in policy_tape.gradient(loss, variables)]
 
     got = actor.train_step(state, action, td_error)
     np.testing.assert_allclose(np.asarray(got), expected_v.numpy(), rtol=1e-5, atol=1e-6)
@@ -352,9 +345,9 @@ def test_cartpole_test_script_bad_input(tmp_path):
 
 
 @pytest.mark.slow
-def test_a2c_script_trains_plots_tests_and_exports(tmp_path, tf):
+def test_a2c_script_trains_plots_tests_and_exports(a2c, tmp_path, tf):
     from PIL import Image
-    cwd = ref_problem_dir(tmp_path)
+    cwd = runnable_problem_dir(a2c, tmp_path)
     res = run_script(cwd, ["A2C.py", "--episodes", "3", "--seed", "1", "--render", "gif"], timeout=240)
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
     assert [ln.split(":")[0] for ln in res.stdout.splitlines() if ln.startswith("Episode")] == \
@@ -369,8 +362,8 @@ def test_a2c_script_trains_plots_tests_and_exports(tmp_path, tf):
 
 @pytest.mark.slow
 @pytest.mark.skipif(sys.platform == "win32", reason="SIGINT to a child process")
-def test_a2c_script_ctrl_c_still_plots_tests_and_exports(tmp_path):
-    cwd = ref_problem_dir(tmp_path)
+def test_a2c_script_ctrl_c_still_plots_tests_and_exports(a2c, tmp_path):
+    cwd = runnable_problem_dir(a2c, tmp_path)
     proc = subprocess.Popen([sys.executable, "A2C.py", "--episodes", "100000", "--render", "none"],
                             cwd=cwd, env=kit.script_env(), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
@@ -460,29 +453,28 @@ class RandomActor:
 
 @pytest.mark.part("3.vi", points=2)
 def test_short_training_runs_beat_a_random_policy(a2c):
-    """Short seeded runs of the training loop (the given Actor and loop, the submitted Critic):
+    """Short seeded runs of the given training loop and Actor with the submitted Critic:
     4000 steps with batches of 256. The given actor sometimes collapses onto one action,
     whatever the critic, so a run may fail by bad luck: one of up to three seeded runs must
     beat a random policy over 20 test episodes by 30 and by 4 standard errors."""
-    ref = load(3, "A2C", source="ref")
     import keras
     results = []
     for seed in (1, 2, 3):
         keras.utils.set_random_seed(seed)
-        actor = ref.Actor(STATE_DIM, ACTION_DIM)
-        env = StepBudget(ref.make_env(), 4000)
-        buffer = ref.ReplayBuffer(10 * 256, STATE_DIM)
+        actor = a2c.Actor(STATE_DIM, ACTION_DIM)
+        env = StepBudget(a2c.make_env(), 4000)
+        buffer = a2c.ReplayBuffer(10 * 256, STATE_DIM)
         try:
             critic = a2c.Critic(STATE_DIM)
-            for episode in itertools.count():
-                if env.left <= 0:
-                    break
-                ref.train(env, actor, critic, 1, batch_size=256, replay_buffer=buffer,
+            episode = 0
+            while env.left > 0:  # one episode at a time, on one replay buffer
+                a2c.train(env, actor, critic, 1, batch_size=256, replay_buffer=buffer,
                           seed=seed if episode == 0 else None)
+                episode += 1
         except NotImplementedError as exc:
             pytest.fail(f"Problem 3 (vi): the training run needs the Critic: {exc}", pytrace=False)
-        trained = ref.run_actor(ref.make_env(), actor, 20, render=False, seed=100)
-        baseline = ref.run_actor(ref.make_env(), RandomActor(), 20, render=False, seed=100)
+        trained = a2c.run_actor(a2c.make_env(), actor, 20, render=False, seed=100)
+        baseline = a2c.run_actor(a2c.make_env(), RandomActor(), 20, render=False, seed=100)
         margin = max(30., 4 * np.hypot(np.std(trained), np.std(baseline)) / np.sqrt(20))
         results.append(f"seed {seed}: trained policy {np.mean(trained):.1f}, random "
                        f"{np.mean(baseline):.1f}, margin needed {margin:.1f}")
