@@ -52,6 +52,8 @@ def check_image_file(file_path):
             fmt, mode = img.format, img.mode
     except (UnidentifiedImageError, OSError) as exc:
         raise InputError(f"{file_path} is not a readable image ({exc})") from None
+    if fmt == "MPO":  # multi-picture JPEG (some cameras): TensorFlow reads its first image
+        fmt = "JPEG"
     if fmt not in {"JPEG", "PNG", "BMP", "GIF"}:
         raise InputError(f"{file_path}: {fmt} images are not supported; convert it to JPEG")
     if fmt == "JPEG" and mode == "RGB":
@@ -140,7 +142,8 @@ def _list_class_images(directory, classes):
             raise InputError(f"class folder {class_dir} holds no images "
                              f"({', '.join(IMAGE_EXTENSIONS)})")
     if skipped:
-        warn(f"ignored {len(skipped)} file(s) that are not images: {_some(skipped)}")
+        warn(f"ignored {len(skipped)} file(s) that are not {'/'.join(IMAGE_EXTENSIONS)} "
+             f"images: {_some(skipped)}")
     if converted:
         warn(f"{len(converted)} image(s) are not RGB JPEGs and are converted to RGB: "
              f"{_some(converted)}")
