@@ -72,9 +72,8 @@ def _enclosing_functions(tree: ast.AST, lineno: int) -> list[str]:
 
 def find_regions(text: str, filename: str = "<file>") -> list[Region]:
     lines = text.splitlines()
-    tree = ast.parse(text, filename)
-    regions, start = [], None
-    for i, line in enumerate(lines):
+    spans, start = [], None
+    for i, line in enumerate(lines):  # markers first: they need not parse
         s = line.strip()
         if s == START:
             if start is not None:
@@ -83,21 +82,25 @@ def find_regions(text: str, filename: str = "<file>") -> list[Region]:
         elif s == END:
             if start is None:
                 raise RegionError(f"{filename}:{i + 1}: region end without a start")
-            body = lines[start + 1:i]
-            label = next((m.group(1) for m in map(LABEL_RE.match, body) if m), None)
-            if label is None:
-                raise RegionError(f"{filename}:{start + 1}: region has no '# Problem N (part):' label "
-                                  "as a comment line")
-            scopes = _enclosing_functions(tree, start + 1)
-            if not any(isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef)) for n in scopes):
-                raise RegionError(f"{filename}:{start + 1}: region is not inside a function")
-            indent = lines[start][: len(lines[start]) - len(lines[start].lstrip())]
-            regions.append(Region(start, i, indent, label, ".".join(n.name for n in scopes)))
+            spans.append((start, i))
             start = None
         elif START.strip("#").strip() in s or END.strip("#").strip() in s:
             raise RegionError(f"{filename}:{i + 1}: malformed region marker: {s!r}")
     if start is not None:
         raise RegionError(f"{filename}:{start + 1}: region never ends")
+    tree = ast.parse(text, filename) if spans else None
+    regions = []
+    for start, end in spans:
+        body = lines[start + 1:end]
+        label = next((m.group(1) for m in map(LABEL_RE.match, body) if m), None)
+        if label is None:
+            raise RegionError(f"{filename}:{start + 1}: region has no '# Problem N (part):' label "
+                              "as a comment line")
+        scopes = _enclosing_functions(tree, start + 1)
+        if not any(isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef)) for n in scopes):
+            raise RegionError(f"{filename}:{start + 1}: region is not inside a function")
+        indent = lines[start][: len(lines[start]) - len(lines[start].lstrip())]
+        regions.append(Region(start, end, indent, label, ".".join(n.name for n in scopes)))
     return regions
 
 
