@@ -20,17 +20,6 @@ from kit import load, make_problem_dir, run_script
 STATE_DIM, ACTION_DIM = 4, 2
 
 
-@pytest.fixture(scope="module")
-def a2c():
-    return load(3, "A2C")
-
-
-@pytest.fixture(scope="module")
-def tf():
-    import tensorflow
-    return tensorflow
-
-
 def runnable_problem_dir(a2c, tmp_path):
     """make_problem_dir, for the end-to-end runs of A2C.py: they need a Critic, so they skip
     until it is written (in the starter kit)."""

@@ -12,17 +12,6 @@ from kit import load
 STATE_DIM = 4
 
 
-@pytest.fixture(scope="module")
-def a2c():
-    return load(3, "A2C")
-
-
-@pytest.fixture(scope="module")
-def tf():
-    import tensorflow
-    return tensorflow
-
-
 def _transitions(n, seed):
     rng = np.random.default_rng(seed)
     state = rng.normal(size=(n, STATE_DIM)).astype(np.float32)
