@@ -157,12 +157,11 @@ def _import(problem: int, name: str, root: Path, source: str):
         return f"Problem_{problem}/{name}.py not found under {root}"
     # Sibling imports (`from utils import ...`) must see this problem's modules:
     # given ones from the repository, graded ones from the same root as the importer.
-    sib_source = "ref" if root == REPO_ROOT and source == "ref" else source
     siblings = {}
     for sib in _sibling_imports(path, problem):
         if sib == name:
             continue
-        mod = _load_now(problem, sib, "auto" if sib in GIVEN[problem] else sib_source)
+        mod = _load_now(problem, sib, "auto" if sib in GIVEN[problem] else source)
         siblings[sib] = mod
     tag = "ref" if root == REPO_ROOT else "kit"
     modname = f"p{problem}_{name.replace('-', '_')}_{tag}"

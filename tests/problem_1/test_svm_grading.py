@@ -112,11 +112,9 @@ def test_loss_gradient_matches_finite_differences():
     def f(ye, w):
         return np.mean(np.maximum(0.0, 1.0 - y.numpy() * ye)) + 0.2 * np.sum(w ** 2)
     eps, ye0, w0 = 1e-6, y_est.numpy(), W.numpy()
-    num_W = np.array([[(f(ye0, w0 + eps * e) - f(ye0, w0 - eps * e)) / (2 * eps)]
-                      for e in np.eye(4)[:, :, None]]).reshape(4, 1)
-    # Up to the 0.5 * lam convention, which halves the regulariser's gradient.
-    reg = g_W.numpy() - (num_W - 2 * 0.2 * w0)
-    assert np.allclose(reg, 2 * 0.2 * w0, atol=1e-5) or np.allclose(reg, 0.2 * w0, atol=1e-5)
+    # d/dW of lam ||W||^2 is 2 lam W (lam W with the 0.5 * lam convention).
+    assert np.allclose(g_W.numpy(), 2 * 0.2 * w0, atol=1e-5) or \
+        np.allclose(g_W.numpy(), 0.2 * w0, atol=1e-5)
     num_est = np.array([(f(ye0 + eps * e, w0) - f(ye0 - eps * e, w0)) / (2 * eps)
                         for e in np.eye(16)[:, :, None]]).reshape(16, 1)
     np.testing.assert_allclose(g_est.numpy(), num_est, atol=1e-5)

@@ -111,12 +111,6 @@ def read_normalised(path, size=IMG_SIZE):
     return img / 127.5 - 1.0
 
 
-def real_module(mod):
-    """The module behind kit.load()'s lazy proxy: monkeypatch.setattr must patch the module
-    itself (on the proxy, pytest's undo would delete the attribute instead of restoring it)."""
-    return mod._module() if hasattr(type(mod), "_module") else mod
-
-
 def is_probability(a, atol=1e-4):
     """Non-negative entries that sum to 1 along the last axis."""
     a = np.asarray(a, np.float64)

@@ -18,7 +18,7 @@ import pytest
 from kit import load
 from problem_2.p2_support import (GREEN, GREY, IMG_SIZE, K, RED, as_log_scores, colour_base,
                                   is_probability, make_class_folders, noise_image,
-                                  read_normalised, real_module, smooth_image, tiny_base,
+                                  read_normalised, smooth_image, tiny_base,
                                   write_image)
 
 tf = pytest.importorskip("tensorflow")
@@ -86,7 +86,7 @@ def softmax(z):
 
 @pytest.mark.part("2.i", points=3)
 def test_bottleneck_vectors_are_base_outputs_in_label_order(tmp_path, monkeypatch):
-    retrain = real_module(load(2, "retrain"))
+    retrain = load(2, "retrain")
     files = make_class_folders(tmp_path / "train", per_class=(2, 3, 2))
     write_image(tmp_path / "train" / "other" / "ignored.jpg", smooth_image(IMG_SIZE, IMG_SIZE))
     # Several batches, the last one partial, as with the real 450 images.
@@ -127,7 +127,7 @@ def separable_bottlenecks(n_per_class=30, dim=6, seed=0):
 def run_retrain(monkeypatch, tmp_path, steps, stop_after_fit, train=True):
     """Run the submission's retrain() on a synthetic, separable bottleneck set (dim 6) with a
     tiny base network; returns what fit_classifier got, the base and the data."""
-    retrain = real_module(load(2, "retrain"))
+    retrain = load(2, "retrain")
     x, y = separable_bottlenecks()
     base = tiny_base(filters=x.shape[1])
     seen = {}

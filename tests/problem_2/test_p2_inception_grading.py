@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 from kit import load, make_problem_dir, run_script, shared_dataset
-from problem_2.p2_support import IMG_SIZE, as_log_scores, real_module, smooth_image, write_image
+from problem_2.p2_support import IMG_SIZE, as_log_scores, smooth_image, write_image
 
 tf = pytest.importorskip("tensorflow")
 keras = pytest.importorskip("keras")
@@ -129,7 +129,7 @@ class TensorBoard:
 
 
 def test_tensorboard_serves_scalars_and_the_full_model_graph(inception, tmp_path, monkeypatch):
-    retrain = real_module(load(2, "retrain", source="ref"))
+    retrain = load(2, "retrain", source="ref")
     _, model, _, _ = inception
     logdir = tmp_path / "retrain_logs"
     monkeypatch.setattr(retrain, "LOG_DIR", str(logdir))
