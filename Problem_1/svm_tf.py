@@ -290,6 +290,13 @@ def main(argv=None):
                         help="pedestrian data set for --type hog (default: %(default)s)")
     parser.add_argument("--seed", type=int, default=1, help="random seed (default: %(default)s)")
     args = parser.parse_args(argv)
+    try:
+        run(args)
+    except NotImplementedError as exc:  # a part still to do: say which, not a traceback
+        sys.exit(f"svm_tf.py: {exc} (fill in its region in svm_tf.py)")
+
+
+def run(args):
     tf.keras.utils.set_random_seed(args.seed)
 
     if args.type in ("linear", "non_linear"):

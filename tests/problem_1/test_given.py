@@ -86,3 +86,14 @@ def test_missing_data_set_stops_cleanly_and_writes_nothing(tmp_path, monkeypatch
         svm_tf.main(["--type", "hog", "--data", "junk.npz"])
     assert "not a readable .npz" in str(exc.value.code)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["junk.npz"]
+
+
+def test_a_part_left_to_do_is_named_not_a_traceback(monkeypatch, tmp_path):
+    monkeypatch.chdir(tmp_path)
+
+    def stub(*args, **kwargs):
+        raise NotImplementedError("Problem 1 (ii): implement SVM.call")
+    monkeypatch.setattr(svm_tf, "svm", stub)
+    with pytest.raises(SystemExit) as exc:
+        svm_tf.main(["--type", "linear"])
+    assert "Problem 1 (ii): implement SVM.call" in str(exc.value.code)
