@@ -61,9 +61,10 @@ def test_a_submission_that_does_not_import_fails_only_its_own_tests(tmp_path, so
     assert graded and all(v["outcome"] == "failed" for v in graded)
     assert all("Could not import" in v["message"] and expected in v["message"] for v in graded)
     # Tests that do not need svm_tf.py still run and pass.
-    others = [k for k, v in data.items() if "test_given" in k and "cli" not in k
-              and "data_set" not in k]
-    assert others and all(data[k]["outcome"] == "passed" for k in others)
+    others = [f"tests/problem_1/test_given.py::{name}" for name in
+              ("test_linear_blobs", "test_non_linear_labels_follow_the_quadratic_form",
+               "test_basis_data_sets")]
+    assert all(data[k]["outcome"] == "passed" for k in others)
 
 
 def test_a_submission_that_hangs_times_out_once(tmp_path):
