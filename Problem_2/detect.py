@@ -175,7 +175,7 @@ def compute_and_plot_saliency(model, image_path):
     plt.imshow(np.asarray(M))
     plt.title("Saliency with respect to predicted class %s" % LABELS[top_class])
     plt.subplot(2, 1, 2)
-    plt.imshow(decode_jpeg(image_path).numpy())
+    plt.imshow(np.asarray(raw_image, np.uint8))  # the decoded image, not read a second time
     _save_and_show(SALIENCY_PLOT)
     return M, top_class
 

@@ -100,9 +100,7 @@ class LazyModule:
     @property
     def __dict__(self):
         # monkeypatch reads target.__dict__ to restore attributes: give it the module's.
-        problem, name, source = object.__getattribute__(self, "_spec")
-        key = (problem, name, str(_root_for(problem, name, source)))
-        module = _cache.get(key)
+        module = _cache.get(_cache_key(*object.__getattribute__(self, "_spec")))
         return module.__dict__ if module is not None and not isinstance(module, str) else {}
 
     def _module(self):
@@ -140,11 +138,14 @@ def load(problem: int, name: str, source: str = "auto"):
     return LazyModule(problem, name, source)
 
 
+def _cache_key(problem: int, name: str, source: str) -> tuple:
+    return problem, name, str(_root_for(problem, name, source))
+
+
 def _load_now(problem: int, name: str, source: str):
-    root = _root_for(problem, name, source)
-    key = (problem, name, str(root))
+    key = _cache_key(problem, name, source)
     if key not in _cache:
-        _cache[key] = _import(problem, name, root, source)
+        _cache[key] = _import(problem, name, Path(key[2]), source)
     result = _cache[key]
     if isinstance(result, str):
         pytest.fail(result, pytrace=False)
