@@ -35,7 +35,7 @@ LABEL_RE = re.compile(r"^\s*#\s*(Problem \d+ \([ivxlc]+\))")
 # What a student gets: the Problem folders, the shipped tests and the submission tool.
 TOP_LEVEL = ["Problem_1", "Problem_2", "Problem_3", "tests", "tools", "README.md",
              "requirements.txt", "pyproject.toml", ".gitignore"]
-INSTRUCTOR_ONLY = ["tools/make_starter.py", "tools/bench", "tests/tools"]
+INSTRUCTOR_ONLY = ["tools/make_starter.py", "tools/check_platforms.py", "tools/bench", "tests/tools"]
 
 
 class RegionError(ValueError):
