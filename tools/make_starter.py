@@ -35,7 +35,11 @@ LABEL_RE = re.compile(r"^\s*#\s*(Problem \d+ \([ivxlc]+\))")
 # What a student gets: the Problem folders, the shipped tests and the submission tool.
 TOP_LEVEL = ["Problem_1", "Problem_2", "Problem_3", "tests", "tools", "README.md",
              "requirements.txt", "pyproject.toml", ".gitignore"]
-INSTRUCTOR_ONLY = ["tools/make_starter.py", "tools/check_platforms.py", "tools/bench", "tests/tools"]
+INSTRUCTOR_ONLY = ["tools/make_starter.py", "tools/check_platforms.py", "tools/starter_README.md",
+                   "tools/bench", "tests/tools"]
+# Students get their own README (setup, data, commands, self-checks, submission), not this repository's.
+STUDENT_README = REPO_ROOT / "tools" / "starter_README.md"
+PART_MARK_RE = re.compile(r"""mark\.part\(\s*["'](\d+)\.([ivxlc]+)["']""")
 
 
 class RegionError(ValueError):
@@ -190,7 +194,49 @@ def write_starter(out: Path, repo: Path = REPO_ROOT) -> dict:
             dst.write_text(text, encoding="utf-8")
         else:
             shutil.copy2(src, dst)
+    (out / "README.md").write_text(student_readme(out, report), encoding="utf-8")
     return report
+
+
+def _roman(numeral: str) -> int:
+    values = {"i": 1, "v": 5, "x": 10, "l": 50, "c": 100}
+    total = 0
+    for ch, nxt in zip(numeral, numeral[1:] + " "):
+        total += -values[ch] if values.get(nxt, 0) > values[ch] else values[ch]
+    return total
+
+
+def student_readme(out: Path, report: dict) -> str:
+    """The starter's README: tools/starter_README.md with the parts table and what the shipped
+    self-checks (the tests left in `out`) cover, counted from their part markers."""
+    parts = {}  # "1.ii" -> (file, [what each region asks, from its label comment])
+    for rel in report:
+        text = (REPO_ROOT / rel).read_text(encoding="utf-8")
+        lines = text.splitlines()
+        for r in find_regions(text, rel):
+            problem, roman = re.match(r"Problem (\d+) \(([ivxlc]+)\)", r.label).groups()
+            body = lines[r.start + 1:r.end]
+            k = next(i for i, ln in enumerate(body) if LABEL_RE.match(ln))
+            comment = []
+            for ln in body[k:]:  # the label comment runs until its first sentence ends
+                if not ln.strip().startswith("#"):
+                    break
+                comment.append(ln.strip().lstrip("#").strip())
+            label_text = " ".join(comment).split("):", 1)[1].strip()
+            asks = re.split(r"\.\s+(?=[A-Z0-9])", label_text)[0].rstrip(".:")
+            parts.setdefault(f"{problem}.{roman}", (Path(rel).name, []))[1].append(f"`{r.where}`: {asks}")
+    checks = {}
+    for test in sorted((out / "tests").rglob("test_*.py")):
+        for problem, roman in PART_MARK_RE.findall(test.read_text(encoding="utf-8")):
+            checks[f"{problem}.{roman}"] = checks.get(f"{problem}.{roman}", 0) + 1
+    order = sorted(parts, key=lambda p: (int(p.split(".")[0]), _roman(p.split(".")[1])))
+    parts_rows = "\n".join(f"| {p} | `{parts[p][0]}` | {'<br>'.join(parts[p][1])} |"
+                           for p in order)
+    check_rows = "\n".join(
+        f"| {p} | {checks[p]} test{'s' if checks[p] > 1 else ''} |" if p in checks
+        else f"| {p} | not checked here (graded by the course staff) |" for p in order)
+    text = STUDENT_README.read_text(encoding="utf-8")
+    return text.replace("{{PARTS}}", parts_rows).replace("{{SELF_CHECKS}}", check_rows)
 
 
 def main(argv=None):
