@@ -9,6 +9,7 @@ import argparse
 import sys
 
 import numpy as np
+import tensorflow as tf  # noqa: F401 (solutions use tf.*)
 
 from utils import IMG_SIZE, LABELS, InputError, image_generator, load_trained_model
 

@@ -89,6 +89,8 @@ def compute_convolutional_KxK_classification(model, image_path):
     # We want to use the output of the last convolution layer which has the shape
     # [batch, K, K, bottleneck_size].
     # First calculate K (from conv_model's output shape).
+    # Keras 3: conv_model.output.shape is a tuple; a layer has no .output_shape (use
+    # layer.output.shape).
     # Predict the output of the convolution layer for resized_patch using conv_model
     # (add the batch dimension).
     # Reshape it so that the K * K regions become a batch of bottleneck vectors.
@@ -154,21 +156,21 @@ def compute_and_plot_saliency(model, image_path):
     # logits_model(images) gives the class scores before the softmax (see get_logits_model).
     logits_model = get_logits_model(model)
 
-    ######### Your code starts here #########
-    # Problem 2 (xii): compute the saliency map M of section 3.1 for the top class.
-    # Under a tf.GradientTape that watches raw_image: normalise and resize raw_image to the
-    # network input (normalize_resize_image; add the batch dimension), get the class scores
-    # from logits_model, the top class (top_class, an int) and its score.
-    # Then take the gradient w_ijc of that score with respect to the image and reduce it to
-    # M_ij (a 2-D [H, W] map) as section 3.1 says.
-    with tf.GradientTape() as t:
-        t.watch(raw_image)
+    with tf.GradientTape() as tape:
+        tape.watch(raw_image)  # raw_image is a plain tensor: the tape records ops on it
+        ######### Your code starts here #########
+        # Problem 2 (xii): compute the saliency map M of section 3.1 for the top class.
+        # Here, inside the tape: normalise and resize raw_image to the network input
+        # (normalize_resize_image; add the batch dimension), get the class scores from
+        # logits_model, the top class (top_class, an int) and its score.
+        # Then take the gradient w_ijc of that score with respect to the image (tape.gradient)
+        # and reduce it to M_ij (a 2-D [H, W] map) as section 3.1 says.
         class_scores = logits_model(normalize_resize_image(raw_image, IMG_SIZE)[tf.newaxis])[0]
         top_class = int(tf.argmax(class_scores))
         top_score = class_scores[top_class]
-    w_ijc = t.gradient(top_score, raw_image)
-    M = tf.reduce_max(tf.abs(w_ijc), axis=-1)
-    ######### Your code ends here #########
+        w_ijc = tape.gradient(top_score, raw_image)
+        M = tf.reduce_max(tf.abs(w_ijc), axis=-1)
+        ######### Your code ends here #########
 
     plt.figure()
     plt.subplot(2, 1, 1)

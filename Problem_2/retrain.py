@@ -157,7 +157,10 @@ def retrain(image_dir, weights="imagenet", steps=STEPS):
     #       named "classifier" (detect.py looks it up by this name)
     #   2.3 the activation that turns scores into probabilities (retrain_activation)
     #   2.4 the model from retrain_input to the probabilities (retrain_model)
-    # 3. Define a loss (loss) and an evaluation metric (metric) for one-hot labels.
+    # 3. Define a loss (loss) and an evaluation metric (metric) for one-hot labels; the loss
+    #    must fit what the model outputs (probabilities, unless you tell the loss otherwise).
+    # Keras 3: shapes are tuples (keras.Input(shape=(n,)), not shape=n); a tensor's .shape is
+    # a tuple already (no .get_shape().as_list()).
     bottleneck_x, bottleneck_y = next(iter(bottleneck_train_ds))
     retrain_input = keras.Input(shape=bottleneck_x.shape)
     retrain_layer = keras.layers.Dense(bottleneck_y.shape[-1], name="classifier")
@@ -174,9 +177,13 @@ def retrain(image_dir, weights="imagenet", steps=STEPS):
     # Problem 2 (iii): create the full model, from an image to class probabilities, with the
     # newly trained classifier. Stack base_model and the new layers with keras.Sequential
     # (base_model first: detect.py expects it at model.layers[0]). Call it model.
+    # Keras 3: keras.Sequential takes a list of layers (or models); a keras.Input may only
+    # come first in a Sequential, never in the middle.
     model = keras.Sequential([base_model, retrain_layer, retrain_activation])
     ######### Your code ends here #########
 
+    # Saved compiled, as the original did: classify.py may call model.evaluate.
+    model.compile(optimizer=keras.optimizers.SGD(learning_rate=lr), loss=loss, metrics=[metric])
     write_graph(model, LOG_DIR)
     maybe_makedirs(os.path.dirname(MODEL_PATH))
     model.save(MODEL_PATH)

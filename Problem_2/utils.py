@@ -5,20 +5,36 @@ Images are decoded to RGB uint8 tensors, resized to IMG_SIZE x IMG_SIZE and norm
 
 `image_generator.flow_from_directory(...)` reads a folder of class sub-folders, like the
 Keras 2 ImageDataGenerator that the original starter code used (Keras 3 removed it). It is
-built on tf.data, so images are decoded and resized in parallel with the network's work.
+a keras.utils.PyDataset (Keras 2's DirectoryIterator was a keras.utils.Sequence), so
+model.predict / evaluate / fit take it; each batch's images are decoded in parallel.
 """
+import contextlib
+import json
 import math
 import os
 import sys
 
-import numpy as np
-import tensorflow as tf
+# Silence TensorFlow's start-up lines (before it is imported). TF 2.21 prints its oneDNN
+# notice whatever the log level, unless oneDNN's custom operations are off.
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+os.environ.setdefault("TF_ENABLE_ONEDNN_OPTS", "0")
+
+import keras  # noqa: E402
+import numpy as np  # noqa: E402
+import tensorflow as tf  # noqa: E402
 
 IMG_SIZE = 299
 LABELS = ["cat", "dog", "neg"]
+# The handout's paths are relative to the Problem_2 folder; the scripts' main() functions
+# run in that folder (in_folder), so that `python Problem_2/retrain.py` works from anywhere.
+PROBLEM_DIR = os.path.dirname(os.path.abspath(__file__))
 MODEL_PATH = os.path.join("trained_models", "trained.keras")
-# Written beside the model by `retrain.py --weights none`: the model's features are random.
-UNTRAINED_MARKER = os.path.join("trained_models", "UNTRAINED_BACKBONE.txt")
+# Written beside the model by retrain.py: what the model was trained from, e.g. whether its
+# backbone is untrained (--weights none), so that every result made with it can say so.
+MODEL_INFO_PATH = os.path.join("trained_models", "trained.json")
+DATA_HINT = ("The course's images come in P4_cats_and_dogs.zip (the handout's data link): "
+             "unzip it and put its datasets folder in Problem_2, so that Problem_2/datasets/ "
+             "holds train/, test/ and catswithdogs/.")
 # The image formats TensorFlow decodes. Anything that is not an RGB JPEG is converted to
 # RGB with a warning (as Keras 2's flow_from_directory converted them silently).
 IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png", ".bmp", ".gif")
@@ -155,18 +171,23 @@ def _some(items, n=5):
     return shown + (f" and {len(items) - n} more" if len(items) > n else "")
 
 
-class DirectoryIterator:
+class DirectoryIterator(keras.utils.PyDataset):
     """Batches (images, one-hot labels) of a folder of class sub-folders, as numpy arrays.
 
-    Like Keras 2's DirectoryIterator: `next(it)` gives the next batch and starts over after
-    the last one; `len(it)` is the number of batches; `samples`, `filenames` (relative to
-    the folder, in order), `classes` and `class_indices` describe the images. `dataset` is
-    the same data as a tf.data.Dataset (one pass).
+    Works as Keras 2's DirectoryIterator did: `next(it)` (or `it.next()`) gives the next
+    batch and starts over (reshuffled if shuffle) after the last one; `len(it)` is the
+    number of batches; `it[i]` is batch i; model.predict(it), model.evaluate(it) and
+    model.fit(it) take it (a keras.utils.PyDataset). `samples`, `filenames` (relative to
+    the folder, in order; shuffling changes only the batches' order), `filepaths`,
+    `classes` (the label index of each file), `class_indices`, `batch_size`, `shuffle`
+    and `index_array` (the image order of the current pass) describe it. Unlike Keras 2's,
+    `for batch in it:` makes one pass and stops (Keras 2's looped forever).
     """
 
     def __init__(self, directory, image_data_generator, target_size=(256, 256), classes=None,
                  class_mode="categorical", batch_size=32, shuffle=True, seed=None,
                  interpolation="nearest"):
+        super().__init__()
         if classes is None:
             classes = sorted(d for d in os.listdir(directory)
                              if os.path.isdir(os.path.join(directory, d))) \
@@ -174,55 +195,90 @@ class DirectoryIterator:
         if class_mode not in {"categorical", None}:
             raise ValueError("class_mode must be 'categorical' or None")
         self.directory = directory
+        self.image_data_generator = image_data_generator
+        self.class_mode = class_mode
         self.class_indices = {name: i for i, name in enumerate(classes)}
         self.num_classes = len(classes)
         self.filenames, labels = _list_class_images(directory, classes)
         self.filepaths = [os.path.join(directory, f) for f in self.filenames]
         self.classes = np.array(labels, dtype=np.int32)
-        self.samples = len(self.filenames)
+        self.labels = self.classes
+        self.samples = self.n = len(self.filenames)
         self.batch_size = batch_size
+        self.shuffle = shuffle
+        self.seed = seed
         self.target_size = tuple(target_size)
-        preprocess = image_data_generator.preprocessing_function
+        self.image_shape = self.target_size + (3,)
+        self.interpolation = interpolation
+        self.batch_index = 0
+        self.total_batches_seen = 0
+        self._rng = np.random.default_rng(seed)
+        self._set_index_array()
 
-        def load(path, label):
-            image = decode_image_bytes(tf.io.read_file(path))
-            image = tf.image.resize(image, self.target_size, method=interpolation)
-            if preprocess is not None:
-                image = preprocess(image)
-            if class_mode is None:
-                return image
-            return image, tf.one_hot(label, self.num_classes)
-
-        ds = tf.data.Dataset.from_tensor_slices((self.filepaths, self.classes))
-        if shuffle:
-            ds = ds.shuffle(self.samples, seed=seed, reshuffle_each_iteration=True)
-        self.dataset = ds.map(load, num_parallel_calls=tf.data.AUTOTUNE) \
-            .batch(batch_size).prefetch(tf.data.AUTOTUNE)
-        self._batches = None
+    def _set_index_array(self):
+        self.index_array = (self._rng.permutation(self.samples) if self.shuffle
+                            else np.arange(self.samples))
 
     def __len__(self):
         return math.ceil(self.samples / self.batch_size)
 
-    def __iter__(self):
-        return self
+    def __getitem__(self, idx):
+        if not -len(self) <= idx < len(self):
+            raise IndexError(f"batch {idx} asked for, but the iterator has {len(self)} "
+                             f"batches of {self.batch_size} images")
+        idx %= len(self)
+        return self._load(self.index_array[idx * self.batch_size:(idx + 1) * self.batch_size])
 
     def __next__(self):
-        if self._batches is None:
-            self._batches = iter(self.dataset.repeat())
-        try:
-            batch = next(self._batches)
-        except tf.errors.OpError:
-            self._raise_unreadable()
-            raise
-        return tuple(t.numpy() for t in batch) if isinstance(batch, tuple) else batch.numpy()
+        batch = self[self.batch_index]
+        self.batch_index += 1
+        self.total_batches_seen += 1
+        if self.batch_index == len(self):  # a full pass: start over, as Keras 2 did
+            self.reset()
+            self._set_index_array()
+        return batch
 
-    def _raise_unreadable(self):
+    def next(self):
+        """Keras 2's spelling of next(it)."""
+        return self.__next__()
+
+    def reset(self):
+        self.batch_index = 0
+
+    def on_epoch_end(self):
+        """Called by model.fit after each epoch: a new order when shuffling."""
+        if self.shuffle:
+            self._set_index_array()
+
+    def _load(self, indices):
+        """Decode, resize and preprocess the images of indices (in parallel, with tf.data)."""
+        preprocess = self.image_data_generator.preprocessing_function
+        size, method = self.target_size, self.interpolation
+
+        def load(path):
+            image = decode_image_bytes(tf.io.read_file(path))
+            image = tf.image.resize(image, size, method=method)
+            return preprocess(image) if preprocess is not None else image
+
+        paths = tf.constant([self.filepaths[i] for i in indices])
+        ds = tf.data.Dataset.from_tensor_slices(paths).map(
+            load, num_parallel_calls=tf.data.AUTOTUNE, deterministic=True).batch(len(indices))
+        try:
+            images = np.asarray(ds.get_single_element(), np.float32)
+        except tf.errors.OpError:
+            self._raise_unreadable(indices)
+            raise
+        if self.class_mode is None:
+            return images
+        return images, np.eye(self.num_classes, dtype=np.float32)[self.classes[indices]]
+
+    def _raise_unreadable(self, indices):
         """Find the file that failed to decode and say which (tf.data's error does not)."""
-        for path in self.filepaths:
+        for i in indices:
             try:
-                decode_image_bytes(tf.io.read_file(path))
+                decode_image_bytes(tf.io.read_file(self.filepaths[i]))
             except tf.errors.OpError as exc:
-                raise InputError(f"could not decode {path}: {exc.message}") from None
+                raise InputError(f"could not decode {self.filepaths[i]}: {exc.message}") from None
 
 
 class ImageDataGenerator:
