@@ -11,6 +11,7 @@ from collections import OrderedDict
 from pathlib import Path
 
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")  # before anything imports TensorFlow
+os.environ.setdefault("TF_ENABLE_ONEDNN_OPTS", "0")  # TF 2.21 prints its oneDNN notice regardless
 os.environ.setdefault("MPLBACKEND", "Agg")           # headless: plots go to files
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
@@ -31,6 +32,8 @@ def pytest_addoption(parser):
                     help="also write the results in Gradescope's results.json format")
     group.addoption("--results-json", default=None,
                     help="write every test's part, outcome and message to this JSON file")
+    group.addoption("--kit-full-trace", action="store_true", default=False,
+                    help="explained failures also show the full traceback (for kit developers)")
 
 
 def pytest_configure(config):
@@ -39,6 +42,7 @@ def pytest_configure(config):
             and not (root / "Problem_3").is_dir():
         raise pytest.UsageError(f"--kit-root {root} holds no Problem_1/2/3 folder")
     kit.set_kit_root(root)
+    kit.FULL_TRACE = kit.FULL_TRACE or config.getoption("--kit-full-trace")
     config._part_results = OrderedDict()
 
 
@@ -66,12 +70,27 @@ def _part_of(item):
     return label, float(m.kwargs.get("points", 1))
 
 
+def _e2e_of(item):
+    """(label, causes) of an end-to-end check, or None."""
+    m = item.get_closest_marker("e2e")
+    if m is None:
+        return None
+    label = m.args[0] if m.args else m.kwargs["label"]
+    return label, tuple(m.kwargs.get("causes", ()))
+
+
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_makereport(item, call):
     outcome = yield
     rep = outcome.get_result()
     part = _part_of(item)
     results = item.config._part_results
+    e2e = _e2e_of(item)
+    if e2e and rep.failed:
+        label, causes = e2e
+        blame = (f"the likely cause is a mistake in part {', '.join(causes)} (see that part's tests)"
+                 if causes else "see the other tests for the likely cause")
+        rep.longrepr = f"End-to-end check {label} failed: {blame}.\n{rep.longrepr}"
     # A test counts as passed only if setup, call and teardown all pass.
     if rep.when == "setup" and not rep.passed:
         results[item.nodeid] = (part, rep.outcome, str(rep.longrepr))
@@ -92,6 +111,10 @@ def _part_key(label):
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    if kit.NOTES:
+        terminalreporter.section("grading notes")
+        for note in kit.NOTES.values():
+            terminalreporter.write_line(note)
     results = config._part_results
     path = config.getoption("--results-json")
     if path:

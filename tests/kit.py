@@ -6,18 +6,32 @@ utils.py, ...) always come from this repository, so a submission cannot break
 grading by editing them.  Each problem's modules are loaded under their own
 names, so Problem_1/utils.py and Problem_2/utils.py never collide.
 
-    from kit import load
-    svm_tf = load(1, "svm_tf")            # the submission's svm_tf.py
-    ref = load(1, "svm_tf", source="ref")  # the reference, for the other parts
+    from kit import load, load_part, explain
+    svm_tf = load(1, "svm_tf")                 # the submission's svm_tf.py as it is
+    ref = load(1, "svm_tf", source="ref")      # the reference
+    part = load_part(1, "svm_tf", "1.ii")      # the submission's regions of part 1.ii,
+                                               # the reference's regions of every other part
+
+    @pytest.mark.part("1.ii", points=2)
+    def test_call():
+        with explain("Problem 1 (ii): SVM.call(x, is_prediction=False) must return xW - b."):
+            ...
+
+A pointed test of part k uses load_part(..., k): it then fails only when part k is wrong,
+whatever the submission's other regions hold.
 """
 from __future__ import annotations
 
 import ast
+import atexit
+import contextlib
 import importlib.util
 import os
+import re
 import shutil
 import subprocess
 import sys
+import tempfile
 import traceback
 from pathlib import Path
 
@@ -31,6 +45,12 @@ GRADED = {1: {"svm_tf"}, 2: {"retrain", "classify", "detect"}, 3: {"A2C"}}
 GIVEN = {1: {"utils", "HOG"}, 2: {"utils"}, 3: {"cartpole-test"}}
 
 _cache: dict[tuple, object] = {}
+# One-off remarks for the grader (e.g. "regions could not be matched"): conftest prints them once.
+NOTES: dict[str, str] = {}
+# Spliced files written by load_part: path -> (name shown to students, origin of each line).
+_SPLICED: dict[str, tuple[str, list]] = {}
+_splice_dir: Path | None = None
+FULL_TRACE = bool(os.environ.get("KIT_FULL_TRACE"))  # conftest: --kit-full-trace
 
 
 def set_kit_root(path) -> None:
@@ -94,8 +114,8 @@ class LazyModule:
 
     __slots__ = ("_spec",)
 
-    def __init__(self, problem, name, source):
-        object.__setattr__(self, "_spec", (problem, name, source))
+    def __init__(self, problem, name, source, part=None):
+        object.__setattr__(self, "_spec", (problem, name, source, part))
 
     @property
     def __dict__(self):
@@ -123,8 +143,9 @@ class LazyModule:
         return dir(self._module())
 
     def __repr__(self):
-        problem, name, source = object.__getattribute__(self, "_spec")
-        return f"<kit module Problem_{problem}/{name}.py ({source})>"
+        problem, name, source, part = object.__getattribute__(self, "_spec")
+        what = f"part {part}" if part else source
+        return f"<kit module Problem_{problem}/{name}.py ({what})>"
 
 
 def load(problem: int, name: str, source: str = "auto"):
@@ -138,47 +159,182 @@ def load(problem: int, name: str, source: str = "auto"):
     return LazyModule(problem, name, source)
 
 
-def _cache_key(problem: int, name: str, source: str) -> tuple:
-    return problem, name, str(_root_for(problem, name, source))
+def load_part(problem: int, name: str, part: str):
+    """Problem_<problem>/<name>.py with the submission's regions of `part` ("1.ii") and the
+    reference's regions of every other part; code outside the regions is the submission's.
+
+    Lazy like load(). Graded files the module imports are spliced the same way. Where the
+    submission's region markers do not match the reference's (deleted or moved markers), the
+    whole submission file is used and the run's notes say so once.
+    """
+    if not re.fullmatch(rf"{problem}\.[ivxlc]+", str(part)):
+        raise ValueError(f"part must look like '{problem}.ii' for Problem {problem}, not {part!r}")
+    if name not in GRADED[problem]:
+        return load(problem, name)
+    return LazyModule(problem, name, "kit", part)
 
 
-def _load_now(problem: int, name: str, source: str):
-    key = _cache_key(problem, name, source)
+def part_label(part: str) -> str:
+    """'1.ii' -> 'Problem 1 (ii)', the label the regions carry."""
+    problem, _, roman = part.partition(".")
+    return f"Problem {problem} ({roman})"
+
+
+def _cache_key(problem: int, name: str, source: str, part=None) -> tuple:
+    key = (problem, name, str(_root_for(problem, name, source)))
+    return key + (part,) if part and name in GRADED[problem] else key
+
+
+def _load_now(problem: int, name: str, source: str, part=None):
+    key = _cache_key(problem, name, source, part)
     if key not in _cache:
-        _cache[key] = _import(problem, name, Path(key[2]), source)
+        if len(key) == 4:
+            _cache[key] = _import_part(problem, name, part)
+        else:
+            root = Path(key[2])
+            tag = "ref" if root == REPO_ROOT else "kit"
+            _cache[key] = _import(problem, name, root / f"Problem_{problem}" / f"{name}.py",
+                                  f"p{problem}_{name.replace('-', '_')}_{tag}", source)
     result = _cache[key]
     if isinstance(result, str):
         pytest.fail(result, pytrace=False)
     return result
 
 
-def _import(problem: int, name: str, root: Path, source: str):
-    path = root / f"Problem_{problem}" / f"{name}.py"
+def _import_part(problem: int, name: str, part: str):
+    rel = f"Problem_{problem}/{name}.py"
+    sub_path = KIT_ROOT / rel
+    if not sub_path.is_file():
+        return f"{rel} not found under {KIT_ROOT}"
+    ref_path = REPO_ROOT / rel
+    sub_text = sub_path.read_text(encoding="utf-8", errors="replace")
+    ref_text = ref_path.read_text(encoding="utf-8") if ref_path.is_file() else None
+    whole = None
+    if KIT_ROOT == REPO_ROOT or sub_text == ref_text:
+        whole = ""  # nothing to splice
+    elif ref_text is None or not (REPO_ROOT / "tools" / "make_starter.py").is_file():
+        whole = "this kit has no reference solution to take the other parts from"
+    else:
+        try:
+            text, origin = splice(sub_text, ref_text, part, rel)
+        except SpliceError as exc:
+            whole = str(exc)
+    if whole is not None:
+        if whole:
+            NOTES.setdefault(rel, f"{rel}: {whole}; every part of this file is graded with the "
+                                  "whole submitted file (a mistake in one part may fail another).")
+        return _load_now(problem, name, "kit")
+    if text == sub_text:
+        return _load_now(problem, name, "kit")
+    path = _splice_root() / f"{len(_SPLICED)}-{part}" / rel  # one folder per spliced file
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text, encoding="utf-8")
+    _SPLICED[str(path)] = (rel, origin)
+    modname = f"p{problem}_{name.replace('-', '_')}_part{part.replace('.', '_')}"
+    return _import(problem, name, path, modname, "kit", part, file_as=sub_path)
+
+
+def _splice_root() -> Path:
+    global _splice_dir
+    if _splice_dir is None:
+        _splice_dir = Path(tempfile.mkdtemp(prefix="kit-parts-"))
+        atexit.register(shutil.rmtree, _splice_dir, True)
+    return _splice_dir
+
+
+class SpliceError(ValueError):
+    pass
+
+
+def _marker_regions(text: str, filename: str) -> list:
+    """The regions of a file by their markers and labels alone (for a file that does not parse)."""
+    ms = load_tool("make_starter")
+    regions, start, lines = [], None, text.splitlines()
+    for i, line in enumerate(lines):
+        s = line.strip()
+        if s == ms.START and start is None:
+            start = i
+        elif s == ms.END and start is not None:
+            label = next((m.group(1) for m in map(ms.LABEL_RE.match, lines[start + 1:i]) if m), None)
+            indent = lines[start][: len(lines[start]) - len(lines[start].lstrip())]
+            regions.append(ms.Region(start, i, indent, label, None))
+            start = None
+    return regions
+
+
+def splice(sub_text: str, ref_text: str, part: str, filename: str = "<file>"):
+    """The submission's text with every region not labelled `part` replaced by the reference's.
+
+    Regions are matched in order by label (and by enclosing function where the submission
+    parses). Returns (text, origin): origin[i] is the submission's 1-based line number of
+    spliced line i + 1, or the label of the reference region it came from.
+    """
+    ms = load_tool("make_starter")
+    ref_regions = ms.find_regions(ref_text, filename)
+    try:
+        sub_regions = ms.find_regions(sub_text, filename)
+    except SyntaxError:  # a syntax error in some region: markers and labels still match
+        sub_regions = _marker_regions(sub_text, filename)
+    except ms.RegionError as exc:
+        raise SpliceError(f"its region markers are broken ({exc})") from None
+    want = [(r.label, r.where) for r in ref_regions]
+    got = [(r.label, r.where) for r in sub_regions]
+    if len(want) != len(got) or any(w[0] != g[0] or (g[1] is not None and w[1] != g[1])
+                                    for w, g in zip(want, got)):
+        def show(rs):
+            return ", ".join(f"{label} in {where}" for label, where in rs) or "none"
+        raise SpliceError(f"its regions ({show(got)}) do not match the handout's ({show(want)})")
+    label = part_label(part)
+    sub_lines, ref_lines = sub_text.splitlines(), ref_text.splitlines()
+    out, origin, pos = [], [], 0
+    for s, r in zip(sub_regions, ref_regions):
+        out += sub_lines[pos:s.start]
+        origin += range(pos + 1, s.start + 1)
+        if s.label == label:
+            out += sub_lines[s.start:s.end + 1]
+            origin += range(s.start + 1, s.end + 2)
+        else:
+            for line in ref_lines[r.start:r.end + 1]:  # re-indent to the submission's indent
+                out.append(s.indent + line[len(r.indent):] if line.startswith(r.indent) else line)
+                origin.append(r.label)
+        pos = s.end + 1
+    out += sub_lines[pos:]
+    origin += range(pos + 1, len(sub_lines) + 1)
+    return "\n".join(out) + ("\n" if sub_text.endswith("\n") else ""), origin
+
+
+def _import(problem: int, name: str, path: Path, modname: str, source: str, part=None, file_as=None):
     if not path.is_file():
-        return f"Problem_{problem}/{name}.py not found under {root}"
+        return f"Problem_{problem}/{name}.py not found under {path.parents[1]}"
     # Sibling imports (`from utils import ...`) must see this problem's modules:
-    # given ones from the repository, graded ones from the same root as the importer.
+    # given ones from the repository, graded ones from the same root as the importer
+    # (spliced for the same part where the importer is).
     siblings = {}
     for sib in _sibling_imports(path, problem):
         if sib == name:
             continue
-        mod = _load_now(problem, sib, "auto" if sib in GIVEN[problem] else source)
+        mod = _load_now(problem, sib, "auto" if sib in GIVEN[problem] else source, part)
         siblings[sib] = mod
-    tag = "ref" if root == REPO_ROOT else "kit"
-    modname = f"p{problem}_{name.replace('-', '_')}_{tag}"
     saved = {s: sys.modules.get(s) for s in siblings}
     sys.modules.update(siblings)
     try:
         spec = importlib.util.spec_from_file_location(modname, path)
         module = importlib.util.module_from_spec(spec)
+        if file_as is not None:
+            module.__file__ = str(file_as)  # paths relative to the file point into the kit root
         sys.modules[modname] = module
         spec.loader.exec_module(module)
     except KeyboardInterrupt:
         raise
     except BaseException as exc:  # a broken or hanging submission fails only its own tests
         sys.modules.pop(modname, None)
-        tb = "".join(traceback.format_exception(exc, limit=-3))
-        return f"Could not import {path}:\n{tb}"
+        shown = _shown_path(path)
+        if isinstance(exc, SyntaxError):
+            where = f"  {shown}, line {_submission_line(path, exc.lineno)}\n    {(exc.text or '').strip()}\n"
+        else:
+            where = "".join(student_frames(exc.__traceback__)) or "".join(
+                traceback.format_exception(exc, limit=-3))
+        return f"Could not import {shown}: {type(exc).__name__}: {exc.args[0] if exc.args else exc}\n{where}"
     finally:
         for s, old in saved.items():
             if old is None:
@@ -232,3 +388,140 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
         out = (exc.stdout or b"")[-3000:]
         pytest.fail(f"`python {' '.join(map(str, args))}` did not finish in {timeout} s; "
                     f"last output:\n{out}", pytrace=False)
+
+
+# ---- feedback: kit.explain and the Keras 3 hints ---------------------------------------------
+
+# Errors Keras 3 raises for habits students bring from Keras 2 (texts as Keras 3.16 words them),
+# each with the Keras 3 way in one line. A third entry, where given, must appear in a traceback
+# frame's file name (the message alone is too common).
+KERAS3_HINTS = [
+    (r"Argument\(s\) not recognized: \{'lr'",
+     "Keras 3 way: optimizers take learning_rate=..., not lr=... (e.g. SGD(learning_rate=0.01)).", None),
+    (r"object has no attribute 'output_shape'",
+     "Keras 3 way: a layer has no .output_shape; use layer.output.shape (a tuple), or model.output_shape.",
+     None),
+    (r"'KerasTensor' object has no attribute 'get_shape'|'tuple' object has no attribute 'as_list'",
+     "Keras 3 way: a tensor's .shape is a plain tuple: use x.shape (or list(x.shape)), not "
+     "x.get_shape().as_list().", None),
+    (r"Cannot convert '\d+' to a shape",
+     "Keras 3 way: shapes are tuples: Input(shape=(2048,)), not Input(shape=2048).", None),
+    (r"object is not iterable",
+     "Keras 3 way: Sequential takes a list of layers: Sequential([layer]), not Sequential(layer).",
+     "sequential.py"),
+    (r"Layer InputLayer has no positional arguments|You cannot add a different Input layer",
+     "Keras 3 way: an Input (InputLayer) may only come first in a Sequential; to stack layers on a "
+     "model, put the model itself in the list or call it on a tensor (functional API).", None),
+]
+
+
+def keras3_hint(exc: BaseException):
+    """The one-line Keras 3 way for a known Keras-2-habit error in exc (or its causes), or None."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        text = str(exc)
+        files = [f.filename for f in traceback.extract_tb(exc.__traceback__)]
+        for pattern, hint, in_file in KERAS3_HINTS:
+            if re.search(pattern, text) and (in_file is None or any(in_file in f for f in files)):
+                return hint
+        exc = exc.__cause__ or exc.__context__
+    return None
+
+
+def _student_file(filename: str):
+    """(name shown, origin) for a frame in the submission's graded code, else None."""
+    if filename in _SPLICED:
+        return _SPLICED[filename]
+    try:
+        rel = Path(filename).resolve().relative_to(KIT_ROOT)
+    except (ValueError, OSError):
+        return None
+    parts = rel.parts
+    if len(parts) == 2 and parts[0].startswith("Problem_") and parts[1].endswith(".py") \
+            and parts[1][:-3] in GRADED.get(int(parts[0][8:]) if parts[0][8:].isdigit() else 0, ()):
+        return rel.as_posix(), None
+    return None
+
+
+def _shown_path(path) -> str:
+    """A graded file's name as the student knows it (Problem_1/svm_tf.py), else the path."""
+    info = _student_file(str(path))
+    return info[0] if info else str(path)
+
+
+def _submission_line(path, lineno):
+    """The submission's line number of a line of `path` (a spliced file maps back)."""
+    info = _SPLICED.get(str(path))
+    if info and lineno and 0 < lineno <= len(info[1]):
+        return info[1][lineno - 1]
+    return lineno
+
+
+def student_frames(tb) -> list[str]:
+    """The traceback frames of the submission's own graded files, as 'File, line, in f' lines.
+
+    Frames in code that load_part took from the reference show no source."""
+    out = []
+    for frame in traceback.extract_tb(tb):
+        info = _student_file(frame.filename)
+        if info is None:
+            continue
+        shown, origin = info
+        line, lineno = frame.line, frame.lineno
+        if origin is not None and lineno is not None and 0 < lineno <= len(origin):
+            lineno = origin[lineno - 1]
+            if isinstance(lineno, str):
+                out.append(f"  {shown}, in {frame.name} (the reference's code for {lineno})\n")
+                continue
+        out.append(f"  {shown}, line {lineno}, in {frame.name}\n" + (f"    {line}\n" if line else ""))
+    return out
+
+
+def what_it_did(exc: BaseException) -> str:
+    """A failure's own message: an assertion's message, pytest.fail's text, or the error raised."""
+    if isinstance(exc, AssertionError):
+        text = str(exc)
+        # pytest's assertion rewriting appends "assert <expression>": keep the human sentence.
+        head, sep, _ = text.partition("\nassert ")
+        return head.strip() if sep and head.strip() else (text.strip() or "a check failed")
+    if isinstance(exc, pytest.fail.Exception):
+        return str(exc.msg if getattr(exc, "msg", None) is not None else exc).strip()
+    return f"raised {type(exc).__name__}: {exc}".strip()
+
+
+def failure_text(exc: BaseException, sentence=None) -> str:
+    """The short report of a failure: sentence, what the submission did, Keras 3 hint, where."""
+    lines = [sentence] if sentence else []
+    what = what_it_did(exc)
+    lines.append(f"What the submission did: {what}" if sentence else what)
+    hint = keras3_hint(exc)
+    if hint:
+        lines.append(hint)
+    frames = student_frames(exc.__traceback__)
+    if frames and not what.startswith("Could not import"):
+        lines.append("Where, in your code (most recent call last):\n" + "".join(frames).rstrip())
+    if FULL_TRACE:
+        lines.append("Full traceback:\n" + "".join(traceback.format_exception(exc)).rstrip())
+    return "\n".join(lines)
+
+
+class ExplainedFailure(pytest.fail.Exception):
+    """A graded test's failure, reported as explain() worded it."""
+
+    def __init__(self, text: str, sentence: str):
+        super().__init__(text, pytrace=False)
+        self.sentence = sentence
+
+
+@contextlib.contextmanager
+def explain(sentence: str):
+    """Wrap a graded test's body: a failure inside reports `sentence` first (what the part must
+    do, in the handout's terms), then what the submission did, a Keras 3 hint where the error is
+    a known Keras 2 habit, and the frames of the submission's own code."""
+    try:
+        yield
+    except (ExplainedFailure, pytest.skip.Exception, pytest.xfail.Exception, KeyboardInterrupt):
+        raise
+    except (Exception, pytest.fail.Exception) as exc:
+        raise ExplainedFailure(failure_text(exc, sentence), sentence) from exc

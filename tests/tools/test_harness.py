@@ -3,7 +3,9 @@ import json
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 import kit
@@ -93,3 +95,193 @@ def test_kit_root_must_hold_a_problem(tmp_path):
                            "tests/problem_1/test_given.py"], cwd=REPO_ROOT, capture_output=True,
                           text=True, timeout=300)
     assert proc.returncode != 0 and "holds no Problem_1/2/3 folder" in proc.stderr + proc.stdout
+
+
+# ---- load_part: the submission's regions of one part, the reference's of the others -------
+
+def replace_region(text, where, body, occurrence=0):
+    """text with the code of region `where` (its comment lines kept) replaced by body."""
+    make_starter = kit.load_tool("make_starter")
+    region = [r for r in make_starter.find_regions(text) if r.where == where][occurrence]
+    lines = text.splitlines()
+    kept = [ln for ln in lines[region.start + 1:region.end] if ln.strip().startswith("#")]
+    new = [region.indent + ln for ln in body.splitlines()]
+    return "\n".join(lines[:region.start + 1] + kept + new + lines[region.end:]) + "\n"
+
+
+@pytest.fixture
+def fake_kit(tmp_path, monkeypatch):
+    """A kit root whose Problem_1/svm_tf.py the test writes; fresh harness caches."""
+    root = tmp_path / "kit"
+    (root / "Problem_1").mkdir(parents=True)
+    monkeypatch.setattr(kit, "KIT_ROOT", root)
+    monkeypatch.setattr(kit, "_cache", {})
+    monkeypatch.setattr(kit, "NOTES", {})
+
+    def write(text):
+        (root / "Problem_1" / "svm_tf.py").write_text(text)
+        return root
+    return write
+
+
+REF_SVM = (REPO_ROOT / "Problem_1" / "svm_tf.py").read_text()
+
+
+def test_load_part_takes_the_part_from_the_submission_and_the_rest_from_the_reference(fake_kit):
+    text = replace_region(REF_SVM, "loss", "return 'submission loss'")
+    text = replace_region(text, "circle_phi", "return 'submission circle_phi'")
+    fake_kit(text + "\nSTUDENT_HELPER = 'kept'\n")
+    ii, vi = kit.load_part(1, "svm_tf", "1.ii"), kit.load_part(1, "svm_tf", "1.vi")
+    assert ii.loss(None, None, None, None) == "submission loss"
+    assert vi.circle_phi(None) == "submission circle_phi"
+    x = np.array([[1.0, 2.0]])
+    np.testing.assert_allclose(ii.circle_phi(x), load(1, "svm_tf", source="ref").circle_phi(x))
+    assert vi.loss(np.ones((2, 1), "f"), np.ones((2, 1), "f"), np.zeros((3, 1), "f"), 0.1) == 0.0
+    # Code outside the regions is the submission's; paths from __file__ point into the kit root.
+    assert ii.STUDENT_HELPER == vi.STUDENT_HELPER == "kept"
+    assert Path(ii._module().__file__) == kit.KIT_ROOT / "Problem_1" / "svm_tf.py"
+    # The whole submission (kit.load) is still the submission as it is.
+    assert load(1, "svm_tf").loss(None, None, None, None) == "submission loss"
+    assert load(1, "svm_tf").circle_phi(None) == "submission circle_phi"
+    assert not kit.NOTES
+
+
+def test_load_part_survives_a_syntax_error_in_another_part(fake_kit):
+    text = replace_region(REF_SVM, "circle_phi", "return (  # unclosed")
+    lineno = text.splitlines().index("    return (  # unclosed") + 1
+    fake_kit(text)
+    assert kit.load_part(1, "svm_tf", "1.ii").loss is not None
+    with pytest.raises(pytest.fail.Exception, match="Could not import Problem_1/svm_tf.py: SyntaxError") as info:
+        kit.load_part(1, "svm_tf", "1.vi").circle_phi
+    assert f"Problem_1/svm_tf.py, line {lineno}\n    return (  # unclosed" in str(info.value.msg)
+
+
+def test_load_part_falls_back_to_the_whole_file_when_markers_do_not_match(fake_kit):
+    text = replace_region(REF_SVM, "loss", "return 'submission loss'")
+    make_starter = kit.load_tool("make_starter")
+    text = text.replace(make_starter.START, "", 1).replace(make_starter.END, "", 1)  # circle_phi's
+    fake_kit(text)
+    vi = kit.load_part(1, "svm_tf", "1.vi")
+    assert vi.loss(None, None, None, None) == "submission loss"  # not the reference's
+    (note,) = kit.NOTES.values()
+    assert "Problem_1/svm_tf.py" in note and "do not match" in note
+
+
+def test_reference_run_reuses_one_module(monkeypatch):
+    monkeypatch.setattr(kit, "KIT_ROOT", REPO_ROOT)
+    assert kit.load_part(1, "svm_tf", "1.ii")._module() is load(1, "svm_tf")._module()
+
+
+def test_tracebacks_show_the_submissions_lines_and_hide_the_reference(fake_kit):
+    text = replace_region(REF_SVM, "circle_phi", "return x['not an array']  # student line")
+    text = "# a student's extra comment line\n" * 5 + text
+    fake_kit(text)
+    vi = kit.load_part(1, "svm_tf", "1.vi")
+    with pytest.raises(Exception) as info:
+        vi.circle_phi(np.zeros((2, 2)))
+    frames = "".join(kit.student_frames(info.value.__traceback__))
+    lineno = text.splitlines().index("    return x['not an array']  # student line") + 1
+    assert f"Problem_1/svm_tf.py, line {lineno}, in circle_phi" in frames, frames
+    assert "student line" in frames
+    # In the module of part 1.ii, circle_phi is the reference's: its frame is named, its code not shown.
+    with pytest.raises(Exception) as info:
+        kit.load_part(1, "svm_tf", "1.ii").circle_phi("not numbers")
+    frames = "".join(kit.student_frames(info.value.__traceback__))
+    assert "Problem_1/svm_tf.py, in circle_phi (the reference's code for Problem 1 (vi))" in frames, frames
+    assert "np.asarray" not in frames
+
+
+# ---- explain ----------------------------------------------------------------------------
+
+SENTENCE = "Problem 1 (ii): loss must return the mean hinge loss plus lam ||W||^2."
+
+
+def explained(body):
+    with pytest.raises(kit.ExplainedFailure) as info:
+        with kit.explain(SENTENCE):
+            body()
+    return str(info.value.msg)
+
+
+def test_explain_puts_the_sentence_first_then_what_the_submission_did():
+    def body():
+        got = 0.52
+        assert got >= 0.9, f"got accuracy {got:.2f} on the circle data, the bar is 0.90"
+    text = explained(body)
+    lines = text.splitlines()
+    assert lines[0] == SENTENCE
+    assert lines[1] == "What the submission did: got accuracy 0.52 on the circle data, the bar is 0.90"
+    assert "assert got" not in text  # no test source
+
+    text = explained(lambda: np.testing.assert_allclose([1.0], [2.0]))
+    assert text.startswith(SENTENCE + "\nWhat the submission did: \nNot equal to tolerance") \
+        or text.startswith(SENTENCE + "\nWhat the submission did: Not equal to tolerance")
+    assert explained(lambda: pytest.fail("got 3 values, expected 1")).splitlines()[1] == \
+        "What the submission did: got 3 values, expected 1"
+
+
+def test_explain_lets_skips_and_passes_through():
+    with kit.explain(SENTENCE):
+        pass
+    with pytest.raises(pytest.skip.Exception):
+        with kit.explain(SENTENCE):
+            pytest.skip("no data")
+
+
+def test_explain_names_the_error_the_submission_raised(fake_kit):
+    fake_kit(replace_region(REF_SVM, "loss", "raise ValueError('shapes (3,1) and (4,1)')"))
+    ii = kit.load_part(1, "svm_tf", "1.ii")
+    text = explained(lambda: ii.loss(None, None, None, None))
+    assert text.splitlines()[:2] == [SENTENCE, "What the submission did: raised ValueError: shapes (3,1) and (4,1)"]
+    assert "Where, in your code" in text and "Problem_1/svm_tf.py, line" in text and ", in loss" in text
+    assert "test_harness.py" not in text  # the test's own frames stay out
+
+
+def _sgd_lr(keras):
+    keras.optimizers.SGD(lr=0.1)
+
+
+def _output_shape(keras):
+    keras.layers.Dense(3).output_shape
+
+
+def _get_shape(keras):
+    keras.Input((4,)).get_shape().as_list()
+
+
+def _input_int(keras):
+    keras.Input(shape=2048)
+
+
+def _sequential_one_layer(keras):
+    keras.Sequential(keras.layers.Dense(3))
+
+
+def _input_layer_inside(keras):
+    base = keras.Sequential([keras.Input((4,)), keras.layers.Dense(3)])
+    keras.Sequential([base, keras.layers.InputLayer(shape=(3,)), keras.layers.Dense(2)])(np.zeros((1, 4)))
+
+
+def _input_inside(keras):
+    keras.Sequential([keras.Input((4,)), keras.layers.Dense(3), keras.Input((3,)), keras.layers.Dense(2)])
+
+
+@pytest.mark.parametrize("habit, hint", [
+    (_sgd_lr, "learning_rate="),
+    (_output_shape, "no .output_shape"),
+    (_get_shape, "plain tuple"),
+    (_input_int, "Input(shape=(2048,))"),
+    (_sequential_one_layer, "Sequential([layer])"),
+    (_input_layer_inside, "may only come first"),
+    (_input_inside, "may only come first"),
+])
+def test_each_keras2_habit_gets_its_keras3_hint(habit, hint):
+    keras = pytest.importorskip("keras")
+    text = explained(lambda: habit(keras))
+    hints = [ln for ln in text.splitlines() if ln.startswith("Keras 3 way:")]
+    assert len(hints) == 1 and hint in hints[0], text
+
+
+def test_an_unrelated_error_gets_no_keras_hint():
+    text = explained(lambda: iter(3))  # "'int' object is not iterable", not in Sequential
+    assert "Keras 3 way" not in text
