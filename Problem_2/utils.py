@@ -29,9 +29,6 @@ LABELS = ["cat", "dog", "neg"]
 # run in that folder (in_folder), so that `python Problem_2/retrain.py` works from anywhere.
 PROBLEM_DIR = os.path.dirname(os.path.abspath(__file__))
 MODEL_PATH = os.path.join("trained_models", "trained.keras")
-# Written beside the model by retrain.py: what the model was trained from, e.g. whether its
-# backbone is untrained (--weights none), so that every result made with it can say so.
-MODEL_INFO_PATH = os.path.join("trained_models", "trained.json")
 DATA_HINT = ("The course's images come in P4_cats_and_dogs.zip (the handout's data link): "
              "unzip it and put its datasets folder in Problem_2, so that Problem_2/datasets/ "
              "holds train/, test/ and catswithdogs/.")
@@ -61,6 +58,9 @@ def check_image_file(file_path):
     """
     from PIL import Image, UnidentifiedImageError
 
+    if os.path.isdir(file_path):
+        raise InputError(f"{file_path} is a folder, not an image: pass one image file, e.g. "
+                         "--image datasets/catswithdogs/<name>.jpg")
     if not os.path.isfile(file_path):
         raise InputError(f"image not found: {file_path}")
     try:
@@ -68,6 +68,14 @@ def check_image_file(file_path):
             fmt, mode = img.format, img.mode
     except (UnidentifiedImageError, OSError) as exc:
         raise InputError(f"{file_path} is not a readable image ({exc})") from None
+    try:  # decode it all (JPEGs at 1/8 scale: fast), so a truncated file fails here, clearly
+        with Image.open(file_path) as img:
+            if fmt in ("JPEG", "MPO"):
+                img.draft("RGB", (max(1, img.width // 8), max(1, img.height // 8)))
+            img.load()
+    except (OSError, SyntaxError, ValueError) as exc:
+        raise InputError(f"{file_path} is truncated or corrupt ({exc}): copy or download it "
+                         "again, or delete it") from None
     if fmt == "MPO":  # multi-picture JPEG (some cameras): TensorFlow reads its first image
         fmt = "JPEG"
     if fmt not in {"JPEG", "PNG", "BMP", "GIF"}:
@@ -97,7 +105,16 @@ def decode_jpeg(file_path):
     try:
         return decode_image_bytes(tf.io.read_file(file_path))
     except tf.errors.OpError as exc:
-        raise InputError(f"could not decode {file_path}: {exc.message}") from None
+        raise InputError(f"could not decode {file_path}: {tf_error_text(exc)}") from None
+
+
+def tf_error_text(exc):
+    """The readable part of a TensorFlow op error, without its op and node dump."""
+    import re
+
+    text = re.sub(r"\{\{[^}]*\}\}|\[\[[^\]]*\]\]|\[Op:[^\]]*\].*", "", exc.message)
+    text = re.sub(r"^.*?transformation with iterator: [\w:]+: ", "", text, flags=re.S)
+    return " ".join(text.split()) or type(exc).__name__
 
 
 def normalize_image(image):
@@ -117,15 +134,37 @@ def normalize_resize_image(image, img_size=IMG_SIZE):
 
 def load_trained_model(path=MODEL_PATH):
     """The full model saved by retrain.py (Inception-v3, classifier, softmax)."""
-    import keras
-
     if not os.path.isfile(path):
         raise InputError(f"no trained model at {path}: run retrain.py first "
                          "(python retrain.py --image_dir datasets/train)")
-    if os.path.isfile(os.path.join(os.path.dirname(path), os.path.basename(UNTRAINED_MARKER))):
-        warn("this model was retrained on an untrained backbone (retrain.py --weights none): "
-             "its predictions are near chance; it is for smoke runs only")
+    note = untrained_note(path)
+    if note:
+        warn(note)
     return keras.models.load_model(path)
+
+
+def model_info_path(model_path=MODEL_PATH):
+    """trained_models/trained.json: written beside the model by retrain.py, it says what the
+    model was trained from, e.g. an untrained backbone (--weights none), so that every
+    result made with the model can say so."""
+    return os.path.splitext(model_path)[0] + ".json"
+
+
+def read_model_info(model_path=MODEL_PATH):
+    """What retrain.py wrote beside the model (a dict; empty if there is nothing)."""
+    try:
+        with open(model_info_path(model_path)) as f:
+            return json.load(f)
+    except (OSError, ValueError):
+        return {}
+
+
+def untrained_note(model_path=MODEL_PATH):
+    """A one-line warning if the model was retrained on an untrained backbone, else None."""
+    if not read_model_info(model_path).get("untrained_backbone"):
+        return None
+    return ("UNTRAINED BACKBONE (retrain.py --weights none): random features, results near "
+            "chance -- a smoke run, not a result")
 
 
 def _list_class_images(directory, classes):
@@ -169,6 +208,54 @@ def _list_class_images(directory, classes):
 def _some(items, n=5):
     shown = ", ".join(items[:n])
     return shown + (f" and {len(items) - n} more" if len(items) > n else "")
+
+
+def check_image_folder(directory, option="--image_dir", suggest="train"):
+    """Raise InputError unless directory holds the class sub-folders cat/, dog/, neg/ with
+    readable images in each; the message says what to pass instead (option: the command-line
+    flag; suggest: the sub-folder to propose when directory is datasets/ itself).
+
+    Needs no network: the scripts call it before building or loading a model. Returns
+    (filenames relative to directory, class indices), in flow_from_directory's order.
+    """
+    classes = ", ".join(f"{c}/" for c in LABELS)
+    if not os.path.exists(directory):
+        if not os.path.isdir(os.path.join(PROBLEM_DIR, "datasets")):
+            raise InputError(f"image folder not found: {directory}. {DATA_HINT}")
+        raise InputError(f"image folder not found: {directory} (pass {option} a folder with "
+                         f"the class sub-folders {classes})")
+    if not os.path.isdir(directory):
+        raise InputError(f"{directory} is a file, not a folder: pass {option} a folder with "
+                         f"the class sub-folders {classes}")
+    if not any(os.path.isdir(os.path.join(directory, c)) for c in LABELS):
+        path = os.path.normpath(directory)
+        name, parent = os.path.basename(path), os.path.dirname(path) or "."
+        if name in LABELS:
+            raise InputError(f"{directory} is the class folder {name}/ itself: pass the folder "
+                             f"that holds {classes}: {option} {parent}")
+        subdirs = sorted(d for d in os.listdir(directory)
+                         if os.path.isdir(os.path.join(directory, d)) and not d.startswith("."))
+        usable = [d for d in subdirs
+                  if all(os.path.isdir(os.path.join(directory, d, c)) for c in LABELS)]
+        if usable:
+            pick = suggest if suggest in usable else usable[0]
+            raise InputError(f"{directory} holds {', '.join(d + '/' for d in subdirs)}, not the "
+                             f"class folders {classes}: pass {option} {os.path.join(directory, pick)}")
+    import io
+
+    with contextlib.redirect_stderr(io.StringIO()):  # flow_from_directory warns later
+        return _list_class_images(directory, LABELS)
+
+
+@contextlib.contextmanager
+def in_folder(folder):
+    """Run the block with folder as the working directory, then go back."""
+    previous = os.getcwd()
+    os.chdir(folder)
+    try:
+        yield
+    finally:
+        os.chdir(previous)
 
 
 class DirectoryIterator(keras.utils.PyDataset):

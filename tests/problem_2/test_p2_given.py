@@ -192,7 +192,7 @@ def test_retrain_command_line_errors(tmp_path, monkeypatch, capsys):
     with pytest.raises(SystemExit) as e:
         retrain.main(["--image_dir", "datasets/train", "--weights", "none"])
     assert "image folder not found: datasets/train" in exit_message(e)
-    (tmp_path / "datasets" / "train").mkdir(parents=True)
+    make_class_folders(tmp_path / "datasets" / "train", per_class=(1, 1, 1), size=(40, 56))
     with pytest.raises(SystemExit) as e:
         retrain.main(["--image_dir", "datasets/train", "--weights", "missing.h5"])
     assert "weights file not found: missing.h5" in exit_message(e)
