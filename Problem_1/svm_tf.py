@@ -5,11 +5,17 @@
     python svm_tf.py --type circle --feature custom
     python svm_tf.py --type hog
 
-Plots go to ../plots/, the trained HOG model to hog_model/.
+Plots go to ../plots/, the trained HOG model to hog_model/ (both resolved from this file's
+folder, so the script may be started from anywhere).
 """
 import argparse
 import os
+import re
 import sys
+from pathlib import Path
+
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")  # before TensorFlow is imported: quiet start-up
+os.environ.setdefault("TF_ENABLE_ONEDNN_OPTS", "0")  # TF 2.21 prints its oneDNN notice regardless
 
 import matplotlib
 
@@ -23,7 +29,22 @@ from HOG import hog_descriptor
 from utils import generate_data_basis, generate_data_lin, generate_data_non_lin, maybe_makedirs
 
 DATASET_KEYS = ("train_pos", "train_neg", "eval_pos", "eval_neg", "test_pos", "test_neg")
-HOG_MODEL_PATH = os.path.join("hog_model", "svm.weights.h5")
+# The handout's paths, relative to this Problem folder (not to the current directory).
+HERE = Path(__file__).resolve().parent
+DATA_PATH = HERE / "pedestrian_dataset.npz"
+HOG_MODEL_PATH = HERE / "hog_model" / "svm.weights.h5"
+MISCLASS_PATH = HERE / "hog_misclass_idx.npy"
+PLOTS_DIR = HERE.parent / "plots"
+# The message of a part still to do (the starter kit raises it), e.g. "Problem 1 (ii): implement loss".
+STUB_RE = re.compile(r"Problem 1 \((?:ii|vi|viii)\): (?:implement [\w.]+|set \[[^\]]*\] in svm\(\)'s params)")
+
+
+class DataSetNotFound(FileNotFoundError):
+    """The pedestrian data set is not where it was looked for."""
+
+
+class DataSetError(ValueError):
+    """The pedestrian data set is unreadable or malformed (not an error in svm_tf.py's code)."""
 
 
 def identity_phi(x):
@@ -184,9 +205,9 @@ def svm(data, basis_function=identity_phi, epochs=10, ret_dec_p=False):
     y_pred = np.asarray(model(tf.constant(x_pred), is_prediction=True)).reshape(-1, 1)
 
     if data.get("name") == "hog":
-        maybe_makedirs(os.path.dirname(HOG_MODEL_PATH))
-        model.save_weights(HOG_MODEL_PATH)
-        print(f"Saved the trained SVM to {HOG_MODEL_PATH}")
+        maybe_makedirs(HOG_MODEL_PATH.parent)
+        model.save_weights(str(HOG_MODEL_PATH))
+        print(f"Saved the trained SVM to {shown(HOG_MODEL_PATH)}")
 
     if ret_dec_p:
         # x W - b = 0  <=>  x2 = -(w1 / w2) x1 + b / w2
@@ -196,10 +217,10 @@ def svm(data, basis_function=identity_phi, epochs=10, ret_dec_p=False):
     return y_pred
 
 
-def load_pedestrian_dataset(path="pedestrian_dataset.npz"):
+def load_pedestrian_dataset(path=DATA_PATH):
     """Read and check the pedestrian data set: six uint8 arrays (n, 128, 64, 3)."""
     if not os.path.isfile(path):
-        raise FileNotFoundError(
+        raise DataSetNotFound(
             f"pedestrian data set not found at '{os.path.abspath(path)}'. Download "
             "pedestrian_dataset.npz from the course's data link and move it into the "
             "Problem_1 folder (or pass --data PATH).")
@@ -207,19 +228,19 @@ def load_pedestrian_dataset(path="pedestrian_dataset.npz"):
         with np.load(path) as f:
             data = {k: f[k] for k in f.files}
     except Exception as exc:
-        raise ValueError(f"'{path}' is not a readable .npz file ({exc}); download it again.") from None
+        raise DataSetError(f"'{path}' is not a readable .npz file ({exc}); download it again.") from None
     missing = [k for k in DATASET_KEYS if k not in data]
     if missing:
-        raise ValueError(f"'{path}' lacks the arrays {missing}; expected the keys {list(DATASET_KEYS)}.")
+        raise DataSetError(f"'{path}' lacks the arrays {missing}; expected the keys {list(DATASET_KEYS)}.")
     for k in DATASET_KEYS:
         a = data[k]
         if a.ndim != 4 or a.shape[1:] != (128, 64, 3) or a.dtype != np.uint8 or len(a) == 0:
-            raise ValueError(f"'{path}': {k} has shape {a.shape} and dtype {a.dtype}; expected "
+            raise DataSetError(f"'{path}': {k} has shape {a.shape} and dtype {a.dtype}; expected "
                              "uint8 RGB crops of shape (n, 128, 64, 3) with n > 0.")
     return data
 
 
-def get_hog_data(path="pedestrian_dataset.npz"):
+def get_hog_data(path=DATA_PATH):
     """HOG features and labels (+1 pedestrian, -1 not) of the three splits.
 
     Returns (x_train, y_train), (x_eval, y_eval), (x_pred, y_true); x: (n, 1152) HOG
@@ -264,11 +285,19 @@ def plot_results(x, y_true, y_pred, title, path, line=None):
     ax.set_ylabel("$x_2$")
     ax.set_title(f"{title}: accuracy {accuracy:.1f}%")
     ax.legend(loc="best", fontsize=8)
-    maybe_makedirs(os.path.dirname(path))
+    maybe_makedirs(Path(path).parent)
     fig.savefig(path, dpi=100, bbox_inches="tight")
     plt.close(fig)
-    print(f"Accuracy: {accuracy:.2f}%  (plot saved to {path})")
+    print(f"Accuracy: {accuracy:.2f}%  (plot saved to {shown(path)})")
     return accuracy
+
+
+def shown(path):
+    """A path as the user would type it from the current folder (../plots/x.png)."""
+    try:
+        return os.path.relpath(path)
+    except ValueError:  # another drive on Windows
+        return str(path)
 
 
 def toy_data(generate, n_train=5000, n_eval=1000, n_pred=1000):
@@ -286,14 +315,21 @@ def main(argv=None):
                         help="data set to train on")
     parser.add_argument("--feature", default="identity", choices=["identity", "custom"],
                         help="basis function for circle / inner_circle")
-    parser.add_argument("--data", default="pedestrian_dataset.npz",
-                        help="pedestrian data set for --type hog (default: %(default)s)")
+    parser.add_argument("--data", default=str(DATA_PATH),
+                        help="pedestrian data set for --type hog (default: pedestrian_dataset.npz "
+                             "in the Problem_1 folder)")
     parser.add_argument("--seed", type=int, default=1, help="random seed (default: %(default)s)")
     args = parser.parse_args(argv)
     try:
         run(args)
-    except NotImplementedError as exc:  # a part still to do: say which, not a traceback
-        sys.exit(f"svm_tf.py: {exc} (fill in its region in svm_tf.py)")
+    except NotImplementedError as exc:
+        # A part still to do (the starter's stub, also when TensorFlow wraps it while tracing
+        # train_step): say which, not a traceback. Any other NotImplementedError (TensorFlow's
+        # own, e.g. a numpy call on a tensor inside loss) keeps its traceback: file and line.
+        stub = STUB_RE.search(str(exc))
+        if stub is None:
+            raise
+        sys.exit(f"svm_tf.py: {stub.group(0)} (fill in its region in svm_tf.py)")
 
 
 def run(args):
@@ -306,7 +342,7 @@ def run(args):
         epochs = 10 if args.type == "linear" else 20
         y_pred, slope, intercept = svm(data, epochs=epochs, ret_dec_p=True)
         plot_results(data["x_pred"], y_true, y_pred, f"SVM, {args.type} data",
-                     f"../plots/svm_{args.type}.png", line=(slope, intercept))
+                     PLOTS_DIR / f"svm_{args.type}.png", line=(slope, intercept))
     elif args.type in ("circle", "inner_circle"):
         data, y_true = toy_data(lambda n: generate_data_basis(args.type, n))
         data["name"] = args.type
@@ -315,19 +351,19 @@ def run(args):
             phi = circle_phi if args.type == "circle" else inner_circle_phi
         y_pred = svm(data, basis_function=phi, epochs=10)
         plot_results(data["x_pred"], y_true, y_pred, f"SVM, {args.type} data, {args.feature} features",
-                     f"../plots/svm_basis_{args.type}_{args.feature}.png")
+                     PLOTS_DIR / f"svm_basis_{args.type}_{args.feature}.png")
     else:
         try:
             (x_train, y_train), (x_eval, y_eval), (x_pred, y_true) = get_hog_data(args.data)
-        except (FileNotFoundError, ValueError) as exc:
+        except (DataSetNotFound, DataSetError) as exc:  # the data file, not the code: no traceback
             sys.exit(f"error: {exc}")
         data = {"x_train": x_train, "y_train": y_train, "x_eval": x_eval, "y_eval": y_eval,
                 "x_pred": x_pred, "name": "hog"}
         y_pred = svm(data, epochs=600)
         wrong = np.ravel(y_pred) != np.ravel(y_true)
         print(f"Test accuracy: {100.0 * np.mean(~wrong):.2f}% on {len(wrong)} test images")
-        np.save("hog_misclass_idx.npy", np.flatnonzero(wrong))
-        print("Indices of the misclassified test images saved to hog_misclass_idx.npy")
+        np.save(MISCLASS_PATH, np.flatnonzero(wrong))
+        print(f"Indices of the misclassified test images saved to {shown(MISCLASS_PATH)}")
 
 
 if __name__ == "__main__":

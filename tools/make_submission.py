@@ -6,6 +6,7 @@ The zip holds the Problem folders' code and notebook (no data, no trained models
 plots), laid out as the kit is, so graders run `pytest --kit-root=<unzipped folder>`.
 """
 import argparse
+import ast
 import py_compile
 import re
 import sys
@@ -30,9 +31,32 @@ def check(root: Path) -> list[str]:
             py_compile.compile(str(path), doraise=True, cfile=None)
         except py_compile.PyCompileError as exc:
             notes.append(f"{rel} does not compile: {exc.msg.strip()}")
-        for m in STUB.finditer(path.read_text(encoding="utf-8")):
+        text = path.read_text(encoding="utf-8")
+        for m in STUB.finditer(text):
             notes.append(f"{rel}: still a stub: {m.group(1)}")
+        if rel == "Problem_1/svm_tf.py":
+            notes += svm_params_notes(rel, text)
     return notes
+
+
+def svm_params_notes(rel: str, text: str) -> list[str]:
+    """svm()'s params dict must set 'lr' and 'lam' (part ii): the starter leaves them out."""
+    try:
+        tree = ast.parse(text)
+    except SyntaxError:
+        return []  # reported as "does not compile"
+    for func in ast.walk(tree):
+        if isinstance(func, ast.FunctionDef) and func.name == "svm":
+            for node in ast.walk(func):
+                if isinstance(node, ast.Assign) and isinstance(node.value, ast.Dict) and any(
+                        isinstance(t, ast.Name) and t.id == "params" for t in node.targets):
+                    keys = {k.value for k in node.value.keys if isinstance(k, ast.Constant)}
+                    missing = [k for k in ("lr", "lam") if k not in keys]
+                    if missing:
+                        return [f"{rel}: Problem 1 (ii): svm()'s params dict does not set "
+                                f"{', '.join(repr(k) for k in missing)} (choose the hyperparameters)"]
+                    return []
+    return [f"{rel}: Problem 1 (ii): no `params = {{...}}` dict found in svm()"]
 
 
 def main(argv=None):

@@ -3,10 +3,10 @@
 The notebook runs in a copy of Problem_1 on a tiny data set made here, with a stand-in for the
 trained model (svm_tf.SVM with known weights, saved as `python svm_tf.py --type hog` does).
 The notebook needs nothing of the graded code: it builds the SVM without calling it, so it runs
-on the starter kit as well.
+on the starter kit as well, and on a notebook the student has executed and saved (as the handout
+asks). That the committed notebook carries no outputs is an instructor check:
+tests/tools/test_notebook_clean.py.
 """
-import json
-
 import numpy as np
 import pytest
 
@@ -21,6 +21,16 @@ KEYS = ("train_pos", "train_neg", "eval_pos", "eval_neg", "test_pos", "test_neg"
 def write_tiny_dataset(path, n=3):
     rng = np.random.default_rng(0)
     np.savez(path, **{k: rng.integers(0, 256, (n, 128, 64, 3), dtype=np.uint8) for k in KEYS})
+
+
+def save_with_outputs(path):
+    """The notebook as a student saves it after running it: outputs and counts in every cell."""
+    nb = nbformat.read(path, as_version=4)
+    for i, cell in enumerate(nb.cells):
+        if cell.cell_type == "code":
+            cell.execution_count = i
+            cell.outputs = [nbformat.v4.new_output("stream", name="stdout", text="old output\n")]
+    nbformat.write(nb, path)
 
 
 def execute(problem_dir):
@@ -44,16 +54,10 @@ def text_of(nb):
     return "\n".join(texts), figures
 
 
-def test_the_saved_notebook_has_no_outputs():
-    from kit import REPO_ROOT
-    nb = json.loads((REPO_ROOT / "Problem_1" / "hog_visualization.ipynb").read_text())
-    assert all(not c.get("outputs") and c.get("execution_count") is None
-               for c in nb["cells"] if c["cell_type"] == "code")
-
-
 @pytest.mark.slow
 def test_notebook_runs_before_and_after_training(tmp_path, monkeypatch):
     problem = make_problem_dir(tmp_path, 1)
+    save_with_outputs(problem / "hog_visualization.ipynb")  # as saved by a student: must not matter
     # Static figures only: executing widget cells can stall nbclient (jupyter/nbclient#312);
     # the static cells call the same functions the sliders do.
     monkeypatch.setenv("HOG_NO_WIDGETS", "1")

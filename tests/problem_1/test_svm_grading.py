@@ -241,13 +241,14 @@ def tiny_pedestrians(tmp_path, monkeypatch):
     arrays = {k: rng.integers(0, 256, size=(n, 128, 64, 3), dtype=np.uint8) for k, n in sizes.items()}
     np.savez(tmp_path / "pedestrian_dataset.npz", **arrays)
     monkeypatch.chdir(tmp_path)
-    return arrays
+    return tmp_path / "pedestrian_dataset.npz", arrays
 
 
 @pytest.mark.part("1.viii", points=3)
 def test_get_hog_data_features_and_labels(tiny_pedestrians):
     HOG = load(1, "HOG")
-    splits = svm_tf.get_hog_data()
+    path, tiny_pedestrians = tiny_pedestrians
+    splits = svm_tf.get_hog_data(str(path))
     assert len(splits) == 3, "get_hog_data returns (train, eval, pred) pairs"
     for (x, y), name in zip(splits, ("train", "eval", "test")):
         pos, neg = tiny_pedestrians[name + "_pos"], tiny_pedestrians[name + "_neg"]

@@ -1,0 +1,40 @@
+"""tools/make_submission.py warns about what a grader would hit in Problem 1's svm_tf.py."""
+import pytest
+
+from kit import load_tool
+
+make_submission = load_tool("make_submission")
+
+PARAMS = '''
+def svm(data):
+    params = {
+        "train_batch_size": 32,
+        "eval_batch_size": 32,
+        ######### Your code starts here #########
+        # Problem 1 (ii): choose the hyperparameters
+%s
+        ######### Your code ends here #########
+    }
+'''
+
+
+@pytest.mark.parametrize("entries, expected", [
+    ("", "does not set 'lr', 'lam'"),
+    ('        "lr": 0.1,', "does not set 'lam'"),
+    ('        "lr": 0.1,\n        "lam": 1e-3,', None),
+])
+def test_an_empty_params_dict_is_noticed(entries, expected):
+    notes = make_submission.svm_params_notes("Problem_1/svm_tf.py", PARAMS % entries)
+    if expected is None:
+        assert notes == []
+    else:
+        assert len(notes) == 1 and expected in notes[0] and "Problem 1 (ii)" in notes[0], notes
+
+
+def test_stubs_and_empty_params_are_both_reported(tmp_path):
+    (tmp_path / "Problem_1").mkdir()
+    stubbed = PARAMS % "" + '\ndef loss():\n    raise NotImplementedError("Problem 1 (ii): implement loss")\n'
+    (tmp_path / "Problem_1" / "svm_tf.py").write_text(stubbed)
+    notes = make_submission.check(tmp_path)
+    assert any("still a stub: Problem 1 (ii): implement loss" in n for n in notes), notes
+    assert any("does not set 'lr', 'lam'" in n for n in notes), notes
