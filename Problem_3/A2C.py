@@ -6,9 +6,11 @@
 
 The actor (given) is a softmax policy pi(a|s); the critic (Problem 3 (v)) learns the
 reward-to-go V(s) from the TD error r + GAMMA * V(s') - V(s), which also scales the
-actor's policy-gradient step. Each episode's reward is printed (a failed episode counts
-FAILURE_REWARD for its last step, as in the original), the reward history is plotted to
-../plots/p3_reward_history.png, and the trained actor is exported to frozen_actor.pb.
+actor's policy-gradient step. Each episode's reward is printed (+1 per step; a failed training
+episode counts FAILURE_REWARD for its last step, as in the original), the reward history is
+plotted to ../plots/p3_reward_history.png, and the trained actor is exported to
+frozen_actor.pb. Those paths are relative to this file's folder (Problem_3), wherever it
+is run from.
 Ctrl+C stops training early; the plot, the test episodes and the export still happen.
 Test episodes render in a window when there is a display, otherwise to an animated GIF.
 """
@@ -18,6 +20,7 @@ import sys
 import warnings
 
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")  # keep TensorFlow's start-up chatter out
+os.environ.setdefault("TF_ENABLE_ONEDNN_OPTS", "0")  # TF 2.21 prints its oneDNN notice regardless of the log level
 
 
 def has_display():
@@ -58,6 +61,38 @@ FROZEN_ACTOR_PATH = 'frozen_actor.pb'
 # where the test episodes go when there is no display
 TEST_GIF_PATH = '../plots/p3_test_episodes.gif'
 RENDER_CHOICES = ("auto", "window", "gif", "none")
+
+# the folder of this file: the output paths above are relative to it, as when run from it
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def script_path(path):
+    """path relative to this file's folder (an absolute path stays as it is)."""
+    return os.path.join(HERE, path)
+
+
+def shown(path):
+    """path as the user should read it: relative to the working directory."""
+    try:
+        return os.path.relpath(path)
+    except ValueError:  # Windows: on another drive
+        return path
+
+
+def half_size(frame):
+    """Halves an H x W x 3 frame by averaging each 2 x 2 block of pixels (area averaging, as
+    Pillow's Image.reduce(2)): every other pixel would drop the 1-pixel track line."""
+    h, w = frame.shape[0] // 2 * 2, frame.shape[1] // 2 * 2
+    blocks = frame[:h, :w].reshape(h // 2, 2, w // 2, 2, -1).astype(np.float32)
+    return np.rint(blocks.mean(axis=(1, 3))).astype(np.uint8)
+
+
+def episode_line(kind, i_episode, num_episodes, reward, steps, failed):
+    """One format for training and test episodes: the reward, the steps survived, and
+    whether the episode failed (the pole fell or the cart left the track)."""
+    return (f"{kind} episode {i_episode + 1:3d}/{num_episodes}: reward {reward:6.1f}, "
+            f"{steps:3d} steps{', failed' if failed else ''}")
+
 
 # setting the random seed makes things reproducible (train_actor_critic seeds Python,
 # NumPy and TensorFlow with it)
@@ -313,19 +348,21 @@ def run_actor(env, actor, num_episodes, render=True, frames=None, seed=None):
         the list of episode rewards
     """
     collect = render and frames is not None and env.render_mode == "rgb_array"
+    print("Test episodes (reward +1 per step, no failure penalty):")
     rewards = []
     for i_episode in range(num_episodes):
         state, _ = env.reset(seed=seed if i_episode == 0 else None)
-        total_reward = 0.
+        total_reward, terminated = 0., False
         for t in range(MAX_EP_STEPS):
             if collect and t % 2 == 0:
-                frames.append(env.render()[::2, ::2])
+                frames.append(half_size(env.render()))
             action = actor.get_action(state)
             state, reward, terminated, truncated, _ = env.step(action)
             total_reward += reward
             if terminated or truncated:
                 break
-        print("Reward: ", str(total_reward))
+        print(episode_line("Test", i_episode, num_episodes, total_reward, t + 1, terminated),
+              flush=True)
         rewards.append(total_reward)
     return rewards
 
@@ -351,6 +388,8 @@ def train(env, actor, critic, num_episodes=NUM_EPISODES, batch_size=BATCH_SIZE,
     if replay_buffer is None:
         replay_buffer = ReplayBuffer(buffer_size, state_dim)
     reward_history = []
+    print(f"Training episodes (reward +1 per step; a failed episode's last step counts "
+          f"FAILURE_REWARD = {FAILURE_REWARD:g} instead):")
     try:
         for i_episode in range(num_episodes):
             # reset the environment to a random initial state for each episode
@@ -385,13 +424,15 @@ def train(env, actor, critic, num_episodes=NUM_EPISODES, batch_size=BATCH_SIZE,
                     break
             reward_history.append(episode_reward)
             # print how well we did on this episode
-            print(f"Episode {i_episode + 1:3d}/{num_episodes}: reward {episode_reward:6.1f}", flush=True)
+            print(episode_line("Training", i_episode, num_episodes, episode_reward, t + 1, terminated),
+                  flush=True)
     except KeyboardInterrupt:
         print(f"training interrupted after {len(reward_history)} episodes")
     return np.array(reward_history)
 
 
 def plot_reward_history(reward_history, path='../plots/p3_reward_history.png'):
+    path = script_path(path)
     plt.figure()
     plt.plot(np.arange(1, len(reward_history) + 1), reward_history)
     plt.xlabel('Number of Episodes')
@@ -399,7 +440,7 @@ def plot_reward_history(reward_history, path='../plots/p3_reward_history.png'):
     plt.title('History of Episode Reward')
     os.makedirs(os.path.dirname(path), exist_ok=True)
     plt.savefig(path)
-    print(f"Reward history plotted to {path}")
+    print(f"Reward history plotted to {shown(path)}")
     if matplotlib.get_backend().lower() != "agg":
         print("Close the plot window to go on.")
         plt.show()
@@ -478,12 +519,13 @@ def run_test_episodes(actor, env_id, render, seed):
     finally:
         env.close()
     if frames:
+        gif_path = script_path(TEST_GIF_PATH)
         try:
-            os.makedirs(os.path.dirname(TEST_GIF_PATH), exist_ok=True)
-            gif_writer()(frames, TEST_GIF_PATH, fps=env.metadata.get("render_fps", 50) / 2)
-            print(f"Test episodes written to {TEST_GIF_PATH}")
+            os.makedirs(os.path.dirname(gif_path), exist_ok=True)
+            gif_writer()(frames, gif_path, fps=env.metadata.get("render_fps", 50) / 2)
+            print(f"Test episodes written to {shown(gif_path)}")
         except Exception as exc:
-            print(f"warning: could not write {TEST_GIF_PATH}: {type(exc).__name__}: {exc}")
+            print(f"warning: could not write {shown(gif_path)}: {type(exc).__name__}: {exc}")
 
 
 def train_actor_critic(num_episodes=NUM_EPISODES, seed=random_seed, render="auto", env_id=ENV_ID):
@@ -510,8 +552,8 @@ def train_actor_critic(num_episodes=NUM_EPISODES, seed=random_seed, render="auto
         plot_reward_history(reward_history)
         run_test_episodes(actor, env_id, render, seed=seed + 1)
     finally:
-        actor.export(FROZEN_ACTOR_PATH)
-        print(f"Actor exported to {FROZEN_ACTOR_PATH}")
+        actor.export(script_path(FROZEN_ACTOR_PATH))
+        print(f"Actor exported to {shown(script_path(FROZEN_ACTOR_PATH))}")
     return reward_history
 
 

@@ -5,17 +5,22 @@
     python cartpole-test.py --episodes 5 --seed 0
 
 Each episode ends when the pole falls past 12 degrees, the cart leaves the track
-(+-2.4 m) or after 200 steps; its reward (1 per step) is printed.
+(+-2.4 m) or after 200 steps; its reward (1 per step) is printed. The GIF's path is
+relative to this file's folder (Problem_3), wherever it is run from.
 """
 import argparse
 import os
 import sys
 import warnings
 
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")  # the kit's start-up noise recipe (no TensorFlow here,
+os.environ.setdefault("TF_ENABLE_ONEDNN_OPTS", "0")  # but the same settings as A2C.py)
+
 ENV_ID = "CartPole-v0"
 GIF_PATH = "../plots/cartpole-test.gif"
 RENDER_CHOICES = ("auto", "window", "gif", "none")
 MAX_STEPS = 1000  # per episode, for environments without a time limit
+HERE = os.path.dirname(os.path.abspath(__file__))  # GIF_PATH is relative to this folder
 
 
 def has_display():
@@ -28,6 +33,15 @@ def has_display():
 if not has_display():
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # pygame draws GIF frames off-screen
 import gymnasium as gym
+import numpy as np
+
+
+def half_size(frame):
+    """Halves an H x W x 3 frame by averaging each 2 x 2 block of pixels (area averaging, as
+    Pillow's Image.reduce(2)): every other pixel would drop the 1-pixel track line."""
+    h, w = frame.shape[0] // 2 * 2, frame.shape[1] // 2 * 2
+    blocks = frame[:h, :w].reshape(h // 2, 2, w // 2, 2, -1).astype(np.float32)
+    return np.rint(blocks.mean(axis=(1, 3))).astype(np.uint8)
 
 
 def save_gif(frames, path, fps):
@@ -79,23 +93,29 @@ def main(argv=None):
     try:
         for episode in range(args.episodes):
             env.reset(seed=args.seed if episode == 0 else None)
-            total_reward, done, steps = 0., False, 0
+            total_reward, done, steps, terminated = 0., False, 0, False
             while not done and steps < MAX_STEPS:
                 if render == "gif":
-                    frames.append(env.render()[::2, ::2])  # half size keeps the GIF small
+                    frames.append(half_size(env.render()))  # half size keeps the GIF small
                 _, reward, terminated, truncated, _ = env.step(env.action_space.sample())
                 total_reward += reward
                 done, steps = terminated or truncated, steps + 1
-            print(f"Episode {episode + 1}: reward {total_reward:.0f}")
+            print(f"Episode {episode + 1}/{args.episodes}: reward {total_reward:5.1f}, {steps:3d} steps"
+                  f"{', failed' if terminated else ''}")
     except KeyboardInterrupt:
         print("interrupted")
     finally:
         env.close()
 
     if frames:
-        os.makedirs(os.path.dirname(GIF_PATH), exist_ok=True)
-        if save_gif(frames, GIF_PATH, fps=env.metadata.get("render_fps", 50)):
-            print(f"Episodes written to {GIF_PATH}")
+        gif_path = os.path.join(HERE, GIF_PATH)
+        os.makedirs(os.path.dirname(gif_path), exist_ok=True)
+        if save_gif(frames, gif_path, fps=env.metadata.get("render_fps", 50)):
+            try:
+                shown = os.path.relpath(gif_path)
+            except ValueError:  # Windows: on another drive
+                shown = gif_path
+            print(f"Episodes written to {shown}")
         else:
             print("note: neither Pillow nor imageio is installed, so no GIF was written "
                   "(pip install pillow)")

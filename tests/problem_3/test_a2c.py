@@ -18,6 +18,21 @@ import kit
 from kit import load, make_problem_dir, run_script
 
 STATE_DIM, ACTION_DIM = 4, 2
+# the one format of A2C.py's episode lines, training and test alike
+EPISODE_LINE = re.compile(r"^(Training|Test) episode +(\d+)/(\d+): reward +(-?\d+\.\d), +(\d+) steps(, failed)?$",
+                          re.M)
+
+
+def episode_lines(out, kind):
+    """(k, n, reward, steps, failed) of each `kind` episode line printed."""
+    return [(int(m[2]), int(m[3]), float(m[4]), int(m[5]), bool(m[6]))
+            for m in EPISODE_LINE.finditer(out) if m[1] == kind]
+
+
+def track_rows(gray):
+    """Rows of a grey-level frame that are dark across at least 90% of its width: the
+    cart-pole's track, a 1-pixel black line over the whole width of a white frame."""
+    return np.flatnonzero((np.asarray(gray) < 200).mean(axis=1) >= .9)
 
 
 def runnable_problem_dir(a2c, tmp_path):
@@ -225,8 +240,11 @@ def test_failure_reward_only_when_the_episode_terminates(a2c, capsys):
     np.testing.assert_array_equal(buf.states[:3, 0], [0, 1, 2])
     np.testing.assert_array_equal(buf.states_next[:3, 0], [1, 2, 3])
     np.testing.assert_array_equal(buf.actions[:9, 0], 1)
+    # one line per episode, saying the reward, the steps and whether it failed
     out = capsys.readouterr().out
-    assert out.count("reward") == 3, out
+    assert episode_lines(out, "Training") == [(1, 3, 2 + f, 3, True), (2, 3, 4., 4, False),
+                                              (3, 3, 1 + f, 2, True)], out
+    assert "FAILURE_REWARD" in out.splitlines()[0], "the first line says what the rewards count"
 
 
 def test_training_starts_once_a_batch_is_stored(a2c):
@@ -254,7 +272,27 @@ def test_run_actor_prints_and_returns_episode_rewards(a2c, capsys):
     env = ScriptedEnv(lengths=[5, 2], ends=["truncated", "terminated"])
     rewards = a2c.run_actor(env, RecordingActor(), 2, render=False)
     assert rewards == [5., 2.]  # the environment's own rewards: no failure penalty here
-    assert capsys.readouterr().out.count("Reward") == 2
+    out = capsys.readouterr().out
+    # the training lines' format, and a line saying test rewards have no penalty
+    assert episode_lines(out, "Test") == [(1, 2, 5., 5, False), (2, 2, 2., 2, True)], out
+    assert "no failure penalty" in out.splitlines()[0], out
+
+
+def test_half_size_frames_average_areas_and_keep_the_track(a2c):
+    """Halving a frame averages 2x2 blocks (the reference: Pillow's Image.reduce(2)), so the
+    1-pixel track line of a real CartPole frame survives as a grey line."""
+    from PIL import Image
+    env = a2c.make_env(render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    env.close()
+    rows = track_rows(frame.mean(axis=2))
+    assert len(rows) == 1, f"the test expects one track row in CartPole's frame, found {rows}"
+    half = np.asarray(a2c.half_size(frame))
+    reference = np.asarray(Image.fromarray(frame).reduce(2))
+    assert half.shape == reference.shape and half.dtype == np.uint8
+    assert np.abs(half.astype(int) - reference).max() <= 1
+    assert list(track_rows(half.mean(axis=2))) == [rows[0] // 2], "the track line is lost"
 
 
 # ----------------------------------------------------------------- given code: options, rendering
@@ -289,14 +327,14 @@ def test_render_modes_without_a_display(a2c, monkeypatch, capsys):
 
 def test_test_episodes_become_a_gif_and_failures_only_warn(a2c, tmp_path, monkeypatch, capsys):
     from PIL import Image
-    (tmp_path / "Problem_3").mkdir()
-    monkeypatch.chdir(tmp_path / "Problem_3")
+    gif = tmp_path / "plots" / "p3_test_episodes.gif"
+    monkeypatch.setattr(a2c, "TEST_GIF_PATH", str(gif))
     actor = a2c.Actor(STATE_DIM, ACTION_DIM)
     a2c.run_test_episodes(actor, a2c.ENV_ID, "gif", seed=0)
-    gif = tmp_path / "plots" / "p3_test_episodes.gif"
     with Image.open(gif) as im:
         assert im.n_frames > 3 * 4  # three episodes of at least 8 steps, every other frame
-    assert capsys.readouterr().out.count("Reward") == a2c.NUM_TEST_EPISODES
+        assert len(track_rows(im.convert("L"))) == 1, "the GIF lost the cart's track line"
+    assert len(episode_lines(capsys.readouterr().out, "Test")) == a2c.NUM_TEST_EPISODES
 
     def broken(*args, **kwargs):
         raise RuntimeError("no video device")
@@ -306,14 +344,23 @@ def test_test_episodes_become_a_gif_and_failures_only_warn(a2c, tmp_path, monkey
 
 
 def test_cartpole_test_script_writes_a_gif(tmp_path):
+    """Run from the kit's root (`python Problem_3/cartpole-test.py`): the GIF still goes to the
+    kit's plots/ (paths are relative to the script's folder), with the track line in it."""
     from PIL import Image
-    cwd = make_problem_dir(tmp_path, 3)
-    res = run_script(cwd, ["cartpole-test.py", "--episodes", "2", "--render", "gif"], timeout=120)
+    root = tmp_path / "kit"
+    make_problem_dir(root, 3)
+    res = run_script(root, ["Problem_3/cartpole-test.py", "--episodes", "2", "--render", "gif"],
+                     timeout=120)
     assert res.returncode == 0, res.stderr
-    rewards = [float(m.group(1)) for m in re.finditer(r"^Episode \d+: reward (\d+)$", res.stdout, re.M)]
-    assert len(rewards) == 2 and all(8 <= r <= 200 for r in rewards), res.stdout
-    with Image.open(tmp_path / "plots" / "cartpole-test.gif") as im:
+    assert res.stderr == "", f"start-up noise: {res.stderr[:500]}"
+    lines = re.findall(r"^Episode (\d+)/2: reward +(\d+\.\d), +(\d+) steps(, failed)?$", res.stdout, re.M)
+    rewards = [float(r) for _, r, _, _ in lines]
+    assert len(lines) == 2 and all(8 <= float(r) <= 200 and float(r) == int(n) for _, r, n, _ in lines), \
+        res.stdout
+    assert not (tmp_path / "plots").exists(), "the GIF went above the kit"
+    with Image.open(root / "plots" / "cartpole-test.gif") as im:
         assert im.n_frames >= sum(rewards) // 2
+        assert len(track_rows(im.convert("L"))) == 1, "the GIF lost the cart's track line"
 
 
 def test_cartpole_test_script_bad_input(tmp_path):
@@ -335,18 +382,24 @@ def test_cartpole_test_script_bad_input(tmp_path):
 
 @pytest.mark.slow
 def test_a2c_script_trains_plots_tests_and_exports(a2c, tmp_path, tf):
+    """`python Problem_3/A2C.py` from the kit's root (the issue: outputs landed above the kit
+    and frozen_actor.pb in the root): every output goes where `cd Problem_3` puts it."""
     from PIL import Image
-    cwd = runnable_problem_dir(a2c, tmp_path)
-    res = run_script(cwd, ["A2C.py", "--episodes", "3", "--seed", "1", "--render", "gif"], timeout=240)
+    root = tmp_path / "kit"
+    cwd = runnable_problem_dir(a2c, root)
+    res = run_script(root, ["Problem_3/A2C.py", "--episodes", "3", "--seed", "1", "--render", "gif"],
+                     timeout=240)
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
-    assert [ln.split(":")[0] for ln in res.stdout.splitlines() if ln.startswith("Episode")] == \
-        [f"Episode {k:3d}/3" for k in (1, 2, 3)], res.stdout
-    assert res.stdout.count("Reward:") == 3
-    assert (tmp_path / "plots" / "p3_reward_history.png").stat().st_size > 1000
-    with Image.open(tmp_path / "plots" / "p3_test_episodes.gif") as im:
+    assert res.stderr == "", f"start-up noise: {res.stderr[:500]}"
+    assert [k for k, *_ in episode_lines(res.stdout, "Training")] == [1, 2, 3], res.stdout
+    assert len(episode_lines(res.stdout, "Test")) == 3, res.stdout
+    assert (root / "plots" / "p3_reward_history.png").stat().st_size > 1000
+    with Image.open(root / "plots" / "p3_test_episodes.gif") as im:
         assert im.n_frames > 1
     _, frozen = load_frozen_graph(tf, cwd / "frozen_actor.pb")
     assert frozen(tf.zeros((2, STATE_DIM))).shape == (2, ACTION_DIM)
+    assert not (root / "frozen_actor.pb").exists() and not (tmp_path / "plots").exists()
+    assert "plots/p3_reward_history.png" in res.stdout.replace("\\", "/"), res.stdout
 
 
 @pytest.mark.slow
@@ -360,7 +413,7 @@ def test_a2c_script_ctrl_c_still_plots_tests_and_exports(a2c, tmp_path):
     try:
         for line in proc.stdout:  # wait until training is under way
             lines.append(line)
-            if line.startswith("Episode") or time.monotonic() > deadline:
+            if line.startswith("Training episode") or time.monotonic() > deadline:
                 break
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=120)
@@ -368,7 +421,7 @@ def test_a2c_script_ctrl_c_still_plots_tests_and_exports(a2c, tmp_path):
         proc.kill()
     out = "".join(lines) + out
     assert proc.returncode == 0, out[-3000:]
-    assert "training interrupted" in out and out.count("Reward:") == 3, out[-3000:]
+    assert "training interrupted" in out and len(episode_lines(out, "Test")) == 3, out[-3000:]
     assert (tmp_path / "plots" / "p3_reward_history.png").is_file()
     assert (cwd / "frozen_actor.pb").is_file()
 

@@ -1,6 +1,15 @@
 """Benchmark of Problem 3: the reference actor-critic on CartPole-v0, five seeds.
 
     python tools/bench/bench_a2c.py [--seeds 2 3 4 5 6] [--episodes 90] [--long 0] [--a2c PATH]
+    python tools/bench/bench_a2c.py --side-by-side [--seeds 1 2 ... 10] [--a2c PATH]
+
+--side-by-side: the original TF1 A2C.py (tools/bench/bench_a2c_original.py, needs
+tf-keras: pip install --no-deps -r tools/bench/requirements-bench.txt) and the kit's A2C.py
+on the same seeds (default 1-10), each run in its own process, one after the other, the two
+interleaved seed by seed. Per seed and program: the first training episode at 200, the
+number of episodes at 200, the mean of the last 10 episodes, the three test rewards; then
+both distributions' medians with a two-sided Mann-Whitney U test (scipy), and the median
+ratio of the training times (kit / original; absolute seconds depend on the machine's load).
 
 Per seed: the mean reward of the last 10 of 90 training episodes, the rewards of the
 NUM_TEST_EPISODES test episodes (as `python A2C.py` runs them, unrendered) and the
@@ -17,7 +26,9 @@ import argparse
 import contextlib
 import importlib.util
 import io
+import json
 import os
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -26,6 +37,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[2]
 PROBLEM = REPO / "Problem_3"
+ORIGINAL = Path(__file__).resolve().parent / "bench_a2c_original.py"
 
 
 def load_a2c(path=PROBLEM / "A2C.py"):
@@ -101,9 +113,78 @@ def buffer_pattern_seconds(make_buffer, lengths, batch_size, rng_seed=0):
     return time.perf_counter() - start
 
 
+def worker(a2c, seed, episodes):
+    """One kit run as the side-by-side needs it: training, then the test episodes as
+    train_actor_critic runs them (unrendered); one JSON line on stdout."""
+    with contextlib.redirect_stdout(io.StringIO()):
+        history, seconds, actor, _ = train_seed(a2c, seed, episodes)
+        tests = a2c.run_actor(a2c.make_env(), actor, a2c.NUM_TEST_EPISODES, render=False, seed=seed + 1)
+    print(json.dumps({"history": history.tolist(), "tests": tests, "seconds": seconds}))
+
+
+def run_json(cmd):
+    """Run one benchmark process and return the JSON line it prints last."""
+    env = dict(os.environ, TF_CPP_MIN_LOG_LEVEL="2", TF_ENABLE_ONEDNN_OPTS="0", MPLBACKEND="Agg",
+               SDL_VIDEODRIVER="dummy")
+    res = subprocess.run([sys.executable, *map(str, cmd)], capture_output=True, text=True, env=env)
+    if res.returncode != 0:
+        sys.exit(f"bench_a2c.py: {' '.join(map(str, cmd[:1]))} failed:\n{res.stderr[-3000:]}")
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def summary(run):
+    history = np.asarray(run["history"])
+    at_200 = np.flatnonzero(history >= 200)
+    return dict(first=int(at_200[0]) + 1 if len(at_200) else None, n200=len(at_200),
+                last10=float(history[-10:].mean()), tests=run["tests"], seconds=run["seconds"])
+
+
+def side_by_side(args):
+    from scipy.stats import mannwhitneyu
+    rows = []
+    for seed in args.seeds:
+        original = summary(run_json([ORIGINAL, "--seed", seed, "--episodes", args.episodes]))
+        kit = summary(run_json([Path(__file__).resolve(), "--worker", "--seed", seed,
+                                "--episodes", args.episodes, "--a2c", args.a2c.resolve()]))
+        rows.append((seed, original, kit))
+        print(f"seed {seed}: original {original}, kit {kit}", file=sys.stderr, flush=True)
+    if args.json_out:
+        args.json_out.write_text(json.dumps([dict(seed=s, original=o, kit=k) for s, o, k in rows]))
+
+    def cells(r):
+        return (f"{r['first'] or '-'} | {r['n200']} | {r['last10']:.1f} | "
+                f"{', '.join(f'{t:.0f}' for t in r['tests'])}")
+    print(f"### A2C: the original (TF1) and the kit, {args.episodes} training episodes, "
+          f"seeds {', '.join(map(str, args.seeds))}\n")
+    print("| seed | original: first at 200 | at 200 | last-10 mean | test rewards "
+          "| kit: first at 200 | at 200 | last-10 mean | test rewards |")
+    print("|---:|---:|---:|---:|---|---:|---:|---:|---|")
+    for seed, original, kit in rows:
+        print(f"| {seed} | {cells(original)} | {cells(kit)} |")
+    print("\n| measure | original median | kit median | Mann-Whitney U | p (two-sided) |")
+    print("|---|---:|---:|---:|---:|")
+    never = args.episodes + 1  # a run that never reaches 200 ranks after every run that does
+    measures = [("first episode at 200 (never = %d)" % never, lambda r: r["first"] or never),
+                ("episodes at 200", lambda r: r["n200"]), ("last-10 mean", lambda r: r["last10"]),
+                ("mean test reward", lambda r: float(np.mean(r["tests"])))]
+    for name, f in measures:
+        a, b = [f(o) for _, o, _ in rows], [f(k) for _, _, k in rows]
+        test = mannwhitneyu(a, b, alternative="two-sided")
+        print(f"| {name} | {np.median(a):.1f} | {np.median(b):.1f} | {test.statistic:.1f} | "
+              f"{test.pvalue:.2f} |")
+    ratio = np.median([k["seconds"] / o["seconds"] for _, o, k in rows])
+    print(f"\nTraining time, kit / original: median ratio {ratio:.2f} over {len(rows)} seeds.")
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--seeds", type=int, nargs="+", default=[2, 3, 4, 5, 6])
+    parser.add_argument("--seeds", type=int, nargs="+", default=None,
+                        help="default: 2 3 4 5 6 (1 to 10 with --side-by-side)")
+    parser.add_argument("--side-by-side", action="store_true",
+                        help="the original TF1 A2C.py against the kit's, same seeds")
+    parser.add_argument("--json-out", type=Path, help="--side-by-side: also save the results here")
+    parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--seed", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--episodes", type=int, default=90)
     parser.add_argument("--long", type=int, default=0,
                         help="also train the first seed this many episodes (moving average 195)")
@@ -111,6 +192,12 @@ def main(argv=None):
                         help="the A2C.py to benchmark (default: the reference, %(default)s)")
     args = parser.parse_args(argv)
 
+    if args.worker:
+        return worker(load_a2c(args.a2c.resolve()), args.seed, args.episodes)
+    if args.side_by_side:
+        args.seeds = args.seeds or list(range(1, 11))
+        return side_by_side(args)
+    args.seeds = args.seeds or [2, 3, 4, 5, 6]
     a2c = load_a2c(args.a2c.resolve())
     os.chdir(PROBLEM)  # as `cd Problem_3 && python A2C.py` does
 
