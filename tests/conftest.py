@@ -1,8 +1,14 @@
-"""Grading suite plumbing: --kit-root, part markers and the per-part score table.
+"""Grading suite plumbing: --kit-root, part / e2e markers, the score table, the results files.
 
-    pytest                                   # this repository (reference or your own kit)
-    pytest --kit-root=path/to/submission     # grade a submission
-    pytest --gradescope-json results.json    # also write Gradescope's results format
+    pytest tests/problem_1                             # this repository (reference or your own kit)
+    pytest tests/problem_1 --kit-root=path/to/kit      # grade a submission
+    pytest ... --results-json=r.json                   # every test: part, points, outcome, message
+    pytest ... --gradescope-json=gs.json               # Gradescope's results format
+
+Pointed tests carry @pytest.mark.part("1.ii", points=2); end-to-end checks carry
+@pytest.mark.e2e("1.ix", causes=("1.ii", "1.viii")) and get the points tests/points.toml gives
+them (none by default). Messages in the results files are short and student-safe: the test's
+kit.explain sentence first, then what the submission did, then the frames of its own code.
 """
 import json
 import os
@@ -20,6 +26,11 @@ import pytest
 
 import kit
 
+# Every handout part that asks for code, in handout order: the score table says for each
+# whether this run checked it (the student kit lacks the grader-only tests of some parts).
+CODE_PARTS = ["1.ii", "1.vi", "1.viii", "2.i", "2.ii", "2.iii", "2.vi", "2.vii", "2.x", "2.xii", "3.v"]
+POINTS_FILE = Path(__file__).with_name("points.toml")
+
 
 def pytest_addoption(parser):
     group = parser.getgroup("grading")
@@ -31,19 +42,48 @@ def pytest_addoption(parser):
     group.addoption("--gradescope-json", default=None,
                     help="also write the results in Gradescope's results.json format")
     group.addoption("--results-json", default=None,
-                    help="write every test's part, outcome and message to this JSON file")
+                    help="write every test's part, points, outcome and message to this JSON file")
     group.addoption("--kit-full-trace", action="store_true", default=False,
-                    help="explained failures also show the full traceback (for kit developers)")
+                    help="failures also show the full traceback (for kit developers)")
 
 
 def pytest_configure(config):
     root = Path(config.getoption("--kit-root")).resolve()
-    if not (root / "Problem_1").is_dir() and not (root / "Problem_2").is_dir() \
-            and not (root / "Problem_3").is_dir():
-        raise pytest.UsageError(f"--kit-root {root} holds no Problem_1/2/3 folder")
     kit.set_kit_root(root)
+    if not any((root / f"Problem_{n}").is_dir() for n in (1, 2, 3)):
+        # Not a usage error: the run goes on, the tests of the missing files fail saying so,
+        # and the results files are written (a grader needs them for every submission).
+        kit.NOTES.setdefault("kit-root", f"The kit root {root} holds no Problem_1, Problem_2 or "
+                             "Problem_3 folder: every graded file is missing (is the submission "
+                             "inside an extra folder?).")
     kit.FULL_TRACE = kit.FULL_TRACE or config.getoption("--kit-full-trace")
     config._part_results = OrderedDict()
+    config._collect_errors = OrderedDict()
+    config._problems_run = set()
+    config._points_table = load_points_table()
+
+
+def load_points_table(path=POINTS_FILE) -> dict:
+    """tests/points.toml as a dict ({"e2e": {"1.ix": 0, ...}}); no file: no e2e points."""
+    if not path.is_file():
+        return {}
+    text = path.read_text(encoding="utf-8")
+    try:
+        import tomllib  # Python 3.11+
+    except ImportError:  # Python 3.10: the file is simple enough to read line by line
+        table, current = {}, None
+        for raw in text.splitlines():
+            line = raw.split("#", 1)[0].strip()
+            if line.startswith("[") and line.endswith("]"):
+                current = table.setdefault(line[1:-1].strip(), {})
+            elif "=" in line and current is not None:
+                key, _, value = line.partition("=")
+                current[key.strip().strip('"')] = float(value)
+        return table
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise pytest.UsageError(f"{path}: not valid TOML ({exc})") from None
 
 
 def pytest_report_header(config):
@@ -79,25 +119,82 @@ def _e2e_of(item):
     return label, tuple(m.kwargs.get("causes", ()))
 
 
+def _problem_of(item):
+    for part in Path(str(item.path)).parts:
+        if part.startswith("problem_") and part[8:].isdigit():
+            return part[8:]
+    return None
+
+
+def pytest_collection_modifyitems(session, config, items):
+    e2e_tests = {}
+    for item in items:
+        e2e = _e2e_of(item)
+        if e2e:
+            e2e_tests[e2e[0]] = e2e_tests.get(e2e[0], 0) + 1
+        if _problem_of(item):
+            config._problems_run.add(_problem_of(item))
+    # Part and points of each test also as user_properties, for tools that read pytest's
+    # items (tools/autograder). A check's points (points.toml) are shared by its tests.
+    for item in items:
+        part, e2e = _part_of(item), _e2e_of(item)
+        if part:
+            item.user_properties += [("part", part[0]), ("points", part[1]), ("e2e", False)]
+        elif e2e:
+            points = float(config._points_table.get("e2e", {}).get(e2e[0], 0)) / e2e_tests[e2e[0]]
+            item.user_properties += [("part", e2e[0]), ("points", points), ("e2e", True)]
+
+
+def pytest_collectreport(report):
+    if report.failed:
+        _collect_errors[report.nodeid or "(the test files)"] = str(report.longrepr).strip()[-2000:]
+
+
+_collect_errors: "OrderedDict[str, str]" = OrderedDict()
+
+
+def _short_message(rep, call):
+    """(sentence, message) of a failed report: student-safe, no test source."""
+    exc = call.excinfo.value if call.excinfo is not None else None
+    if isinstance(exc, kit.ExplainedFailure):
+        return exc.sentence, str(exc.msg)
+    if exc is not None:
+        return None, kit.failure_text(exc)
+    return None, str(rep.longrepr)[-2000:]
+
+
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_makereport(item, call):
     outcome = yield
     rep = outcome.get_result()
-    part = _part_of(item)
-    results = item.config._part_results
+    props = dict(item.user_properties)
     e2e = _e2e_of(item)
-    if e2e and rep.failed:
-        label, causes = e2e
-        blame = (f"the likely cause is a mistake in part {', '.join(causes)} (see that part's tests)"
-                 if causes else "see the other tests for the likely cause")
-        rep.longrepr = f"End-to-end check {label} failed: {blame}.\n{rep.longrepr}"
+    sentence, message = None, ""
+    if rep.failed:
+        sentence, message = _short_message(rep, call)
+        if e2e:
+            label, causes = e2e
+            blame = (f"the likely cause is a mistake in part {', '.join(causes)} (see that part's "
+                     "tests)" if causes else "see the other tests for the likely cause")
+            prefix = f"End-to-end check {label} failed: {blame}."
+            message = f"{prefix}\n{message}"
+            rep.longrepr = f"{prefix}\n{rep.longrepr}"
+    elif rep.skipped:
+        longrepr = rep.longrepr
+        message = longrepr[2] if isinstance(longrepr, tuple) and len(longrepr) == 3 else str(longrepr)
+        message = message.removeprefix("Skipped: ")
+    record = {"part": props.get("part"), "points": props.get("points"), "e2e": bool(props.get("e2e")),
+              "causes": list(e2e[1]) if e2e else [], "outcome": rep.outcome,
+              "sentence": sentence, "message": message[-6000:]}
+    results = item.config._part_results
     # A test counts as passed only if setup, call and teardown all pass.
     if rep.when == "setup" and not rep.passed:
-        results[item.nodeid] = (part, rep.outcome, str(rep.longrepr))
+        results[item.nodeid] = record
     elif rep.when == "call":
-        results[item.nodeid] = (part, rep.outcome, "" if rep.passed else str(rep.longrepr))
+        results[item.nodeid] = record
     elif rep.when == "teardown" and rep.failed:
-        results[item.nodeid] = (part, "failed", str(rep.longrepr))
+        record["outcome"] = "failed"
+        results[item.nodeid] = record
 
 
 def _part_key(label):
@@ -107,49 +204,120 @@ def _part_key(label):
     for ch in reversed(roman):
         n = numerals.get(ch, 0)
         value, prev = (value - n, prev) if n < prev else (value + n, n)
-    return (problem, value)
+    return (int(problem) if problem.isdigit() else 0, value)
+
+
+def score_table(config):
+    """Rows of the score table: (pointed parts, end-to-end checks, total, possible)."""
+    results = config._part_results
+    rows = {}
+    for rec in results.values():
+        if rec["part"] is None:
+            continue
+        row = rows.setdefault((rec["e2e"], rec["part"]),
+                              dict(passed=0, run=0, got=0.0, of=0.0, skipped=0, skip_reason="",
+                                   causes=rec["causes"]))
+        if rec["outcome"] == "skipped":
+            row["skipped"] += 1
+            row["skip_reason"] = row["skip_reason"] or rec["message"]
+            continue
+        row["run"] += 1
+        row["of"] += rec["points"]
+        if rec["outcome"] == "passed":
+            row["passed"] += 1
+            row["got"] += rec["points"]
+    parts = {label: row for (e2e, label), row in rows.items() if not e2e}
+    for label in CODE_PARTS:
+        parts.setdefault(label, None)
+    checks = {label: row for (e2e, label), row in rows.items() if e2e}
+    total = sum(r["got"] for r in list(parts.values()) + list(checks.values()) if r)
+    possible = sum(r["of"] for r in list(parts.values()) + list(checks.values()) if r)
+    return parts, checks, total, possible
+
+
+def _status(label, row, config):
+    if row is None:
+        if label.partition(".")[0] in config._problems_run:
+            return "not checked here (graded by the course staff)"
+        return f"not run (pytest tests/problem_{label.partition('.')[0]})"
+    if row["run"] == 0:
+        return f"skipped: {row['skip_reason'][:70]}"
+    return ""
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """Write the results files: in every case, also when nothing could be graded."""
+    config = session.config
+    results = config._part_results
+    for nodeid, text in _collect_errors.items():
+        results.setdefault(nodeid, {"part": None, "points": None, "e2e": False, "causes": [],
+                                    "outcome": "failed", "sentence": None,
+                                    "message": f"could not collect {nodeid}:\n{text}"})
+    path = config.getoption("--results-json")
+    if path:
+        Path(path).write_text(json.dumps(results, indent=1))
+    path = config.getoption("--gradescope-json")
+    if path:
+        parts, checks, total, _ = score_table(config)
+        tests = [{"name": f"{rec['part']}{' (end-to-end)' if rec['e2e'] else ''} {nodeid}",
+                  "score": rec["points"] if rec["outcome"] == "passed" else 0.0,
+                  "max_score": rec["points"], "status": "passed" if rec["outcome"] == "passed" else "failed",
+                  "output": rec["message"][-4000:]}
+                 for nodeid, rec in results.items() if rec["part"] is not None and rec["outcome"] != "skipped"]
+        notes = [f"{label}: {_status(label, row, config)}" for label, row in parts.items()
+                 if _status(label, row, config)] + list(kit.NOTES.values())
+        Path(path).write_text(json.dumps({"score": total, "output": "\n".join(notes), "tests": tests},
+                                         indent=1))
+
+
+def _frac(a, b) -> str:
+    return f"{a:g}/{b:g}"
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
-    if kit.NOTES:
-        terminalreporter.section("grading notes")
-        for note in kit.NOTES.values():
-            terminalreporter.write_line(note)
-    results = config._part_results
-    path = config.getoption("--results-json")
-    if path:
-        Path(path).write_text(json.dumps(
-            {nodeid: {"part": part and part[0], "points": part and part[1], "outcome": outcome,
-                      "message": text[-6000:]}
-             for nodeid, (part, outcome, text) in results.items()}, indent=1))
-    results = {k: v for k, v in results.items() if v[0] is not None}
-    if not results:
-        return
-    table = {}
-    for (label, points), outcome, _ in results.values():
-        row = table.setdefault(label, [0, 0, 0.0, 0.0, 0])
-        if outcome == "skipped":
-            row[4] += 1
-            continue
-        row[1] += 1
-        row[3] += points
-        if outcome == "passed":
-            row[0] += 1
-            row[2] += points
     tr = terminalreporter
+    if kit.NOTES or _collect_errors:
+        tr.section("grading notes")
+        for note in kit.NOTES.values():
+            tr.write_line(note)
+        for nodeid in _collect_errors:
+            tr.write_line(f"{nodeid} could not be collected: its tests are missing from the table.")
+    parts, checks, total, possible = score_table(config)
+    if not config._problems_run and not any(parts.values()) and not checks:
+        return  # a run of the instructor tools' tests: no score to show
     tr.section("score by handout part")
-    tr.write_line(f"{'part':<8}{'tests passed':>14}{'points':>14}{'skipped':>9}")
-    total, possible = 0.0, 0.0
-    for label in sorted(table, key=_part_key):
-        passed, run, got, of, skipped = table[label]
-        total, possible = total + got, possible + of
-        tr.write_line(f"{label:<8}{f'{passed}/{run}':>14}{f'{got:g}/{of:g}':>14}{skipped:>9}")
-    tr.write_line(f"{'total':<8}{'':>14}{f'{total:g}/{possible:g}':>14}")
-    path = config.getoption("--gradescope-json")
-    if path:
-        tests = [{"name": f"{label} {nodeid}", "score": points if outcome == "passed" else 0.0,
-                  "max_score": points, "output": text[-4000:]}
-                 for nodeid, ((label, points), outcome, text) in results.items()
-                 if outcome != "skipped"]
-        Path(path).write_text(json.dumps({"score": total, "tests": tests}, indent=1))
-        tr.write_line(f"Gradescope results written to {path}")
+    tr.write_line(f"{'part':<8}{'tests passed':>14}{'points':>12}{'skipped':>9}")
+    not_run = {}  # problem -> its parts, for problems this run did not touch
+    for label in sorted(parts, key=_part_key):
+        row, status = parts[label], _status(label, parts[label], config)
+        if status.startswith("not run"):
+            not_run.setdefault(label.partition(".")[0], []).append(label)
+        elif status:
+            tr.write_line(f"{label:<8}  {status}")
+        else:
+            tr.write_line(f"{label:<8}{_frac(row['passed'], row['run']):>14}"
+                          f"{_frac(row['got'], row['of']):>12}{row['skipped']:>9}")
+    for problem, labels in not_run.items():
+        tr.write_line(f"{', '.join(labels)}: not run (pytest tests/problem_{problem})")
+    unchecked = [label for label, row in parts.items() if (row is None or row["run"] == 0)
+                 and label.partition(".")[0] not in not_run]
+    left_out = [f"not checked here: {', '.join(sorted(unchecked, key=_part_key))}"] if unchecked else []
+    left_out += [f"Problem {', '.join(not_run)} not run"] if not_run else []
+    tr.write_line(f"{'total':<8}{'':>14}{_frac(total, possible):>12}"
+                  + (f"   ({'; '.join(left_out)})" if left_out else ""))
+    if checks:
+        tr.section("end-to-end checks")
+        tr.write_line("Each runs several parts together; points only where tests/points.toml gives some.")
+        tr.write_line(f"{'check':<8}{'tests passed':>14}{'points':>12}   on failure, likely caused by")
+        for label in sorted(checks, key=_part_key):
+            row = checks[label]
+            if row["run"] == 0:
+                tr.write_line(f"{label:<8}  skipped: {row['skip_reason'][:70]}")
+                continue
+            failed = row["passed"] < row["run"]
+            tr.write_line(f"{label:<8}{_frac(row['passed'], row['run']):>14}"
+                          f"{_frac(row['got'], row['of']):>12}   "
+                          + (", ".join(row["causes"]) or "-" if failed else ""))
+    for option, what in (("--gradescope-json", "Gradescope results"), ("--results-json", "Results")):
+        if config.getoption(option):
+            tr.write_line(f"{what} written to {config.getoption(option)}")

@@ -64,15 +64,26 @@ def datasets_dir() -> Path:
     return Path(env) if env else REPO_ROOT.parent / "shared" / "datasets"
 
 
+# Where a student puts each data set in the kit (the handout's places), by shared folder name.
+KIT_DATA_PLACES = {"P1_pedestrians": "Problem_1", "P2_cats_and_dogs": "Problem_2/datasets"}
+
+
 def shared_dataset(*parts: str) -> Path:
-    """Path of a real data set under ../shared/datasets, or skip the test saying so."""
+    """Path of a real data set: ../shared/datasets (or $KIT_DATASETS), else where the handout
+    puts it in the kit (Problem_1/pedestrian_dataset.npz, Problem_2/datasets/); or skip saying so."""
     path = datasets_dir().joinpath(*parts)
-    if not path.exists():
-        pytest.skip(
-            f"real data not found at {path}: this test needs the course data set "
-            "(../shared/datasets beside the repository, or set KIT_DATASETS)"
-        )
-    return path
+    if path.exists():
+        return path
+    place = KIT_DATA_PLACES.get(parts[0]) if parts else None
+    in_kit = REPO_ROOT.joinpath(place, *parts[1:]) if place else None
+    if in_kit is not None and in_kit.exists():
+        return in_kit
+    if in_kit is not None and not datasets_dir().exists():  # the student kit: no ../shared
+        pytest.skip(f"this test needs the course data set: put it at "
+                    f"{in_kit.relative_to(REPO_ROOT).as_posix()}"
+                    f"{'/' if not parts[1:] else ''} (see the handout's data link)")
+    pytest.skip(f"real data not found at {path}: this test needs the course data set "
+                "(../shared/datasets beside the repository, or set KIT_DATASETS)")
 
 
 def _root_for(problem: int, name: str, source: str) -> Path:
@@ -205,7 +216,7 @@ def _import_part(problem: int, name: str, part: str):
     rel = f"Problem_{problem}/{name}.py"
     sub_path = KIT_ROOT / rel
     if not sub_path.is_file():
-        return f"{rel} not found under {KIT_ROOT}"
+        return f"{rel} is missing from the kit under test ({KIT_ROOT}): hand in your {rel}"
     ref_path = REPO_ROOT / rel
     sub_text = sub_path.read_text(encoding="utf-8", errors="replace")
     ref_text = ref_path.read_text(encoding="utf-8") if ref_path.is_file() else None
@@ -305,7 +316,8 @@ def splice(sub_text: str, ref_text: str, part: str, filename: str = "<file>"):
 
 def _import(problem: int, name: str, path: Path, modname: str, source: str, part=None, file_as=None):
     if not path.is_file():
-        return f"Problem_{problem}/{name}.py not found under {path.parents[1]}"
+        return (f"Problem_{problem}/{name}.py is missing from the kit under test ({path.parents[1]}): "
+                f"hand in your Problem_{problem}/{name}.py")
     # Sibling imports (`from utils import ...`) must see this problem's modules:
     # given ones from the repository, graded ones from the same root as the importer
     # (spliced for the same part where the importer is).

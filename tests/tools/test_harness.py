@@ -1,5 +1,6 @@
 """Tests of the grading harness: kit roots, module separation, broken submissions, scores."""
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -90,11 +91,132 @@ def test_score_table_and_gradescope_json(tmp_path):
     assert all(t["name"].startswith(("1.ii", "1.vi")) for t in gs["tests"])
 
 
-def test_kit_root_must_hold_a_problem(tmp_path):
+def test_a_kit_root_without_problem_folders_still_gets_results(tmp_path):
+    results, gs = tmp_path / "results.json", tmp_path / "gs.json"
     proc = subprocess.run([sys.executable, "-m", "pytest", "-q", f"--kit-root={tmp_path}",
-                           "tests/problem_1/test_given.py"], cwd=REPO_ROOT, capture_output=True,
+                           "tests/problem_1/test_svm.py", f"--results-json={results}",
+                           f"--gradescope-json={gs}"], cwd=REPO_ROOT, capture_output=True,
                           text=True, timeout=300)
-    assert proc.returncode != 0 and "holds no Problem_1/2/3 folder" in proc.stderr + proc.stdout
+    assert proc.returncode == 1, proc.stdout[-3000:] + proc.stderr[-2000:]
+    assert "holds no Problem_1, Problem_2 or Problem_3 folder" in proc.stdout
+    data = json.loads(results.read_text())
+    graded = [v for v in data.values() if v["part"]]
+    assert graded and all(v["outcome"] == "failed" for v in graded)
+    assert all("Problem_1/svm_tf.py is missing" in v["message"] for v in graded), graded[0]["message"]
+    assert json.loads(gs.read_text())["score"] == 0
+
+
+MINI_TESTS = """
+import pytest
+import kit
+
+@pytest.mark.part("1.ii", points=2)
+def test_passes():
+    pass
+
+@pytest.mark.part("1.ii", points=1)
+def test_explained_failure():
+    with kit.explain("Problem 1 (ii): loss must return the mean hinge loss."):
+        secret_reference_formula = 42
+        assert secret_reference_formula == 41, "got 41 for the toy batch, expected 42"
+
+@pytest.mark.part("1.vi")
+def test_plain_error():
+    hidden_reference_value = {}["nope"]
+
+@pytest.mark.e2e("1.ix", causes=("1.ii", "1.viii"))
+def test_end_to_end():
+    assert False, "test accuracy 0.50, the bar is 0.95"
+
+@pytest.mark.e2e("3.vi", causes=("3.v",))
+def test_other_end_to_end():
+    pass
+"""
+
+
+def run_mini_kit(tmp_path, points=None):
+    """Run MINI_TESTS with this repository's conftest.py and kit.py in a throw-away tree."""
+    tree = tmp_path / "tree"
+    (tree / "tests" / "problem_1").mkdir(parents=True)
+    for name in ("conftest.py", "kit.py"):
+        shutil.copy2(REPO_ROOT / "tests" / name, tree / "tests" / name)
+    shutil.copy2(REPO_ROOT / "pyproject.toml", tree / "pyproject.toml")
+    if points is not None:
+        (tree / "tests" / "points.toml").write_text(points)
+    (tree / "tests" / "problem_1" / "test_mini.py").write_text(MINI_TESTS)
+    results, gs = tmp_path / "results.json", tmp_path / "gs.json"
+    proc = subprocess.run([sys.executable, "-m", "pytest", "tests/problem_1", f"--results-json={results}",
+                           f"--gradescope-json={gs}", f"--kit-root={tree}"], cwd=tree,
+                          capture_output=True, text=True, timeout=300)
+    return proc, json.loads(results.read_text()), json.loads(gs.read_text())
+
+
+def test_score_table_sections_and_short_student_safe_messages(tmp_path):
+    proc, results, gs = run_mini_kit(tmp_path)
+    out = proc.stdout
+    table = out[out.index("score by handout part"):]
+    assert re.search(r"^1\.ii\s+1/2\s+2/3\s+0$", table, re.M), table
+    assert re.search(r"^1\.viii\s+not checked here \(graded by the course staff\)$", table, re.M), table
+    assert "2.i, 2.ii, 2.iii, 2.vi, 2.vii, 2.x, 2.xii: not run" in table
+    checks = out[out.index("end-to-end checks"):]
+    assert re.search(r"^1\.ix\s+0/1\s+0/0\s+1\.ii, 1\.viii$", checks, re.M), checks
+    assert re.search(r"^3\.vi\s+1/1\s+0/0\s*$", checks, re.M), checks
+    # Results JSON: part, points, e2e, sentence and a short message per test.
+    rec = results["tests/problem_1/test_mini.py::test_explained_failure"]
+    assert rec["sentence"] == "Problem 1 (ii): loss must return the mean hinge loss."
+    assert rec["message"].startswith(rec["sentence"] + "\nWhat the submission did: got 41 for the toy batch")
+    e2e = results["tests/problem_1/test_mini.py::test_end_to_end"]
+    assert e2e["e2e"] and e2e["points"] == 0 and e2e["causes"] == ["1.ii", "1.viii"]
+    assert e2e["message"].startswith("End-to-end check 1.ix failed: the likely cause is a mistake in part 1.ii, 1.viii")
+    # Gradescope: the sentence first, no test source anywhere.
+    by_name = {t["name"].split("::")[-1]: t for t in gs["tests"]}
+    assert by_name["test_explained_failure"]["output"].startswith("Problem 1 (ii): loss must return")
+    assert by_name["test_plain_error"]["output"].startswith("raised KeyError: 'nope'")
+    assert by_name["test_end_to_end"]["max_score"] == 0 and gs["score"] == 2
+    assert "1.viii: not checked here" in gs["output"]
+    for t in gs["tests"]:
+        assert "secret_reference_formula" not in t["output"] and "hidden_reference" not in t["output"]
+        assert "test_mini.py" not in t["output"] and "def test" not in t["output"]
+
+
+def test_points_toml_gives_end_to_end_checks_points(tmp_path):
+    _, results, gs = run_mini_kit(tmp_path, points='[e2e]\n"1.ix" = 3\n"3.vi" = 2  # a comment\n')
+    assert results["tests/problem_1/test_mini.py::test_end_to_end"]["points"] == 3
+    assert gs["score"] == 2 + 2  # 1.ii's passing test and 3.vi
+    assert sum(t["max_score"] for t in gs["tests"]) == 3 + 1 + 3 + 2
+
+
+def test_points_toml_of_the_repository_reads_on_python_3_10_too():
+    import conftest
+    table = conftest.load_points_table()
+    assert set(table["e2e"]) >= {"1.ix", "2.iv", "3.vi"}
+    fallback = {}
+    import builtins
+    real_import = builtins.__import__
+
+    def no_tomllib(name, *args, **kwargs):
+        if name == "tomllib":
+            raise ImportError(name)
+        return real_import(name, *args, **kwargs)
+    builtins.__import__ = no_tomllib
+    try:
+        fallback = conftest.load_points_table()
+    finally:
+        builtins.__import__ = real_import
+    assert fallback == {k: {kk: float(vv) for kk, vv in v.items()} for k, v in table.items()}
+
+
+def test_skip_message_in_the_student_kit_says_where_the_data_goes(monkeypatch, tmp_path):
+    monkeypatch.setenv("KIT_DATASETS", str(tmp_path / "no-such-folder"))
+    monkeypatch.setattr(kit, "REPO_ROOT", tmp_path)
+    with pytest.raises(pytest.skip.Exception, match=r"put it at Problem_1/pedestrian_dataset.npz"):
+        kit.shared_dataset("P1_pedestrians", "pedestrian_dataset.npz")
+    with pytest.raises(pytest.skip.Exception, match=r"put it at Problem_2/datasets/"):
+        kit.shared_dataset("P2_cats_and_dogs")
+    (tmp_path / "Problem_1").mkdir()
+    (tmp_path / "Problem_1" / "pedestrian_dataset.npz").write_bytes(b"")
+    assert kit.shared_dataset("P1_pedestrians", "pedestrian_dataset.npz") == \
+        tmp_path / "Problem_1" / "pedestrian_dataset.npz"
 
 
 # ---- load_part: the submission's regions of one part, the reference's of the others -------
