@@ -3,7 +3,8 @@
 Tests without a part marker check the given code (Actor, replay buffer, training loop,
 rendering, export, command lines) with stand-ins for the Critic; only the two end-to-end
 runs of A2C.py need a real one (they skip until it is written). The graded outcome checks
-(3.v, 3.vi) train the submitted Critic.
+of 3.v train the submitted Critic; the short training runs (3.vi) are an end-to-end check
+(no points unless tests/points.toml gives some).
 """
 import re
 import signal
@@ -427,6 +428,14 @@ def test_a2c_script_ctrl_c_still_plots_tests_and_exports(a2c, tmp_path):
 
 
 # ----------------------------------------------------------------- graded outcome checks (Critic)
+# Part 3.v is graded on load_part(3, "A2C", "3.v"): the submission's Critic regions with the given
+# code (A2C.py has no other part). The bars come from tools/bench/sweep_a2c_critic.py, which runs
+# the measurements below on reasonable critics (README, Problem 3: thresholds):
+LOSS_DROP_BAR = .5      # last-10 mean / first squared TD error, 400 steps; sweep max 0.28 (Adam 1e-3)
+VALUE_TOLERANCE = .15   # max |V(s) - 2.5| after 1000 steps, constant reward; sweep max 0.06 (Adam 1e-3)
+
+part_v = kit.load_part(3, "A2C", "3.v")
+
 
 def _transitions(n, seed):
     rng = np.random.default_rng(seed)
@@ -436,41 +445,70 @@ def _transitions(n, seed):
     return state, reward, state_next
 
 
-@pytest.mark.part("3.v", points=1)
-def test_critic_value_network_and_td_error_shapes(a2c):
-    critic = a2c.Critic(STATE_DIM)
-    state, reward, state_next = _transitions(37, 0)
-    assert tuple(np.shape(critic.nn(state))) == (37, 1), "V(s) must be batch_size x 1"
-    td_error = np.asarray(critic.train_step(state, reward, state_next))
-    assert td_error.shape == (37, 1), f"td_error must be batch_size x 1, not {td_error.shape}"
-    assert np.all(np.isfinite(td_error))
+def new_critic(a2c, seed=0):
+    """A Critic built after seeding, so its initial weights are the same every run."""
+    import keras
+    keras.utils.set_random_seed(seed)
+    return a2c.Critic(STATE_DIM)
+
+
+def measure_loss_drop(critic, steps=400):
+    """Trains on one fixed batch whose reward is a step function of the cart position (1, or
+    -10 beyond 1) and s' is s plus a little noise, so a smooth value function with small TD
+    errors exists; returns the (first, mean of the last 10) mean squared TD errors."""
+    rng = np.random.default_rng(1)
+    state = rng.normal(size=(128, STATE_DIM)).astype(np.float32)
+    state_next = (state + .1 * rng.normal(size=state.shape)).astype(np.float32)
+    reward = np.where(state[:, :1] > 1, -10., 1.).astype(np.float32)
+    losses = [float(np.mean(np.square(np.asarray(critic.train_step(state, reward, state_next)))))
+              for _ in range(steps)]
+    return losses[0], float(np.mean(losses[-10:]))
+
+
+def measure_constant_reward(critic, steps=1000):
+    """Reward 1 at every step and s' = s: returns V(s) of 64 states after training."""
+    state = np.random.default_rng(2).normal(size=(64, STATE_DIM)).astype(np.float32)
+    reward = np.ones((64, 1), np.float32)
+    for _ in range(steps):
+        critic.train_step(state, reward, state)
+    return np.asarray(critic.nn(state), np.float64)
 
 
 @pytest.mark.part("3.v", points=1)
-def test_critic_loss_falls_on_a_fixed_batch(a2c):
-    """A closed batch (each s' is one of the batch's s), so a value function with zero TD
-    error exists; training on it must at least halve the mean squared TD error."""
-    critic = a2c.Critic(STATE_DIM)
-    state, reward, _ = _transitions(128, 1)
-    state_next = state[np.random.default_rng(1).permutation(128)]
-    losses = [float(np.mean(np.square(critic.train_step(state, reward, state_next))))
-              for _ in range(200)]
-    assert np.mean(losses[-10:]) < .5 * losses[0], \
-        f"mean squared TD error went from {losses[0]:.3g} to {losses[-1]:.3g} in 200 steps"
+def test_critic_value_network_and_td_error_shapes():
+    with kit.explain("Problem 3 (v): the Critic's value network self.nn must map a batch of states "
+                     "(batch_size x 4) to one value V(s) per state (batch_size x 1), and train_step "
+                     "must return one TD error per transition (batch_size x 1)."):
+        critic = new_critic(part_v)
+        state, reward, state_next = _transitions(37, 0)
+        shape = tuple(np.shape(critic.nn(state)))
+        assert shape == (37, 1), f"self.nn on 37 states returned shape {shape}, expected (37, 1)"
+        td_error = np.asarray(critic.train_step(state, reward, state_next))
+        assert td_error.shape == (37, 1), \
+            f"train_step on 37 transitions returned shape {td_error.shape}, expected (37, 1)"
+        assert np.all(np.isfinite(td_error)), "train_step returned NaN or infinite TD errors"
+
+
+@pytest.mark.part("3.v", points=1)
+def test_critic_loss_falls_on_a_fixed_batch():
+    with kit.explain("Problem 3 (v): training the Critic on one fixed batch of transitions "
+                     "(train_step, 400 times) must reduce its squared TD error (Eq. 16)."):
+        first, last = measure_loss_drop(new_critic(part_v))
+        assert last < LOSS_DROP_BAR * first, (
+            f"the mean squared TD error went from {first:.3g} to {last:.3g} (mean of the last 10 "
+            f"steps) in 400 steps; it must fall below {LOSS_DROP_BAR} x {first:.3g}")
 
 
 @pytest.mark.part("3.v", points=2)
-def test_critic_learns_the_value_of_a_constant_reward(a2c):
-    """Reward 1 at every step and s' = s: the TD fixed point is V = 1 / (1 - GAMMA) = 2.5."""
-    critic = a2c.Critic(STATE_DIM)
-    state = np.random.default_rng(2).normal(size=(64, STATE_DIM)).astype(np.float32)
-    reward = np.ones((64, 1), np.float32)
-    for _ in range(400):
-        critic.train_step(state, reward, state)
-    value = np.asarray(critic.nn(state))
-    target = 1 / (1 - a2c.GAMMA)
-    assert np.abs(value - target).max() < .1, \
-        f"V(s) in [{value.min():.3f}, {value.max():.3f}], not {target}"
+def test_critic_learns_the_value_of_a_constant_reward():
+    target = 1 / (1 - part_v.GAMMA)
+    with kit.explain(f"Problem 3 (v): with reward 1 at every step and s' = s, the Critic trained "
+                     f"with train_step must learn the reward-to-go V(s) = 1 / (1 - GAMMA) = {target:g} "
+                     f"(where the TD error of Eq. 14 is zero)."):
+        value = measure_constant_reward(new_critic(part_v))
+        assert np.abs(value - target).max() < VALUE_TOLERANCE, (
+            f"after 1000 train_steps V(s) lies in [{value.min():.3f}, {value.max():.3f}], "
+            f"not within {VALUE_TOLERANCE} of {target:g}")
 
 
 class StepBudget:
@@ -493,34 +531,45 @@ class RandomActor:
         return int(np.random.randint(ACTION_DIM))
 
 
-@pytest.mark.part("3.vi", points=2)
-def test_short_training_runs_beat_a_random_policy(a2c):
-    """Short seeded runs of the given training loop and Actor with the submitted Critic:
-    4000 steps with batches of 256. The given actor sometimes collapses onto one action,
-    whatever the critic, so a run may fail by bad luck: one of up to three seeded runs must
-    beat a random policy over 20 test episodes by 30 and by 4 standard errors."""
+SHORT_RUN_MARGIN = 30.  # 3.vi: trained - random mean test reward; sweep (seed 1) min 125
+
+
+def short_run(a2c, seed, make_critic=None):
+    """One short seeded run of the given training loop and Actor (4000 steps, batches of 256)
+    with a2c's Critic (or make_critic()); returns the test rewards of the trained policy and of
+    a random one (20 episodes each, the same initial states) and the margin the first must beat
+    the second by: 30, or 4 standard errors of the difference where that is more."""
     import keras
+    keras.utils.set_random_seed(seed)
+    actor = a2c.Actor(STATE_DIM, ACTION_DIM)
+    env = StepBudget(a2c.make_env(), 4000)
+    buffer = a2c.ReplayBuffer(10 * 256, STATE_DIM)
+    critic = make_critic() if make_critic else a2c.Critic(STATE_DIM)
+    episode = 0
+    while env.left > 0:  # one episode at a time, on one replay buffer
+        a2c.train(env, actor, critic, 1, batch_size=256, replay_buffer=buffer,
+                  seed=seed if episode == 0 else None)
+        episode += 1
+    trained = a2c.run_actor(a2c.make_env(), actor, 20, render=False, seed=100)
+    baseline = a2c.run_actor(a2c.make_env(), RandomActor(), 20, render=False, seed=100)
+    margin = max(SHORT_RUN_MARGIN, 4 * np.hypot(np.std(trained), np.std(baseline)) / np.sqrt(20))
+    return trained, baseline, margin
+
+
+@pytest.mark.e2e("3.vi", causes=("3.v",))
+def test_short_training_runs_beat_a_random_policy(a2c):
+    """Short seeded runs with the submitted Critic. The given actor sometimes collapses onto
+    one action, whatever the critic, so a run may fail by bad luck: one of up to three seeded
+    runs must beat a random policy over 20 test episodes by the margin of short_run."""
     results = []
     for seed in (1, 2, 3):
-        keras.utils.set_random_seed(seed)
-        actor = a2c.Actor(STATE_DIM, ACTION_DIM)
-        env = StepBudget(a2c.make_env(), 4000)
-        buffer = a2c.ReplayBuffer(10 * 256, STATE_DIM)
         try:
-            critic = a2c.Critic(STATE_DIM)
-            episode = 0
-            while env.left > 0:  # one episode at a time, on one replay buffer
-                a2c.train(env, actor, critic, 1, batch_size=256, replay_buffer=buffer,
-                          seed=seed if episode == 0 else None)
-                episode += 1
+            trained, baseline, margin = short_run(a2c, seed)
         except NotImplementedError as exc:
             pytest.fail(f"Problem 3 (vi): the training run needs the Critic: {exc}", pytrace=False)
-        trained = a2c.run_actor(a2c.make_env(), actor, 20, render=False, seed=100)
-        baseline = a2c.run_actor(a2c.make_env(), RandomActor(), 20, render=False, seed=100)
-        margin = max(30., 4 * np.hypot(np.std(trained), np.std(baseline)) / np.sqrt(20))
         results.append(f"seed {seed}: trained policy {np.mean(trained):.1f}, random "
                        f"{np.mean(baseline):.1f}, margin needed {margin:.1f}")
         if np.mean(trained) > np.mean(baseline) + margin:
             return
-    pytest.fail("Problem 3 (vi): no short training run beat a random policy:\n" + "\n".join(results),
-                pytrace=False)
+    pytest.fail("Problem 3 (vi): no short training run (4000 steps) beat a random policy over 20 "
+                "test episodes:\n" + "\n".join(results), pytrace=False)

@@ -28,52 +28,72 @@ def _flat(variables):
     return np.concatenate([np.asarray(v).ravel() for v in variables])
 
 
-@pytest.mark.part("3.v", points=2)
-def test_td_error_is_reward_plus_discounted_next_value_minus_value(a2c):
-    critic = a2c.Critic(STATE_DIM)
-    # make V vary strongly with the state, so each term of the TD error is visible
-    for v in critic.nn.trainable_variables:
-        v.assign(np.random.default_rng(5).normal(0, .5, v.shape).astype(np.float32))
-    state, reward, state_next = _transitions(50, 0)
-    v, v_next = _values(critic, state), _values(critic, state_next)
-    assert np.std(v) > .3 and np.std(v_next) > .3
-    expected = reward + a2c.GAMMA * v_next - v   # Eq. (14), with the network before the step
-    td_error = np.asarray(critic.train_step(state, reward, state_next))
-    assert td_error.shape == (50, 1), f"td_error must be batch_size x 1, not {td_error.shape}"
-    np.testing.assert_allclose(td_error, expected, rtol=1e-4, atol=1e-4)
+part_v = kit.load_part(3, "A2C", "3.v")
+
+
+def _new_critic(seed=0):
+    import keras
+    keras.utils.set_random_seed(seed)
+    return part_v.Critic(STATE_DIM)
 
 
 @pytest.mark.part("3.v", points=2)
-def test_train_step_is_a_semi_gradient_step(a2c, tf):
+def test_td_error_is_reward_plus_discounted_next_value_minus_value():
+    with kit.explain("Problem 3 (v): train_step must return the TD error of Eq. (14), "
+                     "r + GAMMA * V(s') - V(s), from the value network before its update, one per "
+                     "transition (batch_size x 1)."):
+        critic = _new_critic()
+        # make V vary strongly with the state, so each term of the TD error is visible
+        for v in critic.nn.trainable_variables:
+            v.assign(np.random.default_rng(5).normal(0, .5, v.shape).astype(np.float32))
+        state, reward, state_next = _transitions(50, 0)
+        v, v_next = _values(critic, state), _values(critic, state_next)
+        assert np.std(v) > .3 and np.std(v_next) > .3, "the test needs V(s) that varies with s"
+        expected = reward + part_v.GAMMA * v_next - v   # Eq. (14), with the network before the step
+        td_error = np.asarray(critic.train_step(state, reward, state_next))
+        assert td_error.shape == (50, 1), \
+            f"train_step on 50 transitions returned shape {td_error.shape}, expected (50, 1)"
+        err = np.abs(td_error - expected)
+        worst = int(err.argmax())
+        assert err.max() <= 1e-4 + 1e-4 * np.abs(expected).max(), (
+            f"transition {worst}: r = {reward[worst, 0]:g}, V(s) = {v[worst, 0]:.4f}, "
+            f"V(s') = {v_next[worst, 0]:.4f}: expected TD error {expected[worst, 0]:.4f}, got "
+            f"{td_error[worst, 0]:.4f} ({int((err > 1e-3).sum())} of 50 transitions differ)")
+
+
+@pytest.mark.part("3.v", points=2)
+def test_train_step_is_a_semi_gradient_step(tf):
     """With plain SGD in place of Adam, one train_step must move the parameters along
     -grad of sum (r + GAMMA * V(s') - V(s))^2 with V(s') held constant (any positive scale:
     a mean, a sum or half of either), and not along the full gradient through V(s')."""
-    critic = a2c.Critic(STATE_DIM)
-    if not hasattr(critic, "optimizer"):
-        pytest.fail("Problem 3 (v): the given train_step applies self.optimizer; the Critic has none",
-                    pytrace=False)
-    critic.optimizer = tf.keras.optimizers.SGD(1e-3)
-    state, reward, state_next = _transitions(64, 1)
-    variables = critic.nn.trainable_variables
-    before = _flat(variables)
+    with kit.explain("Problem 3 (v): the Critic's update must be a gradient step on the squared TD "
+                     "error (Eq. 16), with V(s') held fixed as part of the label y (Eq. 15)."):
+        critic = _new_critic()
+        assert hasattr(critic, "optimizer"), \
+            "the given train_step applies self.optimizer, and the Critic has none"
+        critic.optimizer = tf.keras.optimizers.SGD(1e-3)
+        state, reward, state_next = _transitions(64, 1)
+        variables = critic.nn.trainable_variables
+        before = _flat(variables)
 
-    def gradient(semi):
-        with tf.GradientTape() as tape:
-            v_next = critic.nn(state_next)
-            if semi:
-                v_next = tf.stop_gradient(v_next)
-            loss = tf.reduce_sum(tf.square(reward + a2c.GAMMA * v_next - critic.nn(state)))
-        return _flat(tape.gradient(loss, variables))
+        def gradient(semi):
+            with tf.GradientTape() as tape:
+                v_next = critic.nn(state_next)
+                if semi:
+                    v_next = tf.stop_gradient(v_next)
+                loss = tf.reduce_sum(tf.square(reward + part_v.GAMMA * v_next - critic.nn(state)))
+            return _flat(tape.gradient(loss, variables))
 
-    semi, full = gradient(True), gradient(False)
-    cos = lambda a, b: float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)))
-    assert cos(semi, full) < .95  # the data tell the two apart
-    critic.train_step(state, reward, state_next)
-    step = _flat(variables) - before
-    assert np.linalg.norm(step) > 0, "train_step did not change the value network"
-    assert cos(step, -semi) > .999, (
-        f"the update is not a gradient step on the squared TD error with V(s') fixed "
-        f"(cosine with it {cos(step, -semi):.3f}, with the full gradient {cos(step, -full):.3f})")
+        semi, full = gradient(True), gradient(False)
+        cos = lambda a, b: float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)))
+        assert cos(semi, full) < .95, "the test's data must tell the two gradients apart"
+        critic.train_step(state, reward, state_next)
+        step = _flat(variables) - before
+        assert np.linalg.norm(step) > 0, "train_step did not change the value network's weights"
+        assert cos(step, -semi) > .999, (
+            f"the update is not a gradient step on the squared TD error with V(s') fixed: its "
+            f"cosine with that step is {cos(step, -semi):.3f} (1 expected), with the step that also "
+            f"differentiates through V(s') {cos(step, -full):.3f}")
 
 
 def _load_make_starter():

@@ -1,0 +1,133 @@
+"""Problem 3: the spread of reasonable critics on the measurements behind the tests' bars.
+
+    python tools/bench/sweep_a2c_critic.py [--no-short-runs]
+
+Each critic (the reference, and the variants SPEC.md lists or students write: MSE with
+shape (batch,), sum / half / mean of td^2, other hidden sizes and depths, a functional
+model with Keras' default initialisers, other learning rates) is measured exactly as
+tests/problem_3/test_a2c.py measures it (its functions are imported from there):
+- loss drop: mean squared TD error, mean of the last 10 of 400 steps / the first
+  (bar LOSS_DROP_BAR);
+- constant reward: max |V(s) - 2.5| after 1000 steps (bar VALUE_TOLERANCE);
+- short run (3.vi, seed 1): mean test reward of the trained policy minus a random one's
+  (bar SHORT_RUN_MARGIN, or 4 standard errors).
+Prints a markdown table; README.md (Problem 3, thresholds) keeps it.
+"""
+import argparse
+import importlib.util
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+os.environ.setdefault("TF_ENABLE_ONEDNN_OPTS", "0")  # TF 2.21 prints its oneDNN notice regardless of the log level
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO / "tests"))
+
+
+def load_tests():
+    spec = importlib.util.spec_from_file_location("p3_test_a2c", REPO / "tests" / "problem_3" / "test_a2c.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def critic_classes(a2c):
+    import tensorflow as tf
+    keras = tf.keras
+    GAMMA = a2c.GAMMA
+
+    def dense_stack(hidden, init=True):
+        kw = dict(kernel_initializer=keras.initializers.RandomNormal(stddev=.1),
+                  bias_initializer=keras.initializers.Constant(.1)) if init else {}
+        return [keras.layers.Dense(h, activation="relu", **kw) for h in hidden] + [keras.layers.Dense(1)]
+
+    class Variant(a2c.Critic):
+        hidden, init, lr, loss_kind, functional = (128,), True, .01, "mean", False
+
+        def __init__(self, state_dim):
+            self.state_dim = state_dim
+            layers = dense_stack(self.hidden, self.init)
+            if self.functional:
+                x = inputs = keras.Input(shape=(state_dim,))
+                for layer in layers:
+                    x = layer(x)
+                self.nn = keras.Model(inputs, x)
+            else:
+                self.nn = keras.Sequential([keras.Input(shape=(state_dim,))] + layers)
+            self.optimizer = keras.optimizers.Adam(self.lr)
+
+        def td_error_and_loss(self, state, reward, state_next):
+            value = self.nn(state)
+            target = reward + GAMMA * tf.stop_gradient(self.nn(state_next))
+            td_error = target - value
+            if self.loss_kind == "mse":
+                loss = keras.losses.MSE(target, value)  # shape (batch,): the tape sums it
+            elif self.loss_kind == "sum":
+                loss = tf.reduce_sum(td_error ** 2)
+            elif self.loss_kind == "half":
+                loss = .5 * tf.reduce_mean(td_error ** 2)
+            else:
+                loss = tf.reduce_mean(td_error ** 2)
+            return td_error, loss
+
+    def variant(**kw):
+        return type("Critic_" + "_".join(f"{k}{v}" for k, v in kw.items()), (Variant,), kw)
+
+    return {
+        "reference (A2C.py)": a2c.Critic,
+        "keras.losses.MSE, shape (batch,)": variant(loss_kind="mse"),
+        "reduce_sum(td^2)": variant(loss_kind="sum"),
+        "0.5 * reduce_mean(td^2)": variant(loss_kind="half"),
+        "32 hidden units": variant(hidden=(32,)),
+        "64 hidden units": variant(hidden=(64,)),
+        "256 hidden units": variant(hidden=(256,)),
+        "two hidden layers (64, 64)": variant(hidden=(64, 64)),
+        "functional, Keras default init": variant(functional=True, init=False),
+        "Adam(1e-3)": variant(lr=1e-3),
+        "Adam(3e-3)": variant(lr=3e-3),
+        "Adam(3e-2)": variant(lr=3e-2),
+    }
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--no-short-runs", action="store_true", help="skip the 3.vi short runs")
+    args = parser.parse_args(argv)
+    t = load_tests()
+    a2c = t.kit.load(3, "A2C", source="ref")
+    import keras
+    rows = []
+    for name, cls in critic_classes(a2c).items():
+        def make(cls=cls):
+            keras.utils.set_random_seed(0)
+            return cls(t.STATE_DIM)
+        first, last = t.measure_loss_drop(make())
+        value_err = float(np.abs(t.measure_constant_reward(make()) - 1 / (1 - a2c.GAMMA)).max())
+        short = margin = float("nan")
+        if not args.no_short_runs:
+            import contextlib
+            import io
+            with contextlib.redirect_stdout(io.StringIO()):
+                trained, baseline, margin = t.short_run(a2c, 1, lambda cls=cls: cls(t.STATE_DIM))
+            short = float(np.mean(trained) - np.mean(baseline))
+        rows.append((name, last / first, value_err, short, margin))
+        print(f"{name}: {rows[-1][1:]}", file=sys.stderr, flush=True)
+
+    print("| critic | loss drop (last / first) | max abs(V - 2.5) | short run: trained - random "
+          "(margin) |")
+    print("|---|---:|---:|---:|")
+    for name, drop, err, short, margin in rows:
+        print(f"| {name} | {drop:.3f} | {err:.3f} | {short:.1f} ({margin:.1f}) |")
+    drops, errs, shorts = zip(*[(r[1], r[2], r[3]) for r in rows])
+    print(f"\nWorst over the sweep: loss drop {max(drops):.3f} (bar < {t.LOSS_DROP_BAR}), "
+          f"max abs(V - 2.5) {max(errs):.3f} (bar < {t.VALUE_TOLERANCE}), short run "
+          f"{min(shorts):.1f} (bar > {t.SHORT_RUN_MARGIN:g} or 4 standard errors).")
+
+
+if __name__ == "__main__":
+    main()
