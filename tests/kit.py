@@ -50,6 +50,21 @@ NOTES: dict[str, str] = {}
 # Spliced files written by load_part: path -> (name shown to students, origin of each line).
 _SPLICED: dict[str, tuple[str, list]] = {}
 _splice_dir: Path | None = None
+# tools/gate.py sets ACCESS_LOG to a set to learn which submission code each test uses:
+# entries (problem, name, part) for load_part modules, (problem, name, None) for the whole file.
+ACCESS_LOG: set | None = None
+_DEPS: dict[tuple, set] = {}  # such an entry -> the entries of the graded files it imports
+
+
+def _log_access(problem, name, source, part=None):
+    if ACCESS_LOG is None or name not in GRADED[problem] or source == "ref":
+        return
+    todo = [(problem, name, part)]
+    while todo:
+        entry = todo.pop()
+        if entry not in ACCESS_LOG:
+            ACCESS_LOG.add(entry)
+            todo += _DEPS.get(entry, ())
 FULL_TRACE = bool(os.environ.get("KIT_FULL_TRACE"))  # conftest: --kit-full-trace
 
 
@@ -135,7 +150,9 @@ class LazyModule:
         return module.__dict__ if module is not None and not isinstance(module, str) else {}
 
     def _module(self):
-        return _load_now(*object.__getattribute__(self, "_spec"))
+        spec = object.__getattribute__(self, "_spec")
+        _log_access(*spec)
+        return _load_now(*spec)
 
     def __getattr__(self, attr):
         # pytest's collection probes every module-level object for markers and dunders:
@@ -325,6 +342,8 @@ def _import(problem: int, name: str, path: Path, modname: str, source: str, part
     for sib in _sibling_imports(path, problem):
         if sib == name:
             continue
+        if sib in GRADED[problem]:
+            _DEPS.setdefault((problem, name, part), set()).add((problem, sib, part))
         mod = _load_now(problem, sib, "auto" if sib in GIVEN[problem] else source, part)
         siblings[sib] = mod
     saved = {s: sys.modules.get(s) for s in siblings}
@@ -378,7 +397,12 @@ def make_problem_dir(tmp_path: Path, problem: int) -> Path:
         if f.is_file() and f.suffix in {".py", ".ipynb"}:
             shutil.copy2(f, dst / f.name)
     for name in GRADED[problem]:
-        shutil.copy2(KIT_ROOT / f"Problem_{problem}" / f"{name}.py", dst / f"{name}.py")
+        _log_access(problem, name, "kit")
+        path = KIT_ROOT / f"Problem_{problem}" / f"{name}.py"
+        if not path.is_file():
+            pytest.fail(f"Problem_{problem}/{name}.py is missing from the kit under test ({KIT_ROOT}): "
+                        f"hand in your Problem_{problem}/{name}.py", pytrace=False)
+        shutil.copy2(path, dst / f"{name}.py")
     return dst
 
 
