@@ -6,12 +6,19 @@ Prints the filename of every misclassified image, the number of images and the a
 Needs trained_models/trained.keras: run retrain.py first.
 """
 import argparse
+import os
 import sys
 
-import numpy as np
-import tensorflow as tf  # noqa: F401 (solutions use tf.*)
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")  # TensorFlow's start-up lines
+os.environ.setdefault("TF_ENABLE_ONEDNN_OPTS", "0")  # TF 2.21 prints its oneDNN notice regardless
 
-from utils import IMG_SIZE, LABELS, InputError, image_generator, load_trained_model
+import numpy as np  # noqa: E402
+import tensorflow as tf  # noqa: E402,F401 (solutions use tf.*)
+
+from utils import (IMG_SIZE, LABELS, InputError, check_image_folder, image_generator,  # noqa: E402
+                   in_folder, load_trained_model, untrained_note)
+
+PROBLEM_DIR = os.path.dirname(os.path.abspath(__file__))
 
 
 def classify(model, test_dir):
@@ -56,12 +63,21 @@ def classify(model, test_dir):
 def main(argv=None):
     parser = argparse.ArgumentParser(description="Classify the test images with the "
                                                  "retrained model.")
-    parser.add_argument("--test_image_dir", type=str, default="datasets/test/",
-                        help="folder with one sub-folder per class (%(default)s)")
+    parser.add_argument("--test_image_dir", type=str, default=None,
+                        help="folder with one sub-folder per class (default: datasets/test/ "
+                             "in the Problem_2 folder)")
     flags = parser.parse_args(argv)
+    # datasets/test/ and trained_models/ are relative to this script's folder; a folder given
+    # on the command line is relative to the current one.
+    test_dir = flags.test_image_dir or os.path.relpath(os.path.join(PROBLEM_DIR, "datasets", "test"))
     try:
-        model = load_trained_model()
-        classify(model, flags.test_image_dir)
+        check_image_folder(test_dir, "--test_image_dir", "test")  # before the model loads
+        with in_folder(PROBLEM_DIR):
+            model = load_trained_model()
+            note = untrained_note()
+        classify(model, test_dir)
+        if note:
+            print(f"NOTE: {note}")
     except InputError as exc:
         sys.exit(f"error: {exc}")
 

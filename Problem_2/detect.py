@@ -12,20 +12,27 @@ import functools
 import os
 import sys
 
-import matplotlib
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")  # TensorFlow's start-up lines
+os.environ.setdefault("TF_ENABLE_ONEDNN_OPTS", "0")  # TF 2.21 prints its oneDNN notice regardless
+
+import matplotlib  # noqa: E402
 
 if os.name != "nt" and not os.environ.get("DISPLAY") and not os.environ.get("MPLBACKEND"):
     matplotlib.use("Agg")  # no screen: plots are only written to files
-import keras
-import matplotlib.pyplot as plt
-import numpy as np
-import tensorflow as tf
+import keras  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import tensorflow as tf  # noqa: E402
 
-from utils import (IMG_SIZE, LABELS, InputError, check_image_file, decode_jpeg,
-                   load_trained_model, maybe_makedirs, normalize_image, normalize_resize_image)
+from utils import (IMG_SIZE, LABELS, InputError, check_image_file, decode_jpeg,  # noqa: E402
+                   in_folder, load_trained_model, maybe_makedirs, normalize_image,
+                   normalize_resize_image, untrained_note)
 
+PROBLEM_DIR = os.path.dirname(os.path.abspath(__file__))
 DETECT_PLOT = "../plots/detect.png"
 SALIENCY_PLOT = "../plots/saliency.png"
+# Written on every figure when set (main sets it for a model on an untrained backbone).
+FIGURE_NOTE = None
 
 
 def compute_brute_force_classification(model, image_path, nH=8, nW=8):
@@ -187,22 +194,29 @@ def plot_classification(image_path, classification_array):
     nH, nW, _ = classification_array.shape
     image_data = decode_jpeg(image_path).numpy()
     aspect_ratio = float(image_data.shape[0]) / image_data.shape[1]
-    plt.figure(figsize=(8, 8 * aspect_ratio))
-    for k, label in enumerate(LABELS):
-        p = plt.subplot(2, 2, k + 1)
-        plt.imshow(classification_array[:, :, k], interpolation="none", cmap="jet")
-        plt.title("%s probability" % label)
+    fig, axes = plt.subplots(2, 2, figsize=(8, 8 * aspect_ratio), layout="constrained")
+    maps = axes.ravel()[:3]
+    for k, (label, p) in enumerate(zip(LABELS, maps)):
+        # One fixed 0-1 scale for all three maps, so that near-equal probabilities (an
+        # untrained model: 0.33 everywhere) look flat instead of like detections.
+        shown = p.imshow(classification_array[:, :, k], interpolation="none", cmap="jet",
+                         vmin=0.0, vmax=1.0)
+        p.set_title("%s probability" % label)
         p.set_aspect(aspect_ratio * nW / nH)
-        plt.colorbar()
-    plt.subplot(2, 2, 4)
-    plt.imshow(image_data)
+    fig.colorbar(shown, ax=maps.tolist(), shrink=0.8, label="probability (same scale in all maps)")
+    axes[1, 1].imshow(image_data)
     _save_and_show(DETECT_PLOT)
 
 
 def _save_and_show(path):
+    if FIGURE_NOTE:
+        import textwrap
+
+        plt.gcf().suptitle(textwrap.fill(FIGURE_NOTE, 75), color="red", fontsize=8,
+                           fontweight="bold")
     maybe_makedirs(os.path.dirname(path))
     plt.savefig(path)
-    print(f"Plot saved to {path}")
+    print(f"Plot saved to {os.path.abspath(path)}")
     if matplotlib.get_backend().lower() != "agg":
         plt.show()
     plt.close()
@@ -215,17 +229,20 @@ def main(argv=None):
                         help="brute: sliding windows; conv: the last convolution's regions; "
                              "saliency: saliency map")
     flags = parser.parse_args(argv)
+    global FIGURE_NOTE
     try:
         check_image_file(flags.image)  # a wrong path fails before the model loads
-        model = load_trained_model()
-        if flags.scheme == "brute":
-            plot_classification(flags.image,
-                                compute_brute_force_classification(model, flags.image, 8, 8))
-        elif flags.scheme == "conv":
-            plot_classification(flags.image,
-                                compute_convolutional_KxK_classification(model, flags.image))
-        else:
-            compute_and_plot_saliency(model, flags.image)
+        image = os.path.abspath(flags.image)  # relative to the current folder
+        # trained_models/ and ../plots/ are relative to this script's folder.
+        with in_folder(PROBLEM_DIR):
+            model = load_trained_model()
+            FIGURE_NOTE = untrained_note()
+            if flags.scheme == "brute":
+                plot_classification(image, compute_brute_force_classification(model, image, 8, 8))
+            elif flags.scheme == "conv":
+                plot_classification(image, compute_convolutional_KxK_classification(model, image))
+            else:
+                compute_and_plot_saliency(model, image)
     except InputError as exc:
         sys.exit(f"error: {exc}")
 

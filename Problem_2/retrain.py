@@ -154,8 +154,8 @@ def cached_bottleneck_dataset(model, image_dir, img_size, cache_dir=BOTTLENECK_D
             warn(f"ignored an unreadable bottleneck cache {cache_file}")
     missing = sum(d not in cache for d in digests)
     if not missing:
-        print(f"Found {len(digests)} images; their bottleneck vectors are cached in {cache_file} "
-              f"(delete {cache_dir}/ to compute them again)")
+        print(f"Found {len(digests)} images; their bottleneck vectors are cached in "
+              f"{os.path.abspath(cache_file)} (delete that file to compute them again)")
         x = np.stack([cache[d] for d in digests]).astype(np.float32)
         y = np.eye(len(LABELS), dtype=np.float32)[labels]
         return tf.data.Dataset.from_tensor_slices((x, y)), len(digests)
@@ -329,8 +329,9 @@ def main(argv=None):
         check_image_folder(image_dir, "--image_dir", "train")  # before Inception-v3 is built
         if weights not in (None, "imagenet") and not os.path.isfile(weights):
             raise InputError(f"weights file not found: {flags.weights}")
+        image_dir = os.path.abspath(image_dir)  # before changing folders
         with in_folder(PROBLEM_DIR):
-            retrain(os.path.abspath(image_dir), weights=weights, steps=flags.steps)
+            retrain(image_dir, weights=weights, steps=flags.steps)
     except InputError as exc:
         sys.exit(f"error: {exc}")
 

@@ -25,9 +25,8 @@ import tensorflow as tf  # noqa: E402
 
 IMG_SIZE = 299
 LABELS = ["cat", "dog", "neg"]
-# The handout's paths are relative to the Problem_2 folder; the scripts' main() functions
-# run in that folder (in_folder), so that `python Problem_2/retrain.py` works from anywhere.
-PROBLEM_DIR = os.path.dirname(os.path.abspath(__file__))
+# The handout's paths (this one, datasets/..., ../plots) are relative to the Problem_2 folder:
+# the scripts' main() functions run there (in_folder), so they work from any folder.
 MODEL_PATH = os.path.join("trained_models", "trained.keras")
 DATA_HINT = ("The course's images come in P4_cats_and_dogs.zip (the handout's data link): "
              "unzip it and put its datasets folder in Problem_2, so that Problem_2/datasets/ "
@@ -220,8 +219,11 @@ def check_image_folder(directory, option="--image_dir", suggest="train"):
     """
     classes = ", ".join(f"{c}/" for c in LABELS)
     if not os.path.exists(directory):
-        if not os.path.isdir(os.path.join(PROBLEM_DIR, "datasets")):
-            raise InputError(f"image folder not found: {directory}. {DATA_HINT}")
+        parts = os.path.normpath(os.path.abspath(directory)).split(os.sep)
+        if "datasets" in parts:  # is the course's datasets/ folder itself missing?
+            datasets = os.sep.join(parts[:parts.index("datasets") + 1])
+            if not os.path.isdir(datasets):
+                raise InputError(f"image folder not found: {directory}. {DATA_HINT}")
         raise InputError(f"image folder not found: {directory} (pass {option} a folder with "
                          f"the class sub-folders {classes})")
     if not os.path.isdir(directory):

@@ -142,10 +142,13 @@ def test_flow_from_directory_names_a_file_that_does_not_decode(tmp_path):
     make_class_folders(tmp_path, per_class=(1, 1, 1), size=(40, 56))
     good = (tmp_path / "cat" / "cat_00.jpg").read_bytes()
     (tmp_path / "dog" / "truncated.jpg").write_bytes(good[: len(good) // 3])
-    with pytest.raises(utils.InputError, match="truncated.jpg"):
+    with pytest.raises(utils.InputError, match="truncated.jpg") as e:
         gen = utils.image_generator.flow_from_directory(
             str(tmp_path), target_size=(40, 56), classes=LABELS, batch_size=4, shuffle=False)
         next(gen)
+    message = str(e.value)
+    assert "truncated" in message and "\n" not in message and "{{" not in message, (
+        f"one line naming the file and the problem, no TensorFlow op dump: {message!r}")
 
 
 def test_load_trained_model_says_run_retrain_first(tmp_path, monkeypatch):
@@ -163,6 +166,7 @@ def exit_message(excinfo):
 def test_detect_command_line_errors(tmp_path, monkeypatch, capsys):
     detect = load(2, "detect")
     monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(detect, "PROBLEM_DIR", str(tmp_path))  # no trained model there
     with pytest.raises(SystemExit) as e:
         detect.main(["--scheme", "conv"])
     assert e.value.code == 2 and "--image" in capsys.readouterr().err
@@ -181,6 +185,8 @@ def test_detect_command_line_errors(tmp_path, monkeypatch, capsys):
 def test_classify_without_a_model_says_run_retrain_first(tmp_path, monkeypatch):
     classify = load(2, "classify")
     monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(classify, "PROBLEM_DIR", str(tmp_path))  # no trained model there
+    make_class_folders(tmp_path / "datasets" / "test", per_class=(1, 1, 1), size=(40, 56))
     with pytest.raises(SystemExit) as e:
         classify.main(["--test_image_dir", "datasets/test/"])
     assert "run retrain.py first" in exit_message(e)
@@ -189,6 +195,7 @@ def test_classify_without_a_model_says_run_retrain_first(tmp_path, monkeypatch):
 def test_retrain_command_line_errors(tmp_path, monkeypatch, capsys):
     retrain = load(2, "retrain")
     monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(retrain, "PROBLEM_DIR", str(tmp_path))
     with pytest.raises(SystemExit) as e:
         retrain.main(["--image_dir", "datasets/train", "--weights", "none"])
     assert "image folder not found: datasets/train" in exit_message(e)
@@ -220,10 +227,348 @@ def test_retrain_offline_names_the_options(monkeypatch):
     assert f"--weights path/to/{retrain.WEIGHTS_FILE}" in message
 
 
-def test_a_bad_command_prints_a_message_not_a_traceback(tmp_path):
+def test_a_bad_command_prints_one_line_not_a_traceback(tmp_path):
+    """Also: TensorFlow's start-up lines are silenced (nothing else on stderr)."""
     workdir = make_problem_dir(tmp_path, 2)
-    result = run_script(workdir, ["detect.py", "--scheme", "conv", "--image", "nothere.jpg"],
-                        timeout=120)
-    assert result.returncode != 0
-    assert "error: image not found: nothere.jpg" in result.stderr
-    assert "Traceback" not in result.stderr
+    good = write_image(workdir / "good.jpg", smooth_image(120, 160)).read_bytes()
+    (workdir / "cut.jpg").write_bytes(good[: len(good) // 2])
+    for image, expected in [("nothere.jpg", "error: image not found: nothere.jpg"),
+                            ("cut.jpg", "error: cut.jpg is truncated or corrupt")]:
+        result = run_script(workdir, ["detect.py", "--scheme", "conv", "--image", image],
+                            timeout=120)
+        lines = result.stderr.strip().splitlines()
+        assert result.returncode != 0
+        assert len(lines) == 1 and lines[0].startswith(expected), (
+            f"`detect.py --image {image}` must print one line starting with {expected!r}; "
+            f"stderr was:\n{result.stderr}")
+
+
+# ---- where the data goes; folder arguments checked before any model -------------------------
+
+def no_model(*args, **kwargs):
+    pytest.fail("a model was built or loaded before the folder arguments were checked")
+
+
+@pytest.fixture
+def scripts(tmp_path, monkeypatch):
+    """The three scripts, with their folder (PROBLEM_DIR) at tmp_path/kit/Problem_2 and the
+    current folder tmp_path/kit; building or loading a model fails the test."""
+    problem = tmp_path / "kit" / "Problem_2"
+    problem.mkdir(parents=True)
+    monkeypatch.chdir(tmp_path / "kit")
+    mods = {name: load(2, name) for name in ("retrain", "classify", "detect")}
+    for mod in mods.values():
+        monkeypatch.setattr(mod, "PROBLEM_DIR", str(problem))
+    monkeypatch.setattr(mods["retrain"], "create_base_model", no_model)
+    monkeypatch.setattr(mods["classify"], "load_trained_model", no_model)
+    monkeypatch.setattr(mods["detect"], "load_trained_model", no_model)
+    return mods, problem
+
+
+def test_missing_datasets_folder_says_where_to_unpack_the_zip(scripts):
+    mods, problem = scripts
+    for name, argv in [("retrain", ["--weights", "none"]), ("classify", []),
+                       ("retrain", ["--image_dir", "Problem_2/datasets/train"])]:
+        with pytest.raises(SystemExit) as e:
+            mods[name].main(argv)
+        message = exit_message(e)
+        assert "P4_cats_and_dogs.zip" in message and "Problem_2/datasets/" in message, (
+            f"{name}.py {' '.join(argv)} without datasets/: {message}")
+    # The default folder is named as the student can find it from the current folder.
+    with pytest.raises(SystemExit) as e:
+        mods["classify"].main([])
+    assert "image folder not found: " + os.path.join("Problem_2", "datasets", "test") \
+        in exit_message(e)
+
+
+@pytest.mark.parametrize("argv, expected", [
+    (["--image_dir", "datasets"], "pass --image_dir " + os.path.join("datasets", "train")),
+    (["--image_dir", "datasets/train/cat"], "pass the folder that holds cat/, dog/, neg/: "
+                                           "--image_dir datasets/train"),
+    (["--image_dir", "datasets/train/cat/cat_00.jpg"], "is a file, not a folder"),
+    (["--image_dir", "datasets/trian"], "image folder not found: datasets/trian (pass"),
+    (["--image_dir", "datasets/test"], "holds no images"),
+    (["--image_dir", "datasets/bad"], "is truncated or corrupt"),
+])
+def test_retrain_checks_its_folder_before_building_inception(scripts, tmp_path, argv, expected):
+    mods, _ = scripts
+    data = tmp_path / "kit" / "datasets"
+    make_class_folders(data / "train", per_class=(1, 1, 1), size=(40, 56))
+    make_class_folders(data / "test", per_class=(1, 1, 0), size=(40, 56))
+    (data / "test" / "neg").mkdir()
+    make_class_folders(data / "bad", per_class=(1, 1, 1), size=(40, 56))
+    good = (data / "bad" / "dog" / "dog_00.jpg").read_bytes()
+    (data / "bad" / "dog" / "dog_00.jpg").write_bytes(good[: len(good) // 2])
+    with pytest.raises(SystemExit) as e:
+        mods["retrain"].main(argv + ["--weights", "none"])
+    message = exit_message(e)
+    assert expected in message and "\n" not in message, f"retrain.py {' '.join(argv)}: {message}"
+
+
+def test_classify_and_detect_check_their_paths_before_loading_the_model(scripts, tmp_path):
+    mods, _ = scripts
+    make_class_folders(tmp_path / "kit" / "datasets" / "test", per_class=(1, 1, 1), size=(40, 56))
+    cases = [("classify", ["--test_image_dir", "datasets/tset"], "image folder not found"),
+             ("classify", ["--test_image_dir", "datasets"], "--test_image_dir "
+              + os.path.join("datasets", "test")),
+             ("detect", ["--scheme", "conv", "--image", "datasets/test"],
+              "datasets/test is a folder, not an image"),
+             ("detect", ["--scheme", "brute", "--image", "datasets/nothere.jpg"],
+              "image not found: datasets/nothere.jpg")]
+    for name, argv, expected in cases:
+        with pytest.raises(SystemExit) as e:
+            mods[name].main(argv)
+        assert expected in exit_message(e), f"{name}.py {' '.join(argv)}: {exit_message(e)}"
+
+
+# ---- paths: the handout's are relative to Problem_2, the user's to the current folder ------
+
+def test_scripts_write_beside_themselves_from_any_folder(scripts, tmp_path, monkeypatch):
+    mods, problem = scripts
+    kit = tmp_path / "kit"
+    write_image(problem / "img.jpg", smooth_image(60, 80))
+    make_class_folders(problem / "datasets" / "train", per_class=(1, 1, 1), size=(40, 56))
+    make_class_folders(kit / "mine", per_class=(1, 1, 1), size=(40, 56))
+    seen = []
+    monkeypatch.setattr(mods["retrain"], "retrain", lambda image_dir, weights, steps: seen.append(
+        (os.getcwd(), image_dir, weights, steps)))
+    monkeypatch.setattr(mods["detect"], "load_trained_model", lambda: "model")
+    monkeypatch.setattr(mods["detect"], "compute_convolutional_KxK_classification",
+                        lambda model, image: np.full((8, 8, 3), 1 / 3))
+
+    for cwd, image in [(kit, "Problem_2/img.jpg"), (problem, "img.jpg")]:
+        monkeypatch.chdir(cwd)
+        mods["retrain"].main(["--weights", "none", "--steps", "7"])  # default --image_dir
+        mods["retrain"].main(["--image_dir", "../mine" if cwd == problem else "mine",
+                              "--weights", "none", "--steps", "3"])
+        mods["detect"].main(["--scheme", "conv", "--image", image])
+        assert os.getcwd() == str(cwd), "main() must go back to the folder it started in"
+        plot = tmp_path / "kit" / "plots" / "detect.png"
+        assert plot.is_file(), f"run from {cwd}: the plot must go to ../plots/ of Problem_2"
+        plot.unlink()
+    assert not (tmp_path / "plots").exists()
+    expected = [(str(problem), str(problem / "datasets" / "train"), None, 7),
+                (str(problem), str(kit / "mine"), None, 3)]
+    assert seen == expected * 2, "retrain() runs in Problem_2 with absolute image folders"
+
+
+# ---- an untrained backbone says so ----------------------------------------------------------
+
+def untrained_model_dir(problem):
+    (problem / "trained_models").mkdir(parents=True, exist_ok=True)
+    (problem / "trained_models" / "trained.keras").write_bytes(b"")
+    (problem / "trained_models" / "trained.json").write_text(
+        '{"weights": "none", "untrained_backbone": true}')
+
+
+def capture_figures(monkeypatch):
+    import matplotlib.pyplot as plt
+
+    figures = []
+    monkeypatch.setattr(plt, "savefig", lambda path, *a, **k: figures.append((path, plt.gcf())))
+    monkeypatch.setattr(plt, "close", lambda *a: None)
+    return figures
+
+
+def test_detection_maps_share_one_fixed_scale_and_say_untrained(scripts, tmp_path, monkeypatch):
+    mods, problem = scripts
+    detect = mods["detect"]
+    untrained_model_dir(problem)
+    monkeypatch.setattr(detect, "load_trained_model", lambda: "model")
+    near_equal = 1 / 3 + np.random.default_rng(0).uniform(-0.0012, 0.0012, (8, 8, 3))
+    monkeypatch.setattr(detect, "compute_convolutional_KxK_classification",
+                        lambda model, image: near_equal)
+    write_image(problem / "img.jpg", smooth_image(300, 400))
+    figures = capture_figures(monkeypatch)
+    detect.main(["--scheme", "conv", "--image", "Problem_2/img.jpg"])
+    (path, fig), = figures
+    assert path == "../plots/detect.png"
+    maps = [ax for ax in fig.axes if ax.images and ax.get_title().endswith("probability")]
+    assert len(maps) == 3
+    for ax in maps:
+        assert ax.images[0].get_clim() == (0.0, 1.0), "every map on the fixed 0-1 scale"
+    colorbars = [ax for ax in fig.axes if ax not in maps and not ax.get_title() and not
+                 (ax.images and ax.images[0].get_array().ndim == 3)]
+    assert len(colorbars) == 1, f"one shared colour bar, got {len(colorbars)}"
+    assert "UNTRAINED" in fig._suptitle.get_text(), "the figure must say the backbone is untrained"
+    # Nothing overlaps: the panels with their tick labels, and the colour bar.
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    boxes = [ax.get_tightbbox(renderer) for ax in fig.axes]
+    for i in range(len(boxes)):
+        for j in range(i + 1, len(boxes)):
+            overlap = boxes[i].intersection(boxes[i], boxes[j])
+            assert overlap is None or overlap.width * overlap.height < 1, (
+                f"panels {i} and {j} (with their tick labels) overlap")
+
+
+def test_saliency_figure_and_classify_printout_say_untrained(scripts, monkeypatch, capsys):
+    mods, problem = scripts
+    untrained_model_dir(problem)
+    write_image(problem / "img.jpg", smooth_image(60, 80))
+    detect = mods["detect"]
+    monkeypatch.setattr(detect, "load_trained_model", lambda: "model")
+
+    def fake_saliency(model, image_path):  # (the region is the student's) any given plot
+        detect.plot_classification(image_path, np.full((2, 2, 3), 1 / 3))
+
+    monkeypatch.setattr(detect, "compute_and_plot_saliency", fake_saliency)
+    figures = capture_figures(monkeypatch)
+    detect.main(["--scheme", "saliency", "--image", "Problem_2/img.jpg"])
+    assert "UNTRAINED" in figures[0][1]._suptitle.get_text()
+
+    classify = mods["classify"]
+    make_class_folders(problem / "datasets" / "test", per_class=(1, 1, 1), size=(40, 56))
+    monkeypatch.setattr(classify, "load_trained_model", lambda: "model")
+    monkeypatch.setattr(classify, "classify", lambda model, d: print("Accuracy: 33%"))
+    classify.main([])
+    out = capsys.readouterr().out
+    assert "Accuracy: 33%" in out and "UNTRAINED BACKBONE" in out.split("Accuracy")[1], out
+
+
+def test_a_trained_model_says_nothing(tmp_path):
+    untrained_model_dir(tmp_path)
+    model = str(tmp_path / "trained_models" / "trained.keras")
+    assert "UNTRAINED" in utils.untrained_note(model)
+    (tmp_path / "trained_models" / "trained.json").write_text(
+        '{"weights": "imagenet", "untrained_backbone": false}')
+    assert utils.untrained_note(model) is None
+    (tmp_path / "trained_models" / "trained.json").unlink()
+    assert utils.untrained_note(model) is None
+
+
+# ---- the bottleneck cache (given code around get_bottleneck_dataset) -------------------------
+
+def counting_extractor(calls):
+    """A get_bottleneck_dataset (the student's region stays out of it) that counts its calls."""
+    def get_bottleneck_dataset(model, img_dir, img_size):
+        calls.append(img_dir)
+        gen = utils.image_generator.flow_from_directory(
+            img_dir, target_size=(img_size, img_size), classes=LABELS, batch_size=4,
+            shuffle=False)
+        batches = [next(gen) for _ in range(len(gen))]
+        x = np.concatenate([model.predict_on_batch(images) for images, _ in batches])
+        y = np.concatenate([labels for _, labels in batches])
+        return tf.data.Dataset.from_tensor_slices((x, y)), gen.samples
+    return get_bottleneck_dataset
+
+
+def as_arrays(ds):
+    pairs = list(ds.as_numpy_iterator())
+    return np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs])
+
+
+def test_bottleneck_cache_hits_and_notices_changed_images_and_weights(tmp_path, monkeypatch):
+    from problem_2.p2_support import read_normalised, tiny_base
+
+    retrain = load(2, "retrain")
+    calls = []
+    monkeypatch.setattr(retrain, "get_bottleneck_dataset", counting_extractor(calls))
+    files = make_class_folders(tmp_path / "train", per_class=(2, 1, 2))
+    base = tiny_base(filters=4)
+
+    def run(model):
+        return retrain.cached_bottleneck_dataset(model, str(tmp_path / "train"), 299,
+                                                 cache_dir=str(tmp_path / "cache"))
+
+    x1, _ = as_arrays(run(base)[0])
+    ds2, n2 = run(base)
+    assert len(calls) == 1, f"the second run must read the cache, it computed {len(calls)} times"
+    x2, y2 = as_arrays(ds2)
+    assert n2 == 5
+    np.testing.assert_allclose(x2, x1, rtol=1e-6)
+    np.testing.assert_array_equal(y2, np.eye(3)[[0, 0, 1, 2, 2]])
+    paths = files["cat"] + files["dog"] + files["neg"]
+    np.testing.assert_allclose(x2, base.predict_on_batch(np.stack([read_normalised(p)
+                                                                   for p in paths])),
+                               rtol=1e-4, atol=1e-5)
+
+    write_image(files["dog"][0], smooth_image(299, 299, seed=99))  # same name, new content
+    run(base)
+    assert len(calls) == 2, "a changed image must be noticed"
+    run(base)
+    assert len(calls) == 2
+    run(tiny_base(filters=4, seed=1))
+    assert len(calls) == 3, "other weights must be noticed"
+    run(base)
+    assert len(calls) == 3, "the first weights' vectors stay cached"
+
+
+def test_bottleneck_cache_keeps_out_what_does_not_match_the_folder(tmp_path, monkeypatch, capsys):
+    from problem_2.p2_support import tiny_base
+
+    retrain = load(2, "retrain")
+    make_class_folders(tmp_path / "train", per_class=(1, 1, 1))
+    wrong = tf.data.Dataset.from_tensor_slices((np.zeros((2, 4)), np.eye(3)[[0, 1]]))
+    monkeypatch.setattr(retrain, "get_bottleneck_dataset", lambda model, img_dir, img_size:
+                        (wrong, 2))
+    for _ in range(2):
+        ds, n = retrain.cached_bottleneck_dataset(tiny_base(filters=4), str(tmp_path / "train"),
+                                                  299, cache_dir=str(tmp_path / "cache"))
+        assert ds is wrong and n == 2, "what get_bottleneck_dataset returned is used as it is"
+    assert "not cached" in capsys.readouterr().err
+    assert not list((tmp_path / "cache").glob("*.npz"))
+
+
+def test_retrain_reads_the_cache_before_training(tmp_path, monkeypatch):
+    from problem_2.p2_support import tiny_base
+
+    retrain = load(2, "retrain")
+    calls = []
+    monkeypatch.setattr(retrain, "get_bottleneck_dataset", counting_extractor(calls))
+    base = tiny_base(filters=4)
+    monkeypatch.setattr(retrain, "create_base_model", lambda weights=None: base)
+
+    class Stop(Exception):
+        pass
+
+    def stop(*args, **kwargs):
+        raise Stop
+
+    monkeypatch.setattr(retrain, "fit_classifier", stop)
+    monkeypatch.chdir(tmp_path)
+    make_class_folders(tmp_path / "datasets" / "train", per_class=(1, 1, 1))
+    for _ in range(2):
+        with pytest.raises((Stop, NotImplementedError)):  # (ii) may be unfinished: no matter
+            retrain.retrain("datasets/train", weights=None, steps=1)
+    assert len(calls) == 1, f"the second retrain() must use the cache ({len(calls)} extractions)"
+    assert len(list((tmp_path / "bottlenecks").glob("*.npz"))) == 1
+
+
+# ---- TensorBoard: each batch's own loss and accuracy ------------------------------------------
+
+def read_scalars(folder):
+    values = {}
+    for path in sorted(Path(folder).glob("events.out.tfevents.*")):
+        for event in tf.compat.v1.train.summary_iterator(str(path)):
+            for v in event.summary.value:
+                value = tf.make_ndarray(v.tensor)
+                if value.ndim == 0 and value.dtype.kind == "f":  # scalars (not Keras's text)
+                    values.setdefault(v.tag, []).append((event.step, float(value)))
+    return {tag: [x for _, x in sorted(pairs)] for tag, pairs in values.items()}
+
+
+def test_tensorboard_gets_each_batch_s_own_loss_and_accuracy(tmp_path, monkeypatch):
+    keras = pytest.importorskip("keras")
+    retrain = load(2, "retrain")
+    monkeypatch.setattr(retrain, "LOG_DIR", str(tmp_path))
+    monkeypatch.setattr(retrain, "lr", 0.0)  # fixed weights: each batch's loss is known
+    head = keras.Sequential([keras.Input((3,)), keras.layers.Dense(3, name="classifier"),
+                             keras.layers.Softmax()])
+    head.layers[0].set_weights([2 * np.eye(3, dtype=np.float32), np.zeros(3, np.float32)])
+    x = np.tile(np.eye(3, dtype=np.float32)[0], (4, 1))  # every sample predicted "cat"
+    right, wrong = np.eye(3, dtype=np.float32)[[0] * 4], np.eye(3, dtype=np.float32)[[1] * 4]
+    order = [right, wrong, right, right, wrong, wrong]
+    batches = tf.data.Dataset.from_tensor_slices((np.stack([x] * 6), np.stack(order)))
+    retrain.fit_classifier(head, keras.losses.CategoricalCrossentropy(),
+                           keras.metrics.CategoricalAccuracy(), batches, 6)
+
+    p = np.exp([2.0, 0, 0]) / np.exp([2.0, 0, 0]).sum()
+    loss = [-np.log(p[0]) if y is right else -np.log(p[1]) for y in order]
+    accuracy = [1.0 if y is right else 0.0 for y in order]
+    own = read_scalars(tmp_path / "train_per_batch")
+    np.testing.assert_allclose(own["batch_loss"], loss, atol=1e-4)
+    np.testing.assert_allclose(own["batch_categorical_accuracy"], accuracy, atol=1e-4)
+    running = read_scalars(tmp_path / "train")  # Keras's: running means over the epoch
+    np.testing.assert_allclose(running["batch_loss"], np.cumsum(loss) / np.arange(1, 7),
+                               atol=1e-4)
