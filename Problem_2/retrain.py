@@ -4,8 +4,11 @@
     tensorboard --logdir=retrain_logs        # then open http://127.0.0.1:6006
 
 Writes the full model to trained_models/trained.keras (classify.py and detect.py load it)
-and TensorBoard logs to retrain_logs/: per-batch loss and accuracy (run "train") and the
-op graph of the full model (run "graph", GRAPHS tab).
+and TensorBoard logs to retrain_logs/: loss and accuracy per batch (run "train": Keras's
+running means over the epoch; run "train_per_batch": each batch's own values) and the op
+graph of the full model (run "graph", GRAPHS tab). Keeps the bottleneck vectors in
+bottlenecks/, so that a second run with the same images and weights skips their extraction.
+These paths are relative to this script's folder, wherever it is run from.
 
 Inception-v3's ImageNet weights are downloaded (about 90 MB) on the first run. Offline:
     --weights path/to/inception_v3_weights_tf_dim_ordering_tf_kernels_notop.h5
