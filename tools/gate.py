@@ -266,7 +266,7 @@ def pytest_runtestloop(session):
     # 2. Each case: only the tests that reach the case's code.
     for case in plan["cases"]:
         touched = {(case["problem"], rel_name, part) for rel_name, part in case["touched"]}
-        affected = [it for it in items if any(
+        affected = [it for it in items if plan.get("rerun_all") or any(
             (p, n, part) in touched or (part is None and any(t[:2] == (p, n) for t in touched))
             for p, n, part in map(tuple, keys[it.nodeid]))]
         t0 = time.time()
@@ -294,11 +294,11 @@ def _outcomes(config):
 
 # ---- the driver --------------------------------------------------------------------------------
 
-def grade_problem(problem: int, cases: list[dict], work: Path, timeout: int) -> dict:
+def grade_problem(problem: int, cases: list[dict], work: Path, timeout: int, rerun_all=False) -> dict:
     """Grade the reference and the cases of one problem in one pytest process."""
     baseline = work / "baseline"
     write_kit({"problem": problem, "regions": {}}, baseline)
-    plan = {"baseline": str(baseline), "cases": []}
+    plan = {"baseline": str(baseline), "cases": [], "rerun_all": rerun_all}
     for case in cases:
         root = work / "cases" / case["id"]
         write_kit(case, root)
@@ -359,6 +359,8 @@ def main(argv=None) -> int:
     parser.add_argument("--timeout", type=int, default=120, help="seconds per test (default: %(default)s)")
     parser.add_argument("--json", help="also write the table as JSON to this file")
     parser.add_argument("--keep", help="write the case kit roots here and keep them (for debugging)")
+    parser.add_argument("--rerun-all", action="store_true",
+                        help="rerun every pointed test for every case (checks the test selection)")
     args = parser.parse_args(argv)
     problems = args.problem or list(PROBLEMS)
     try:
@@ -386,13 +388,13 @@ def main(argv=None) -> int:
         print("gate: no cases to run", file=sys.stderr)
         return 2
     work = Path(args.keep).resolve() if args.keep else Path(tempfile.mkdtemp(prefix="gate-"))
-    rows, wrong, t_start = [], 0, time.time()
+    rows, tests, wrong, t_start = [], {}, 0, time.time()
     try:
         for problem in problems:
             mine = [c for c in cases if c["problem"] == problem]
             if not mine:
                 continue
-            out = grade_problem(problem, mine, work / f"p{problem}", args.timeout)
+            out = grade_problem(problem, mine, work / f"p{problem}", args.timeout, args.rerun_all)
             base = part_points(out, out["baseline"]["results"])
             bad_base = {p: v for p, v in base.items() if v[0] != v[1]}
             if bad_base:
@@ -401,6 +403,8 @@ def main(argv=None) -> int:
                       + "\n  ".join(failed), file=sys.stderr)
                 return 2
             parts = sorted(base, key=_part_key)
+            tests.update({n: {"part": pp[0], "points": pp[1], "reaches": out["keys"][n]}
+                          for n, pp in out["tests"].items()})
             print(f"\nProblem {problem}: reference graded in {out['baseline']['seconds']:.0f} s "
                   f"({len(out['tests'])} pointed tests)")
             print(f"{'case':<34}{'kind':<9}{'part':<7}" + "".join(f"{p:>10}" for p in parts)
@@ -411,7 +415,7 @@ def main(argv=None) -> int:
                 ok, why = verdict(case, points)
                 wrong += not ok
                 rows.append({"id": case["id"], "kind": case["kind"], "part": case["part"], "ok": ok,
-                             "verdict": why, "points": points, "rerun": len(res["rerun"]),
+                             "verdict": why, "points": points, "rerun": res["rerun"],
                              "seconds": res["seconds"], "why": case.get("why", "")})
                 print(f"{case['id'][:33]:<34}{case['kind']:<9}{case['part']:<7}"
                       + "".join(f"{points[p][0]:>5g}/{points[p][1]:<4g}" for p in parts)
@@ -428,7 +432,7 @@ def main(argv=None) -> int:
             shutil.rmtree(work, ignore_errors=True)
     print(f"\n{len(rows)} cases, {wrong} wrong verdicts, {time.time() - t_start:.0f} s")
     if args.json:
-        Path(args.json).write_text(json.dumps(rows, indent=1))
+        Path(args.json).write_text(json.dumps({"cases": rows, "tests": tests}, indent=1))
     return 1 if wrong else 0
 
 
