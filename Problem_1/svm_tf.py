@@ -125,6 +125,7 @@ def svm(data, basis_function=identity_phi, epochs=10, ret_dec_p=False):
         ######### Your code starts here #########
         # Problem 1 (ii): choose the hyperparameters: the learning rate 'lr' of the SGD
         # optimizer and the regularisation weight 'lam' of the loss.
+        # (Given code below builds SGD(learning_rate=params['lr']): Keras 3 has no lr=.)
         "lr": 0.1,
         "lam": 5e-3,
         ######### Your code ends here #########
@@ -155,6 +156,7 @@ def svm(data, basis_function=identity_phi, epochs=10, ret_dec_p=False):
         # returns one value per sample, average it). Take the gradient with respect to
         # model.trainable_variables and apply it with the optimizer. Finally compute the
         # predicted labels y_pred of the batch.
+        # Keras 3 optimizers have no minimize(): apply the tape's gradients yourself.
         with tf.GradientTape() as tape:
             y_est = model(x, is_prediction=False)
             current_loss = tf.reduce_mean(loss(y_est, y, model.W, params["lam"]))

@@ -1,13 +1,20 @@
 """Self-checks of Problem 1 for students (shipped): outcomes only, no solutions.
 
     pytest tests/problem_1
+
+They check parts ii (SVM.call, loss, svm training), vi (the basis functions, with
+scikit-learn's classifier) and viii (get_hog_data on a tiny made-up data set). They do not check
+ix (`python svm_tf.py --type hog` on the real data: run it and read its test accuracy), nor
+everything the graders check.
 """
 import numpy as np
 import pytest
 
-from kit import load
+from kit import explain, load, load_part
 
-svm_tf = load(1, "svm_tf")
+part_ii = load_part(1, "svm_tf", "1.ii")
+part_vi = load_part(1, "svm_tf", "1.vi")
+part_viii = load_part(1, "svm_tf", "1.viii")
 utils = load(1, "utils")
 tf = pytest.importorskip("tensorflow")
 
@@ -23,32 +30,44 @@ def toy(generate, n_train=3000, n_eval=500, n_pred=1000, seed=0):
 
 @pytest.mark.part("1.ii", points=1)
 def test_call_shapes_and_labels():
-    model = svm_tf.SVM(4)
-    x = tf.random.normal((10, 4))
-    y_est = np.asarray(model(x, is_prediction=False))
-    labels = np.asarray(model(x, is_prediction=True))
-    assert y_est.size == 10 and labels.size == 10, "one value per data point"
-    assert set(np.unique(labels)) <= {-1.0, 1.0}, "predicted labels must be -1 or +1"
-    # A label is the side of the hyperplane the point lies on.
-    clear = np.abs(y_est.ravel()) > 1e-3
-    assert np.all(labels.ravel()[clear] == np.sign(y_est.ravel()[clear]))
+    with explain("Problem 1 (ii): SVM.call must return one decision value xW - b per data point "
+                 "(is_prediction=False) and one label, -1 or +1, per data point (prediction)."):
+        model = part_ii.SVM(4)
+        x = tf.random.normal((10, 4))
+        y_est = np.asarray(model(x, is_prediction=False))
+        labels = np.asarray(model(x, is_prediction=True))
+        assert y_est.size == 10 and labels.size == 10, \
+            f"for 10 points: {y_est.size} decision values and {labels.size} labels, expected 10 each"
+        values = sorted(set(np.unique(labels).tolist()))
+        assert set(values) <= {-1.0, 1.0}, f"predicted labels take the values {values[:6]}, expected -1 / +1"
+        # A label is the side of the hyperplane the point lies on.
+        clear = np.abs(y_est.ravel()) > 1e-3
+        wrong = int(np.sum(labels.ravel()[clear] != np.sign(y_est.ravel()[clear])))
+        assert wrong == 0, f"{wrong} of 10 labels are not the sign of their decision value"
 
 
 @pytest.mark.part("1.ii", points=1)
 def test_loss_is_zero_outside_the_margin_without_regulariser():
-    y_est = tf.constant([[2.0], [-3.0], [1.5]])
-    y = tf.constant([[1.0], [-1.0], [1.0]])
-    W = tf.ones((2, 1))
-    assert float(np.mean(svm_tf.loss(y_est, y, W, 0.0))) == pytest.approx(0.0, abs=1e-7)
-    assert float(np.mean(svm_tf.loss(y_est, y, W, 0.5))) > 0.0, "lam must weigh ||W||^2"
-    assert float(np.mean(svm_tf.loss(-y_est, y, W, 0.0))) > 1.0, "wrong side must cost"
+    with explain("Problem 1 (ii): loss must be the mean hinge loss plus lam * ||W||^2 (Eq. (1))."):
+        y_est = tf.constant([[2.0], [-3.0], [1.5]])
+        y = tf.constant([[1.0], [-1.0], [1.0]])
+        W = tf.ones((2, 1))
+        value = float(np.mean(part_ii.loss(y_est, y, W, 0.0)))
+        assert value == pytest.approx(0.0, abs=1e-7), \
+            f"3 points outside the margin, lam = 0: loss {value:.4f}, expected 0"
+        value = float(np.mean(part_ii.loss(y_est, y, W, 0.5)))
+        assert value > 0.0, f"lam = 0.5, ||W||^2 = 2: loss {value:.4f}, expected lam * ||W||^2 > 0"
+        value = float(np.mean(part_ii.loss(-y_est, y, W, 0.0)))
+        assert value > 1.0, f"3 points on the wrong side: loss {value:.4f}, expected more than 1"
 
 
 @pytest.mark.part("1.ii", points=1)
 def test_svm_separates_the_linear_data_set():
-    data, y_true = toy(utils.generate_data_lin)
-    y_pred = np.asarray(svm_tf.svm(data, epochs=10)).reshape(-1, 1)
-    assert np.mean(y_pred == y_true) >= 0.98
+    with explain("Problem 1 (ii): svm() must train an SVM that separates the linear data set."):
+        data, y_true = toy(utils.generate_data_lin)
+        y_pred = np.asarray(part_ii.svm(data, epochs=10)).reshape(-1, 1)
+        accuracy = 100.0 * np.mean(y_pred == y_true)
+        assert accuracy >= 97.0, f"accuracy {accuracy:.1f}% on the linear data set, expected at least 97%"
 
 
 @pytest.mark.part("1.vi", points=1)
@@ -56,8 +75,31 @@ def test_svm_separates_the_linear_data_set():
 def test_custom_features_make_the_data_separable(kind, phi):
     """A linear classifier (scikit-learn's, so this checks only your basis function)."""
     from sklearn.svm import LinearSVC
-    data, y_true = toy(lambda n: utils.generate_data_basis(kind, n))
-    features = lambda x: np.asarray(getattr(svm_tf, phi)(x), dtype=np.float64)
-    clf = LinearSVC(loss="hinge", max_iter=50000).fit(features(data["x_train"]), data["y_train"].ravel())
-    accuracy = np.mean(clf.predict(features(data["x_pred"])) == y_true.ravel())
-    assert accuracy >= 0.97, f"{phi}: a linear classifier reaches only {100 * accuracy:.1f}% on {kind}"
+    with explain(f"Problem 1 (vi): {phi} must map the {kind} data to features a linear classifier "
+                 "separates."):
+        data, y_true = toy(lambda n: utils.generate_data_basis(kind, n))
+        features = lambda x: np.asarray(getattr(part_vi, phi)(x), dtype=np.float64)  # noqa: E731
+        clf = LinearSVC(loss="hinge", max_iter=50000).fit(features(data["x_train"]), data["y_train"].ravel())
+        accuracy = 100.0 * np.mean(clf.predict(features(data["x_pred"])) == y_true.ravel())
+        assert accuracy >= 95.0, f"{phi}: a linear classifier reaches only {accuracy:.1f}% on {kind} (bar 95%)"
+
+
+@pytest.mark.part("1.viii", points=1)
+def test_get_hog_data_shapes_and_labels(tmp_path):
+    keys = ("train_pos", "train_neg", "eval_pos", "eval_neg", "test_pos", "test_neg")
+    sizes = dict(zip(keys, (3, 2, 1, 2, 2, 1)))
+    rng = np.random.default_rng(0)
+    np.savez(tmp_path / "tiny.npz", **{k: rng.integers(0, 256, (n, 128, 64, 3), dtype=np.uint8)
+                                       for k, n in sizes.items()})
+    with explain("Problem 1 (viii): get_hog_data must return (x, y) for train, eval and test: HOG "
+                 "descriptors (n, 1152) and labels (n, 1), +1 for the positives (first), -1 after."):
+        splits = part_viii.get_hog_data(str(tmp_path / "tiny.npz"))
+        assert len(splits) == 3, f"get_hog_data returned {len(splits)} items, expected 3 (x, y) pairs"
+        for (x, y), name in zip(splits, ("train", "eval", "test")):
+            n_pos, n_neg = sizes[name + "_pos"], sizes[name + "_neg"]
+            x, y = np.asarray(x), np.asarray(y)
+            assert x.shape == (n_pos + n_neg, 1152), \
+                f"{name}: features of shape {x.shape} for {n_pos} + {n_neg} images, expected ({n_pos + n_neg}, 1152)"
+            expected = [1.0] * n_pos + [-1.0] * n_neg
+            assert y.shape == (n_pos + n_neg, 1) and y.ravel().tolist() == expected, \
+                f"{name}: labels {y.ravel().tolist()} of shape {y.shape}, expected {expected} of shape ({n_pos + n_neg}, 1)"

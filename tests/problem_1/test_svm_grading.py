@@ -1,25 +1,39 @@
 """Grading tests of Problem 1's svm_tf.py (grader-only: these hold reference computations).
 
-Each part is graded on its own: where a test needs another graded part, it takes the
-repository's reference for it (source="ref").
+Each part is graded on its own: the module under test of part k is load_part(1, "svm_tf", k),
+the submission's regions of part k with the reference's regions of every other part. All of
+part (ii)'s regions (call, loss, the hyperparameters, train_step, eval_step) are the
+submission's together, so its loss is trained with its own learning rate.
+
+Accuracy bars come from tools/sweep/sweep_p1.py (sane lr / lam, mean or summed loss, 0.5 * lam,
+other basis functions) and sit below the lowest reasonable result with a stated margin; see
+README.md, Problem 1, "Thresholds".
 """
 import re
+import shutil
 
 import numpy as np
 import pytest
 from sklearn.svm import LinearSVC
 
-from kit import load, make_problem_dir, run_script, shared_dataset
+from kit import explain, load, load_part, make_problem_dir, run_script, shared_dataset
 
-svm_tf = load(1, "svm_tf")
-ref = load(1, "svm_tf", source="ref")
+part_ii = load_part(1, "svm_tf", "1.ii")
+part_vi = load_part(1, "svm_tf", "1.vi")
+part_viii = load_part(1, "svm_tf", "1.viii")
 utils = load(1, "utils")
 tf = pytest.importorskip("tensorflow")
 
+# Bars (percent accuracy on the prediction set), from the sweep: lowest reasonable result - margin.
+LINEAR_BAR = 97.0        # sweep min 100.0 (10 epochs): margin 3 points
+NON_LINEAR_BAR = 72.0    # sweep min 75.5, LinearSVC 79 (20 epochs): margin 3.5 points; chance is 50-60
+BASIS_BAR = 95.0         # sweep min 98.7 (SVM), 99.9 (LinearSVC); identity features give < 70
+HOG_MARGIN = 3.0         # e2e: LinearSVC - 3 points (sweep: 600 epochs, lowest reasonable 97.2 vs 99.4)
 
-def as_column(a, n):
+
+def as_column(a, n, what):
     a = np.asarray(a, dtype=np.float64)
-    assert a.shape in {(n, 1), (n,)}, f"expected shape ({n}, 1), got {a.shape}"
+    assert a.shape in {(n, 1), (n,)}, f"{what} has shape {a.shape}, expected ({n}, 1) (or ({n},))"
     return a.reshape(n, 1)
 
 
@@ -46,88 +60,102 @@ def known_model(module, dim=3, seed=0):
 
 @pytest.mark.part("1.ii", points=2)
 def test_call_training_output_is_xW_minus_b():
-    model, W, b = known_model(svm_tf)
-    x = np.random.default_rng(1).normal(size=(50, 3)).astype(np.float32)
-    out = as_column(model(tf.constant(x), is_prediction=False), 50)
-    np.testing.assert_allclose(out, x @ W - b, rtol=1e-5, atol=1e-5)
+    with explain("Problem 1 (ii): SVM.call(x, is_prediction=False) must return the decision "
+                 "values y_est = xW - b, one per data point."):
+        model, W, b = known_model(part_ii)
+        x = np.random.default_rng(1).normal(size=(50, 3)).astype(np.float32)
+        out = as_column(model(tf.constant(x), is_prediction=False), 50, "y_est")
+        expected = x @ W - b
+        err = np.abs(out - expected)
+        assert err.max() < 1e-4, (f"for W = {W.ravel().round(3)}, b = {b}: y_est[0] = {out[0, 0]:.4f}, "
+                                  f"expected xW - b = {expected[0, 0]:.4f} (largest error {err.max():.3g})")
 
 
 @pytest.mark.part("1.ii", points=2)
 def test_call_prediction_gives_sign_labels():
-    model, W, b = known_model(svm_tf)
-    x = np.random.default_rng(2).normal(size=(200, 3)).astype(np.float32)
-    score = x @ W - b
-    keep = np.abs(score.ravel()) > 1e-3  # a decision value of exactly 0 may go either way
-    labels = as_column(model(tf.constant(x), is_prediction=True), 200)
-    assert set(np.unique(labels[keep])) <= {-1.0, 1.0}
-    np.testing.assert_array_equal(labels[keep], np.sign(score[keep]))
-    # The default of is_prediction is the prediction case.
-    np.testing.assert_array_equal(as_column(model(tf.constant(x)), 200)[keep], labels[keep])
+    with explain("Problem 1 (ii): SVM.call(x) in the prediction case (is_prediction=True, the "
+                 "default) must return the labels sgn(xW - b), each -1 or +1."):
+        model, W, b = known_model(part_ii)
+        x = np.random.default_rng(2).normal(size=(200, 3)).astype(np.float32)
+        score = x @ W - b
+        keep = np.abs(score.ravel()) > 1e-3  # a decision value of exactly 0 may go either way
+        labels = as_column(model(tf.constant(x), is_prediction=True), 200, "the labels")
+        values = sorted(set(np.unique(labels[keep]).tolist()))
+        assert set(values) <= {-1.0, 1.0}, f"the labels take the values {values[:6]}, expected -1 and +1"
+        wrong = np.mean(labels[keep] != np.sign(score[keep]))
+        assert wrong == 0, f"{100 * wrong:.1f}% of the labels differ from sgn(xW - b)"
+        default = as_column(model(tf.constant(x)), 200, "model(x)")
+        assert np.array_equal(default[keep], labels[keep]), \
+            "model(x) without is_prediction must give the labels (is_prediction=True is the default)"
 
 
 # ---- (ii) loss ---------------------------------------------------------------------------
 
 def mean_loss(y_est, y, W, lam):
-    value = svm_tf.loss(tf.constant(y_est), tf.constant(y), tf.constant(W), lam)
+    value = part_ii.loss(tf.constant(y_est), tf.constant(y), tf.constant(W), lam)
     return float(np.mean(np.asarray(value)))
 
 
 @pytest.mark.part("1.ii", points=2)
 def test_loss_hinge_term_matches_closed_form():
-    rng = np.random.default_rng(3)
-    y_est = rng.normal(scale=2.0, size=(64, 1)).astype(np.float32)
-    y = rng.choice([-1.0, 1.0], size=(64, 1)).astype(np.float32)
-    W = rng.normal(size=(5, 1)).astype(np.float32)
-    expected = np.mean(np.maximum(0.0, 1.0 - y * y_est))
-    assert 0 < np.mean(1.0 - y * y_est < 0) < 1, "the fixture must have points on both sides"
-    assert mean_loss(y_est, y, W, 0.0) == pytest.approx(expected, rel=1e-5, abs=1e-6)
+    with explain("Problem 1 (ii): loss(y_est, y, W, lam) with lam = 0 must be the mean over the "
+                 "batch of the hinge loss max(0, 1 - y * y_est), Eq. (1)."):
+        rng = np.random.default_rng(3)
+        y_est = rng.normal(scale=2.0, size=(64, 1)).astype(np.float32)
+        y = rng.choice([-1.0, 1.0], size=(64, 1)).astype(np.float32)
+        W = rng.normal(size=(5, 1)).astype(np.float32)
+        expected = float(np.mean(np.maximum(0.0, 1.0 - y * y_est)))
+        got = mean_loss(y_est, y, W, 0.0)
+        assert got == pytest.approx(expected, rel=1e-5, abs=1e-6), \
+            f"on 64 points, half of them outside the margin: loss {got:.5f}, expected {expected:.5f}"
 
 
 @pytest.mark.part("1.ii", points=2)
 def test_loss_regularises_W_by_lam():
-    rng = np.random.default_rng(4)
-    y_est = rng.normal(size=(32, 1)).astype(np.float32)
-    y = rng.choice([-1.0, 1.0], size=(32, 1)).astype(np.float32)
-    W = rng.normal(size=(7, 1)).astype(np.float32)
-    hinge = np.mean(np.maximum(0.0, 1.0 - y * y_est))
-    norm2 = float(np.sum(W.astype(np.float64) ** 2))
-    for lam in (0.1, 0.7):
-        coefficient = (mean_loss(y_est, y, W, lam) - hinge) / (lam * norm2)
-        # lam * ||W||^2 as in Eq. (1); 0.5 * lam * ||W||^2 is the same problem rescaled.
-        assert min(abs(coefficient - 1.0), abs(coefficient - 0.5)) < 1e-4, \
-            f"the loss grows by {coefficient:.4f} * lam * ||W||^2, expected lam * ||W||^2"
+    with explain("Problem 1 (ii): the loss must add lam times the squared L2 norm of W "
+                 "(lam * ||W||^2) to the mean hinge loss."):
+        rng = np.random.default_rng(4)
+        y_est = rng.normal(size=(32, 1)).astype(np.float32)
+        y = rng.choice([-1.0, 1.0], size=(32, 1)).astype(np.float32)
+        W = rng.normal(size=(7, 1)).astype(np.float32)
+        hinge = np.mean(np.maximum(0.0, 1.0 - y * y_est))
+        norm2 = float(np.sum(W.astype(np.float64) ** 2))
+        for lam in (0.1, 0.7):
+            coefficient = (mean_loss(y_est, y, W, lam) - hinge) / (lam * norm2)
+            # lam * ||W||^2 as in Eq. (1); 0.5 * lam * ||W||^2 is the same problem rescaled.
+            assert min(abs(coefficient - 1.0), abs(coefficient - 0.5)) < 1e-4, \
+                (f"with lam = {lam}, ||W||^2 = {norm2:.3f}: the loss grows by {coefficient:.4f} * lam * "
+                 "||W||^2 over the mean hinge loss, expected 1 * lam * ||W||^2")
 
 
 @pytest.mark.part("1.ii", points=1)
 def test_loss_gradient_matches_finite_differences():
-    rng = np.random.default_rng(5)
-    y_est = tf.Variable(rng.normal(size=(16, 1)).astype(np.float64))
-    y = tf.constant(rng.choice([-1.0, 1.0], size=(16, 1)))
-    W = tf.Variable(rng.normal(size=(4, 1)))
-    with tf.GradientTape() as tape:
-        value = tf.reduce_mean(svm_tf.loss(y_est, y, W, 0.2))
-    g_est, g_W = tape.gradient(value, [y_est, W])
-    assert g_est is not None and g_W is not None, "the loss must be differentiable in TensorFlow"
+    with explain("Problem 1 (ii): the loss must be computed with TensorFlow operations, so that "
+                 "GradientTape can differentiate it with respect to y_est and W."):
+        rng = np.random.default_rng(5)
+        y_est = tf.Variable(rng.normal(size=(16, 1)).astype(np.float64))
+        y = tf.constant(rng.choice([-1.0, 1.0], size=(16, 1)))
+        W = tf.Variable(rng.normal(size=(4, 1)))
+        with tf.GradientTape() as tape:
+            value = tf.reduce_mean(part_ii.loss(y_est, y, W, 0.2))
+        g_est, g_W = tape.gradient(value, [y_est, W])
+        assert g_est is not None and g_W is not None, \
+            "GradientTape gives no gradient (None): the loss is not computed from its tensors"
 
-    def f(ye, w):
-        return np.mean(np.maximum(0.0, 1.0 - y.numpy() * ye)) + 0.2 * np.sum(w ** 2)
-    eps, ye0, w0 = 1e-6, y_est.numpy(), W.numpy()
-    # d/dW of lam ||W||^2 is 2 lam W (lam W with the 0.5 * lam convention).
-    assert np.allclose(g_W.numpy(), 2 * 0.2 * w0, atol=1e-5) or \
-        np.allclose(g_W.numpy(), 0.2 * w0, atol=1e-5)
-    num_est = np.array([(f(ye0 + eps * e, w0) - f(ye0 - eps * e, w0)) / (2 * eps)
-                        for e in np.eye(16)[:, :, None]]).reshape(16, 1)
-    np.testing.assert_allclose(g_est.numpy(), num_est, atol=1e-5)
+        def f(ye, w):
+            return np.mean(np.maximum(0.0, 1.0 - y.numpy() * ye)) + 0.2 * np.sum(w ** 2)
+        eps, ye0, w0 = 1e-6, y_est.numpy(), W.numpy()
+        # d/dW of lam ||W||^2 is 2 lam W (lam W with the 0.5 * lam convention).
+        g = g_W.numpy()
+        assert np.allclose(g, 2 * 0.2 * w0, atol=1e-5) or np.allclose(g, 0.2 * w0, atol=1e-5), \
+            f"d loss / dW = {g.ravel().round(4)}, expected 2 * lam * W = {(0.4 * w0).ravel().round(4)}"
+        num_est = np.array([(f(ye0 + eps * e, w0) - f(ye0 - eps * e, w0)) / (2 * eps)
+                            for e in np.eye(16)[:, :, None]]).reshape(16, 1)
+        err = np.abs(g_est.numpy() - num_est).max()
+        assert err < 1e-5, f"d loss / d y_est differs from finite differences by up to {err:.3g}"
 
 
-# ---- (ii) train_step, eval_step, hyperparameters ---------------------------------------
-
-@pytest.fixture
-def reference_model_and_loss(monkeypatch):
-    """svm() of the submission, with the reference SVM.call and loss (graded separately)."""
-    monkeypatch.setattr(svm_tf.SVM, "call", ref.SVM.call)
-    monkeypatch.setattr(svm_tf, "loss", ref.loss)
-
+# ---- (ii) svm(): hyperparameters, train_step, eval_step ---------------------------------
 
 def linear_svc_accuracy(data, y_true, features=lambda x: x):
     clf = LinearSVC(loss="hinge", C=1.0, max_iter=50000, random_state=0)
@@ -136,19 +164,24 @@ def linear_svc_accuracy(data, y_true, features=lambda x: x):
 
 
 @pytest.mark.part("1.ii", points=3)
-@pytest.mark.parametrize("generate, epochs, tolerance", [
-    ("generate_data_lin", 10, 2.0),
+@pytest.mark.parametrize("generate, epochs, bar", [
+    ("generate_data_lin", 10, LINEAR_BAR),
     # Not separable: constant-step SGD ends anywhere within a few points of the optimum,
-    # while a step that does not learn stays near 50%.
-    ("generate_data_non_lin", 20, 5.0),
+    # while a step that does not learn stays near chance.
+    ("generate_data_non_lin", 20, NON_LINEAR_BAR),
 ])
-def test_training_reaches_linear_svc_accuracy(generate, epochs, tolerance, reference_model_and_loss):
-    data, y_true = toy(getattr(utils, generate), 5000, 1000, 1000)
-    y_pred = as_column(svm_tf.svm(data, epochs=epochs), 1000)
-    accuracy = 100.0 * np.mean(y_pred == y_true)
-    target = linear_svc_accuracy(data, y_true)
-    assert accuracy >= target - tolerance, \
-        f"{generate}: SVM accuracy {accuracy:.1f}% vs scikit-learn's LinearSVC {target:.1f}%"
+def test_training_reaches_the_accuracy_bar(generate, epochs, bar):
+    kind = generate[len("generate_data_"):]
+    with explain(f"Problem 1 (ii): svm() (your call, loss, lr / lam, train_step and eval_step "
+                 f"together) must train an SVM that classifies the {kind} data set "
+                 f"(5000 training points, {epochs} epochs) to at least {bar:g}% accuracy."):
+        data, y_true = toy(getattr(utils, generate), 5000, 1000, 1000)
+        y_pred = as_column(part_ii.svm(data, epochs=epochs), 1000, "svm()'s predictions")
+        accuracy = 100.0 * np.mean(y_pred == y_true)
+        target = linear_svc_accuracy(data, y_true)
+        assert accuracy >= bar, \
+            (f"{kind} data: accuracy {accuracy:.1f}% on 1000 new points, the bar is {bar:g}% "
+             f"(scikit-learn's LinearSVC reaches {target:.1f}%)")
 
 
 EPOCH_RE = re.compile(r"Epoch (\d+), Loss: ([-\d.naninf]+), Accuracy: ([\d.]+)%, "
@@ -156,25 +189,32 @@ EPOCH_RE = re.compile(r"Epoch (\d+), Loss: ([-\d.naninf]+), Accuracy: ([\d.]+)%,
 
 
 @pytest.mark.part("1.ii", points=2)
-def test_train_and_eval_metrics_are_updated(reference_model_and_loss, capsys):
-    data, _ = toy(utils.generate_data_non_lin, 2000, 500, 1)
-    data["x_pred"] = data["x_eval"]  # eval of the last epoch uses the final weights
-    y_pred = as_column(svm_tf.svm(data, epochs=5), 500)
-    epochs = [tuple(map(float, m.groups())) for m in EPOCH_RE.finditer(capsys.readouterr().out)]
-    assert len(epochs) == 5, "expected one 'Epoch ...' line per epoch"
-    first, last = epochs[0], epochs[-1]
-    assert last[1] < first[1], "the training loss should fall"
-    assert 50.0 < last[2] <= 100.0, "the training accuracy is not being measured"
-    true_eval_accuracy = 100.0 * np.mean(y_pred == data["y_eval"])
-    assert last[4] == pytest.approx(true_eval_accuracy, abs=0.11), \
-        "the printed validation accuracy is not the accuracy of the eval batches"
+def test_train_and_eval_metrics_are_updated(capsys):
+    with explain("Problem 1 (ii): train_step must take an optimizer step and update the training "
+                 "loss and accuracy; eval_step must update the evaluation loss and accuracy "
+                 "(without training on the evaluation batches)."):
+        data, _ = toy(utils.generate_data_non_lin, 2000, 500, 1)
+        data["x_pred"] = data["x_eval"]  # eval of the last epoch uses the final weights
+        y_pred = as_column(part_ii.svm(data, epochs=5), 500, "svm()'s predictions")
+        epochs = [tuple(map(float, m.groups())) for m in EPOCH_RE.finditer(capsys.readouterr().out)]
+        assert len(epochs) == 5, f"expected one 'Epoch ...' line per epoch (5), got {len(epochs)}"
+        first, last = epochs[0], epochs[-1]
+        assert last[1] < first[1], \
+            f"the training loss does not fall: {first[1]:.4f} in epoch 1, {last[1]:.4f} in epoch 5"
+        assert 50.0 < last[2] <= 100.0, \
+            f"the training accuracy of epoch 5 is {last[2]:.2f}%: it is not being measured (or no learning)"
+        true_eval_accuracy = 100.0 * np.mean(y_pred == data["y_eval"])
+        assert last[4] == pytest.approx(true_eval_accuracy, abs=0.11), \
+            (f"the printed validation accuracy is {last[4]:.2f}%, but the final model classifies "
+             f"{true_eval_accuracy:.2f}% of the eval points right")
+        assert np.isfinite(last[3]) and last[3] > 0, f"the validation loss is {last[3]}"
 
 
 def spy_on_models(module, monkeypatch, W=None, b=None):
     """Record the SVM instances svm() creates (optionally starting from given weights)."""
     created = []
 
-    class Spy(ref.SVM):
+    class Spy(module.SVM):
         def __init__(self, dim):
             super().__init__(dim)
             if W is not None:
@@ -186,19 +226,23 @@ def spy_on_models(module, monkeypatch, W=None, b=None):
 
 
 @pytest.mark.part("1.ii", points=1)
-def test_bias_is_not_regularised(reference_model_and_loss, monkeypatch):
+def test_bias_is_not_regularised(monkeypatch):
     """All points far outside the margin: only the regulariser acts, and it leaves b alone."""
-    x = np.concatenate([np.full((64, 2), 50.0), np.full((64, 2), -50.0)]).astype(np.float32)
-    y = np.concatenate([np.ones((64, 1)), -np.ones((64, 1))]).astype(np.float32)
-    data = {"x_train": x, "y_train": y, "x_eval": x, "y_eval": y, "x_pred": x, "name": "test"}
-    models = spy_on_models(svm_tf, monkeypatch, W=[[1.0], [1.0]], b=[0.5])
-    svm_tf.svm(data, epochs=2)
-    assert float(models[0].b.numpy()[0]) == pytest.approx(0.5, abs=1e-6), "b must not be regularised"
+    with explain("Problem 1 (ii): only W is regularised: with every point far outside the margin "
+                 "training must leave the bias b unchanged."):
+        x = np.concatenate([np.full((64, 2), 50.0), np.full((64, 2), -50.0)]).astype(np.float32)
+        y = np.concatenate([np.ones((64, 1)), -np.ones((64, 1))]).astype(np.float32)
+        data = {"x_train": x, "y_train": y, "x_eval": x, "y_eval": y, "x_pred": x, "name": "test"}
+        models = spy_on_models(part_ii, monkeypatch, W=[[1.0], [1.0]], b=[0.5])
+        part_ii.svm(data, epochs=2)
+        b = float(np.asarray(models[0].b).ravel()[0])
+        assert b == pytest.approx(0.5, abs=1e-6), f"b moved from 0.5 to {b:.6f}"
 
 
 # ---- decision line of ret_dec_p (given code; checked with the reference) -----------------
 
 def test_decision_line_solves_xw_minus_b(monkeypatch):
+    ref = load(1, "svm_tf", source="ref")
     data, _ = toy(utils.generate_data_lin, 500, 100, 100)
     models = spy_on_models(ref, monkeypatch)
     _, slope, intercept = ref.svm(data, epochs=3, ret_dec_p=True)
@@ -213,23 +257,30 @@ def test_decision_line_solves_xw_minus_b(monkeypatch):
 @pytest.mark.part("1.vi", points=3)
 @pytest.mark.parametrize("kind, phi_name", [("circle", "circle_phi"), ("inner_circle", "inner_circle_phi")])
 def test_basis_function_makes_data_separable(kind, phi_name):
-    data, y_true = toy(lambda n: utils.generate_data_basis(kind, n), 5000, 1000, 1000)
-    phi = getattr(svm_tf, phi_name)
-    features = lambda x: np.asarray(phi(x), dtype=np.float64)
-    f = features(data["x_train"])
-    assert f.ndim == 2 and f.shape[0] == 5000, f"{phi_name} must return (n, d) features, got {f.shape}"
-    svc = linear_svc_accuracy(data, y_true, features)
-    assert svc >= 97.0, f"LinearSVC on {phi_name}'s features reaches only {svc:.1f}%"
-    tf.keras.utils.set_random_seed(0)
-    y_pred = as_column(ref.svm(data, basis_function=phi, epochs=10), 1000)
-    accuracy = 100.0 * np.mean(y_pred == y_true)
-    assert accuracy >= 97.0, f"the SVM on {phi_name}'s features reaches only {accuracy:.1f}%"
+    with explain(f"Problem 1 (vi): {phi_name}(x) must map the {kind} data (x of shape (n, 2)) to "
+                 f"features of shape (n, d) in which a linear SVM separates the two classes "
+                 f"(at least {BASIS_BAR:g}% accuracy)."):
+        data, y_true = toy(lambda n: utils.generate_data_basis(kind, n), 5000, 1000, 1000)
+        phi = getattr(part_vi, phi_name)
+        features = lambda x: np.asarray(phi(x), dtype=np.float64)  # noqa: E731
+        f = features(data["x_train"])
+        assert f.ndim == 2 and f.shape[0] == 5000, \
+            f"{phi_name} returned features of shape {f.shape} for 5000 points, expected (5000, d)"
+        svc = linear_svc_accuracy(data, y_true, features)
+        assert svc >= BASIS_BAR, \
+            f"scikit-learn's LinearSVC on {phi_name}'s features reaches {svc:.1f}%, the bar is {BASIS_BAR:g}%"
+        tf.keras.utils.set_random_seed(0)
+        y_pred = as_column(part_vi.svm(data, basis_function=phi, epochs=10), 1000, "svm()'s predictions")
+        accuracy = 100.0 * np.mean(y_pred == y_true)
+        assert accuracy >= BASIS_BAR, \
+            (f"the SVM (10 epochs) on {phi_name}'s features reaches {accuracy:.1f}%, the bar is "
+             f"{BASIS_BAR:g}% (LinearSVC: {svc:.1f}%)")
 
 
 @pytest.mark.parametrize("kind", ["circle", "inner_circle"])
 def test_identity_features_do_not_separate_basis_sets(kind):
     data, y_true = toy(lambda n: utils.generate_data_basis(kind, n), 3000, 500, 1000)
-    assert linear_svc_accuracy(data, y_true) < 90.0
+    assert linear_svc_accuracy(data, y_true) < 80.0
 
 
 # ---- (viii) get_hog_data ----------------------------------------------------------------
@@ -246,44 +297,56 @@ def tiny_pedestrians(tmp_path, monkeypatch):
 
 @pytest.mark.part("1.viii", points=3)
 def test_get_hog_data_features_and_labels(tiny_pedestrians):
-    HOG = load(1, "HOG")
-    path, tiny_pedestrians = tiny_pedestrians
-    splits = svm_tf.get_hog_data(str(path))
-    assert len(splits) == 3, "get_hog_data returns (train, eval, pred) pairs"
-    for (x, y), name in zip(splits, ("train", "eval", "test")):
-        pos, neg = tiny_pedestrians[name + "_pos"], tiny_pedestrians[name + "_neg"]
-        n = len(pos) + len(neg)
-        x = np.asarray(x, dtype=np.float64)
-        assert x.shape == (n, 1152), f"{name}: features of shape {x.shape}, expected ({n}, 1152)"
-        y = np.asarray(y, dtype=np.float64)
-        assert y.shape == (n, 1), f"{name}: labels of shape {y.shape}, expected ({n}, 1)"
-        expected_y = np.concatenate([np.ones(len(pos)), -np.ones(len(neg))]).reshape(n, 1)
-        np.testing.assert_array_equal(y, expected_y, err_msg=f"{name}: labels +1 (pos) then -1 (neg)")
-        expected_x = np.asarray(HOG.hog_descriptor(np.concatenate([pos, neg])), dtype=np.float64)
-        np.testing.assert_allclose(x, expected_x, atol=1e-5,
-                                   err_msg=f"{name}: features are not the HOG of the {name} images")
+    path, arrays = tiny_pedestrians
+    with explain("Problem 1 (viii): get_hog_data must return (x_train, y_train), (x_eval, y_eval), "
+                 "(x_pred, y_true): each split's HOG descriptors, positives then negatives, with "
+                 "labels +1 (pedestrian) / -1 of shape (n, 1)."):
+        HOG = load(1, "HOG")
+        splits = part_viii.get_hog_data(str(path))
+        assert len(splits) == 3, f"get_hog_data returned {len(splits)} items, expected 3 (x, y) pairs"
+        for (x, y), name in zip(splits, ("train", "eval", "test")):
+            pos, neg = arrays[name + "_pos"], arrays[name + "_neg"]
+            n = len(pos) + len(neg)
+            x = np.asarray(x, dtype=np.float64)
+            assert x.shape == (n, 1152), \
+                f"{name} split ({len(pos)} pos + {len(neg)} neg images): features of shape {x.shape}, expected ({n}, 1152)"
+            y = np.asarray(y, dtype=np.float64)
+            assert y.shape == (n, 1), f"{name} split: labels of shape {y.shape}, expected ({n}, 1)"
+            expected_y = np.concatenate([np.ones(len(pos)), -np.ones(len(neg))]).reshape(n, 1)
+            assert np.array_equal(y, expected_y), \
+                f"{name} split: labels {y.ravel().tolist()}, expected {expected_y.ravel().tolist()}"
+            expected_x = np.asarray(HOG.hog_descriptor(np.concatenate([pos, neg])), dtype=np.float64)
+            err = np.abs(x - expected_x).max()
+            assert err < 1e-5, \
+                f"{name} split: the features are not the HOG descriptors of its images (largest difference {err:.3g})"
 
 
-# ---- (ix) the whole HOG + SVM run on real photographs ------------------------------------
+# ---- (ix) the whole HOG + SVM run on real photographs: an end-to-end check ------------------
 
 @pytest.mark.slow
 @pytest.mark.needs_shared
-@pytest.mark.part("1.ix", points=3)
-def test_hog_svm_end_to_end_matches_linear_svc(tmp_path):
+@pytest.mark.e2e("1.ix", causes=("1.ii", "1.viii"))
+def test_hog_svm_end_to_end(tmp_path):
+    """`python svm_tf.py --type hog`, started from another folder, with the data set in Problem_1."""
     npz = shared_dataset("P1_pedestrians", "pedestrian_dataset.npz")
-    problem = make_problem_dir(tmp_path, 1)
-    proc = run_script(problem, ["svm_tf.py", "--type", "hog", "--data", npz], timeout=280)
+    problem = make_problem_dir(tmp_path / "kit", 1)
+    shutil.copy(npz, problem / "pedestrian_dataset.npz")
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    proc = run_script(elsewhere, [problem / "svm_tf.py", "--type", "hog"], timeout=280)
     assert proc.returncode == 0, \
         f"Problem 1 (ix): `python svm_tf.py --type hog` failed:\n{proc.stdout[-1500:]}\n{proc.stderr[-2500:]}"
     m = re.search(r"Test accuracy: ([\d.]+)%", proc.stdout)
     assert m, f"Problem 1 (ix): no 'Test accuracy' line in the output:\n{proc.stdout[-1500:]}"
     accuracy = float(m.group(1))
-    assert (problem / "hog_model" / "svm.weights.h5").is_file(), "Problem 1 (ix): no saved model"
+    assert (problem / "hog_model" / "svm.weights.h5").is_file(), "Problem 1 (ix): no hog_model/svm.weights.h5"
     misclassified = np.load(problem / "hog_misclass_idx.npy")
+    assert list(elsewhere.iterdir()) == [], "Problem 1 (ix): outputs landed in the current folder"
 
     HOG = load(1, "HOG")
     with np.load(npz) as f:
         d = {k: f[k] for k in f.files}
+
     def split(name):
         x = np.asarray(HOG.hog_descriptor(np.concatenate([d[name + "_pos"], d[name + "_neg"]])))
         y = np.r_[np.ones(len(d[name + "_pos"])), -np.ones(len(d[name + "_neg"]))]
@@ -291,6 +354,8 @@ def test_hog_svm_end_to_end_matches_linear_svc(tmp_path):
     (x_train, y_train), (x_test, y_test) = split("train"), split("test")
     clf = LinearSVC(loss="hinge", C=1.0, max_iter=50000, random_state=0).fit(x_train, y_train)
     target = 100.0 * np.mean(clf.predict(x_test) == y_test)
-    assert accuracy >= target - 1.0, \
-        f"Problem 1 (ix): HOG + SVM test accuracy {accuracy:.2f}% vs LinearSVC {target:.2f}%"
-    assert len(misclassified) == round((100.0 - accuracy) / 100.0 * len(y_test))
+    assert accuracy >= target - HOG_MARGIN, \
+        (f"Problem 1 (ix): HOG + SVM test accuracy {accuracy:.2f}%, the bar is LinearSVC's "
+         f"{target:.2f}% - {HOG_MARGIN:g}")
+    assert len(misclassified) == round((100.0 - accuracy) / 100.0 * len(y_test)), \
+        f"hog_misclass_idx.npy holds {len(misclassified)} indices for {accuracy:.2f}% accuracy"
