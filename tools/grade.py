@@ -368,6 +368,40 @@ def _combine(reports: list[dict]) -> tuple[str, str]:
     return outcome or "failed", message
 
 
+def _watch(proc, events_path: Path, watch: dict, started: float, limit: float, opts, problem) -> tuple | None:
+    """Follow the child's events until it ends or a time limit passes (then kill it).
+
+    Returns None when the child ended by itself, else (kind, reason) with kind "test" (one
+    test ran past the per-test limit) or "problem" (the problem's or the whole grading's limit).
+    """
+    offset, current_t = 0, None
+    while True:
+        rc = proc.poll()
+        new, offset = _read_events(events_path, offset)
+        for e in new:
+            if e["event"] == "start":
+                watch["current"], current_t = e["nodeid"], time.monotonic()
+            elif e["event"] == "report":
+                watch["reports"].setdefault(e["nodeid"], []).append(e)
+                if e["when"] == "teardown":
+                    watch["current"] = None
+            elif e["event"] == "finished":
+                watch["finished"], watch["memory"] = True, e.get("memory_mib", {})
+        if rc is not None:
+            return None
+        now, stop = time.monotonic(), None
+        if now - started > limit:
+            stop = ("problem", f"Problem {problem}'s grading was stopped at its time limit ({limit:.0f} s)")
+        elif watch["current"] is not None and now - current_t > opts.per_test:
+            stop = ("test", f"this test did not finish in {opts.per_test:.0f} s and was stopped "
+                    "(an endless loop, or far too slow)")
+        if stop:
+            _kill_group(proc)
+            proc.wait()
+            return stop
+        time.sleep(0.2)
+
+
 def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, deadline: float,
                 user=None) -> dict:
     """Run one problem's graded tests in a child process (restarted after a kill)."""
@@ -398,34 +432,14 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
                                 stderr=subprocess.STDOUT, start_new_session=True,
                                 preexec_fn=_limits_and_user(limits, user))
         output = _Capped(proc.stdout, opts.output_kb * 1024)
-        offset, current, current_t, reports, stop = 0, None, None, {}, None
-        finished = False
-        while True:
-            rc = proc.poll()
-            new, offset = _read_events(events_path, offset)
-            for e in new:
-                if e["event"] == "start":
-                    current, current_t = e["nodeid"], time.monotonic()
-                elif e["event"] == "report":
-                    reports.setdefault(e["nodeid"], []).append(e)
-                    if e["when"] == "teardown":
-                        current = None
-                elif e["event"] == "finished":
-                    finished, memory = True, e.get("memory_mib", {})
-            if rc is not None:
-                break
-            now = time.monotonic()
-            if now - started > limit:
-                stop = ("problem", f"Problem {problem}'s grading was stopped at its time limit "
-                        f"({limit:.0f} s)")
-            elif current is not None and now - current_t > opts.per_test:
-                stop = ("test", f"this test did not finish in {opts.per_test:.0f} s and was stopped "
-                        "(an endless loop, or far too slow)")
-            if stop:
-                _kill_group(proc)
-                proc.wait()
-                break
-            time.sleep(0.2)
+        watch = {"reports": {}, "current": None, "finished": False, "memory": {}}
+        try:
+            stop = _watch(proc, events_path, watch, started, limit, opts, problem)
+        except BaseException:                  # Ctrl+C, SIGTERM: never leave the child running
+            _kill_group(proc)
+            raise
+        reports, current, finished = watch["reports"], watch["current"], watch["finished"]
+        memory = watch["memory"] or memory
         _kill_group(proc)                      # children it left behind in its group
         if user is not None and user.pw_name == STUDENT_USER:
             _kill_user_processes(user.pw_uid)
@@ -436,7 +450,7 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
                 r = harness[nodeid]
                 done[nodeid] = {"outcome": r.get("outcome") or r.get("status") or "failed",
                                 "message": r.get("message") or r.get("output") or "",
-                                "harness_points": r.get("points")}
+                                "sentence": r.get("sentence"), "harness_points": r.get("points")}
             elif nodeid in reports and any(r["when"] == "teardown" for r in reports[nodeid]):
                 outcome, message = _combine(reports[nodeid])
                 done[nodeid] = {"outcome": outcome, "message": message}
@@ -512,9 +526,12 @@ def merge(manifest_tests: list[dict], runs: dict, work: Path | None) -> dict:
         elif outcome not in ("passed", "failed"):
             outcome = "failed"
         score = points if outcome == "passed" else 0.0
+        summary = _scrub(r.get("sentence") or "", work) or _summary(message)
+        if outcome == "passed":
+            summary = ""
         tests.append({"name": t["nodeid"], "problem": problem, "part": t["part"], "points": points,
                       "e2e": t["e2e"], "grader_only": bool(GRADER_ONLY.search(t["file"])),
-                      "outcome": outcome, "score": score, "summary": _summary(message),
+                      "outcome": outcome, "score": score, "summary": summary,
                       "message": message[-6000:]})
         row = (e2e if t["e2e"] else parts).setdefault(
             t["part"], {"score": 0.0, "max_score": 0.0, "passed": 0, "tests": 0})
@@ -557,7 +574,9 @@ def to_gradescope(results: dict) -> dict:
     tests = []
     for t in results.get("tests", []):
         hidden = t["grader_only"]
-        output = t["summary"] if hidden else t["message"]
+        output = t["summary"] if hidden else (
+            f"{t['summary']}\n\n{t['message']}" if t["summary"] and not t["message"].startswith(t["summary"])
+            else t["message"])
         tests.append({"name": f"{t['part']} {t['name'].split('::', 1)[-1]}",
                       "score": t["score"], "max_score": t["points"],
                       "status": "passed" if t["outcome"] == "passed" else "failed",
@@ -586,7 +605,7 @@ def grade(submission, problems=(1, 2, 3), opts=None, manifest=None, work_root=No
     opts = opts or argparse.Namespace(**DEFAULTS, run_as=None, keep=False, only=None)
     t0 = time.monotonic()
     deadline = t0 + opts.total
-    results = {"schema": SCHEMA, "submission": str(submission), "complete": False,
+    results = {"schema": SCHEMA, "submission": str(submission), "complete": False, "manifest_digest": None,
                "setup_error": None, "notes": [], "warnings": [], "problems": {},
                "tests": [], "parts": {}, "e2e": {}, "score": 0.0, "max_score": 0.0}
     try:
@@ -596,6 +615,7 @@ def grade(submission, problems=(1, 2, 3), opts=None, manifest=None, work_root=No
         results["setup_error"] = str(exc)
         results["execution_time"] = round(time.monotonic() - t0, 1)
         return results
+    results["manifest_digest"] = manifest["digest"]
     tests = [t for t in manifest["tests"] if _problem_of(t) in problems]
     user, warning = _student_user(getattr(opts, "run_as", None))
     if warning:
