@@ -2,20 +2,23 @@
 
     from problem_2.p2_support import tiny_base, colour_base, write_image
 
-A stand-in base network has Inception-v3's interface as the kit uses it: input
-[batch, 299, 299, 3], its last convolution at layers[-2] with output [batch, K, K, L], and a
-GlobalAveragePooling2D last, giving an L-vector per image. It runs in milliseconds.
+A stand-in base network has Inception-v3's interface and sizes as a submission may rely on
+them: input [batch, 299, 299, 3], its last convolution at layers[-2] with output
+[batch, 8, 8, 2048] (K = 8, L = 2048, as mixed10), and a GlobalAveragePooling2D last, giving
+a 2048-vector per image (the bottleneck). A region that hard-codes 2048 or 8 works on them.
+They run in milliseconds: the large layer is a cheap convolution on an 8 x 8 grid.
 """
 from pathlib import Path
 
 import numpy as np
 
 IMG_SIZE = 299
-K = 8
+K = 8            # regions per side of the last convolution (mixed10 at 299 x 299)
+BOTTLENECK = 2048  # channels of the last convolution = size of the bottleneck vector
 
 
-def tiny_base(filters=6, seed=0, activation="tanh"):
-    """A small random CNN: 299 -> 74 -> 24 -> 8 (K = 8), L = filters channels.
+def tiny_base(filters=BOTTLENECK, seed=0, activation="tanh"):
+    """A small random CNN: 299 -> 74 -> 24 -> 8 (K = 8), L = filters channels (2048).
 
     tanh keeps it smooth, so finite differences of its outputs are accurate."""
     import keras
@@ -29,18 +32,17 @@ def tiny_base(filters=6, seed=0, activation="tanh"):
     return keras.Model(inputs, outputs, name="tiny_base")
 
 
-def colour_base():
-    """A CNN whose last convolution gives the mean colour of each of 8 x 8 cells of 37 x 37
-    pixels ([batch, 8, 8, 3]); pooled, the mean colour of the image (normalised, in [-1, 1])."""
+def colour_base(filters=BOTTLENECK):
+    """A CNN whose last convolution gives, in its first 3 of 2048 channels, the mean colour of
+    each of 8 x 8 cells of 37 x 37 pixels ([batch, 8, 8, 2048], the other channels 0); pooled,
+    the mean colour of the image (normalised, in [-1, 1]) followed by zeros."""
     import keras
 
     inputs = keras.Input((IMG_SIZE, IMG_SIZE, 3))
-    conv = keras.layers.Conv2D(3, 37, strides=37, use_bias=False, name="last_conv")
-    x = conv(inputs)
-    kernel = np.zeros((37, 37, 3, 3), np.float32)
-    for c in range(3):
-        kernel[:, :, c, c] = 1.0 / 37 ** 2
-    conv.set_weights([kernel])
+    x = keras.layers.AveragePooling2D(37, strides=37, name="cell_means")(inputs)
+    conv = keras.layers.Conv2D(filters, 1, use_bias=False, name="last_conv")
+    x = conv(x)
+    conv.set_weights([np.eye(3, filters, dtype=np.float32)[None, None]])
     outputs = keras.layers.GlobalAveragePooling2D(name="avg_pool")(x)
     return keras.Model(inputs, outputs, name="colour_base")
 

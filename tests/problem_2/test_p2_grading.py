@@ -1,28 +1,32 @@
 """Grading tests of Problem 2: retrain.py, classify.py, detect.py (grader-only).
 
-Each part is graded on its own, with models the tests build from small stand-ins for
-Inception-v3 (tests/problem_2/p2_support.py), never with the submission's retrain():
+Each part is graded on its own: a test of part k loads the file with the submission's
+region(s) of part k and the reference's other regions (kit.load_part), and builds every model
+it needs from small stand-ins for Inception-v3 (tests/problem_2/p2_support.py) with
+Inception-v3's sizes (2048-vectors, 8 x 8 regions), never with the submission's retrain():
 - a random tanh CNN (tiny_base) where any network will do;
 - colour_base, whose features are mean colours, where an image with planted red / green
   patches must be found by the detector (red -> cat, green -> dog).
-Every correct variant of SPEC.md passes: the softmax in the "classifier" Dense or after it,
-the full model as Sequential([base, classifier, softmax]) or Sequential([base, retrain_model]),
-probabilities or logits from the conv scheme, numpy arrays or tensors, a saliency map at the
-network input's size or at the image's.
+Every correct variant of SPEC.md passes: the softmax in the "classifier" Dense or after it, or
+a logits model trained with a from_logits loss; the full model as
+Sequential([base, classifier, softmax]) or Sequential([base, retrain_model]); probabilities or
+logits from the conv scheme; numpy arrays or tensors; a saliency map at the network input's
+size or at the image's. Thresholds and their measured spread: README, Problem 2 grading.
 """
 import re
 
 import numpy as np
 import pytest
 
-from kit import load
-from problem_2.p2_support import (GREEN, GREY, IMG_SIZE, K, RED, as_log_scores, colour_base,
-                                  is_probability, make_class_folders, noise_image,
-                                  read_normalised, smooth_image, tiny_base,
-                                  write_image)
+from kit import explain, load_part
+from problem_2.p2_support import (BOTTLENECK, GREEN, GREY, IMG_SIZE, K, RED, as_log_scores,
+                                  colour_base, is_probability, make_class_folders, noise_image,
+                                  read_normalised, smooth_image, tiny_base, write_image)
 
 tf = pytest.importorskip("tensorflow")
 keras = pytest.importorskip("keras")
+
+LABELS = ("cat", "dog", "neg")
 
 
 # ---- models as a submission's retrain() may build them -------------------------------------
@@ -32,7 +36,8 @@ LAYOUTS = ("Sequential([base, classifier, softmax])", "Sequential([base, retrain
 
 
 def full_model(base, kernel, bias, layout=LAYOUTS[0]):
-    """The full model in one of SPEC.md's layouts, with classifier weights (kernel, bias)."""
+    """The full model in one of SPEC.md's layouts, with classifier weights (kernel, bias),
+    compiled as retrain.py saves it (classify may call model.evaluate)."""
     n_features, n_classes = kernel.shape
     if layout == LAYOUTS[0]:
         classifier = keras.layers.Dense(n_classes, name="classifier")
@@ -47,21 +52,25 @@ def full_model(base, kernel, bias, layout=LAYOUTS[0]):
         model = keras.Sequential([base, classifier])
     model(np.zeros((1, IMG_SIZE, IMG_SIZE, 3), np.float32))  # build
     classifier.set_weights([kernel, bias])
+    model.compile(loss=keras.losses.CategoricalCrossentropy(),
+                  metrics=[keras.metrics.CategoricalAccuracy()])
     return model
 
 
-def random_head(n_features, seed=0, scale=1.0):
+def random_head(n_features=BOTTLENECK, seed=0, scale=1.0):
+    """A random classifier whose logits on tiny_base's features spread over a few units."""
     rng = np.random.default_rng(seed)
-    return (rng.normal(0, scale, (n_features, 3)).astype(np.float32),
+    return (rng.normal(0, scale * 2.5 / np.sqrt(n_features), (n_features, 3)).astype(np.float32),
             rng.normal(0, 0.1, 3).astype(np.float32))
 
 
-def colour_head(gain=20.0):
-    """Classifier on mean colours: red -> cat, green -> dog, blue -> neg."""
-    return gain * np.eye(3, dtype=np.float32), np.zeros(3, np.float32)
+def colour_head(gain=20.0, n_features=BOTTLENECK):
+    """Classifier on the mean colours (the first 3 features): red -> cat, green -> dog,
+    blue -> neg."""
+    return gain * np.eye(n_features, 3, dtype=np.float32), np.zeros(3, np.float32)
 
 
-def on_some_layout(part, check, base, kernel, bias, layouts=LAYOUTS):
+def on_some_layout(check, base, kernel, bias, layouts=LAYOUTS):
     """Pass when check(model) passes for one of SPEC.md's model layouts: a submission's
     detect.py is written for the layout its own retrain() builds."""
     errors = []
@@ -72,8 +81,8 @@ def on_some_layout(part, check, base, kernel, bias, layouts=LAYOUTS):
         except NotImplementedError:
             raise
         except Exception as exc:  # an assertion, or an error in the code under test
-            errors.append(f"  {layout}: {type(exc).__name__}: {exc}")
-    pytest.fail(f"{part}: wrong for every model layout of SPEC.md:\n" + "\n".join(errors),
+            errors.append(f"  with the full model {layout}: {type(exc).__name__}: {exc}")
+    pytest.fail("wrong for every model layout of the handout:\n" + "\n".join(errors),
                 pytrace=False)
 
 
@@ -86,28 +95,39 @@ def softmax(z):
 
 @pytest.mark.part("2.i", points=3)
 def test_bottleneck_vectors_are_base_outputs_in_label_order(tmp_path, monkeypatch):
-    retrain = load(2, "retrain")
-    files = make_class_folders(tmp_path / "train", per_class=(2, 3, 2))
-    write_image(tmp_path / "train" / "other" / "ignored.jpg", smooth_image(IMG_SIZE, IMG_SIZE))
-    # Several batches, the last one partial, as with the real 450 images.
-    monkeypatch.setattr(retrain, "BOTTLENECK_BATCH_SIZE", 3, raising=False)
-    base = tiny_base(filters=5)
+    retrain = load_part(2, "retrain", "2.i")
+    with explain("Problem 2 (i): get_bottleneck_dataset must return a data set of "
+                 "(bottleneck vector, one-hot label) pairs, one per image, in the generator's "
+                 "order: the base model's output on each normalised image with that image's "
+                 "label."):
+        files = make_class_folders(tmp_path / "train", per_class=(2, 3, 2))
+        write_image(tmp_path / "train" / "other" / "ignored.jpg", smooth_image(IMG_SIZE, IMG_SIZE))
+        # Several batches, the last one partial, as with the real 450 images.
+        monkeypatch.setattr(retrain, "BOTTLENECK_BATCH_SIZE", 3, raising=False)
+        base = tiny_base()
 
-    ds, n = retrain.get_bottleneck_dataset(base, str(tmp_path / "train"), IMG_SIZE)
+        ds, n = retrain.get_bottleneck_dataset(base, str(tmp_path / "train"), IMG_SIZE)
 
-    assert int(n) == 7, f"7 images in the folder, got count {n}"
-    pairs = list(ds.as_numpy_iterator())
-    assert len(pairs) == 7, f"the data set must hold one element per image, got {len(pairs)}"
-    x = np.stack([np.reshape(p[0], -1) for p in pairs])
-    y = np.stack([np.reshape(p[1], -1) for p in pairs])
-    paths = files["cat"] + files["dog"] + files["neg"]
-    expected_x = base.predict_on_batch(np.stack([read_normalised(p) for p in paths]))
-    expected_y = np.eye(3)[[0, 0, 1, 1, 1, 2, 2]]
-    assert x.shape == (7, 5), f"bottleneck vectors of size 5 expected, got {x.shape[1:]}"
-    np.testing.assert_allclose(y, expected_y, err_msg="labels: one-hot, in the order of LABELS")
-    np.testing.assert_allclose(x, expected_x, rtol=1e-3, atol=1e-4, err_msg=(
-        "bottleneck vectors must be the base model's outputs on the normalised images, "
-        "in the generator's order"))
+        assert int(n) == 7, f"7 images in the folder, got the count {n}"
+        pairs = list(ds.as_numpy_iterator())
+        assert len(pairs) == 7, f"the data set must hold one element per image (7), got {len(pairs)}"
+        x = np.stack([np.reshape(p[0], -1) for p in pairs])
+        y = np.stack([np.reshape(p[1], -1) for p in pairs])
+        paths = files["cat"] + files["dog"] + files["neg"]
+        expected_x = base.predict_on_batch(np.stack([read_normalised(p) for p in paths]))
+        expected_y = np.eye(3)[[0, 0, 1, 1, 1, 2, 2]]
+        assert x.shape == (7, BOTTLENECK), (
+            f"bottleneck vectors of the base model's size {BOTTLENECK} expected, got {x.shape[1:]}")
+        assert y.shape == (7, 3) and np.allclose(y, expected_y), (
+            f"labels must be one-hot in the order of the images (cat, cat, dog, dog, dog, neg, "
+            f"neg): expected classes {expected_y.argmax(1).tolist()}, got "
+            f"{np.asarray(y).reshape(7, -1).argmax(1).tolist()}")
+        err = np.abs(x - expected_x).max(axis=1)
+        bad = [i for i, e in enumerate(err) if e > 1e-3 + 1e-3 * np.abs(expected_x[i]).max()]
+        assert not bad, (
+            f"the bottleneck vectors of images {bad} (of 0-6, in the generator's order) are not "
+            f"the base model's outputs on those normalised images (largest difference "
+            f"{err.max():.3g}): each vector must belong to the image its label belongs to")
 
 
 # ---- (ii), (iii) retrain ---------------------------------------------------------------------
@@ -116,20 +136,22 @@ class _StopAfterFit(Exception):
     pass
 
 
-def separable_bottlenecks(n_per_class=30, dim=6, seed=0):
+def separable_bottlenecks(n_per_class=30, dim=BOTTLENECK, seed=0):
+    """Non-negative, bottleneck-like vectors (average-pooled ReLU outputs are): a random
+    background with a block of 16 stronger features per class. Linearly separable."""
     rng = np.random.default_rng(seed)
-    centres = 4.0 * np.eye(3, dim)
-    x = np.concatenate([c + rng.normal(0, 0.5, (n_per_class, dim)) for c in centres])
+    x = np.abs(rng.normal(0, 0.3, (3 * n_per_class, dim)))
+    for c in range(3):
+        x[c * n_per_class:(c + 1) * n_per_class, 16 * c:16 * (c + 1)] += 1.0
     y = np.repeat(np.eye(3), n_per_class, axis=0)
     return x.astype(np.float32), y.astype(np.float32)
 
 
-def run_retrain(monkeypatch, tmp_path, steps, stop_after_fit, train=True):
-    """Run the submission's retrain() on a synthetic, separable bottleneck set (dim 6) with a
-    tiny base network; returns what fit_classifier got, the base and the data."""
-    retrain = load(2, "retrain")
+def run_retrain(retrain, monkeypatch, tmp_path, steps, stop_after_fit, train=True):
+    """Run retrain() of module `retrain` on a synthetic, separable bottleneck set (2048-d) with
+    a tiny base network; returns what fit_classifier got, the base and the data."""
     x, y = separable_bottlenecks()
-    base = tiny_base(filters=x.shape[1])
+    base = tiny_base()
     seen = {}
     real_fit = retrain.fit_classifier
 
@@ -146,6 +168,8 @@ def run_retrain(monkeypatch, tmp_path, steps, stop_after_fit, train=True):
                         lambda model, img_dir, img_size: (
                             tf.data.Dataset.from_tensor_slices((x, y)), len(x)))
     monkeypatch.setattr(retrain, "fit_classifier", fake_fit)
+    monkeypatch.setattr(retrain, "write_graph", lambda model, log_dir=None: None)  # not graded
+    monkeypatch.setattr(retrain, "STEPS", steps, raising=False)
     try:
         retrain.retrain("datasets/train", weights=None, steps=steps)
     except _StopAfterFit:
@@ -164,84 +188,163 @@ def find_classifier(model):
     return None
 
 
-def check_head_output(retrain_model, x):
-    """The classifier's output: softmax(x W + b) (softmax after or inside the Dense) or the
-    logits x W + b themselves (a model trained with from_logits=True)."""
+def head_output_kind(retrain_model, x):
+    """'probabilities' if the model outputs softmax(x W + b) of its "classifier" (the softmax
+    after or inside the Dense), 'logits' if it outputs x W + b; fails otherwise."""
     classifier = find_classifier(retrain_model)
-    assert classifier is not None, 'the linear classifier must be a layer named "classifier"'
+    assert classifier is not None, 'no layer named "classifier" in the model'
     kernel, bias = [np.asarray(w, np.float64) for w in classifier.get_weights()]
     logits = x.astype(np.float64) @ kernel + bias
     out = np.asarray(retrain_model(x), np.float64)
-    assert out.shape == (len(x), 3), f"one score per label expected, got shape {out.shape}"
-    ok = np.allclose(out, softmax(logits), atol=1e-5) or np.allclose(out, logits, atol=1e-4)
-    assert ok, "the model's output must be softmax(classifier(x)) (or its logits)"
-    return out
+    assert out.shape == (len(x), 3), f"one output per label expected, shape {(len(x), 3)}; got {out.shape}"
+    if np.allclose(out, softmax(logits), atol=1e-5):
+        return "probabilities", out
+    if np.allclose(out, logits, atol=1e-4):
+        return "logits", out
+    pytest.fail("the model's output is neither softmax(classifier(x)) (a probability vector "
+                f"over the 3 classes) nor the classifier's scores: for the first vector it gave "
+                f"{np.round(out[0], 4).tolist()}, softmax of the scores is "
+                f"{np.round(softmax(logits[:1])[0], 4).tolist()}", pytrace=False)
+
+
+SENTENCE_II = ("Problem 2 (ii): the linear classifier must be one Dense layer named "
+               "\"classifier\" on the bottleneck vectors (2048 for Inception-v3) with one output "
+               "per label, followed by the activation that turns its scores into a probability "
+               "vector over the classes, with a loss and a metric that fit that output.")
+
+
+@pytest.mark.part("2.ii", points=1)
+def test_classifier_is_one_dense_layer_on_the_bottleneck(monkeypatch, tmp_path):
+    retrain = load_part(2, "retrain", "2.ii")
+    with explain(SENTENCE_II):
+        seen, _, x, _ = run_retrain(retrain, monkeypatch, tmp_path, steps=1, stop_after_fit=True,
+                                    train=False)
+        model = seen["retrain_model"]
+        classifier = find_classifier(model)
+        assert classifier is not None, 'no layer named "classifier" in the model'
+        assert isinstance(classifier, keras.layers.Dense), (
+            f'the "classifier" layer must be a Dense layer, got {type(classifier).__name__}')
+        n = BOTTLENECK * 3 + 3
+        assert classifier.count_params() == n, (
+            f"a linear classifier on {BOTTLENECK}-vectors for 3 labels has {BOTTLENECK}*3+3 = "
+            f"{n} parameters, got {classifier.count_params()}")
+        assert model.count_params() == n, (
+            f"the model must train only the classifier's {n} parameters, it has "
+            f"{model.count_params()}")
+        head_output_kind(model, x)
+
+
+def labelled_batch(rng, n=12):
+    """Bottleneck vectors whose classifier scores are set by the test: the scores (n x 3),
+    the classes (argmax right for exactly half the rows) and the vectors (only the first 3
+    features non-zero)."""
+    scores = rng.normal(0, 2.0, (n, 3))
+    top = scores.argmax(1)
+    classes = np.where(np.arange(n) < n // 2, top, (top + 1 + np.arange(n) % 2) % 3)
+    x = np.zeros((n, BOTTLENECK), np.float32)
+    x[:, :3] = scores / 2.0
+    return scores, classes, x
 
 
 @pytest.mark.part("2.ii", points=2)
-def test_classifier_is_one_dense_layer_on_the_bottleneck(monkeypatch, tmp_path):
-    seen, _, x, _ = run_retrain(monkeypatch, tmp_path, steps=1, stop_after_fit=True, train=False)
-    model = seen["retrain_model"]
-    classifier = find_classifier(model)
-    assert classifier is not None, 'the linear classifier must be a layer named "classifier"'
-    assert isinstance(classifier, keras.layers.Dense), "the classifier is a Dense layer"
-    assert classifier.count_params() == 6 * 3 + 3, (
-        f"a linear classifier on 6-vectors for 3 labels has 6*3+3 parameters, "
-        f"got {classifier.count_params()}")
-    assert model.count_params() == 6 * 3 + 3, "only the classifier's weights are trained"
-    check_head_output(model, x)
+def test_loss_and_metric_fit_the_classifier_output(monkeypatch, tmp_path):
+    retrain = load_part(2, "retrain", "2.ii")
+    with explain(SENTENCE_II):
+        seen, _, _, _ = run_retrain(retrain, monkeypatch, tmp_path, steps=1, stop_after_fit=True,
+                                    train=False)
+        model = seen["retrain_model"]
+        classifier = find_classifier(model)
+        assert classifier is not None, 'no layer named "classifier" in the model'
+        # Classifier scores chosen by the test: kernel 2 * identity on the first 3 features.
+        classifier.set_weights([2.0 * np.eye(BOTTLENECK, 3, dtype=np.float32),
+                                np.zeros(3, np.float32)])
+        scores, classes, x = labelled_batch(np.random.default_rng(5))
+        y = np.eye(3, dtype=np.float32)[classes]
+        kind, out = head_output_kind(model, x)
+        p = softmax(scores)
+        cross_entropy = float(np.mean(-np.log(p[np.arange(len(y)), classes])))
+        accuracy = float(np.mean(p.argmax(1) == classes))  # 0.5 by construction
+        # The loss on the model's output as plain numbers: Keras's compiled model quietly
+        # takes the logits behind a Softmax layer, which would hide a loss that contradicts it.
+        loss_fn = keras.losses.get(seen["loss"]) if isinstance(seen["loss"], str) else seen["loss"]
+        loss = float(np.mean(np.asarray(loss_fn(tf.constant(y), tf.constant(out, tf.float32)))))
+        assert abs(loss - cross_entropy) <= 1e-3 * max(1.0, cross_entropy), (
+            f"on a batch where the model outputs {kind}, the loss gives {loss:.4f}, but the "
+            f"cross-entropy of the class probabilities the model outputs is {cross_entropy:.4f}: "
+            "the loss does not fit the model's output (e.g. a loss told the output is logits "
+            "when it is probabilities, or the reverse, or a binary loss on 3 exclusive classes)")
+        # The metric as the given fit_classifier compiles it (a string is resolved there).
+        model.compile(optimizer=keras.optimizers.SGD(learning_rate=0.01), loss=seen["loss"],
+                      metrics=[seen["metric"]])
+        result = model.evaluate(x, y, batch_size=len(x), verbose=0, return_dict=True)
+        metrics = {k: float(v) for k, v in result.items() if k != "loss"}
+        assert len(metrics) == 1, f"one evaluation metric expected, got {sorted(metrics)}"
+        (name, value), = metrics.items()
+        assert abs(value - accuracy) <= 1e-6, (
+            f"on a batch where the model picks the right class for {accuracy:.0%} of the "
+            f"vectors, the metric {name!r} gave {value:.4f}: the metric must be the accuracy "
+            "over the 3 exclusive classes (argmax of the output vs the one-hot label)")
 
 
-@pytest.mark.part("2.ii", points=3)
+@pytest.mark.part("2.ii", points=2)
 def test_training_separates_a_separable_bottleneck_set(monkeypatch, tmp_path):
-    seen, _, x, y = run_retrain(monkeypatch, tmp_path, steps=300, stop_after_fit=True)
-    out = check_head_output(seen["retrain_model"], x)
-    accuracy = np.mean(np.argmax(out, 1) == np.argmax(y, 1))
-    assert accuracy >= 0.95, (
-        f"after 300 SGD steps on a linearly separable set, training accuracy is only "
-        f"{accuracy:.0%}: check the loss (it must match the model's output: probabilities, "
-        "or from_logits=True for logits) and the labels")
-    # The loss must be a cross-entropy-like loss that goes down, and the metric an accuracy.
-    loss = seen["loss"]
-    loss_fn = keras.losses.get(loss) if isinstance(loss, str) else loss
-    assert float(np.mean(loss_fn(y, out))) < float(np.mean(loss_fn(y, np.full_like(out, 1 / 3)))), \
-        "the trained model must have a lower loss than a uniform guess"
+    retrain = load_part(2, "retrain", "2.ii")
+    with explain(SENTENCE_II):
+        seen, _, x, y = run_retrain(retrain, monkeypatch, tmp_path, steps=TRAIN_STEPS,
+                                    stop_after_fit=True)
+        _, out = head_output_kind(seen["retrain_model"], x)
+        accuracy = float(np.mean(np.argmax(out, 1) == np.argmax(y, 1)))
+        assert accuracy >= TRAIN_ACCURACY_BAR, (
+            f"after {TRAIN_STEPS} SGD steps (the given training code) on a linearly separable "
+            f"set of 90 bottleneck vectors, the training accuracy is {accuracy:.0%}; the bar is "
+            f"{TRAIN_ACCURACY_BAR:.0%}")
+
+
+# Measured spread (tools/sweep/sweep_p2.py): every correct variant reaches 100% after 100
+# steps; the bar leaves a margin of 20 points for other correct losses and initialisations.
+TRAIN_STEPS = 100
+TRAIN_ACCURACY_BAR = 0.80
 
 
 @pytest.mark.part("2.iii", points=3)
-def test_full_model_is_the_classifier_on_the_base(monkeypatch, tmp_path):
-    try:
-        seen, base, _, _ = run_retrain(monkeypatch, tmp_path, steps=1, stop_after_fit=False,
-                                       train=False)
-        earlier_part_unfinished = False
-    except NotImplementedError as exc:
-        if "(iii)" in str(exc):
-            raise
-        earlier_part_unfinished = True
-    if earlier_part_unfinished:  # (outside the except: the report shows only this message)
-        pytest.fail("Problem 2 (iii) could not be checked: retrain() raises "
-                    "NotImplementedError before the full model (an earlier part is unfinished)",
-                    pytrace=False)
-    path = tmp_path / "trained_models" / "trained.keras"
-    assert path.is_file(), "retrain() must save the full model (given code after the part)"
-    model = keras.models.load_model(path)
-    images = np.random.default_rng(3).uniform(-1, 1, (4, IMG_SIZE, IMG_SIZE, 3)).astype(np.float32)
-    expected = np.asarray(seen["retrain_model"](base(images)))
-    got = np.asarray(model(images))
-    np.testing.assert_allclose(got, expected, rtol=1e-4, atol=1e-5, err_msg=(
-        "the full model must give the classifier's output on the base model's features"))
-    assert model.layers[0].name == base.name, (
-        "the base model must come first in the full model (detect.py uses model.layers[0])")
+def test_full_model_is_the_trained_classifier_on_the_base(monkeypatch, tmp_path):
+    retrain = load_part(2, "retrain", "2.iii")
+    with explain("Problem 2 (iii): the full model must be a Sequential model of the base model "
+                 "(first) and the newly trained classifier, from an image to the classifier's "
+                 "output; retrain() saves it (given code)."):
+        seen, base, _, _ = run_retrain(retrain, monkeypatch, tmp_path, steps=1,
+                                       stop_after_fit=False, train=False)
+        path = tmp_path / "trained_models" / "trained.keras"
+        assert path.is_file(), "retrain() saved no model at trained_models/trained.keras"
+        model = keras.models.load_model(path)
+        assert model.layers[0].name == base.name, (
+            f"the base model must come first in the full model (detect.py uses "
+            f"model.layers[0]); model.layers[0] is {model.layers[0].name!r}")
+        images = np.random.default_rng(3).uniform(-1, 1, (4, IMG_SIZE, IMG_SIZE, 3)).astype(np.float32)
+        features = np.asarray(base(images), np.float64)
+        classifier = find_classifier(seen["retrain_model"])
+        kernel, bias = [np.asarray(w, np.float64) for w in classifier.get_weights()]
+        logits = features @ kernel + bias
+        got = np.asarray(model(images), np.float64)
+        assert got.shape == (4, 3), f"one output per label expected, shape (4, 3); got {got.shape}"
+        ok = np.allclose(got, softmax(logits), atol=1e-5) or np.allclose(got, logits, atol=1e-4)
+        assert ok, (
+            "the full model's output is not the trained classifier's output on the base "
+            f"model's features: for the first image it gave {np.round(got[0], 4).tolist()}, "
+            f"the trained classifier gives {np.round(softmax(logits[:1])[0], 4).tolist()}")
+        labels = np.eye(3, dtype=np.float32)[[0, 1, 2, 0]]
+        model.evaluate(images, labels, verbose=0)  # saved compiled: classify may evaluate
 
 
 # ---- (vi) classify ---------------------------------------------------------------------------
 
 def colour_folder(root):
     """Images whose mean colour decides the colour model's class; returns the misclassified."""
-    plan = {"cat": [RED, RED, GREEN, RED], "dog": [GREEN, (0, 0, 255), GREEN],
-            "neg": [(0, 0, 255), (0, 0, 255)]}
+    blue = (0, 0, 255)
+    plan = {"cat": [RED, RED, GREEN, RED], "dog": [GREEN, blue, GREEN],
+            "neg": [blue, blue, RED]}
     wrong = set()
-    predicted = {RED: "cat", GREEN: "dog", (0, 0, 255): "neg"}
+    predicted = {RED: "cat", GREEN: "dog", blue: "neg"}
     for label, colours in plan.items():
         for k, colour in enumerate(colours):
             name = f"{label}_{k:02d}.jpg"
@@ -252,15 +355,18 @@ def colour_folder(root):
 
 
 def colour_classifier():
+    """An image classifier on the mean colour, compiled as retrain.py saves the full model."""
     model = keras.Sequential([keras.Input((IMG_SIZE, IMG_SIZE, 3)),
                               keras.layers.GlobalAveragePooling2D(),
-                              keras.layers.Dense(3), keras.layers.Softmax()])
-    model.layers[1].set_weights(list(colour_head()))
+                              keras.layers.Dense(3, name="classifier"), keras.layers.Softmax()])
+    model.layers[1].set_weights([20 * np.eye(3, dtype=np.float32), np.zeros(3, np.float32)])
+    model.compile(loss=keras.losses.CategoricalCrossentropy(),
+                  metrics=[keras.metrics.CategoricalAccuracy()])
     return model
 
 
 def run_classify(tmp_path, capsys):
-    classify = load(2, "classify")
+    classify = load_part(2, "classify", "2.vi")
     wrong, n = colour_folder(tmp_path / "test")
     capsys.readouterr()
     result = classify.classify(colour_classifier(), str(tmp_path / "test"))
@@ -268,37 +374,56 @@ def run_classify(tmp_path, capsys):
     return out, wrong, n, result
 
 
+SENTENCE_VI = ("Problem 2 (vi): classify must classify every image of the test folder, print "
+               "the filename of each misclassified image, and compute the number of test "
+               "images and the accuracy that the given code prints.")
+
+
 @pytest.mark.part("2.vi", points=2)
 def test_classify_prints_count_and_accuracy(tmp_path, capsys):
-    out, wrong, n, _ = run_classify(tmp_path, capsys)
-    m = re.search(r"Evaluated on (\d+) samples", out)
-    assert m and int(m.group(1)) == n, f"expected 'Evaluated on {n} samples.' in:\n{out}"
-    m = re.search(r"Accuracy: ([0-9.]+)\s*%", out)
-    assert m, f"expected 'Accuracy: X%' in:\n{out}"
-    expected = 100.0 * (n - len(wrong)) / n
-    assert abs(float(m.group(1)) - expected) <= 0.51, \
-        f"accuracy should be {expected:.1f}%, printed {m.group(1)}%"
+    with explain(SENTENCE_VI):
+        out, wrong, n, _ = run_classify(tmp_path, capsys)
+        m = re.search(r"Evaluated on (\d+) samples", out)
+        assert m and int(m.group(1)) == n, (
+            f"{n} test images: expected 'Evaluated on {n} samples.', printed "
+            f"{m.group(0) if m else 'no such line'!r}")
+        m = re.search(r"Accuracy: ([0-9.]+)\s*%", out)
+        assert m, f"expected 'Accuracy: X%' in the output:\n{out[-1500:]}"
+        expected = 100.0 * (n - len(wrong)) / n
+        assert abs(float(m.group(1)) - expected) <= 0.51, (
+            f"{n - len(wrong)} of {n} images are classified right: the accuracy is "
+            f"{expected:.1f}%, printed {m.group(1)}%")
 
 
 @pytest.mark.part("2.vi", points=2)
 def test_classify_prints_exactly_the_misclassified_files(tmp_path, capsys):
-    out, wrong, _, _ = run_classify(tmp_path, capsys)
-    printed = set(re.findall(r"(?:cat|dog|neg)_\d\d\.jpg", out))
-    assert printed == wrong, (f"misclassified images: {sorted(wrong)}; printed: "
-                              f"{sorted(printed)}")
+    with explain(SENTENCE_VI):
+        out, wrong, _, _ = run_classify(tmp_path, capsys)
+        printed = set(re.findall(r"(?:cat|dog|neg)_\d\d\.jpg", out))
+        assert printed == wrong, (f"the misclassified images are {sorted(wrong)}; printed: "
+                                  f"{sorted(printed)}")
 
 
 # ---- (vii) brute force -----------------------------------------------------------------------
 
+SENTENCE_VII = ("Problem 2 (vii): compute_brute_force_classification must return an "
+                "(nH, nW, 3) array of class probabilities, entry (i, j) for the window in row i "
+                "(from the top) and column j (from the left) of an nH x nW grid over the image, "
+                "each window padded, resized to the network input and classified.")
+
+
 @pytest.mark.part("2.vii", points=1)
 def test_brute_force_shape_and_probabilities(tmp_path):
-    detect = load(2, "detect")
-    path = write_image(tmp_path / "img.jpg", smooth_image(120, 200, seed=4))
-    model = full_model(tiny_base(), *random_head(6, scale=3.0))
-    for nH, nW in [(3, 5), (8, 8)]:
-        out = np.asarray(detect.compute_brute_force_classification(model, str(path), nH, nW))
-        assert out.shape == (nH, nW, 3), f"expected shape ({nH}, {nW}, 3), got {out.shape}"
-        assert is_probability(out), "each window's entry must be class probabilities"
+    detect = load_part(2, "detect", "2.vii")
+    with explain(SENTENCE_VII):
+        path = write_image(tmp_path / "img.jpg", smooth_image(120, 200, seed=4))
+        model = full_model(tiny_base(), *random_head(scale=2.0))
+        for nH, nW in [(3, 5), (8, 8)]:
+            out = np.asarray(detect.compute_brute_force_classification(model, str(path), nH, nW))
+            assert out.shape == (nH, nW, 3), f"nH={nH}, nW={nW}: expected shape ({nH}, {nW}, 3), got {out.shape}"
+            assert is_probability(out), (
+                f"nH={nH}, nW={nW}: each window's entry must be class probabilities (>= 0, sum "
+                f"1); sums range {out.sum(-1).min():.3f}..{out.sum(-1).max():.3f}, min {out.min():.3f}")
 
 
 def planted_image(height, width, cells, grid, margin=False):
@@ -312,33 +437,52 @@ def planted_image(height, width, cells, grid, margin=False):
     return img
 
 
+# Measured spread (tools/sweep/sweep_p2.py) over paddings from 1 pixel to a whole window: the
+# window holding a pattern is within 0.00 of the top score; the best window 2+ cells away
+# scores at least 0.60 less. Bars: a tie within 0.02, far windows at least 0.2 less.
+BRUTE_TIE, BRUTE_FAR_GAP = 0.02, 0.2
+
+
 @pytest.mark.part("2.vii", points=3)
 def test_brute_force_finds_the_window_holding_a_pattern(tmp_path):
-    detect = load(2, "detect")
-    # Patterns two windows away from the border: with any padding up to a whole window, no
-    # window around them is clipped by the border (a clipped window would see more of them).
-    grid = (6, 8)
-    cells = {(2, 5): RED, (3, 2): GREEN}
-    path = write_image(tmp_path / "planted.jpg", planted_image(240, 320, cells, grid), quality=100)
-    model = full_model(colour_base(), *colour_head())
-    out = np.asarray(detect.compute_brute_force_classification(model, str(path), *grid))
-    assert out.shape == (6, 8, 3), f"expected shape (6, 8, 3), got {out.shape}"
-    for (i, j), k in [((2, 5), 0), ((3, 2), 1)]:
-        scores = out[:, :, k]
-        label = ["cat", "dog"][k]
-        top = tuple(int(v) for v in np.unravel_index(scores.argmax(), scores.shape))
-        # Padded by a whole window, a neighbour sees as much of the pattern: a tie is fine.
-        assert scores[i, j] >= scores.max() - 0.02, (
-            f"the {label} pattern fills window (row {i}, column {j}), but the highest "
-            f"{label} probability is at {top}:\n{np.round(scores, 2)}")
-        # Windows two or more cells away never overlap the pattern (padding <= one window).
-        far = [scores[a, b] for a in range(6) for b in range(8) if max(abs(a - i), abs(b - j)) >= 2]
-        assert max(far) < scores[i, j] - 0.2, (
-            f"windows far from the {label} pattern score as high as the one holding it:\n"
-            f"{np.round(scores, 2)}")
+    detect = load_part(2, "detect", "2.vii")
+    with explain(SENTENCE_VII):
+        # Patterns two windows away from the border: with any padding up to a whole window,
+        # no window around them is clipped by the border (a clipped window would see more).
+        grid = (6, 8)
+        cells = {(2, 5): RED, (3, 2): GREEN}
+        path = write_image(tmp_path / "planted.jpg", planted_image(240, 320, cells, grid),
+                           quality=100)
+        model = full_model(colour_base(), *colour_head())
+        out = np.asarray(detect.compute_brute_force_classification(model, str(path), *grid))
+        assert out.shape == (6, 8, 3), f"nH=6, nW=8: expected shape (6, 8, 3), got {out.shape}"
+        for (i, j), k in [((2, 5), 0), ((3, 2), 1)]:
+            scores = out[:, :, k]
+            label = LABELS[k]
+            top = tuple(int(v) for v in np.unravel_index(scores.argmax(), scores.shape))
+            # Padded by a whole window, a neighbour sees as much of the pattern: a tie is fine.
+            assert scores[i, j] >= scores.max() - BRUTE_TIE, (
+                f"a {label} pattern fills window (row {i}, column {j}) of a 6 x 8 grid, but "
+                f"the highest {label} probability is at {top}:\n{np.round(scores, 2)}")
+            # Windows two or more cells away never overlap the pattern (padding <= one window).
+            far = [scores[a, b] for a in range(6) for b in range(8)
+                   if max(abs(a - i), abs(b - j)) >= 2]
+            assert max(far) < scores[i, j] - BRUTE_FAR_GAP, (
+                f"windows far from the {label} pattern at (row {i}, column {j}) score as high "
+                f"as the one holding it:\n{np.round(scores, 2)}")
 
 
 # ---- (x) convolutional KxK -----------------------------------------------------------------
+
+SENTENCE_X = ("Problem 2 (x): compute_convolutional_KxK_classification must run the base model "
+              "once up to its last convolution ([1, K, K, L]), reshape that to [K*K, L] and run "
+              "it through the trained classifier, giving (K, K, 3): region (i, j) is row i, "
+              "column j of the last convolution's grid.")
+
+# Measured: float32 rounding puts the mean of the regions' logits within 2e-5 of the pooled
+# image's logits (|logits| ~ 3); the bar is 2e-3 (relative to the largest logit, at least 1).
+CONV_TOL = 2e-3
+
 
 def check_linearity(detect, model, base, kernel, bias, path):
     out = np.asarray(detect.compute_convolutional_KxK_classification(model, str(path)))
@@ -349,43 +493,55 @@ def check_linearity(detect, model, base, kernel, bias, path):
     # Global average pooling is linear: the mean of the K*K regions' logits is the logits
     # of the whole image (up to a constant across classes for log-probabilities).
     d = scores.mean(axis=0) - pooled_logits
-    assert np.allclose(d - d.mean(), 0.0, atol=2e-3 * max(1.0, np.abs(pooled_logits).max())), (
-        "the mean over the K*K regions of the classifier's logits must equal the logits of "
-        f"the whole (pooled) image; differences {d - d.mean()}")
+    d = d - d.mean()
+    assert np.allclose(d, 0.0, atol=CONV_TOL * max(1.0, np.abs(pooled_logits).max())), (
+        "the mean over the K*K regions of the classifier's scores must equal the scores of "
+        f"the whole (pooled) image {np.round(pooled_logits, 3).tolist()}; they differ by "
+        f"{np.round(d, 4).tolist()}")
 
 
 @pytest.mark.part("2.x", points=2)
 def test_conv_regions_average_to_the_whole_image(tmp_path):
-    detect = load(2, "detect")
-    path = write_image(tmp_path / "img.jpg", smooth_image(200, 260, seed=6))
-    base = tiny_base()
-    kernel, bias = random_head(6, scale=3.0)
-    on_some_layout("Problem 2 (x)", lambda m: check_linearity(detect, m, base, kernel, bias, path),
-                   base, kernel, bias)
+    detect = load_part(2, "detect", "2.x")
+    with explain(SENTENCE_X):
+        path = write_image(tmp_path / "img.jpg", smooth_image(200, 260, seed=6))
+        base = tiny_base()
+        kernel, bias = random_head(scale=2.0)
+        on_some_layout(lambda m: check_linearity(detect, m, base, kernel, bias, path),
+                       base, kernel, bias)
 
 
 @pytest.mark.part("2.x", points=3)
 def test_conv_region_holding_a_pattern_scores_highest(tmp_path):
-    detect = load(2, "detect")
-    cells = {(1, 6): RED, (6, 2): GREEN}
-    # 296 = 8 cells of 37 pixels: the image's cells are the last convolution's regions.
-    path = write_image(tmp_path / "planted.jpg", planted_image(296, 296, cells, (8, 8), margin=True))
-    base = colour_base()
-    kernel, bias = colour_head()
+    detect = load_part(2, "detect", "2.x")
+    with explain(SENTENCE_X):
+        cells = {(1, 6): RED, (6, 2): GREEN}
+        # 296 = 8 cells of 37 pixels: the image's cells are the last convolution's regions.
+        path = write_image(tmp_path / "planted.jpg",
+                           planted_image(296, 296, cells, (8, 8), margin=True))
+        base = colour_base()
+        kernel, bias = colour_head()
 
-    def check(model):
-        out = np.asarray(detect.compute_convolutional_KxK_classification(model, str(path)))
-        assert out.shape == (K, K, 3), f"expected shape ({K}, {K}, 3), got {out.shape}"
-        for (i, j), k in [((1, 6), 0), ((6, 2), 1)]:
-            scores = out[:, :, k]
-            top = np.unravel_index(scores.argmax(), scores.shape)
-            assert top == (i, j), (f"the {['cat', 'dog'][k]} pattern is in region ({i}, {j}) "
-                                   f"(row, column), the highest score is at {top}")
+        def check(model):
+            out = np.asarray(detect.compute_convolutional_KxK_classification(model, str(path)))
+            assert out.shape == (K, K, 3), f"expected shape ({K}, {K}, 3), got {out.shape}"
+            for (i, j), k in [((1, 6), 0), ((6, 2), 1)]:
+                scores = out[:, :, k]
+                top = tuple(int(v) for v in np.unravel_index(scores.argmax(), scores.shape))
+                assert top == (i, j), (
+                    f"a {LABELS[k]} pattern fills region (row {i}, column {j}), the highest "
+                    f"{LABELS[k]} score is at {top}")
 
-    on_some_layout("Problem 2 (x)", check, base, kernel, bias)
+        on_some_layout(check, base, kernel, bias)
 
 
 # ---- (xii) saliency ------------------------------------------------------------------------
+
+SENTENCE_XII = ("Problem 2 (xii): compute_and_plot_saliency must compute the saliency map of "
+                "Simonyan et al., section 3.1, for the top class: M_ij = max over the colour "
+                "channels c of |w_ijc|, w the gradient of the top class's score (the "
+                "\"classifier\" output before the softmax) with respect to the image.")
+
 
 def run_saliency(detect, model, path, tmp_path, monkeypatch):
     workdir = tmp_path / "Problem_2"
@@ -410,16 +566,22 @@ def fd_saliency(score, x, pixels, eps):
     return np.abs(grad).max(axis=1)
 
 
+# Measured (tools/sweep/sweep_p2.py): the reference's M and the finite differences differ by
+# 0.3-1.5% (relative, over the sampled pixels), the mutants by 20% or more; the bar is 5%.
+SALIENCY_TOL = 0.05
+
+
 def check_saliency(detect, model, base, kernel, bias, path, raw, tmp_path, monkeypatch):
     M, top_class = run_saliency(detect, model, path, tmp_path, monkeypatch)
     h, w = raw.shape[:2]
     assert M.ndim == 2 and M.shape in {(h, w), (IMG_SIZE, IMG_SIZE)}, (
         f"M must be a 2-D map of the image's size {(h, w)} or the network input's "
         f"{(IMG_SIZE, IMG_SIZE)}, got shape {M.shape}")
-    assert np.all(M >= 0), "M_ij = max_c |w_ijc| is never negative"
+    assert np.all(M >= 0), f"M_ij = max_c |w_ijc| is never negative; min(M) = {M.min():.3g}"
     logits = np.asarray(base.predict_on_batch(read_normalised(path)[None]))[0] @ kernel + bias
     assert top_class == int(np.argmax(logits)), (
-        f"the top class is {int(np.argmax(logits))} (argmax of the scores), got {top_class}")
+        f"the top class is {int(np.argmax(logits))} (the scores are "
+        f"{np.round(logits, 3).tolist()}), got {top_class}")
 
     def score_from_input(x):  # pre-softmax score of the top class, from network inputs
         return (np.asarray(base.predict_on_batch(x.astype(np.float32)), np.float64)
@@ -441,37 +603,46 @@ def check_saliency(detect, model, base, kernel, bias, path, raw, tmp_path, monke
     got = np.array([M[i, j] for i, j in pixels])
     # Any positive scale (gradients of raw or normalised pixels) shows the same map.
     s = float(got @ ref) / float(ref @ ref)
-    assert s > 0 and np.linalg.norm(got - s * ref) <= 0.05 * np.linalg.norm(s * ref), (
+    rel = np.linalg.norm(got - s * ref) / np.linalg.norm(s * ref) if s > 0 else np.inf
+    assert rel <= SALIENCY_TOL, (
         "M does not match a finite-difference estimate of max_c |d score / d pixel| for the "
-        "top class's pre-softmax score:\n"
+        f"top class's pre-softmax score (relative difference {rel:.1%}, the bar is "
+        f"{SALIENCY_TOL:.0%}):\n"
         f"  M at sampled pixels: {np.round(got / max(np.abs(got).max(), 1e-30), 3)}\n"
         f"  finite differences:  {np.round(ref / max(ref.max(), 1e-30), 3)}")
 
 
 @pytest.mark.part("2.xii", points=1)
 def test_saliency_map_shape_sign_and_top_class(tmp_path, monkeypatch):
-    detect = load(2, "detect")
-    raw = smooth_image(48, 64, seed=8)
-    path = write_image(tmp_path / "img.jpg", raw)
-    base = tiny_base()
-    kernel, bias = random_head(6, seed=1, scale=3.0)
-    model = full_model(base, kernel, bias)
-    M, top_class = run_saliency(detect, model, path, tmp_path, monkeypatch)
-    assert M.ndim == 2 and M.shape in {(48, 64), (IMG_SIZE, IMG_SIZE)}, f"M has shape {M.shape}"
-    assert np.all(M >= 0) and M.max() > 0, "M_ij = max_c |w_ijc| is >= 0 and not all zero"
-    logits = np.asarray(base.predict_on_batch(read_normalised(path)[None]))[0] @ kernel + bias
-    assert top_class == int(np.argmax(logits)), "the top class is the argmax of the scores"
+    detect = load_part(2, "detect", "2.xii")
+    with explain(SENTENCE_XII):
+        raw = smooth_image(48, 64, seed=8)
+        path = write_image(tmp_path / "img.jpg", raw)
+        base = tiny_base()
+        kernel, bias = random_head(seed=1, scale=2.0)
+        model = full_model(base, kernel, bias)
+        M, top_class = run_saliency(detect, model, path, tmp_path, monkeypatch)
+        assert M.ndim == 2 and M.shape in {(48, 64), (IMG_SIZE, IMG_SIZE)}, (
+            f"M must be a 2-D map of the image's size (48, 64) or the network input's "
+            f"{(IMG_SIZE, IMG_SIZE)}, got shape {M.shape}")
+        assert np.all(M >= 0) and M.max() > 0, (
+            f"M_ij = max_c |w_ijc| is >= 0 and not all zero; got min {M.min():.3g}, "
+            f"max {M.max():.3g}")
+        logits = np.asarray(base.predict_on_batch(read_normalised(path)[None]))[0] @ kernel + bias
+        assert top_class == int(np.argmax(logits)), (
+            f"the top class is {int(np.argmax(logits))} (the scores are "
+            f"{np.round(logits, 3).tolist()}), got {top_class}")
 
 
 @pytest.mark.part("2.xii", points=3)
 def test_saliency_matches_finite_differences_of_the_top_score(tmp_path, monkeypatch):
-    detect = load(2, "detect")
-    path = tmp_path / "img.jpg"
-    write_image(path, smooth_image(48, 64, seed=9), quality=100)
-    raw = np.asarray(tf.io.decode_jpeg(tf.io.read_file(str(path)), channels=3))
-    base = tiny_base(seed=2)
-    kernel, bias = random_head(6, seed=2, scale=3.0)
-    on_some_layout("Problem 2 (xii)",
-                   lambda m: check_saliency(detect, m, base, kernel, bias, path, raw, tmp_path,
-                                            monkeypatch),
-                   base, kernel, bias)
+    detect = load_part(2, "detect", "2.xii")
+    with explain(SENTENCE_XII):
+        path = tmp_path / "img.jpg"
+        write_image(path, smooth_image(48, 64, seed=9), quality=100)
+        raw = np.asarray(tf.io.decode_jpeg(tf.io.read_file(str(path)), channels=3))
+        base = tiny_base(seed=2)
+        kernel, bias = random_head(seed=2, scale=2.0)
+        on_some_layout(lambda m: check_saliency(detect, m, base, kernel, bias, path, raw,
+                                                tmp_path, monkeypatch),
+                       base, kernel, bias)
