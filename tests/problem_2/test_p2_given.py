@@ -572,3 +572,22 @@ def test_tensorboard_gets_each_batch_s_own_loss_and_accuracy(tmp_path, monkeypat
     running = read_scalars(tmp_path / "train")  # Keras's: running means over the epoch
     np.testing.assert_allclose(running["batch_loss"], np.cumsum(loss) / np.arange(1, 7),
                                atol=1e-4)
+
+
+def test_retrain_records_an_untrained_backbone_beside_the_model(tmp_path, monkeypatch):
+    from problem_2.p2_support import tiny_base
+
+    retrain = load(2, "retrain")
+    base = tiny_base(filters=4)
+    monkeypatch.setattr(retrain, "create_base_model", lambda weights=None: base)
+    monkeypatch.setattr(retrain, "get_bottleneck_dataset", counting_extractor([]))
+    monkeypatch.chdir(tmp_path)
+    make_class_folders(tmp_path / "datasets" / "train", per_class=(1, 1, 1))
+    model = str(tmp_path / "trained_models" / "trained.keras")
+    for weights, untrained in [(None, True), ("imagenet", False)]:
+        try:
+            retrain.retrain("datasets/train", weights=weights, steps=2)
+        except NotImplementedError as exc:
+            pytest.skip(f"retrain() is not finished yet (parts ii and iii): {exc}")
+        assert (utils.untrained_note(model) is not None) == untrained, (
+            f"weights={weights}: trained.json must say untrained_backbone={untrained}")
