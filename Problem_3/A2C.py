@@ -128,7 +128,9 @@ class Actor:
                                   bias_initializer=tf.keras.initializers.Constant(.1),
                                   name='actor_outputs'),
         ], name='sequential')
-        self.optimizer = tf.keras.optimizers.Adam(.01)
+        # epsilon 1e-8 as the original's tf.train.AdamOptimizer (Keras defaults to 1e-7, which
+        # damps the steps of the many weights whose gradients are that small)
+        self.optimizer = tf.keras.optimizers.Adam(.01, epsilon=1e-8)
         # the policy pi(.|s) as one concrete graph function: get_action calls it at every
         # environment step, and a concrete function skips tf.function's per-call checks
         self._action_probs = tf.function(lambda state: tf.math.softmax(self.nn(state))) \
@@ -241,8 +243,8 @@ class Critic:
             [tf.keras.Input(shape=(state_dim,)), critic_hidden, critic_value], name="critic")
         ######### Your code ends here #########
 
-        # the optimizer of the given train_step
-        self.optimizer = tf.keras.optimizers.Adam(.01)
+        # the optimizer of the given train_step (epsilon as the original's, see Actor)
+        self.optimizer = tf.keras.optimizers.Adam(.01, epsilon=1e-8)
 
     def td_error_and_loss(self, state, reward, state_next):
         """
@@ -388,9 +390,9 @@ def train(env, actor, critic, num_episodes=NUM_EPISODES, batch_size=BATCH_SIZE,
     if replay_buffer is None:
         replay_buffer = ReplayBuffer(buffer_size, state_dim)
     reward_history = []
-    print(f"Training episodes (reward +1 per step; a failed episode's last step counts "
-          f"FAILURE_REWARD = {FAILURE_REWARD:g} instead):")
     try:
+        print(f"Training episodes (reward +1 per step; a failed episode's last step counts "
+              f"FAILURE_REWARD = {FAILURE_REWARD:g} instead):")
         for i_episode in range(num_episodes):
             # reset the environment to a random initial state for each episode
             state, _ = env.reset(seed=seed if i_episode == 0 else None)

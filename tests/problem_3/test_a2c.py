@@ -140,10 +140,11 @@ def test_actor_train_step_is_one_adam_step_on_the_policy_gradient(a2c, tf):
 
     got = actor.train_step(state, action, td_error)
     np.testing.assert_allclose(np.asarray(got), expected_v.numpy(), rtol=1e-5, atol=1e-6)
-    # Adam's first step, lr 0.01: -lr * g * sqrt(1 - beta2) / (sqrt(1 - beta2) * |g| + eps)
+    # Adam's first step, lr 0.01: -lr * g * sqrt(1 - beta2) / (sqrt(1 - beta2) * |g| + eps), with
+    # the original's (TF1 AdamOptimizer's) eps = 1e-8
     c = np.sqrt(1 - .999)
     for b, g, v in zip(before, grads, variables):
-        np.testing.assert_allclose(v.numpy() - b, -.01 * g * c / (c * np.abs(g) + 1e-7), atol=2e-6)
+        np.testing.assert_allclose(v.numpy() - b, -.01 * g * c / (c * np.abs(g) + 1e-8), atol=2e-6)
 
 
 def test_actor_samples_from_its_softmax_policy(a2c, tf):
@@ -414,7 +415,7 @@ def test_a2c_script_ctrl_c_still_plots_tests_and_exports(a2c, tmp_path):
     try:
         for line in proc.stdout:  # wait until training is under way
             lines.append(line)
-            if line.startswith("Training episode") or time.monotonic() > deadline:
+            if EPISODE_LINE.match(line.rstrip("\n")) or time.monotonic() > deadline:
                 break
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=120)
