@@ -152,7 +152,7 @@ def discover(submission: Path, work: Path, problems=GRADED) -> tuple[Path, list[
     """
     notes = []
     submission = Path(submission)
-    if submission.is_file() and zipfile.is_zipfile(submission):
+    if submission.is_file() and (submission.suffix.lower() == ".zip" or zipfile.is_zipfile(submission)):
         base = work / "unpacked"
         _safe_extract(submission, base)
     elif submission.is_dir():
@@ -600,6 +600,25 @@ def _student_user(name: str | None):
                       f"--no-create-home {name or STUDENT_USER})")
 
 
+def _check_user(user) -> str | None:
+    """None when the unprivileged user can run this Python, pytest and read the tests."""
+    probe = ("import pytest, sys; sys.path.insert(0, sys.argv[1]); import grade_plugin; "
+             "open(sys.argv[2] + '/conftest.py').read()")
+    try:
+        proc = subprocess.run([sys.executable, "-c", probe, str(PLUGIN_DIR), str(REPO_ROOT / "tests")],
+                              cwd="/", env={"PATH": os.environ.get("PATH", "/usr/bin:/bin")},
+                              capture_output=True, text=True, timeout=120,
+                              preexec_fn=_limits_and_user(dict(cpu_s=120, memory_gb=DEFAULTS["memory_gb"],
+                                                               file_size_mb=1, processes=DEFAULTS["processes"]), user))
+    except (OSError, subprocess.SubprocessError) as exc:
+        proc = argparse.Namespace(returncode=-1, stderr=str(exc))
+    if proc.returncode != 0:
+        return (f"grader setup: the user '{user.pw_name}' cannot run {sys.executable} with pytest and "
+                f"read {REPO_ROOT / 'tests'} ({proc.stderr.strip()[-300:]}); make them readable "
+                "(chmod -R a+rX) or grade without root")
+    return None
+
+
 def grade(submission, problems=(1, 2, 3), opts=None, manifest=None, work_root=None) -> dict:
     """Grade one submission; returns the results document (never raises for a bad submission)."""
     opts = opts or argparse.Namespace(**DEFAULTS, run_as=None, keep=False, only=None)
@@ -621,6 +640,12 @@ def grade(submission, problems=(1, 2, 3), opts=None, manifest=None, work_root=No
     if warning:
         results["warnings"].append(warning)
         print(f"grade.py: warning: {warning}", file=sys.stderr)
+    if user is not None:
+        problem = _check_user(user)
+        if problem:
+            results["setup_error"] = problem
+            results["execution_time"] = round(time.monotonic() - t0, 1)
+            return results
     work = Path(tempfile.mkdtemp(prefix="grade-", dir=work_root))
     try:
         if user is not None:

@@ -181,6 +181,45 @@ def test_gradescope_results_follow_the_schema_and_hide_grader_only_details():
     assert gs["score"] == sum(t["score"] for t in gs["tests"])
 
 
+def test_output_is_capped_and_limits_apply_to_the_child():
+    proc = subprocess.Popen([sys.executable, "-c", "import sys\nfor i in range(200000): print('x' * 40)"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    text = grade._Capped(proc.stdout, 4096).text()
+    proc.wait()
+    assert len(text) < 3 * 4096 and "bytes of output left out" in text, \
+        f"8 MB of output must be cut to its head and tail, kept {len(text)} characters"
+    probe = ("import resource; print(resource.getrlimit(resource.RLIMIT_AS)[0], "
+             "resource.getrlimit(resource.RLIMIT_FSIZE)[0], resource.getrlimit(resource.RLIMIT_CPU)[0])")
+    limits = dict(cpu_s=77, memory_gb=6, file_size_mb=5, processes=100)
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                         preexec_fn=grade._limits_and_user(limits, None)).stdout.split()
+    assert out == [str(6 * 2**30), str(5 * 2**20), "77"], f"limits seen by the child: {out}"
+
+
+def test_student_code_runs_as_the_unprivileged_user_when_root(tmp_path):
+    """As root, the child switches to the user (here 'nobody'): it cannot write the tests."""
+    if os.geteuid() != 0:
+        pytest.skip("needs root (Gradescope runs the autograder as root)")
+    import pwd
+    try:
+        user = pwd.getpwnam("nobody")
+    except KeyError:
+        pytest.skip("no user 'nobody' on this machine")
+    python = next((p for p in ("/usr/bin/python3", "/usr/local/bin/python3") if os.path.exists(p)), None)
+    if python is None:
+        pytest.skip("no system python3 that the user 'nobody' can run")
+    target = REPO / "tests" / "written-by-student.txt"
+    code = ("import os, sys\ntry:\n    open(sys.argv[1], 'w').write('x')\n    print(os.getuid(), 'wrote')\n"
+            "except OSError:\n    print(os.getuid(), 'denied')")
+    proc = subprocess.run([python, "-c", code, str(target)], capture_output=True, text=True, cwd="/",
+                          preexec_fn=grade._limits_and_user(dict(cpu_s=30, memory_gb=4, file_size_mb=1,
+                                                                 processes=50), user))
+    if target.exists():
+        target.unlink()
+    assert proc.stdout.split() == [str(user.pw_uid), "denied"], \
+        f"the child must run as uid {user.pw_uid} and be unable to write tests/: {proc.stdout} {proc.stderr[-300:]}"
+
+
 # --------------------------------------------------------------------------- real runs
 def _env(**extra):
     env = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST_")}

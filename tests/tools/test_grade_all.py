@@ -101,7 +101,7 @@ def test_grade_all_on_a_gradescope_export_and_resume(tmp_path):
     assert float(starter["total"]) == 0, f"the starter must score zero: {starter}"
     assert float(mutant["1.vi"]) < float(ada["1.vi"]) and float(mutant["1.ii"]) == float(ada["1.ii"]) > 0, \
         f"the circle_phi mutant loses 1.vi only: {mutant}"
-    assert float(broken["total"]) == 0 and "could not be read" in broken["status"], broken
+    assert float(broken["total"]) == 0 and "not a readable zip file" in broken["status"], broken
 
     png = (out / "scores.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 2000, "scores.png must be a real PNG"

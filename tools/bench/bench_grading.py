@@ -1,0 +1,155 @@
+"""Benchmark: the cost of grading through tools/grade.py, and of a whole class with grade_all.py.
+
+    python tools/bench/bench_grading.py [--problems 1] [--rounds 2] [--class-size 4] [--jobs 2]
+
+1. One submission (the reference, in the kit's layout), interleaved rounds of:
+   baseline   python -m pytest tests/problem_N -m "part or e2e" --kit-root=SUB --results-json=F
+              (the same graded tests in one plain pytest process per problem)
+   grade.py   python tools/grade.py SUB --problems N (discovery, a process per problem with
+              limits, the per-test watchdog, merged results)
+   and, with --full, the plain `pytest tests/problem_N --kit-root=SUB` (every test of the
+   folder, the grader command before grade.py).
+   Prints the median of each and the ratio grade.py / baseline (goal: at most 1.30).
+2. A class of --class-size submissions (reference, starter and a mutant, in turn) graded by
+   grade_all.py --jobs J; prints the wall time, the time per submission and the time for 40
+   submissions extrapolated linearly from it (the pool is kept full; say so when reporting).
+
+Absolute seconds depend on the machine's load: compare the ratios.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO / "tools"))
+import grade  # noqa: E402
+import make_starter  # noqa: E402
+
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+os.environ.setdefault("TF_ENABLE_ONEDNN_OPTS", "0")
+
+
+def _reference_submission(dst: Path, problems) -> Path:
+    for p in problems:
+        (dst / f"Problem_{p}").mkdir(parents=True, exist_ok=True)
+        for name in grade.GRADED[p]:
+            shutil.copy2(REPO / f"Problem_{p}" / f"{name}.py", dst / f"Problem_{p}" / f"{name}.py")
+    return dst
+
+
+def _starter_submission(dst: Path, problems) -> Path:
+    for p in problems:
+        (dst / f"Problem_{p}").mkdir(parents=True, exist_ok=True)
+        for name in grade.GRADED[p]:
+            text = (REPO / f"Problem_{p}" / f"{name}.py").read_text(encoding="utf-8")
+            (dst / f"Problem_{p}" / f"{name}.py").write_text(
+                make_starter.strip_source(text, f"Problem_{p}/{name}.py")[0], encoding="utf-8")
+    return dst
+
+
+def _mutant_submission(dst: Path, problems) -> Path:
+    """The reference with circle_phi (1.vi) returning its input: one mistake."""
+    _reference_submission(dst, problems)
+    if 1 in problems:
+        path = dst / "Problem_1" / "svm_tf.py"
+        text = path.read_text(encoding="utf-8")
+        region = next(r for r in make_starter.find_regions(text) if r.where == "circle_phi")
+        lines = text.splitlines(keepends=True)
+        body = [region.indent + "phi = np.asarray(x, dtype=np.float32)\n"]
+        path.write_text("".join(lines[:region.start + 1] + body + lines[region.end:]), encoding="utf-8")
+    return dst
+
+
+def _timed(cmd, cwd=REPO) -> float:
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
+    took = time.perf_counter() - t0
+    if proc.returncode not in (0, 1):   # pytest: 1 = some test failed; both still graded
+        sys.exit(f"failed ({proc.returncode}): {' '.join(map(str, cmd))}\n{proc.stdout[-2000:]}{proc.stderr[-2000:]}")
+    return took
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--problems", default="1")
+    parser.add_argument("--rounds", type=int, default=2)
+    parser.add_argument("--class-size", type=int, default=4)
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--full", action="store_true", help="also time plain `pytest tests/problem_N`")
+    args = parser.parse_args(argv)
+    problems = sorted(int(p) for p in args.problems.split(","))
+    try:
+        grade.check_setup(problems)
+        grade.build_manifest()              # collected once and cached, as grade_all.py does
+    except grade.SetupError as exc:
+        sys.exit(str(exc))
+    py = sys.executable
+    with tempfile.TemporaryDirectory(prefix="bench-grading-") as tmp:
+        tmp = Path(tmp)
+        sub = _reference_submission(tmp / "ref", problems)
+        # the baseline runs the problems one after the other in one process each, like grade.py
+        plain = [[py, "-m", "pytest", f"tests/problem_{p}", "-q", "-m", grade.SELECT, f"--kit-root={sub}",
+                  f"--results-json={tmp / f'base{p}.json'}"] for p in problems]
+        full = [[py, "-m", "pytest", f"tests/problem_{p}", "-q", f"--kit-root={sub}"] for p in problems]
+        via = [py, str(REPO / "tools" / "grade.py"), str(sub), "--problems", args.problems,
+               "--out", str(tmp / "graded.json"), "--quiet"]
+        times = {"baseline": [], "grade.py": [], "full": []}
+        for r in range(args.rounds):
+            order = ["baseline", "grade.py"] if r % 2 == 0 else ["grade.py", "baseline"]
+            if args.full:
+                order.append("full")
+            for what in order:
+                if what == "baseline":
+                    times[what].append(sum(_timed(c) for c in plain))
+                elif what == "full":
+                    times[what].append(sum(_timed(c) for c in full))
+                else:
+                    times[what].append(_timed(via))
+                print(f"round {r + 1}: {what} {times[what][-1]:.1f} s", file=sys.stderr)
+        graded = json.loads((tmp / "graded.json").read_text())
+        assert graded["score"] == graded["max_score"], f"the reference must get full marks: {graded['parts']}"
+
+        klass = tmp / "class"
+        makers = [_reference_submission, _starter_submission, _mutant_submission]
+        for i in range(args.class_size):
+            makers[i % 3](klass / f"student_{i:02d}", problems)
+        out = tmp / "class_out"
+        t0 = time.perf_counter()
+        proc = subprocess.run([py, str(REPO / "tools" / "grade_all.py"), str(klass), "--out", str(out),
+                               "--jobs", str(args.jobs), "--problems", args.problems],
+                              capture_output=True, text=True)
+        class_s = time.perf_counter() - t0
+        if proc.returncode != 0:
+            sys.exit(f"grade_all.py failed:\n{proc.stderr[-3000:]}")
+
+    med = {k: statistics.median(v) for k, v in times.items() if v}
+    print(f"\nGrading one submission (reference), Problem(s) {args.problems}, median of {args.rounds} "
+          f"interleaved rounds; machine load inflates absolute seconds, compare ratios.\n")
+    print("| how | seconds | ratio to baseline |")
+    print("| --- | ---: | ---: |")
+    print(f"| baseline: pytest tests/problem_N -m \"{grade.SELECT}\" (one process per problem) | "
+          f"{med['baseline']:.1f} | 1.00 |")
+    print(f"| tools/grade.py (limits, watchdog, merged results) | {med['grade.py']:.1f} | "
+          f"{med['grade.py'] / med['baseline']:.2f} |")
+    if "full" in med:
+        print(f"| plain pytest tests/problem_N (every test of the folder) | {med['full']:.1f} | "
+              f"{med['full'] / med['baseline']:.2f} |")
+    per = class_s / args.class_size
+    print(f"\n| class | submissions | --jobs | wall (s) | per submission (s) | 40 submissions, extrapolated (min) |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: |")
+    print(f"| grade_all.py, Problem(s) {args.problems} | {args.class_size} | {args.jobs} | {class_s:.0f} | "
+          f"{per:.1f} | {40 * per / 60:.1f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
