@@ -165,7 +165,8 @@ def test_starter_kit_fails_every_graded_test_by_name(starter, tmp_path):
     assert results_path.exists(), f"the suite did not run on the starter kit:\n{proc.stdout[-3000:]}" \
                                   f"\n{proc.stderr[-3000:]}"
     results = json.loads(results_path.read_text())
-    graded = {k: v for k, v in results.items() if v["part"]}
+    # End-to-end checks (e2e) run several parts together: neither graded nor given code.
+    graded = {k: v for k, v in results.items() if v["part"] and not v.get("e2e")}
     given = {k: v for k, v in results.items() if not v["part"]}
     assert graded, "no graded test ran against the starter kit"
     problems = []
@@ -174,7 +175,8 @@ def test_starter_kit_fails_every_graded_test_by_name(starter, tmp_path):
         name = f"Problem {problem} ({roman})"
         if r["outcome"] == "passed":
             problems.append(f"{nodeid}: graded test passes on the starter kit")
-        elif r["outcome"] == "failed" and name not in r["message"]:
+        # The explain sentence names the part anyway: look at what the submission did.
+        elif r["outcome"] == "failed" and name not in r["message"].removeprefix(r.get("sentence") or ""):
             problems.append(f"{nodeid}: fails without naming {name}:\n{r['message'][-800:]}")
     for nodeid, r in given.items():
         if r["outcome"] == "failed":
