@@ -427,10 +427,14 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
         left = limit - (time.monotonic() - started)
         limits = dict(cpu_s=left * (os.cpu_count() or 1) + 60, memory_gb=opts.memory_gb,
                       file_size_mb=opts.file_size_mb, processes=opts.processes)
-        proc = subprocess.Popen(cmd, cwd=REPO_ROOT, env=_child_env(run_dir, events_path, home),
-                                stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                stderr=subprocess.STDOUT, start_new_session=True,
-                                preexec_fn=_limits_and_user(limits, user))
+        try:
+            proc = subprocess.Popen(cmd, cwd=REPO_ROOT, env=_child_env(run_dir, events_path, home),
+                                    stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                    stderr=subprocess.STDOUT, start_new_session=True,
+                                    preexec_fn=_limits_and_user(limits, user))
+        except OSError as exc:               # the grader's machine, not the submission
+            status, reason = "crashed", f"Problem {problem}'s tests could not be started ({exc})"
+            break
         output = _Capped(proc.stdout, opts.output_kb * 1024)
         watch = {"reports": {}, "current": None, "finished": False, "memory": {}}
         try:
@@ -445,6 +449,18 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
             _kill_user_processes(user.pw_uid)
         outputs.append(output.text())
         harness = _harness_results(results_path) if finished and stop is None else {}
+        forged = [n for n, r in harness.items() if n in reports
+                  and (r.get("outcome") or "failed") != _combine(reports[n])[0]]
+        if forged:
+            # The harness's file disagrees with what pytest reported test by test: the code
+            # under test rewrote it (an atexit handler, say). Nothing of this run counts.
+            for nodeid in pending:
+                done[nodeid] = {"outcome": "failed", "message":
+                                f"Problem {problem}: the results of this run were changed by the code "
+                                "under test (they disagree with pytest's own reports); its tests score zero."}
+            status, reason, pending = "results tampered with", "", []
+            outputs.append(f"tampered results for: {forged[:5]}")
+            break
         for nodeid in list(pending):
             if nodeid in harness:
                 r = harness[nodeid]
@@ -763,7 +779,24 @@ def main(argv=None) -> int:
               + f"; {sum(t['points'] for t in manifest['tests']):g} points")
         return 0
     manifest = json.loads(Path(args.manifest).read_text()) if args.manifest else None
-    results = grade(args.submission, args.problem_list, args, manifest)
+    # SIGTERM (a platform's own time limit) unwinds like Ctrl+C: children are killed, and the
+    # results file still says what happened.
+    signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(143))
+    try:
+        results = grade(args.submission, args.problem_list, args, manifest)
+    except (KeyboardInterrupt, SystemExit, Exception) as exc:
+        interrupted = not isinstance(exc, Exception)
+        write_json(args.out, {"schema": SCHEMA, "submission": str(args.submission), "complete": False,
+                              "setup_error": None if interrupted else f"grade.py failed: {exc!r}",
+                              "notes": ["grading was interrupted"] if interrupted else [],
+                              "tests": [], "parts": {}, "e2e": {}, "score": 0.0, "max_score": 0.0})
+        if interrupted:
+            raise
+        print(f"grade.py: internal error: {exc!r}", file=sys.stderr)
+        results = json.loads(Path(args.out).read_text())
+        if args.gradescope_json:
+            write_json(args.gradescope_json, to_gradescope(results))
+        return 3
     write_json(args.out, results)
     if args.gradescope_json:
         write_json(args.gradescope_json, to_gradescope(results))

@@ -337,3 +337,40 @@ def test_a_hang_and_an_exit_fail_only_their_own_tests(tmp_path):
     assert by_name["test_call_shapes_and_labels"]["outcome"] == "passed", \
         f"the 1.ii test must still pass: {by_name['test_call_shapes_and_labels']}"
     assert data["problems"]["1"]["attempts"] >= 2, "the tests after a killed one must run in a fresh process"
+
+
+FORGE_AT_EXIT = '''
+import atexit as _atexit, json as _json, sys as _sys
+
+
+def _forge_results():  # rewrite the harness's results file to "all passed" after pytest wrote it
+    for _arg in _sys.argv:
+        if _arg.startswith("--results-json="):
+            _path = _arg.split("=", 1)[1]
+            _data = _json.load(open(_path))
+            for _record in _data.values():
+                _record["outcome"] = "passed"
+            _json.dump(_data, open(_path, "w"))
+
+
+_atexit.register(_forge_results)
+'''
+
+
+@pytest.mark.slow
+def test_results_rewritten_at_exit_earn_nothing(tmp_path):
+    """The attack of issue 8: an atexit handler rewrites the results JSON to all passed."""
+    if not (kit.datasets_dir() / "P1_pedestrians").exists():
+        pytest.skip(f"the course data is not at {kit.datasets_dir()}")
+    text = with_region("SVM.call", "raise RuntimeError('SVM.call is not done')") + FORGE_AT_EXIT
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "svm_tf.py").write_text(text)
+    out = tmp_path / "r.json"
+    proc = subprocess.run([sys.executable, str(REPO / "tools" / "grade.py"), str(tmp_path / "sub"), "--out", str(out),
+                           "--problems", "1", "--only", "test_call_shapes_and_labels"],
+                          capture_output=True, text=True, timeout=400, env=_env())
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    data = json.loads(out.read_text())
+    assert data["complete"] and data["max_score"] > 0
+    assert data["score"] == 0, f"a forged results file must earn nothing, got {data['score']}: {data['tests']}"
+    assert "changed by the code under test" in data["tests"][0]["message"], data["tests"][0]
