@@ -445,7 +445,7 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
         reports, current, finished = watch["reports"], watch["current"], watch["finished"]
         memory = watch["memory"] or memory
         _kill_group(proc)                      # children it left behind in its group
-        if user is not None and user.pw_name == STUDENT_USER:
+        if user is not None and user.pw_name == STUDENT_USER and not getattr(opts, "shared_user", False):
             _kill_user_processes(user.pw_uid)
         outputs.append(output.text())
         harness = _harness_results(results_path) if finished and stop is None else {}
@@ -637,7 +637,7 @@ def _check_user(user) -> str | None:
 
 def grade(submission, problems=(1, 2, 3), opts=None, manifest=None, work_root=None) -> dict:
     """Grade one submission; returns the results document (never raises for a bad submission)."""
-    opts = opts or argparse.Namespace(**DEFAULTS, run_as=None, keep=False, only=None)
+    opts = opts or argparse.Namespace(**DEFAULTS, run_as=None, keep=False, only=None, shared_user=False)
     t0 = time.monotonic()
     deadline = t0 + opts.total
     results = {"schema": SCHEMA, "submission": str(submission), "complete": False, "manifest_digest": None,
@@ -749,6 +749,9 @@ def parse_args(argv=None):
                         help="processes and threads of the unprivileged user (root only)")
     parser.add_argument("--output-limit-kb", dest="output_kb", type=int, default=DEFAULTS["output_kb"])
     parser.add_argument("--run-as", default=None, help=f"user the tests run as when root (default {STUDENT_USER})")
+    parser.add_argument("--shared-user", action="store_true",
+                        help="other gradings run as the same user at once (grade_all.py --jobs > 1): "
+                             "do not kill that user's leftover processes")
     parser.add_argument("--manifest", default=None, help="test list from an earlier collection (grade_all.py)")
     parser.add_argument("--only", default=None, help=argparse.SUPPRESS)  # -k subset: the kit's own tests
     parser.add_argument("--keep", action="store_true", help="keep the work folder (debugging)")

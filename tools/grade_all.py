@@ -105,6 +105,8 @@ def _grade_one(sub: dict, out: Path, manifest_path: Path, args) -> dict:
            "--time-limit-per-problem", str(args.per_problem), "--total-time-limit", str(args.total)]
     if args.only:
         cmd += ["--only", args.only]
+    if args.jobs > 1:
+        cmd += ["--shared-user"]   # the user's leftover processes may be another job's tests
     proc = subprocess.run(cmd, capture_output=True, text=True, stdin=subprocess.DEVNULL)
     if not out.is_file():   # grade.py always writes one; if it could not even start, say so
         grade.write_json(out, {"schema": grade.SCHEMA, "submission": sub["path"], "complete": False,
@@ -207,6 +209,8 @@ def write_outputs(subs: list[dict], results: dict, out: Path) -> dict:
     if totals:
         lines += [f"Total: mean {statistics.mean(totals):.1f}, median {statistics.median(totals):g}, "
                   f"max {max(totals):g}, min {min(totals):g} (of {maximum:g}).", ""]
+    warnings = sorted({w for r in results.values() for w in r.get("warnings", [])})
+    lines += [f"**Warning:** {w}" for w in warnings] + ([""] if warnings else [])
     errors = [s["id"] for s in subs if results.get(s["id"], {}).get("setup_error")]
     if errors:
         lines += [f"**Not graded (grader setup errors):** {', '.join(errors)}", ""]
@@ -280,6 +284,8 @@ def main(argv=None) -> int:
         print("interrupted: run the same command again to grade the rest", file=sys.stderr)
         return 130
     progress.close()
+    for warning in sorted({w for r in results.values() for w in r.get("warnings", [])}):
+        print(f"grade_all.py: warning: {warning}", file=sys.stderr)
     write_outputs(subs, results, out)
     took = time.monotonic() - t0
     print(f"graded {len(todo)} submissions in {took:.0f} s ({len(results)} in all); wrote "

@@ -324,7 +324,7 @@ def test_a_hang_and_an_exit_fail_only_their_own_tests(tmp_path):
     (tmp_path / "sub" / "svm_tf.py").write_text(text)
     out = tmp_path / "r.json"
     proc = subprocess.run([sys.executable, str(REPO / "tools" / "grade.py"), str(tmp_path / "sub"), "--out", str(out),
-                           "--problems", "1", "--only", ONLY, "--time-limit-per-test", "25"],
+                           "--problems", "1", "--only", ONLY, "--time-limit-per-test", "20"],
                           capture_output=True, text=True, timeout=400, env=_env())
     assert proc.returncode == 0, proc.stderr[-3000:]
     data = json.loads(out.read_text())
@@ -332,7 +332,7 @@ def test_a_hang_and_an_exit_fail_only_their_own_tests(tmp_path):
     by_name = {t["name"].split("::")[-1]: t for t in data["tests"]}
     hung = by_name["test_basis_function_makes_data_separable[circle-circle_phi]"]
     exited = by_name["test_basis_function_makes_data_separable[inner_circle-inner_circle_phi]"]
-    assert hung["outcome"] == "failed" and "did not finish in 25 s" in hung["message"], hung
+    assert hung["outcome"] == "failed" and "did not finish in 20 s" in hung["message"], hung
     assert exited["outcome"] == "failed" and "ended during this test" in exited["message"], exited
     assert by_name["test_call_shapes_and_labels"]["outcome"] == "passed", \
         f"the 1.ii test must still pass: {by_name['test_call_shapes_and_labels']}"
