@@ -593,7 +593,7 @@ def to_gradescope(results: dict) -> dict:
         output = t["summary"] if hidden else (
             f"{t['summary']}\n\n{t['message']}" if t["summary"] and not t["message"].startswith(t["summary"])
             else t["message"])
-        tests.append({"name": f"{t['part']} {t['name'].split('::', 1)[-1]}",
+        tests.append({"name": f"{t['part']}{' (end-to-end)' if t['e2e'] else ''} {t['name'].split('::', 1)[-1]}",
                       "score": t["score"], "max_score": t["points"],
                       "status": "passed" if t["outcome"] == "passed" else "failed",
                       "output": output[-4000:] if t["outcome"] != "passed" else "",
