@@ -179,6 +179,7 @@ for args in sys.argv[2:]:
 """
 
 
+@pytest.mark.slow  # a whole-script run in a fresh process (TensorFlow start-up)
 def test_outputs_land_in_the_kit_from_any_folder(tmp_path):
     """From another folder, plots go to <kit>/plots, hog outputs to <kit>/Problem_1 and the data
     set is found in <kit>/Problem_1, as when the script is run from inside Problem_1."""

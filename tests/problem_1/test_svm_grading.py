@@ -28,7 +28,7 @@ tf = pytest.importorskip("tensorflow")
 LINEAR_BAR = 97.0        # sweep min 100.0 (10 epochs): margin 3 points
 NON_LINEAR_BAR = 72.0    # sweep min 75.5, LinearSVC 79 (20 epochs): margin 3.5 points; chance is 50-60
 BASIS_BAR = 95.0         # sweep min 98.7 (SVM), 99.9 (LinearSVC); identity features give < 70
-HOG_MARGIN = 3.0         # e2e: LinearSVC - 3 points (sweep: 600 epochs, lowest reasonable 97.2 vs 99.4)
+HOG_MARGIN = 8.0         # e2e bar LinearSVC - 8: sweep min 94.0 = LinearSVC 99.4 - 5.4 (lam 1e-4), margin 2.6
 
 
 def as_column(a, n, what):

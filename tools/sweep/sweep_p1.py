@@ -1,6 +1,8 @@
 """Sweep: how far apart do reasonable Problem 1 solutions land? (sets the tests' accuracy bars)
 
-    python tools/sweep/sweep_p1.py [--seeds 0 1 2] [--hog] [--quick]
+    python tools/sweep/sweep_p1.py [--seeds 0 1 2] [--hog] [--quick] [--only non_linear]
+
+(The bars printed mirror tests/problem_1/test_svm_grading.py; change both together.)
 
 Builds variants of the reference svm_tf.py with regions replaced (as a student might write
 them: other sane lr / lam, a mean or a per-sample loss summed by the tape, 0.5 * lam, other
@@ -153,7 +155,7 @@ def main():
     # name: (generator, n_train, n_eval, n_pred, epochs, bar as the tests state it)
     settings = {
         "linear (1.ii grading: 5000/1000/1000, 10 epochs)": ("generate_data_lin", 5000, 1000, 1000, 10, ">= 97.0%"),
-        "non_linear (1.ii grading: 5000/1000/1000, 20 epochs)": ("generate_data_non_lin", 5000, 1000, 1000, 20, ">= 75.0%"),
+        "non_linear (1.ii grading: 5000/1000/1000, 20 epochs)": ("generate_data_non_lin", 5000, 1000, 1000, 20, ">= 72.0%"),
         "non_linear (1.ii metrics test: 2000/500, 5 epochs; eval accuracy)": ("generate_data_non_lin", 2000, 500, 500, 5, "> 50% train"),
         "linear (1.ii self-check: 3000/500/1000, 10 epochs)": ("generate_data_lin", 3000, 500, 1000, 10, ">= 97.0%"),
     }
@@ -190,8 +192,8 @@ def main():
                     f(data["x_train"]), data["y_train"].ravel())
                 svcs[name] = 100.0 * np.mean(svc.predict(f(data["x_pred"])) == y_true.ravel())
                 print(f"  {kind}, seed {seed}: {name:<38} SVM {values[name]:6.1f}%  LinearSVC {svcs[name]:6.1f}%")
-            summary(f"{kind} SVM", values, ">= 90.0%")
-            summary(f"{kind} LinearSVC", svcs, ">= 90.0%")
+            summary(f"{kind} SVM", values, ">= 95.0%")
+            summary(f"{kind} LinearSVC", svcs, ">= 95.0%")
 
     if args.hog:
         hog(variants, lrs, lams)
@@ -209,10 +211,10 @@ def hog(variants, lrs, lams):
             "x_pred": x_pred, "name": "sweep"}
     values = {}
     for name, bodies in variants.items():
-        if name.startswith("mean,") and "0.5" not in name or name.startswith("vector, summed, lr 0.001"):
+        if name.startswith("mean, lr") or name.startswith("vector, summed, lr 0.001"):
             values[name] = quiet(accuracy, module(bodies), data, y_true, 600, 1)
             print(f"  {name:<40} {values[name]:6.2f}%", flush=True)
-    summary("hog", values, "e2e: LinearSVC - 3 points")
+    summary("hog", values, "e2e: LinearSVC - 8 points")
 
 
 if __name__ == "__main__":
