@@ -5,16 +5,18 @@ from kit import load_tool
 
 make_submission = load_tool("make_submission")
 
-PARAMS = '''
+# The region markers, spelled so that tools/make_starter.py does not take this file for a region.
+START, END = "#" * 9 + " Your code starts here " + "#" * 9, "#" * 9 + " Your code ends here " + "#" * 9
+PARAMS = f'''
 def svm(data):
-    params = {
+    params = {{
         "train_batch_size": 32,
         "eval_batch_size": 32,
-        ######### Your code starts here #########
+        {START}
         # Problem 1 (ii): choose the hyperparameters
 %s
-        ######### Your code ends here #########
-    }
+        {END}
+    }}
 '''
 
 
