@@ -10,6 +10,9 @@ interleaved seed by seed. Per seed and program: the first training episode at 20
 number of episodes at 200, the mean of the last 10 episodes, the three test rewards; then
 both distributions' medians with a two-sided Mann-Whitney U test (scipy), and the median
 ratio of the training times (kit / original; absolute seconds depend on the machine's load).
+--lockstep: the original's and the kit's Actor and Critic from the same initial weights, 20
+critic-then-actor updates on one fixed batch; prints how far the kit's weights end from the
+original's, with the kit's Adam epsilon (1e-8, the original's) and with Keras' default 1e-7.
 
 Per seed: the mean reward of the last 10 of 90 training episodes, the rewards of the
 NUM_TEST_EPISODES test episodes (as `python A2C.py` runs them, unrendered) and the
@@ -43,6 +46,7 @@ ORIGINAL = Path(__file__).resolve().parent / "bench_a2c_original.py"
 def load_a2c(path=PROBLEM / "A2C.py"):
     spec = importlib.util.spec_from_file_location("a2c_bench", path)
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # autograph looks the module up to convert its methods
     spec.loader.exec_module(module)
     return module
 
@@ -139,6 +143,41 @@ def summary(run):
                 last10=float(history[-10:].mean()), tests=run["tests"], seconds=run["seconds"])
 
 
+def lockstep(a2c):
+    """Repeat the original's fixed-batch updates (bench_a2c_original.py --lockstep) with the
+    kit's classes; the kit's optimizers, then Adam with Keras' default epsilon."""
+    import tempfile
+    import tensorflow as tf
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "lockstep.npz"
+        run = subprocess.run([sys.executable, ORIGINAL, "--lockstep", path], capture_output=True, text=True)
+        if run.returncode != 0:
+            sys.exit(f"bench_a2c.py: the original's lockstep run failed:\n{run.stderr[-3000:]}")
+        d = dict(np.load(path))
+    n_actor = int(d["n_actor"])
+    print("### Lockstep: the kit's Actor and Critic against the original's, same initial weights, "
+          f"{len(d['td_errors'])} updates on one fixed batch\n")
+    print("| kit's optimizers | max TD error difference, last step | max weight difference "
+          "/ max weight change (original) |")
+    print("|---|---:|---:|")
+    for name, epsilon in (("as in A2C.py", None), ("Adam(0.01), Keras' default epsilon 1e-7", 1e-7)):
+        actor, critic = a2c.Actor(4, 2), a2c.Critic(4)
+        if epsilon is not None:
+            actor.optimizer = tf.keras.optimizers.Adam(.01, epsilon=epsilon)
+            critic.optimizer = tf.keras.optimizers.Adam(.01, epsilon=epsilon)
+        variables = actor.nn.weights + critic.nn.weights
+        for i, v in enumerate(variables):
+            v.assign(d[f"start{i}"])
+        for _ in range(len(d["td_errors"])):
+            td = critic.train_step(d["state"], d["reward"], d["state_next"])
+            actor.train_step(d["state"], d["action"].astype(np.int32), td)
+        td_diff = float(np.abs(td - d["td_errors"][-1]).max())
+        worst = max(float(np.abs(v.numpy() - d[f"end{i}"]).max() /
+                          np.abs(d[f"end{i}"] - d[f"start{i}"]).max()) for i, v in enumerate(variables))
+        print(f"| {name} | {td_diff:.2g} | {worst:.2g} |")
+    print(f"\n(actor: the first {n_actor} weight arrays; a ratio near 0 means the same updates)")
+
+
 def side_by_side(args):
     from scipy.stats import mannwhitneyu
     rows = []
@@ -183,6 +222,8 @@ def main(argv=None):
     parser.add_argument("--side-by-side", action="store_true",
                         help="the original TF1 A2C.py against the kit's, same seeds")
     parser.add_argument("--json-out", type=Path, help="--side-by-side: also save the results here")
+    parser.add_argument("--lockstep", action="store_true",
+                        help="the kit's updates against the original's on one fixed batch")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--seed", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--episodes", type=int, default=90)
@@ -194,6 +235,8 @@ def main(argv=None):
 
     if args.worker:
         return worker(load_a2c(args.a2c.resolve()), args.seed, args.episodes)
+    if args.lockstep:
+        return lockstep(load_a2c(args.a2c.resolve()))
     if args.side_by_side:
         args.seeds = args.seeds or list(range(1, 11))
         return side_by_side(args)

@@ -14,6 +14,9 @@ frozen-graph export (they do not touch training).
 
 Prints each episode's reward as the original did, then one JSON line
 {"history": [...], "tests": [...], "seconds": ...} for tools/bench/bench_a2c.py --side-by-side.
+--lockstep FILE.npz instead saves the initial weights of a fresh actor and critic, a fixed
+batch, and the TD errors and weights after 20 critic-then-actor updates on it, for
+tools/bench/bench_a2c.py --lockstep to repeat with the kit's classes.
 
 Needs tf-keras (benchmark only): pip install --no-deps -r tools/bench/requirements-bench.txt
 """
@@ -253,15 +256,39 @@ def train_actor_critic(sess, num_episodes=NUM_EPISODES):
     return reward_history, tests
 
 
+def lockstep(path, steps=20):
+    """The updates of the original's classes on one fixed batch, saved for the kit to repeat."""
+    rng = np.random.default_rng(0)
+    state = rng.normal(0, .5, (BATCH_SIZE, 4))
+    action = rng.integers(0, 2, (BATCH_SIZE, 1)).astype(float)
+    reward = rng.choice([1., FAILURE_REWARD], p=[.9, .1], size=(BATCH_SIZE, 1))
+    state_next = state + .05 * rng.normal(size=state.shape)
+    with tf.Session() as sess:
+        actor, critic = Actor(sess, 4, 2), Critic(sess, 4)
+        sess.run(tf.global_variables_initializer())
+        start = sess.run(actor.nn.weights + critic.nn.weights)
+        td_errors = []
+        for _ in range(steps):
+            td_errors.append(critic.train_step(state, reward, state_next))
+            actor.train_step(state, action, td_errors[-1])
+        end = sess.run(actor.nn.weights + critic.nn.weights)
+    np.savez(path, state=state, action=action, reward=reward, state_next=state_next,
+             td_errors=np.array(td_errors), n_actor=len(actor.nn.weights),
+             **{f"start{i}": w for i, w in enumerate(start)}, **{f"end{i}": w for i, w in enumerate(end)})
+
+
 def main(argv=None):
     global random_seed
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seed", type=int, default=random_seed)
     parser.add_argument("--episodes", type=int, default=NUM_EPISODES)
+    parser.add_argument("--lockstep", metavar="FILE.npz", help="save the fixed-batch updates, no training")
     args = parser.parse_args(argv)
     random_seed = args.seed
     np.random.seed(random_seed)
     tf.set_random_seed(random_seed)
+    if args.lockstep:
+        return lockstep(args.lockstep)
     start = time.perf_counter()
     with tf.Session() as sess:
         history, tests = train_actor_critic(sess, args.episodes)
