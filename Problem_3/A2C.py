@@ -238,7 +238,10 @@ class Critic:
             128, activation="relu", name="critic_h1",
             kernel_initializer=tf.keras.initializers.RandomNormal(stddev=.1),
             bias_initializer=tf.keras.initializers.Constant(.1))
-        critic_value = tf.keras.layers.Dense(1, name="critic_value")
+        critic_value = tf.keras.layers.Dense(
+            1, name="critic_value",
+            kernel_initializer=tf.keras.initializers.RandomNormal(stddev=.1),
+            bias_initializer=tf.keras.initializers.Constant(.1))
         self.nn = tf.keras.Sequential(
             [tf.keras.Input(shape=(state_dim,)), critic_hidden, critic_value], name="critic")
         ######### Your code ends here #########
