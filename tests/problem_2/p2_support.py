@@ -20,14 +20,21 @@ BOTTLENECK = 2048  # channels of the last convolution = size of the bottleneck v
 def tiny_base(filters=BOTTLENECK, seed=0, activation="tanh"):
     """A small random CNN: 299 -> 74 -> 24 -> 8 (K = 8), L = filters channels (2048).
 
-    tanh keeps it smooth, so finite differences of its outputs are accurate."""
+    tanh keeps it smooth, so finite differences of its outputs are accurate; the weights are
+    drawn larger than Keras's default and the last biases at random, so that the pooled
+    features are of order 0.5 and vary from image to image (by about 0.02), like real ones."""
     import keras
 
     keras.utils.set_random_seed(seed)
+    init = keras.initializers.VarianceScaling(4.0, mode="fan_in", distribution="truncated_normal")
     inputs = keras.Input((IMG_SIZE, IMG_SIZE, 3))
-    x = keras.layers.Conv2D(4, 5, strides=4, activation=activation, name="conv_1")(inputs)
-    x = keras.layers.Conv2D(8, 3, strides=3, activation=activation, name="conv_2")(x)
-    x = keras.layers.Conv2D(filters, 3, strides=3, activation=activation, name="last_conv")(x)
+    x = keras.layers.Conv2D(4, 5, strides=4, activation=activation, kernel_initializer=init,
+                            name="conv_1")(inputs)
+    x = keras.layers.Conv2D(8, 3, strides=3, activation=activation, kernel_initializer=init,
+                            name="conv_2")(x)
+    x = keras.layers.Conv2D(filters, 3, strides=3, activation=activation, kernel_initializer=init,
+                            bias_initializer=keras.initializers.RandomNormal(stddev=1.0),
+                            name="last_conv")(x)
     outputs = keras.layers.GlobalAveragePooling2D(name="avg_pool")(x)
     return keras.Model(inputs, outputs, name="tiny_base")
 

@@ -58,9 +58,10 @@ def full_model(base, kernel, bias, layout=LAYOUTS[0]):
 
 
 def random_head(n_features=BOTTLENECK, seed=0, scale=1.0):
-    """A random classifier whose logits on tiny_base's features spread over a few units."""
+    """A random classifier whose logits on tiny_base's features (of order 0.5) spread over a
+    few units for scale 1-2."""
     rng = np.random.default_rng(seed)
-    return (rng.normal(0, scale * 2.5 / np.sqrt(n_features), (n_features, 3)).astype(np.float32),
+    return (rng.normal(0, scale * 2 / np.sqrt(n_features), (n_features, 3)).astype(np.float32),
             rng.normal(0, 0.1, 3).astype(np.float32))
 
 
@@ -286,6 +287,13 @@ def test_loss_and_metric_fit_the_classifier_output(monkeypatch, tmp_path):
             "over the 3 exclusive classes (argmax of the output vs the one-hot label)")
 
 
+# Measured spread (tools/sweep/sweep_p2.py): every correct variant (softmax layer, softmax in
+# the Dense, logits with from_logits=True; 5 initialisations) is at 100% after 25 steps; the
+# bar leaves a margin of 20 points.
+TRAIN_STEPS = 50
+TRAIN_ACCURACY_BAR = 0.80
+
+
 @pytest.mark.part("2.ii", points=2)
 def test_training_separates_a_separable_bottleneck_set(monkeypatch, tmp_path):
     retrain = load_part(2, "retrain", "2.ii")
@@ -298,12 +306,6 @@ def test_training_separates_a_separable_bottleneck_set(monkeypatch, tmp_path):
             f"after {TRAIN_STEPS} SGD steps (the given training code) on a linearly separable "
             f"set of 90 bottleneck vectors, the training accuracy is {accuracy:.0%}; the bar is "
             f"{TRAIN_ACCURACY_BAR:.0%}")
-
-
-# Measured spread (tools/sweep/sweep_p2.py): every correct variant reaches 100% after 100
-# steps; the bar leaves a margin of 20 points for other correct losses and initialisations.
-TRAIN_STEPS = 100
-TRAIN_ACCURACY_BAR = 0.80
 
 
 @pytest.mark.part("2.iii", points=3)
@@ -571,17 +573,11 @@ def fd_saliency(score, x, pixels, eps):
 SALIENCY_TOL = 0.05
 
 
-def check_saliency(detect, model, base, kernel, bias, path, raw, tmp_path, monkeypatch):
-    M, top_class = run_saliency(detect, model, path, tmp_path, monkeypatch)
+def saliency_rel_error(M, top_class, base, kernel, bias, path, raw):
+    """Relative difference between M and finite differences of the top class's pre-softmax
+    score at 24 sampled pixels, after the best positive scale (any scale of the gradient, of
+    raw or of normalised pixels, shows the same map); inf for a non-positive scale."""
     h, w = raw.shape[:2]
-    assert M.ndim == 2 and M.shape in {(h, w), (IMG_SIZE, IMG_SIZE)}, (
-        f"M must be a 2-D map of the image's size {(h, w)} or the network input's "
-        f"{(IMG_SIZE, IMG_SIZE)}, got shape {M.shape}")
-    assert np.all(M >= 0), f"M_ij = max_c |w_ijc| is never negative; min(M) = {M.min():.3g}"
-    logits = np.asarray(base.predict_on_batch(read_normalised(path)[None]))[0] @ kernel + bias
-    assert top_class == int(np.argmax(logits)), (
-        f"the top class is {int(np.argmax(logits))} (the scores are "
-        f"{np.round(logits, 3).tolist()}), got {top_class}")
 
     def score_from_input(x):  # pre-softmax score of the top class, from network inputs
         return (np.asarray(base.predict_on_batch(x.astype(np.float32)), np.float64)
@@ -600,10 +596,24 @@ def check_saliency(detect, model, base, kernel, bias, path, raw, tmp_path, monke
         pixels = [(int(a), int(b)) for a, b in rng.integers(0, IMG_SIZE, (24, 2))]
         ref = fd_saliency(score_from_input, read_normalised(path).astype(np.float64), pixels,
                           eps=0.03)
-    got = np.array([M[i, j] for i, j in pixels])
-    # Any positive scale (gradients of raw or normalised pixels) shows the same map.
+    got = np.array([M[i, j] for i, j in pixels], np.float64)
     s = float(got @ ref) / float(ref @ ref)
     rel = np.linalg.norm(got - s * ref) / np.linalg.norm(s * ref) if s > 0 else np.inf
+    return float(rel), got, ref
+
+
+def check_saliency(detect, model, base, kernel, bias, path, raw, tmp_path, monkeypatch):
+    M, top_class = run_saliency(detect, model, path, tmp_path, monkeypatch)
+    h, w = raw.shape[:2]
+    assert M.ndim == 2 and M.shape in {(h, w), (IMG_SIZE, IMG_SIZE)}, (
+        f"M must be a 2-D map of the image's size {(h, w)} or the network input's "
+        f"{(IMG_SIZE, IMG_SIZE)}, got shape {M.shape}")
+    assert np.all(M >= 0), f"M_ij = max_c |w_ijc| is never negative; min(M) = {M.min():.3g}"
+    logits = np.asarray(base.predict_on_batch(read_normalised(path)[None]))[0] @ kernel + bias
+    assert top_class == int(np.argmax(logits)), (
+        f"the top class is {int(np.argmax(logits))} (the scores are "
+        f"{np.round(logits, 3).tolist()}), got {top_class}")
+    rel, got, ref = saliency_rel_error(M, top_class, base, kernel, bias, path, raw)
     assert rel <= SALIENCY_TOL, (
         "M does not match a finite-difference estimate of max_c |d score / d pixel| for the "
         f"top class's pre-softmax score (relative difference {rel:.1%}, the bar is "

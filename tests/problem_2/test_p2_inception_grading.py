@@ -5,8 +5,9 @@
 - The TensorBoard logs that retrain.py writes (given code) are read back by a real
   `tensorboard` server: per-batch scalars, and an op graph in which mixed10, the global
   average pooling it feeds and the classifier can be found (handout parts iv and ix).
-- End to end: retrain, classify and the three detect schemes, as commands, on a few images
-  of the course data set with an untrained backbone.
+- End to end (check 2.iv, no points): retrain, classify and the three detect schemes, as
+  commands, on a few images of the course data set with an untrained backbone. It runs the
+  submission's files as they are, so a mistake in any part can fail it: its message names them.
 """
 import json
 import shutil
@@ -22,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kit import load, make_problem_dir, run_script, shared_dataset
+from kit import explain, load, load_part, make_problem_dir, run_script, shared_dataset
 from problem_2.p2_support import IMG_SIZE, as_log_scores, smooth_image, write_image
 
 tf = pytest.importorskip("tensorflow")
@@ -56,16 +57,21 @@ def test_inception_v3_has_the_interface_the_kit_uses(inception):
 @pytest.mark.slow
 @pytest.mark.part("2.x", points=1)
 def test_conv_on_inception_v3_gives_8x8_regions(inception, tmp_path):
-    detect = load(2, "detect")
+    detect = load_part(2, "detect", "2.x")
     base, model, kernel, bias = inception
-    path = write_image(tmp_path / "img.jpg", smooth_image(240, 320, seed=1))
-    out = np.asarray(detect.compute_convolutional_KxK_classification(model, str(path)))
-    assert out.shape == (8, 8, 3), f"K = 8 for Inception-v3 at 299 x 299, got shape {out.shape}"
-    image = tf.image.resize(tf.io.decode_jpeg(tf.io.read_file(str(path))), (IMG_SIZE, IMG_SIZE))
-    pooled = np.asarray(base.predict_on_batch(image[None] / 127.5 - 1), np.float64)[0]
-    d = as_log_scores(out).reshape(64, 3).mean(0) - (pooled @ kernel + bias)
-    assert np.allclose(d - d.mean(), 0, atol=1e-3), (
-        "the mean of the 8x8 regions' logits must be the logits of the pooled image")
+    with explain("Problem 2 (x): on Inception-v3 at 299 x 299, "
+                 "compute_convolutional_KxK_classification must classify the 8 x 8 regions of "
+                 "mixed10, the last convolution: the mean of their scores is the whole image's."):
+        path = write_image(tmp_path / "img.jpg", smooth_image(240, 320, seed=1))
+        out = np.asarray(detect.compute_convolutional_KxK_classification(model, str(path)))
+        assert out.shape == (8, 8, 3), f"K = 8 for Inception-v3 at 299 x 299, got shape {out.shape}"
+        image = tf.image.resize(tf.io.decode_jpeg(tf.io.read_file(str(path))), (IMG_SIZE, IMG_SIZE))
+        pooled = np.asarray(base.predict_on_batch(image[None] / 127.5 - 1), np.float64)[0]
+        logits = pooled @ kernel + bias
+        d = as_log_scores(out).reshape(64, 3).mean(0) - logits
+        assert np.allclose(d - d.mean(), 0, atol=1e-3), (
+            f"the mean of the 8x8 regions' scores must be the pooled image's scores "
+            f"{np.round(logits, 4).tolist()}; they differ by {np.round(d - d.mean(), 4).tolist()}")
 
 
 # ---- TensorBoard ---------------------------------------------------------------------------
@@ -207,7 +213,7 @@ def copy_subset(src, dst, per_class):
 
 @pytest.mark.slow
 @pytest.mark.needs_shared
-@pytest.mark.part("2.iv", points=1)
+@pytest.mark.e2e("2.iv", causes=("2.i", "2.ii", "2.iii", "2.vi", "2.vii", "2.x", "2.xii"))
 def test_end_to_end_commands_on_the_course_images(tmp_path):
     data = shared_dataset("P2_cats_and_dogs")
     work = make_problem_dir(tmp_path, 2)
