@@ -199,7 +199,13 @@ def svm(data, basis_function=identity_phi, epochs=10, ret_dec_p=False):
     for epoch in range(epochs):
         for metric in (train_loss, train_accuracy, eval_loss, eval_accuracy):
             metric.reset_state()
-        run_epoch()
+        try:
+            run_epoch()
+        except NotImplementedError as exc:  # a stub traced inside run_epoch: drop TF's wrapping
+            stub = STUB_RE.search(str(exc))
+            if stub is None:
+                raise
+            raise NotImplementedError(stub.group(0)) from None
         print(template.format(epoch + 1, float(train_loss.result()),
                               100 * float(train_accuracy.result()),
                               float(eval_loss.result()), 100 * float(eval_accuracy.result())))

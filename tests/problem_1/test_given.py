@@ -199,3 +199,19 @@ def test_outputs_land_in_the_kit_from_any_folder(tmp_path):
     assert (problem / "hog_misclass_idx.npy").is_file()
     assert sorted(p.name for p in elsewhere.iterdir()) == ["driver.py"], "nothing may land in the current folder"
     assert "../plots/svm_linear.png" not in proc.stdout
+
+
+def test_svm_reports_a_stub_traced_in_its_training_loop_in_one_line(monkeypatch):
+    """A stub raised while TensorFlow traces train_step (here: loss) comes out of svm() as the
+    stub's own message, not wrapped in TensorFlow's "in user code:" report."""
+    def stub(*args, **kwargs):
+        raise NotImplementedError("Problem 1 (ii): implement loss")
+    monkeypatch.setattr(svm_tf, "loss", stub)
+    np.random.seed(0)
+    x, y = utils.generate_data_lin(64)
+    data = {"x_train": x, "y_train": y, "x_eval": x, "y_eval": y, "x_pred": x, "name": "test"}
+    with pytest.raises(NotImplementedError) as exc:
+        svm_tf.svm(data, epochs=1)
+    message = str(exc.value)
+    # The starter stops earlier, at its empty params: one clean line as well.
+    assert svm_tf.STUB_RE.fullmatch(message), f"not one clean line: {message[:300]!r}"
