@@ -30,6 +30,11 @@ Conventions (the same as skimage.feature.hog, which the tests compare against):
 All arithmetic is float32. A batch is processed as a whole: one call for the whole data set is
 much faster than a loop over images.
 """
+import os
+
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")  # before TensorFlow is imported: quiet start-up
+os.environ.setdefault("TF_ENABLE_ONEDNN_OPTS", "0")  # TF 2.21 prints its oneDNN notice regardless
+
 import numpy as np
 import tensorflow as tf
 

@@ -215,3 +215,18 @@ def test_svm_reports_a_stub_traced_in_its_training_loop_in_one_line(monkeypatch)
     message = str(exc.value)
     # The starter stops earlier, at its empty params: one clean line as well.
     assert svm_tf.STUB_RE.fullmatch(message), f"not one clean line: {message[:300]!r}"
+
+
+@pytest.mark.slow  # a fresh process (TensorFlow start-up)
+def test_start_up_is_quiet(tmp_path):
+    """svm_tf.py silences TensorFlow's start-up lines itself (before importing it)."""
+    import subprocess
+    import sys
+    from kit import make_problem_dir, script_env
+    problem = make_problem_dir(tmp_path, 1)
+    env = {k: v for k, v in script_env().items() if k not in ("TF_CPP_MIN_LOG_LEVEL", "TF_ENABLE_ONEDNN_OPTS")}
+    proc = subprocess.run([sys.executable, "svm_tf.py", "--help"], cwd=problem, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0 and "--type" in proc.stdout, proc.stderr[-2000:]
+    noisy = [ln for ln in proc.stderr.splitlines() if "oneDNN" in ln or "cpu_feature_guard" in ln]
+    assert not noisy, "TensorFlow's start-up lines are printed:\n" + "\n".join(noisy)
