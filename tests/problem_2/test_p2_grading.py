@@ -165,9 +165,12 @@ def run_retrain(retrain, monkeypatch, tmp_path, steps, stop_after_fit, train=Tru
 
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(retrain, "create_base_model", lambda weights=None: base)
-    monkeypatch.setattr(retrain, "get_bottleneck_dataset",
-                        lambda model, img_dir, img_size: (
-                            tf.data.Dataset.from_tensor_slices((x, y)), len(x)))
+    def bottlenecks(model, *args, **kwargs):
+        return tf.data.Dataset.from_tensor_slices((x, y)), len(x)
+
+    monkeypatch.setattr(retrain, "get_bottleneck_dataset", bottlenecks)
+    if hasattr(retrain, "cached_bottleneck_dataset"):  # the given cache around part (i)
+        monkeypatch.setattr(retrain, "cached_bottleneck_dataset", bottlenecks)
     monkeypatch.setattr(retrain, "fit_classifier", fake_fit)
     monkeypatch.setattr(retrain, "write_graph", lambda model, log_dir=None: None)  # not graded
     monkeypatch.setattr(retrain, "STEPS", steps, raising=False)

@@ -24,6 +24,9 @@ def mean_colour_classifier():
                               keras.layers.GlobalAveragePooling2D(),
                               keras.layers.Dense(3), keras.layers.Softmax()])
     model.layers[1].set_weights([10 * np.eye(3, dtype=np.float32), np.zeros(3, np.float32)])
+    # Compiled, as retrain.py saves the full model: classify may call model.evaluate.
+    model.compile(loss=keras.losses.CategoricalCrossentropy(),
+                  metrics=[keras.metrics.CategoricalAccuracy()])
     return model
 
 
