@@ -9,7 +9,9 @@
               limits, the per-test watchdog, merged results)
    and, with --full, the plain `pytest tests/problem_N --kit-root=SUB` (every test of the
    folder, the grader command before grade.py).
-   Prints the median of each and the ratio grade.py / baseline (goal: at most 1.30).
+   Prints the median wall and CPU time of each and the ratios to the baseline (goal: at most
+   1.30). CPU time (user + sys of the command and its children) is far less sensitive to
+   the machine's load than wall time.
 2. A class of --class-size submissions (reference, starter and a mutant, in turn) graded by
    grade_all.py --jobs J; prints the wall time, the time per submission and the time for 40
    submissions extrapolated linearly from it (the pool is kept full; say so when reporting).
@@ -21,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
 import statistics
 import subprocess
@@ -69,10 +72,16 @@ def _mutant_submission(dst: Path, problems) -> Path:
     return dst
 
 
+CPU = []   # CPU seconds (user + sys, the command and every process it waited for) per _timed call
+
+
 def _timed(cmd, cwd=REPO) -> float:
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
     took = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    CPU.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
     if proc.returncode not in (0, 1):   # pytest: 1 = some test failed; both still graded
         sys.exit(f"failed ({proc.returncode}): {' '.join(map(str, cmd))}\n{proc.stdout[-2000:]}{proc.stderr[-2000:]}")
     return took
@@ -103,46 +112,56 @@ def main(argv=None) -> int:
         via = [py, str(REPO / "tools" / "grade.py"), str(sub), "--problems", args.problems,
                "--out", str(tmp / "graded.json"), "--quiet"]
         times = {"baseline": [], "grade.py": [], "full": []}
+        cpu = {"baseline": [], "grade.py": [], "full": []}
         for r in range(args.rounds):
             order = ["baseline", "grade.py"] if r % 2 == 0 else ["grade.py", "baseline"]
             if args.full:
                 order.append("full")
             for what in order:
+                n = len(CPU)
                 if what == "baseline":
                     times[what].append(sum(_timed(c) for c in plain))
                 elif what == "full":
                     times[what].append(sum(_timed(c) for c in full))
                 else:
                     times[what].append(_timed(via))
-                print(f"round {r + 1}: {what} {times[what][-1]:.1f} s", file=sys.stderr)
+                cpu[what].append(sum(CPU[n:]))
+                print(f"round {r + 1}: {what} {times[what][-1]:.1f} s wall, {cpu[what][-1]:.1f} s CPU",
+                      file=sys.stderr)
         graded = json.loads((tmp / "graded.json").read_text())
         assert graded["score"] == graded["max_score"], f"the reference must get full marks: {graded['parts']}"
 
+        if args.class_size < 1:
+            class_s = None
         klass = tmp / "class"
         makers = [_reference_submission, _starter_submission, _mutant_submission]
         for i in range(args.class_size):
             makers[i % 3](klass / f"student_{i:02d}", problems)
-        out = tmp / "class_out"
-        t0 = time.perf_counter()
-        proc = subprocess.run([py, str(REPO / "tools" / "grade_all.py"), str(klass), "--out", str(out),
-                               "--jobs", str(args.jobs), "--problems", args.problems],
-                              capture_output=True, text=True)
-        class_s = time.perf_counter() - t0
-        if proc.returncode != 0:
-            sys.exit(f"grade_all.py failed:\n{proc.stderr[-3000:]}")
+        if args.class_size > 0:
+            out = tmp / "class_out"
+            t0 = time.perf_counter()
+            proc = subprocess.run([py, str(REPO / "tools" / "grade_all.py"), str(klass), "--out", str(out),
+                                   "--jobs", str(args.jobs), "--problems", args.problems],
+                                  capture_output=True, text=True)
+            class_s = time.perf_counter() - t0
+            if proc.returncode != 0:
+                sys.exit(f"grade_all.py failed:\n{proc.stderr[-3000:]}")
 
     med = {k: statistics.median(v) for k, v in times.items() if v}
+    mcpu = {k: statistics.median(v) for k, v in cpu.items() if v}
     print(f"\nGrading one submission (reference), Problem(s) {args.problems}, median of {args.rounds} "
           f"interleaved rounds; machine load inflates absolute seconds, compare ratios.\n")
-    print("| how | seconds | ratio to baseline |")
-    print("| --- | ---: | ---: |")
-    print(f"| baseline: pytest tests/problem_N -m \"{grade.SELECT}\" (one process per problem) | "
-          f"{med['baseline']:.1f} | 1.00 |")
-    print(f"| tools/grade.py (limits, watchdog, merged results) | {med['grade.py']:.1f} | "
-          f"{med['grade.py'] / med['baseline']:.2f} |")
-    if "full" in med:
-        print(f"| plain pytest tests/problem_N (every test of the folder) | {med['full']:.1f} | "
-              f"{med['full'] / med['baseline']:.2f} |")
+    print("| how | wall (s) | wall ratio | CPU (s) | CPU ratio |")
+    print("| --- | ---: | ---: | ---: | ---: |")
+    rows = [("baseline", f"baseline: `pytest tests/problem_N -m \"{grade.SELECT}\"`"),
+            ("grade.py", "`tools/grade.py` (limits, watchdog, merged results)"),
+            ("full", "plain `pytest tests/problem_N` (every test of the folder)")]
+    for key, label in rows:
+        if key in med:
+            print(f"| {label} | {med[key]:.1f} | {med[key] / med['baseline']:.2f} | {mcpu[key]:.1f} | "
+                  f"{mcpu[key] / mcpu['baseline']:.2f} |")
+    if class_s is None:
+        return 0
     per = class_s / args.class_size
     print(f"\n| class | submissions | --jobs | wall (s) | per submission (s) | 40 submissions, extrapolated (min) |")
     print("| --- | ---: | ---: | ---: | ---: | ---: |")
