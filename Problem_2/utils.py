@@ -367,7 +367,8 @@ class DirectoryIterator(keras.utils.PyDataset):
             try:
                 decode_image_bytes(tf.io.read_file(self.filepaths[i]))
             except tf.errors.OpError as exc:
-                raise InputError(f"could not decode {self.filepaths[i]}: {exc.message}") from None
+                raise InputError(f"could not decode {self.filepaths[i]}: "
+                                 f"{tf_error_text(exc)}") from None
 
 
 class ImageDataGenerator:

@@ -591,3 +591,17 @@ def test_retrain_records_an_untrained_backbone_beside_the_model(tmp_path, monkey
             pytest.skip(f"retrain() is not finished yet (parts ii and iii): {exc}")
         assert (utils.untrained_note(model) is not None) == untrained, (
             f"weights={weights}: trained.json must say untrained_backbone={untrained}")
+
+
+def test_tensorflow_errors_are_shown_without_their_op_dump():
+    errors = []
+    for run in (lambda: tf.io.decode_image(b"not an image"),
+                lambda: next(iter(tf.data.Dataset.from_tensors(b"not an image")
+                                  .map(utils.decode_image_bytes)))):
+        with pytest.raises(tf.errors.OpError) as e:
+            run()
+        errors.append(e.value)
+    for exc in errors:
+        text = utils.tf_error_text(exc)
+        assert text and "\n" not in text and not any(s in text for s in ("{{", "[[", "[Op:")), (
+            f"{exc.message!r} -> {text!r}")
