@@ -23,8 +23,8 @@ from __future__ import annotations
 
 import argparse
 import fnmatch
+import json
 import sys
-import tempfile
 import zipfile
 from pathlib import Path
 
@@ -70,9 +70,7 @@ def _add(archive: zipfile.ZipFile, src: Path, name: str, executable: bool = Fals
 
 def write_autograder(out: Path, datasets: Path | None) -> dict:
     """Write the zip; returns {"files": n, "datasets": n, "tests": n, "points": p}."""
-    manifest_dir = Path(tempfile.mkdtemp(prefix="autograder-manifest-"))
-    manifest = grade.build_manifest(cache_dir=manifest_dir)   # fails here if the tests do not collect
-    manifest_file = next(manifest_dir.glob("manifest-*.json"))
+    manifest = grade.build_manifest()        # fails here if the tests do not collect
     out.parent.mkdir(parents=True, exist_ok=True)
     counts = {"files": 0, "datasets": 0, "tests": len(manifest["tests"]),
               "points": sum(t["points"] for t in manifest["tests"])}
@@ -82,15 +80,16 @@ def write_autograder(out: Path, datasets: Path | None) -> dict:
         for rel in kit_files():
             _add(archive, REPO_ROOT / rel, f"kit/{rel.as_posix()}")
             counts["files"] += 1
-        _add(archive, manifest_file, f"kit/build/grading/{manifest_file.name}")
+        # The graded-test list, where grade.py looks for it (its name is the tests' digest).
+        info = zipfile.ZipInfo(f"kit/build/grading/manifest-{manifest['digest']}.json", date_time=(2026, 1, 1, 0, 0, 0))
+        info.external_attr = (0o644 | 0o100000) << 16
+        archive.writestr(info, json.dumps(manifest, indent=1), compress_type=zipfile.ZIP_DEFLATED)
         if datasets is not None:
             for sub in sorted({p.split("/")[0] for ps in grade.DATA.values() for p in ps}):
                 for path in sorted((datasets / sub).rglob("*")):
                     if path.is_file():
                         _add(archive, path, f"datasets/{path.relative_to(datasets).as_posix()}")
                         counts["datasets"] += 1
-    manifest_file.unlink()
-    manifest_dir.rmdir()
     return counts
 
 
