@@ -559,5 +559,5 @@ def explain(sentence: str):
         yield
     except (ExplainedFailure, pytest.skip.Exception, pytest.xfail.Exception, KeyboardInterrupt):
         raise
-    except (Exception, pytest.fail.Exception) as exc:
+    except (Exception, SystemExit, pytest.fail.Exception) as exc:  # sys.exit() in student code too
         raise ExplainedFailure(failure_text(exc, sentence), sentence) from exc

@@ -357,6 +357,8 @@ def test_explain_names_the_error_the_submission_raised(fake_kit):
     assert text.splitlines()[:2] == [SENTENCE, "What the submission did: raised ValueError: shapes (3,1) and (4,1)"]
     assert "Where, in your code" in text and "Problem_1/svm_tf.py, line" in text and ", in loss" in text
     assert "test_harness.py" not in text  # the test's own frames stay out
+    # sys.exit() in a submission's code is an error of that part too, not the end of the run.
+    assert explained(lambda: sys.exit(3)).splitlines()[1] == "What the submission did: raised SystemExit: 3"
 
 
 def _sgd_lr(keras):
