@@ -104,6 +104,13 @@ y_est = model(x, is_prediction=False)
 current_loss = tf.reduce_mean(loss(y_est, y, model.W, params["lam"]))
 y_pred = y_est
 '''}, why="eval_step reports the decision values as predicted labels (validation accuracy wrong)"),
+    dict(id="p1-eval-step-updates-train-metrics", kind="mutant", part="1.ii", regions={EVAL: '''
+y_est = model(x, is_prediction=False)
+current_loss = tf.reduce_mean(loss(y_est, y, model.W, params["lam"]))
+y_pred = model(x, is_prediction=True)
+train_loss.update_state(current_loss)
+train_accuracy.update_state(tf.reshape(y, [-1]), tf.reshape(y_pred, [-1]))
+'''}, why="eval_step also updates the training metrics (printed training accuracy mixes in eval)"),
     dict(id="p1-params-lr-100", kind="mutant", part="1.ii", regions={PARAMS: "'lr': 100,\n'lam': 5e-3,"},
          why="learning rate 100: the regulariser's step wipes W out every batch"),
 

@@ -210,6 +210,24 @@ def test_train_and_eval_metrics_are_updated(capsys):
         assert np.isfinite(last[3]) and last[3] > 0, f"the validation loss is {last[3]}"
 
 
+@pytest.mark.part("1.ii", points=1)
+def test_train_and_eval_metrics_are_kept_apart(capsys):
+    """Eval labels flipped on purpose: a right model scores ~100% in training and ~0% in
+    evaluation; metrics that mix the two batches land in between."""
+    with explain("Problem 1 (ii): train_step must update only the training metrics and "
+                 "eval_step only the evaluation metrics."):
+        data, _ = toy(utils.generate_data_lin, 2000, 500, 1)
+        data["y_eval"] = -data["y_eval"]
+        part_ii.svm(data, epochs=5)
+        epochs = [tuple(map(float, m.groups())) for m in EPOCH_RE.finditer(capsys.readouterr().out)]
+        assert len(epochs) == 5, f"expected one 'Epoch ...' line per epoch (5), got {len(epochs)}"
+        train_acc, val_acc = epochs[-1][2], epochs[-1][4]
+        assert train_acc >= 95.0 and val_acc <= 5.0, \
+            (f"on separable data with the eval labels flipped, epoch 5 prints training accuracy "
+             f"{train_acc:.2f}% (expected about 100%) and validation accuracy {val_acc:.2f}% "
+             "(expected about 0%)")
+
+
 def spy_on_models(module, monkeypatch, W=None, b=None):
     """Record the SVM instances svm() creates (optionally starting from given weights)."""
     created = []
