@@ -301,11 +301,12 @@ def plot_results(x, y_true, y_pred, title, path, line=None):
 
 
 def shown(path):
-    """A path as the user would type it from the current folder (../plots/x.png)."""
+    """A path as the handout writes it from Problem_1 (../plots/x.png); absolute from far away."""
     try:
-        return os.path.relpath(path)
+        rel = os.path.relpath(path)
     except ValueError:  # another drive on Windows
         return str(path)
+    return str(path) if rel.startswith(os.path.join(os.pardir, os.pardir)) else rel
 
 
 def toy_data(generate, n_train=5000, n_eval=1000, n_pred=1000):
