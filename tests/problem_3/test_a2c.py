@@ -532,7 +532,7 @@ class RandomActor:
         return int(np.random.randint(ACTION_DIM))
 
 
-SHORT_RUN_MARGIN = 30.  # 3.vi: trained - random mean test reward; sweep (seed 1) min 125
+SHORT_RUN_MARGIN = 30.  # 3.vi: trained - random mean test reward; sweep worst 62.6 (Adam 3e-3)
 
 
 def short_run(a2c, seed, make_critic=None):

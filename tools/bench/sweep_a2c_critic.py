@@ -9,8 +9,8 @@ tests/problem_3/test_a2c.py measures it (its functions are imported from there):
 - loss drop: mean squared TD error, mean of the last 10 of 400 steps / the first
   (bar LOSS_DROP_BAR);
 - constant reward: max |V(s) - 2.5| after 1000 steps (bar VALUE_TOLERANCE);
-- short run (3.vi, seed 1): mean test reward of the trained policy minus a random one's
-  (bar SHORT_RUN_MARGIN, or 4 standard errors).
+- short run (3.vi): mean test reward of the trained policy minus a random one's (bar
+  SHORT_RUN_MARGIN, or 4 standard errors), over seeds 1, 2, 3 until one passes, as the test.
 Prints a markdown table; README.md (Problem 3, thresholds) keeps it.
 """
 import argparse
@@ -97,36 +97,44 @@ def critic_classes(a2c):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--no-short-runs", action="store_true", help="skip the 3.vi short runs")
+    parser.add_argument("--only", nargs="+", help="only these critics (names as in the table)")
     args = parser.parse_args(argv)
     t = load_tests()
     a2c = t.kit.load(3, "A2C", source="ref")
     import keras
     rows = []
     for name, cls in critic_classes(a2c).items():
+        if args.only and name not in args.only:
+            continue
+
         def make(cls=cls):
             keras.utils.set_random_seed(0)
             return cls(t.STATE_DIM)
         first, last = t.measure_loss_drop(make())
         value_err = float(np.abs(t.measure_constant_reward(make()) - 1 / (1 - a2c.GAMMA)).max())
         short = margin = float("nan")
+        seed = None
         if not args.no_short_runs:
             import contextlib
             import io
-            with contextlib.redirect_stdout(io.StringIO()):
-                trained, baseline, margin = t.short_run(a2c, 1, lambda cls=cls: cls(t.STATE_DIM))
-            short = float(np.mean(trained) - np.mean(baseline))
-        rows.append((name, last / first, value_err, short, margin))
+            for seed in (1, 2, 3):  # as the test: the first seed whose run beats the margin
+                with contextlib.redirect_stdout(io.StringIO()):
+                    trained, baseline, margin = t.short_run(a2c, seed, lambda cls=cls: cls(t.STATE_DIM))
+                short = float(np.mean(trained) - np.mean(baseline))
+                if short > margin:
+                    break
+        rows.append((name, last / first, value_err, short, margin, seed))
         print(f"{name}: {rows[-1][1:]}", file=sys.stderr, flush=True)
 
     print("| critic | loss drop (last / first) | max abs(V - 2.5) | short run: trained - random "
-          "(margin) |")
+          "(margin), seed |")
     print("|---|---:|---:|---:|")
-    for name, drop, err, short, margin in rows:
-        print(f"| {name} | {drop:.3f} | {err:.3f} | {short:.1f} ({margin:.1f}) |")
-    drops, errs, shorts = zip(*[(r[1], r[2], r[3]) for r in rows])
+    for name, drop, err, short, margin, seed in rows:
+        print(f"| {name} | {drop:.3f} | {err:.3f} | {short:.1f} ({margin:.1f}), seed {seed} |")
+    drops, errs, shorts = zip(*[(r[1], r[2], r[3] - r[4]) for r in rows])
     print(f"\nWorst over the sweep: loss drop {max(drops):.3f} (bar < {t.LOSS_DROP_BAR}), "
           f"max abs(V - 2.5) {max(errs):.3f} (bar < {t.VALUE_TOLERANCE}), short run "
-          f"{min(shorts):.1f} (bar > {t.SHORT_RUN_MARGIN:g} or 4 standard errors).")
+          f"{min(shorts):+.1f} over its margin ({t.SHORT_RUN_MARGIN:g} or 4 standard errors).")
 
 
 if __name__ == "__main__":
