@@ -157,7 +157,7 @@ def svm(data, basis_function=identity_phi, epochs=10, ret_dec_p=False):
         # model.trainable_variables and apply it with the optimizer. Finally compute the
         # predicted labels y_pred of the batch.
         # Keras 3 optimizers have no minimize(): apply the tape's gradients yourself.
-        with tf.GradientTape() as tape:
+        with tf.GradientTape() as tape:  # records the forward pass for the gradient
             y_est = model(x, is_prediction=False)
             current_loss = tf.reduce_mean(loss(y_est, y, model.W, params["lam"]))
         grads = tape.gradient(current_loss, model.trainable_variables)
