@@ -62,7 +62,7 @@ def main():
     print(f"| `python svm_tf.py --type hog` (600 epochs, whole command) | {kit_seconds:.1f} | {kit_accuracy:.2f}% |")
     print(f"| LinearSVC(hinge, C=1) on the same HOG features (HOG + fit) | {svc_seconds:.1f} | {svc_accuracy:.2f}% |")
     print(f"\nAccuracy gap: {kit_accuracy - svc_accuracy:+.2f} points (the 1.ix end-to-end check's bar: "
-          "-3 points, see README's Problem 1 thresholds); "
+          "-8 points, see README's Problem 1 thresholds); "
           f"command time {kit_seconds:.1f} s (bar: <= 30 s on 2 cores), "
           f"{kit_seconds / svc_seconds:.1f}x LinearSVC's (absolute seconds grow with machine load).")
 
