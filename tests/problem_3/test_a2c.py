@@ -564,10 +564,13 @@ def test_short_training_runs_beat_a_random_policy(a2c):
     runs must beat a random policy over 20 test episodes by the margin of short_run."""
     results = []
     for seed in (1, 2, 3):
+        missing = None
         try:
             trained, baseline, margin = short_run(a2c, seed)
         except NotImplementedError as exc:
-            pytest.fail(f"Problem 3 (vi): the training run needs the Critic: {exc}", pytrace=False)
+            missing = str(exc)
+        if missing:  # failed outside the except block: one message, no chained traceback
+            pytest.fail(f"Problem 3 (vi): the training run needs the Critic: {missing}", pytrace=False)
         results.append(f"seed {seed}: trained policy {np.mean(trained):.1f}, random "
                        f"{np.mean(baseline):.1f}, margin needed {margin:.1f}")
         if np.mean(trained) > np.mean(baseline) + margin:
