@@ -138,6 +138,9 @@ def test_actor_train_step_is_one_adam_step_on_the_policy_gradient(a2c, tf):
                                         tf.constant(td_error))
     grads = [g.numpy() for g in policy_tape.gradient(loss, variables)]
 
+    # the original's TF1 AdamOptimizer epsilon: Keras' default 1e-7 trains measurably worse
+    # (tools/bench/bench_a2c.py --lockstep / --side-by-side)
+    assert float(actor.optimizer.epsilon) == 1e-8, f"Adam epsilon {actor.optimizer.epsilon}, not 1e-8"
     got = actor.train_step(state, action, td_error)
     np.testing.assert_allclose(np.asarray(got), expected_v.numpy(), rtol=1e-5, atol=1e-6)
     # Adam's first step, lr 0.01: -lr * g * sqrt(1 - beta2) / (sqrt(1 - beta2) * |g| + eps), with
