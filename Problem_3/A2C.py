@@ -129,7 +129,7 @@ class Actor:
                                   name='actor_outputs'),
         ], name='sequential')
         # epsilon 1e-8 as the original's tf.train.AdamOptimizer (Keras defaults to 1e-7, which
-        # damps the steps of the many weights whose gradients are that small)
+        # damps the steps of weights with small gradients: the updates differ from the original's)
         self.optimizer = tf.keras.optimizers.Adam(.01, epsilon=1e-8)
         # the policy pi(.|s) as one concrete graph function: get_action calls it at every
         # environment step, and a concrete function skips tf.function's per-call checks

@@ -138,8 +138,8 @@ def test_actor_train_step_is_one_adam_step_on_the_policy_gradient(a2c, tf):
                                         tf.constant(td_error))
     grads = [g.numpy() for g in policy_tape.gradient(loss, variables)]
 
-    # the original's TF1 AdamOptimizer epsilon: Keras' default 1e-7 trains measurably worse
-    # (tools/bench/bench_a2c.py --lockstep / --side-by-side)
+    # the original's TF1 AdamOptimizer epsilon: with Keras' default 1e-7 the updates differ from
+    # the original's (tools/bench/bench_a2c.py --lockstep)
     assert float(actor.optimizer.epsilon) == 1e-8, f"Adam epsilon {actor.optimizer.epsilon}, not 1e-8"
     got = actor.train_step(state, action, td_error)
     np.testing.assert_allclose(np.asarray(got), expected_v.numpy(), rtol=1e-5, atol=1e-6)
