@@ -8,7 +8,6 @@ Keras 2 ImageDataGenerator that the original starter code used (Keras 3 removed 
 a keras.utils.PyDataset (Keras 2's DirectoryIterator was a keras.utils.Sequence), so
 model.predict / evaluate / fit take it; each batch's images are decoded in parallel.
 """
-import concurrent.futures
 import contextlib
 import json
 import math
@@ -303,7 +302,6 @@ class DirectoryIterator(keras.utils.PyDataset):
         self.batch_index = 0
         self.total_batches_seen = 0
         self._rng = np.random.default_rng(seed)
-        self._pool, self._pending = None, None  # next(): the following batch, read ahead
         self._set_index_array()
 
     def _set_index_array(self):
@@ -320,29 +318,16 @@ class DirectoryIterator(keras.utils.PyDataset):
         return self._load(self._batch_indices(idx % len(self)))
 
     def __next__(self):
-        indices = self._batch_indices(self.batch_index)
-        pending, self._pending = self._pending, None
-        if pending is not None and np.array_equal(pending[0], indices):
-            batch = pending[1].result()  # read while the caller ran the network
-        else:
-            batch = self._load(indices)
+        batch = self._load(self._batch_indices(self.batch_index))
         self.batch_index += 1
         self.total_batches_seen += 1
         if self.batch_index == len(self):  # a full pass: start over, as Keras 2 did
             self.reset()
             self._set_index_array()
-        # Start reading the next batch now: a loop of next() and model calls overlaps them.
-        following = self._batch_indices(self.batch_index)
-        self._pending = (following, self._reader().submit(self._load, following))
         return batch
 
     def _batch_indices(self, idx):
         return self.index_array[idx * self.batch_size:(idx + 1) * self.batch_size]
-
-    def _reader(self):
-        if self._pool is None:
-            self._pool = concurrent.futures.ThreadPoolExecutor(1, "image_generator")
-        return self._pool
 
     def next(self):
         """Keras 2's spelling of next(it)."""
