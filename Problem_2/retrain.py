@@ -239,6 +239,12 @@ def write_graph(model, log_dir=LOG_DIR):
         tf.summary.trace_export(name="full_model", step=0)
         tf.summary.graph(concrete.graph.as_graph_def(add_shapes=True))
     writer.close()
+    # TF 2.21's trace_export leaves graph collection on: every later eager op would pile into
+    # the next trace (a second write_graph in one process then gives TensorBoard graphs it
+    # cannot merge). Turn it off.
+    from tensorflow.python.eager import context
+
+    context.context().disable_graph_collection()
 
 
 def retrain(image_dir, weights="imagenet", steps=STEPS):

@@ -605,3 +605,34 @@ def test_tensorflow_errors_are_shown_without_their_op_dump():
         text = utils.tf_error_text(exc)
         assert text and "\n" not in text and not any(s in text for s in ("{{", "[[", "[Op:")), (
             f"{exc.message!r} -> {text!r}")
+
+
+def test_a_second_graph_in_one_process_holds_only_its_own_trace(tmp_path):
+    """TF 2.21's trace_export leaves graph collection on; write_graph must not let later
+    eager work (here: a training run) pile into the next trace."""
+    keras = pytest.importorskip("keras")
+    from tensorflow.core.protobuf import config_pb2
+
+    from problem_2.p2_support import tiny_base
+
+    retrain = load(2, "retrain")
+
+    def traced_graphs(log_dir):
+        counts = []
+        for path in Path(log_dir, "graph").glob("events.out.tfevents.*"):
+            for event in tf.compat.v1.train.summary_iterator(str(path)):
+                for v in event.summary.value:
+                    if v.tag == "full_model":
+                        meta = config_pb2.RunMetadata()
+                        meta.ParseFromString(tf.make_ndarray(v.tensor).item())
+                        counts.append(len(meta.function_graphs))
+        return counts
+
+    model = keras.Sequential([tiny_base(filters=4), keras.layers.Dense(3, name="classifier")])
+    model(np.zeros((1, 299, 299, 3), np.float32))
+    retrain.write_graph(model, str(tmp_path / "first"))
+    tf.data.Dataset.range(3).map(lambda i: i + 1).reduce(np.int64(0), lambda a, b: a + b)
+    model.predict_on_batch(np.zeros((2, 299, 299, 3), np.float32))
+    retrain.write_graph(model, str(tmp_path / "second"))
+    first, second = traced_graphs(tmp_path / "first"), traced_graphs(tmp_path / "second")
+    assert first == second == [1], f"function graphs per trace: first {first}, second {second}"
