@@ -86,6 +86,32 @@ def sweep_training(seeds, steps_list=(25, 50, 100)):
           f"after {g.TRAIN_STEPS} steps)", ["variant", "steps", "min", "mean"], rows)
 
 
+def sweep_loss_metric():
+    """The loss/metric check of 2.ii on the test's batch, for correct and wrong pairs."""
+    scores, classes, _ = g.labelled_batch(np.random.default_rng(5))
+    y = np.eye(3, dtype=np.float32)[classes]
+    p = g.softmax(scores)
+    ce = float(np.mean(-np.log(p[np.arange(len(y)), classes])))
+    cce, bce = keras.losses.CategoricalCrossentropy, keras.losses.BinaryCrossentropy
+    cases = [("probabilities, CategoricalCrossentropy()", p, cce(), "categorical_accuracy"),
+             ("probabilities, 'categorical_crossentropy'", p, "categorical_crossentropy", "accuracy"),
+             ("logits, CategoricalCrossentropy(from_logits=True)", scores, cce(from_logits=True),
+              "accuracy"),
+             ("MISTAKE probabilities, from_logits=True", p, cce(from_logits=True), "accuracy"),
+             ("MISTAKE logits, CategoricalCrossentropy()", scores, cce(), "accuracy"),
+             ("MISTAKE probabilities, BinaryCrossentropy / BinaryAccuracy", p, bce(),
+              "binary_accuracy")]
+    rows = []
+    for name, out, loss, metric in cases:
+        fn = keras.losses.get(loss) if isinstance(loss, str) else loss
+        value = float(np.mean(np.asarray(fn(tf.constant(y), tf.constant(out, tf.float32)))))
+        m = keras.metrics.get(metric if metric != "accuracy" else "categorical_accuracy")
+        acc = float(np.mean(np.asarray(m(tf.constant(y), tf.constant(out, tf.float32)))))
+        rows.append([name, f"{value:.4f}", f"{abs(value - ce) / ce:.1%}", f"{acc:.3f}"])
+    table(f"2.ii loss and metric on the test's batch (cross-entropy {ce:.4f}, accuracy 0.5; "
+          "bars 1e-3 relative, 1e-6)", ["output, loss", "loss", "off by", "metric"], rows)
+
+
 # ---- 2.vii -----------------------------------------------------------------------------------
 
 def brute_force(model, image_path, nH, nW, pad):
@@ -201,6 +227,7 @@ def main():
     tf.get_logger().setLevel("ERROR")  # retracing warnings of the many small models
     with tempfile.TemporaryDirectory() as tmp:
         if "ii" in only:
+            sweep_loss_metric()
             sweep_training(args.seeds)
         if "vii" in only:
             sweep_brute(tmp)
