@@ -82,9 +82,14 @@ def on_some_layout(check, base, kernel, bias, layouts=LAYOUTS):
         except NotImplementedError:
             raise
         except Exception as exc:  # an assertion, or an error in the code under test
-            errors.append(f"  with the full model {layout}: {type(exc).__name__}: {exc}")
-    pytest.fail("wrong for every model layout of the handout:\n" + "\n".join(errors),
-                pytrace=False)
+            errors.append((layout, exc))
+    first = errors[0][1]
+    if not isinstance(first, AssertionError) and all(
+            type(e) is type(first) and str(e) == str(first) for _, e in errors):
+        raise first  # the same error on every layout: report it as raised (hint, your lines)
+    pytest.fail("wrong for every model layout of the handout:\n" + "\n".join(
+        f"  with the full model {layout}: {type(e).__name__}: {e}" for layout, e in errors),
+        pytrace=False)
 
 
 def softmax(z):
