@@ -299,7 +299,9 @@ def test_run_autograder_reference_starter_and_mutant(autograder_root):
     parts = _by_part(gs)
     assert gs["score"] == 0 and all(got == 0 for got, _ in parts.values()), f"the starter must score zero: {parts}"
     assert sum(of for _, of in parts.values()) == maximum, "the maximum must not depend on the submission"
-    assert "NotImplementedError" in gs["output"] or "implement" in gs["output"], gs["output"][:2000]
+    for label in parts:   # the visible summary names each part and says why its tests failed
+        assert f"Problem {label}: 0/" in gs["output"], f"no summary line for {label}:\n{gs['output'][:2000]}"
+    assert all(t["output"].strip() for t in gs["tests"]), "every failed test must say why, hidden ones too"
 
     # one mistake in circle_phi (1.vi), nested one folder deep: loses 1.vi only
     gs = run_autograder(autograder_root, {"hw1/Problem_1/svm_tf.py": with_region("circle_phi", MUTANT_CIRCLE)})
