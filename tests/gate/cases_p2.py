@@ -111,6 +111,9 @@ model.add(retrain_activation)
     dict(id="p2-iii-retrain-model", kind="variant", part="2.iii", regions={FULL: '''
 model = keras.Sequential([base_model, retrain_model])
 '''}, why="Sequential([base, retrain_model]) (get_layer('classifier') fails at the top level)"),
+    dict(id="p2-iii-no-activation", kind="mutant", part="2.iii", regions={FULL: '''
+model = keras.Sequential([base_model, retrain_layer])
+'''}, why="the full model drops the classifier's softmax: scores where the classifier gives probabilities"),
     dict(id="p2-iii-fresh-dense", kind="mutant", part="2.iii", regions={FULL: '''
 model = keras.Sequential([base_model, keras.layers.Dense(3, name="classifier"),
                           keras.layers.Softmax()])

@@ -14,11 +14,12 @@ logits from the conv scheme; numpy arrays or tensors; a saliency map at the netw
 size or at the image's. Thresholds and their measured spread: README, Problem 2 grading.
 """
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from kit import explain, load_part
+from kit import explain, load, load_part
 from problem_2.p2_support import (BOTTLENECK, GREEN, GREY, IMG_SIZE, K, RED, as_log_scores,
                                   colour_base, is_probability, make_class_folders, noise_image,
                                   read_normalised, smooth_image, tiny_base, write_image)
@@ -316,7 +317,7 @@ def test_training_separates_a_separable_bottleneck_set(monkeypatch, tmp_path):
             f"{TRAIN_ACCURACY_BAR:.0%}")
 
 
-@pytest.mark.part("2.iii", points=3)
+@pytest.mark.part("2.iii", points=2)
 def test_full_model_is_the_trained_classifier_on_the_base(monkeypatch, tmp_path):
     retrain = load_part(2, "retrain", "2.iii")
     with explain("Problem 2 (iii): the full model must be a Sequential model of the base model "
@@ -344,6 +345,33 @@ def test_full_model_is_the_trained_classifier_on_the_base(monkeypatch, tmp_path)
             f"the trained classifier gives {np.round(softmax(logits[:1])[0], 4).tolist()}")
         labels = np.eye(3, dtype=np.float32)[[0, 1, 2, 0]]
         model.evaluate(images, labels, verbose=0)  # saved compiled: classify may evaluate
+
+
+@pytest.mark.part("2.iii", points=1)
+def test_full_model_ends_as_the_submissions_own_classifier(monkeypatch, tmp_path):
+    """The submission's own (ii) and (iii) together: the full model must give what its own
+    classifier gives (probabilities for a softmax classifier, logits for a logits one)."""
+    with explain("Problem 2 (iii): the full model must end with the same output as your "
+                 "linear classifier of part (ii) (its activation included), on the base "
+                 "model's features."):
+        (tmp_path / "own").mkdir()
+        try:
+            seen, base, _, _ = run_retrain(load(2, "retrain"), monkeypatch, tmp_path / "own",
+                                           steps=1, stop_after_fit=False, train=False)
+        except Exception:  # the submission's (ii) fails (graded there): use the reference's
+            (tmp_path / "ref").mkdir()
+            seen, base, _, _ = run_retrain(load_part(2, "retrain", "2.iii"), monkeypatch,
+                                           tmp_path / "ref", steps=1, stop_after_fit=False,
+                                           train=False)
+        path = Path.cwd() / "trained_models" / "trained.keras"
+        assert path.is_file(), "retrain() saved no model at trained_models/trained.keras"
+        model = keras.models.load_model(path)
+        images = np.random.default_rng(4).uniform(-1, 1, (3, IMG_SIZE, IMG_SIZE, 3)).astype(np.float32)
+        own = np.asarray(seen["retrain_model"](base(images)), np.float64)
+        got = np.asarray(model(images), np.float64)
+        assert got.shape == own.shape and np.allclose(got, own, atol=1e-5), (
+            f"your classifier gives {np.round(own[0], 4).tolist()} for the first image's "
+            f"features, the full model gives {np.round(got[0], 4).tolist()}")
 
 
 # ---- (vi) classify ---------------------------------------------------------------------------
