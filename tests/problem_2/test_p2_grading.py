@@ -3,7 +3,8 @@
 Each part is graded on its own: a test of part k loads the file with the submission's
 region(s) of part k and the reference's other regions (kit.load_part), and builds every model
 it needs from small stand-ins for Inception-v3 (tests/problem_2/p2_support.py) with
-Inception-v3's sizes (2048-vectors, 8 x 8 regions), never with the submission's retrain():
+Inception-v3's sizes (2048-vectors, 8 x 8 regions), never with the submission's retrain()
+(one 2.iii test checks the submission's own (ii) and (iii) together, see there):
 - a random tanh CNN (tiny_base) where any network will do;
 - colour_base, whose features are mean colours, where an image with planted red / green
   patches must be found by the detector (red -> cat, green -> dog).
