@@ -477,8 +477,8 @@ def planted_image(height, width, cells, grid, margin=False):
 
 
 # Measured spread (tools/sweep/sweep_p2.py) over paddings from 1 pixel to a whole window: the
-# window holding a pattern is within 0.00 of the top score; the best window 2+ cells away
-# scores at least 0.60 less. Bars: a tie within 0.02, far windows at least 0.2 less.
+# window holding a pattern is within 0.000 of the top score; the best window 2+ cells away
+# scores at least 0.662 less. Bars: a tie within 0.02, far windows at least 0.2 less.
 BRUTE_TIE, BRUTE_FAR_GAP = 0.02, 0.2
 
 
@@ -518,8 +518,10 @@ SENTENCE_X = ("Problem 2 (x): compute_convolutional_KxK_classification must run 
               "it through the trained classifier, giving (K, K, 3): region (i, j) is row i, "
               "column j of the last convolution's grid.")
 
-# Measured: float32 rounding puts the mean of the regions' logits within 2e-5 of the pooled
-# image's logits (|logits| ~ 3); the bar is 2e-3 (relative to the largest logit, at least 1).
+# Measured (tools/sweep/sweep_p2.py, 3 layouts x 5 seeds): float32 rounding puts the mean of
+# the regions' logits within 3e-7 of the pooled image's (|logits| up to 3); the bar is 2e-3
+# (relative to the largest logit, at least 1). Mistakes that only permute regions keep the
+# mean: the planted-pattern test catches those.
 CONV_TOL = 2e-3
 
 
@@ -605,8 +607,9 @@ def fd_saliency(score, x, pixels, eps):
     return np.abs(grad).max(axis=1)
 
 
-# Measured (tools/sweep/sweep_p2.py): the reference's M and the finite differences differ by
-# 0.3-1.5% (relative, over the sampled pixels), the mutants by 20% or more; the bar is 5%.
+# Measured (tools/sweep/sweep_p2.py, 5 seeds): correct M (image size or 299 x 299) and the
+# finite differences differ by 0.02-0.05% (relative, over the sampled pixels); the mutants by
+# 13% (mean over channels) to 108%; the bar is 5%.
 SALIENCY_TOL = 0.05
 
 
