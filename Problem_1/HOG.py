@@ -33,10 +33,19 @@ much faster than a loop over images.
 import os
 
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")  # before TensorFlow is imported: quiet start-up
-os.environ.setdefault("TF_ENABLE_ONEDNN_OPTS", "0")  # TF 2.21 prints its oneDNN notice regardless
+# TF 2.21 also prints oneDNN / CPU-feature notices while it loads, whatever the log level
+# (TF_ENABLE_ONEDNN_OPTS=0 would hide them, but oneDNN makes convolutions 1.3-1.9x faster
+# on x86 CPUs): hide stderr for the import alone; an import error still raises as usual.
+_stderr = os.dup(2)
+with open(os.devnull, "w") as _null:
+    os.dup2(_null.fileno(), 2)
+    try:
+        import tensorflow as tf
+    finally:
+        os.dup2(_stderr, 2)
+        os.close(_stderr)
 
 import numpy as np
-import tensorflow as tf
 
 # Big batches run XLA-compiled: XLA fuses the elementwise work and the one-hot votes into a few
 # loops, several times faster and leaner. It compiles anew for every image shape, though, which

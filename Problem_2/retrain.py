@@ -22,8 +22,7 @@ import os
 import socket
 import sys
 
-os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")  # TensorFlow's start-up lines
-os.environ.setdefault("TF_ENABLE_ONEDNN_OPTS", "0")  # TF 2.21 prints its oneDNN notice regardless
+import utils  # noqa: E402,F401  (first: it loads TensorFlow without its start-up notices)
 
 import keras  # noqa: E402
 import numpy as np  # noqa: E402

@@ -14,14 +14,21 @@ import math
 import os
 import sys
 
-# Silence TensorFlow's start-up lines (before it is imported). TF 2.21 prints its oneDNN
-# notice whatever the log level, unless oneDNN's custom operations are off.
-os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
-os.environ.setdefault("TF_ENABLE_ONEDNN_OPTS", "0")
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")  # before TensorFlow is imported: quiet start-up
+# TF 2.21 also prints oneDNN / CPU-feature notices while it loads, whatever the log level
+# (TF_ENABLE_ONEDNN_OPTS=0 would hide them, but oneDNN makes convolutions 1.3-1.9x faster
+# on x86 CPUs): hide stderr for the import alone; an import error still raises as usual.
+_stderr = os.dup(2)
+with open(os.devnull, "w") as _null:
+    os.dup2(_null.fileno(), 2)
+    try:
+        import tensorflow as tf
+    finally:
+        os.dup2(_stderr, 2)
+        os.close(_stderr)
 
 import keras  # noqa: E402
 import numpy as np  # noqa: E402
-import tensorflow as tf  # noqa: E402
 
 IMG_SIZE = 299
 LABELS = ["cat", "dog", "neg"]

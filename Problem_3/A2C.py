@@ -19,8 +19,18 @@ import os
 import sys
 import warnings
 
-os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")  # keep TensorFlow's start-up chatter out
-os.environ.setdefault("TF_ENABLE_ONEDNN_OPTS", "0")  # TF 2.21 prints its oneDNN notice regardless of the log level
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")  # before TensorFlow is imported: quiet start-up
+# TF 2.21 also prints oneDNN / CPU-feature notices while it loads, whatever the log level
+# (TF_ENABLE_ONEDNN_OPTS=0 would hide them, but oneDNN makes convolutions 1.3-1.9x faster
+# on x86 CPUs): hide stderr for the import alone; an import error still raises as usual.
+_stderr = os.dup(2)
+with open(os.devnull, "w") as _null:
+    os.dup2(_null.fileno(), 2)
+    try:
+        import tensorflow as tf
+    finally:
+        os.dup2(_stderr, 2)
+        os.close(_stderr)
 
 
 def has_display():
@@ -38,7 +48,6 @@ if not has_display():
 import gymnasium as gym
 import matplotlib.pyplot as plt
 import numpy as np
-import tensorflow as tf
 from tensorflow.python.framework.convert_to_constants import convert_variables_to_constants_v2
 
 ENV_ID = "CartPole-v0"

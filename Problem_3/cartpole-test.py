@@ -13,8 +13,6 @@ import os
 import sys
 import warnings
 
-os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")  # the kit's start-up noise recipe (no TensorFlow here,
-os.environ.setdefault("TF_ENABLE_ONEDNN_OPTS", "0")  # but the same settings as A2C.py)
 
 ENV_ID = "CartPole-v0"
 GIF_PATH = "../plots/cartpole-test.gif"

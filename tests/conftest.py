@@ -17,7 +17,6 @@ from collections import OrderedDict
 from pathlib import Path
 
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")  # before anything imports TensorFlow
-os.environ.setdefault("TF_ENABLE_ONEDNN_OPTS", "0")  # TF 2.21 prints its oneDNN notice regardless
 os.environ.setdefault("MPLBACKEND", "Agg")           # headless: plots go to files
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 

@@ -274,7 +274,7 @@ def _child_env(work: Path, events: Path, home: Path | None = None) -> dict:
         "PYTHONPATH": str(PLUGIN_DIR), "PYTHONDONTWRITEBYTECODE": "1", "PYTHONUNBUFFERED": "1",
         "GRADE_EVENTS": str(events), "KIT_DATASETS": str(datasets_dir()), "KIT_GRADING": "1",
         "MPLBACKEND": "Agg", "SDL_VIDEODRIVER": "dummy", "CUDA_VISIBLE_DEVICES": "",
-        "TF_CPP_MIN_LOG_LEVEL": "2", "TF_ENABLE_ONEDNN_OPTS": "0",
+        "TF_CPP_MIN_LOG_LEVEL": "2",
     }
     return env
 
