@@ -14,18 +14,7 @@ import re
 import sys
 from pathlib import Path
 
-os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")  # before TensorFlow is imported: quiet start-up
-# TF 2.21 also prints oneDNN / CPU-feature notices while it loads, whatever the log level
-# (TF_ENABLE_ONEDNN_OPTS=0 would hide them, but oneDNN makes convolutions 1.3-1.9x faster
-# on x86 CPUs): hide stderr for the import alone; an import error still raises as usual.
-_stderr = os.dup(2)
-with open(os.devnull, "w") as _null:
-    os.dup2(_null.fileno(), 2)
-    try:
-        import tensorflow as tf
-    finally:
-        os.dup2(_stderr, 2)
-        os.close(_stderr)
+from HOG import hog_descriptor  # first: HOG.py loads TensorFlow without its start-up notices
 
 import matplotlib
 
@@ -33,8 +22,8 @@ if os.name != "nt" and not os.environ.get("DISPLAY") and not os.environ.get("MPL
     matplotlib.use("Agg")  # no screen: plots are only written to files
 import matplotlib.pyplot as plt
 import numpy as np
+import tensorflow as tf
 
-from HOG import hog_descriptor
 from utils import generate_data_basis, generate_data_lin, generate_data_non_lin, maybe_makedirs
 
 DATASET_KEYS = ("train_pos", "train_neg", "eval_pos", "eval_neg", "test_pos", "test_neg")

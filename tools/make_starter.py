@@ -36,7 +36,9 @@ LABEL_RE = re.compile(r"^\s*#\s*(Problem \d+ \([ivxlc]+\))")
 TOP_LEVEL = ["Problem_1", "Problem_2", "Problem_3", "tests", "tools", "README.md",
              "requirements.txt", "pyproject.toml", ".gitignore"]
 INSTRUCTOR_ONLY = ["tools/make_starter.py", "tools/check_platforms.py", "tools/starter_README.md",
-                   "tools/bench", "tests/tools", "tools/gate.py", "tests/gate", "tools/sweep"]
+                   "tools/bench", "tests/tools", "tools/gate.py", "tests/gate", "tools/sweep",
+                   # graders' tools: the grading command, batch grading, the Gradescope autograder
+                   "tools/grade.py", "tools/grade_all.py", "tools/make_autograder.py", "tools/autograder"]
 # Students get their own README (setup, data, commands, self-checks, submission), not this repository's.
 STUDENT_README = REPO_ROOT / "tools" / "starter_README.md"
 PART_MARK_RE = re.compile(r"""mark\.part\(\s*["'](\d+)\.([ivxlc]+)["']""")
