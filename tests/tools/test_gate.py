@@ -1,7 +1,7 @@
 """Tests of tools/gate.py, the mutation / variant gate, and its CI run.
 
-The CI run grades a fixed representative subset of tests/gate/cases_p*.py (per handout part,
-the first variant and the first mutant of the list: `gate.py --ci`). The gate itself is
+CI grades the whole list of tests/gate/cases_p*.py; `gate.py --ci` grades a fixed
+representative subset (per handout part, the first variant and the first mutant of the list). The gate itself is
 checked on cases with a known wrong label: a "variant" that is a mistake and a "mutant" that
 is the reference's own code must both be reported as wrong verdicts (exit 1).
 """
@@ -110,7 +110,8 @@ def test_the_gate_reports_wrong_labels_and_its_test_selection_changes_nothing(tm
         assert any(part in ("1.vi", None) for _, _, part in reaches), (nodeid, reaches)
 
 
-def test_ci_gate_passes():
-    """The CI subset of the gate (budget: 8 minutes on 2 cores)."""
-    proc = run_gate("--ci", timeout=1200)
+def test_full_gate_passes():
+    """The whole list of variants and mistakes (83 cases: 190 s on 2 quiet cores).
+    `python tools/gate.py --ci` runs the representative subset, for a quick look."""
+    proc = run_gate(timeout=1500)
     assert proc.returncode == 0, proc.stdout[-6000:] + proc.stderr[-3000:]
