@@ -21,6 +21,7 @@ import kit
 grade = kit.load_tool("grade")
 make_autograder = kit.load_tool("make_autograder")
 make_starter = kit.load_tool("make_starter")
+gate = kit.load_tool("gate")
 
 REPO = kit.REPO_ROOT
 # Two parts of Problem 1: 1.ii (SVM.call) and 1.vi (both basis functions), fast tests only.
@@ -52,12 +53,11 @@ GRADESCOPE_SCHEMA = {
 
 
 def with_region(where: str, body: str) -> str:
-    """Problem_1/svm_tf.py of the reference with the region `where` replaced by `body`."""
-    text = (REPO / "Problem_1" / "svm_tf.py").read_text(encoding="utf-8")
-    region = next(r for r in make_starter.find_regions(text, "svm_tf.py") if r.where == where)
-    lines = text.splitlines(keepends=True)
-    new = [region.indent + line + "\n" for line in body.strip("\n").splitlines()]
-    return "".join(lines[:region.start + 1] + new + lines[region.end:])
+    """Problem_1/svm_tf.py of the reference with the code of region `where` replaced by `body`
+    (the gate's own splice: the region keeps its part label, as a student's would)."""
+    rel = "Problem_1/svm_tf.py"
+    files = {rel: (REPO / rel).read_text(encoding="utf-8")}
+    return gate.apply_regions(files, {f"{rel}:{where}": body})[rel]
 
 
 MUTANT_CIRCLE = "x = np.asarray(x, dtype=np.float32)\nphi = x   # forgot the feature that separates"

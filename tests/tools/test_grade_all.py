@@ -12,6 +12,7 @@ import pytest
 import kit
 
 make_starter = kit.load_tool("make_starter")
+gate = kit.load_tool("gate")
 REPO = kit.REPO_ROOT
 # The same fast subset and mutant as test_autograder.py: 1.ii (SVM.call) and 1.vi.
 ONLY = "test_call_shapes_and_labels or test_basis_function_makes_data_separable"
@@ -19,12 +20,11 @@ MUTANT_CIRCLE = "x = np.asarray(x, dtype=np.float32)\nphi = x   # forgot the fea
 
 
 def with_region(where: str, body: str) -> str:
-    """Problem_1/svm_tf.py of the reference with the region `where` replaced by `body`."""
-    text = (REPO / "Problem_1" / "svm_tf.py").read_text(encoding="utf-8")
-    region = next(r for r in make_starter.find_regions(text, "svm_tf.py") if r.where == where)
-    lines = text.splitlines(keepends=True)
-    new = [region.indent + line + "\n" for line in body.strip("\n").splitlines()]
-    return "".join(lines[:region.start + 1] + new + lines[region.end:])
+    """Problem_1/svm_tf.py of the reference with the code of region `where` replaced by `body`
+    (the gate's own splice: the region keeps its part label, as a student's would)."""
+    rel = "Problem_1/svm_tf.py"
+    files = {rel: (REPO / rel).read_text(encoding="utf-8")}
+    return gate.apply_regions(files, {f"{rel}:{where}": body})[rel]
 
 METADATA = """\
 submission_101:
