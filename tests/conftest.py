@@ -64,25 +64,7 @@ def pytest_configure(config):
 
 def load_points_table(path=POINTS_FILE) -> dict:
     """tests/points.toml as a dict ({"e2e": {"1.ix": 0, ...}}); no file: no e2e points."""
-    if not path.is_file():
-        return {}
-    text = path.read_text(encoding="utf-8")
-    try:
-        import tomllib  # Python 3.11+
-    except ImportError:  # Python 3.10: the file is simple enough to read line by line
-        table, current = {}, None
-        for raw in text.splitlines():
-            line = raw.split("#", 1)[0].strip()
-            if line.startswith("[") and line.endswith("]"):
-                current = table.setdefault(line[1:-1].strip(), {})
-            elif "=" in line and current is not None:
-                key, _, value = line.partition("=")
-                current[key.strip().strip('"')] = float(value)
-        return table
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise pytest.UsageError(f"{path}: not valid TOML ({exc})") from None
+    return kit.load_points_table(path)
 
 
 def pytest_report_header(config):

@@ -37,6 +37,8 @@ from pathlib import Path
 
 import pytest
 
+import sandbox
+
 REPO_ROOT = Path(__file__).resolve().parents[1]
 KIT_ROOT = REPO_ROOT  # replaced by conftest.py from --kit-root
 
@@ -262,6 +264,75 @@ def _import_part(problem: int, name: str, part: str):
     return _import(problem, name, path, modname, "kit", part, file_as=sub_path)
 
 
+def splice_for_part(problem: int, name: str, part: str, sub_text: str):
+    """(text, origin) of a graded file for the worker of `part`: the submission's regions of the
+    part and the reference's other regions (origin as splice() gives it; None: the submission's
+    own lines). Where that cannot be done, the whole submission (the run's notes say why)."""
+    rel = f"Problem_{problem}/{name}.py"
+    ref_path = REPO_ROOT / rel
+    ref_text = ref_path.read_text(encoding="utf-8") if ref_path.is_file() else None
+    if KIT_ROOT == REPO_ROOT or sub_text == ref_text:
+        return sub_text, None
+    if ref_text is None or not (REPO_ROOT / "tools" / "make_starter.py").is_file():
+        why = "this kit has no reference solution to take the other parts from"
+    else:
+        try:
+            return splice(sub_text, ref_text, part, rel)
+        except SpliceError as exc:
+            why = str(exc)
+    NOTES.setdefault(rel, f"{rel}: {why}; every part of this file is graded with the "
+                          "whole submitted file (a mistake in one part may fail another).")
+    return sub_text, None
+
+
+def worker(part: str):
+    """The worker process of handout part `part` ("1.ii") for the kit root under test: the only
+    place submission code runs in a pointed test (tests/workers.py)."""
+    if not re.fullmatch(r"[123]\.[ivxlc]+", str(part)):
+        raise ValueError(f"part must look like '1.ii', not {part!r}")
+    import workers
+    return workers.worker(part)
+
+
+def __getattr__(name):
+    if name in ("SubmissionRaised", "WorkerFailed"):
+        import workers
+        return getattr(workers, name)
+    raise AttributeError(f"module 'kit' has no attribute {name!r}")
+
+
+POINTS_FILE = Path(__file__).with_name("points.toml")
+
+
+def load_points_table(path=POINTS_FILE) -> dict:
+    """tests/points.toml as a dict ({"e2e": {"1.ix": 0, ...}, "time_limits": {...}})."""
+    path = Path(path)
+    if not path.is_file():
+        return {}
+    text = path.read_text(encoding="utf-8")
+    try:
+        import tomllib  # Python 3.11+
+    except ImportError:  # Python 3.10: the file is simple enough to read line by line
+        table, current = {}, None
+        for raw in text.splitlines():
+            line = raw.split("#", 1)[0].strip()
+            if line.startswith("[") and line.endswith("]"):
+                current = table.setdefault(line[1:-1].strip(), {})
+            elif "=" in line and current is not None:
+                key, _, value = line.partition("=")
+                current[key.strip().strip('"')] = float(value)
+        return table
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise pytest.UsageError(f"{path}: not valid TOML ({exc})") from None
+
+
+def load_points_e2e() -> list[str]:
+    """Labels of the end-to-end checks (tests/points.toml [e2e])."""
+    return list(load_points_table().get("e2e", {}))
+
+
 def _splice_root() -> Path:
     global _splice_dir
     if _splice_dir is None:
@@ -387,6 +458,9 @@ def load_tool(name: str):
     return _cache[key]
 
 
+_PROBLEM_DIRS: list[Path] = []  # folders make_problem_dir made: scripts may write in them
+
+
 def make_problem_dir(tmp_path: Path, problem: int) -> Path:
     """A runnable copy of Problem_<problem> in tmp_path: given files from the repository,
     graded files from the kit root. Scripts write ../plots etc. inside tmp_path."""
@@ -403,6 +477,7 @@ def make_problem_dir(tmp_path: Path, problem: int) -> Path:
             pytest.fail(f"Problem_{problem}/{name}.py is missing from the kit under test ({KIT_ROOT}): "
                         f"hand in your Problem_{problem}/{name}.py", pytrace=False)
         shutil.copy2(path, dst / f"{name}.py")
+    _PROBLEM_DIRS.append(Path(tmp_path).resolve())
     return dst
 
 
@@ -415,54 +490,102 @@ def script_env() -> dict:
     return env
 
 
+SCRIPT_OUTPUT_LIMIT = 1 << 20  # characters of a script's stdout / stderr kept
+
+
+def _writable_roots(cwd: Path, args) -> list[Path]:
+    """Where a script may write: its cwd and the make_problem_dir folders it runs in."""
+    cwd = Path(cwd).resolve()
+    paths = [cwd] + [(cwd / str(a)).resolve() for a in args[:1]]
+    roots = {cwd}
+    for d in _PROBLEM_DIRS:
+        if any(p == d or p.is_relative_to(d) or d.is_relative_to(p) for p in paths):
+            roots.add(d)
+    return sorted(roots)
+
+
 def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.CompletedProcess:
-    """Run `python <args>` in cwd as a student would; a hang fails the test with what it printed."""
+    """Run `python <args>` in cwd as a student would, in the sandbox: as the unprivileged user
+    where the grader is root, with the guard (tests/sandbox.py) and resource limits. A hang fails
+    the test with what it printed."""
+    import workers
+    cwd = Path(cwd).resolve()
+    roots = _writable_roots(cwd, args)
+    user = workers.sandbox_user()
+    home = roots[0] / ".script-home"
+    home.mkdir(exist_ok=True)
+    if user is not None:  # the script's folders become the worker user's; the way to them passable
+        for root in roots:
+            for p in [root, *root.rglob("*")]:
+                os.chown(p, user.pw_uid, user.pw_gid, follow_symlinks=False)
+            for parent in root.parents:
+                mode = parent.stat().st_mode
+                if not mode & 0o001:
+                    os.chmod(parent, mode | 0o001)
+    policy = workers._root() / f"script-policy-{len(_PROBLEM_DIRS)}-{os.getpid()}-{id(args)}.json"
+    import json
+    policy.write_text(json.dumps({"deny_read": workers._deny_read(), "allow_read": workers._allow_read(),
+                                  "allow_write": [str(r) for r in roots]}))
+    os.chmod(policy, 0o644)
+    env = workers._env(home)
+    env["PYTHONUNBUFFERED"] = "1"
+    cmd = [sys.executable, "-I", "-B", str(workers._root() / "runtime" / "sandbox.py"), "--script",
+           str(policy), *map(str, args)]
+    proc = subprocess.Popen(cmd, cwd=cwd, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, start_new_session=True,
+                            preexec_fn=workers._limits(timeout * (os.cpu_count() or 1) + 60, user))
+    out, err = _Reader(proc.stdout), _Reader(proc.stderr)
     try:
-        return subprocess.run([sys.executable, *map(str, args)], cwd=cwd, env=script_env(),
-                              capture_output=True, text=True, timeout=timeout)
-    except subprocess.TimeoutExpired as exc:
-        out = (exc.stdout or b"")[-3000:]
+        proc.wait(timeout=timeout)
+        timed_out = False
+    except subprocess.TimeoutExpired:
+        timed_out = True
+    finally:
+        try:
+            os.killpg(proc.pid, 9)
+        except (ProcessLookupError, PermissionError):
+            pass
+        if user is not None:
+            workers._kill_user(user.pw_uid)
+        proc.wait()
+        policy.unlink(missing_ok=True)
+    stdout, stderr = out.text(), err.text()
+    if timed_out:
         pytest.fail(f"`python {' '.join(map(str, args))}` did not finish in {timeout} s; "
-                    f"last output:\n{out}", pytrace=False)
+                    f"last output:\n{stdout[-3000:]}", pytrace=False)
+    return subprocess.CompletedProcess(args, proc.returncode, stdout, stderr)
+
+
+class _Reader:
+    """Reads a pipe to its end in a thread, keeping the first SCRIPT_OUTPUT_LIMIT characters."""
+
+    def __init__(self, pipe):
+        import threading
+        self.data, self.dropped = bytearray(), 0
+        self.thread = threading.Thread(target=self._run, args=(pipe,), daemon=True)
+        self.thread.start()
+
+    def _run(self, pipe):
+        for chunk in iter(lambda: pipe.read(65536), b""):
+            room = SCRIPT_OUTPUT_LIMIT - len(self.data)
+            self.data += chunk[:max(room, 0)]
+            self.dropped += max(0, len(chunk) - max(room, 0))
+
+    def text(self) -> str:
+        self.thread.join(timeout=5)
+        more = f"\n[... {self.dropped} more bytes of output left out ...]" if self.dropped else ""
+        return self.data.decode("utf-8", "replace") + more
 
 
 # ---- feedback: kit.explain and the Keras 3 hints ---------------------------------------------
 
-# Errors Keras 3 raises for habits students bring from Keras 2 (texts as Keras 3.16 words them),
-# each with the Keras 3 way in one line. A third entry, where given, must appear in a traceback
-# frame's file name (the message alone is too common).
-KERAS3_HINTS = [
-    (r"Argument\(s\) not recognized: \{'lr'",
-     "Keras 3 way: optimizers take learning_rate=..., not lr=... (e.g. SGD(learning_rate=0.01)).", None),
-    (r"object has no attribute 'output_shape'",
-     "Keras 3 way: a layer has no .output_shape; use layer.output.shape (a tuple), or model.output_shape.",
-     None),
-    (r"'KerasTensor' object has no attribute 'get_shape'|'tuple' object has no attribute 'as_list'",
-     "Keras 3 way: a tensor's .shape is a plain tuple: use x.shape (or list(x.shape)), not "
-     "x.get_shape().as_list().", None),
-    (r"Cannot convert '\d+' to a shape",
-     "Keras 3 way: shapes are tuples: Input(shape=(2048,)), not Input(shape=2048).", None),
-    (r"object is not iterable",
-     "Keras 3 way: Sequential takes a list of layers: Sequential([layer]), not Sequential(layer).",
-     "sequential.py"),
-    (r"Layer InputLayer has no positional arguments|You cannot add a different Input layer",
-     "Keras 3 way: an Input (InputLayer) may only come first in a Sequential; to stack layers on a "
-     "model, put the model itself in the list or call it on a tensor (functional API).", None),
-]
-
-
 def keras3_hint(exc: BaseException):
     """The one-line Keras 3 way for a known Keras-2-habit error in exc (or its causes), or None."""
-    seen = set()
-    while exc is not None and id(exc) not in seen:
-        seen.add(id(exc))
-        text = str(exc)
-        files = [f.filename for f in traceback.extract_tb(exc.__traceback__)]
-        for pattern, hint, in_file in KERAS3_HINTS:
-            if re.search(pattern, text) and (in_file is None or any(in_file in f for f in files)):
-                return hint
-        exc = exc.__cause__ or exc.__context__
-    return None
+    hint = getattr(exc, "hint", None)  # an error from a worker carries its own
+    return hint or sandbox.hint_for(sandbox.error_chain(exc))
+
+
+KERAS3_HINTS = sandbox.KERAS3_HINTS
 
 
 def _student_file(filename: str):
@@ -498,24 +621,18 @@ def student_frames(tb) -> list[str]:
     """The traceback frames of the submission's own graded files, as 'File, line, in f' lines.
 
     Frames in code that load_part took from the reference show no source."""
-    out = []
+    files = {}
     for frame in traceback.extract_tb(tb):
         info = _student_file(frame.filename)
-        if info is None:
-            continue
-        shown, origin = info
-        line, lineno = frame.line, frame.lineno
-        if origin is not None and lineno is not None and 0 < lineno <= len(origin):
-            lineno = origin[lineno - 1]
-            if isinstance(lineno, str):
-                out.append(f"  {shown}, in {frame.name} (the reference's code for {lineno})\n")
-                continue
-        out.append(f"  {shown}, line {lineno}, in {frame.name}\n" + (f"    {line}\n" if line else ""))
-    return out
+        if info is not None:
+            files[frame.filename] = info
+    return sandbox.format_frames(tb, files)
 
 
 def what_it_did(exc: BaseException) -> str:
     """A failure's own message: an assertion's message, pytest.fail's text, or the error raised."""
+    if hasattr(exc, "type_name"):  # workers.SubmissionRaised: an error of the submission's code
+        return exc.message.strip() if exc.import_error else f"raised {exc.type_name}: {exc.message}".strip()
     if isinstance(exc, AssertionError):
         text = str(exc)
         # pytest's assertion rewriting appends "assert <expression>": keep the human sentence.
@@ -523,6 +640,8 @@ def what_it_did(exc: BaseException) -> str:
         return head.strip() if sep and head.strip() else (text.strip() or "a check failed")
     if isinstance(exc, pytest.fail.Exception):
         return str(exc.msg if getattr(exc, "msg", None) is not None else exc).strip()
+    if type(exc).__name__ == "WorkerFailed":
+        return str(exc).strip()
     return f"raised {type(exc).__name__}: {exc}".strip()
 
 
@@ -534,7 +653,7 @@ def failure_text(exc: BaseException, sentence=None) -> str:
     hint = keras3_hint(exc)
     if hint:
         lines.append(hint)
-    frames = student_frames(exc.__traceback__)
+    frames = exc.frames if hasattr(exc, "type_name") else student_frames(exc.__traceback__)
     if frames and not what.startswith("Could not import"):
         lines.append("Where, in your code (most recent call last):\n" + "".join(frames).rstrip())
     if FULL_TRACE:

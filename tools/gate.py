@@ -279,6 +279,8 @@ def pytest_runtestloop(session):
 
 
 def _reset_kit(kit, config, root):
+    import workers
+    workers.stop_all()  # a case's workers run its own files: never reuse another kit root's
     kit.set_kit_root(root)
     for key in [k for k in kit._cache if k[0] != "tools"]:
         del kit._cache[key]
