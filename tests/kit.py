@@ -524,7 +524,12 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
                     os.chmod(parent, mode | 0o001)
     policy = workers._root() / f"script-policy-{len(_PROBLEM_DIRS)}-{os.getpid()}-{id(args)}.json"
     import json
-    policy.write_text(json.dumps({"deny_read": workers._deny_read(), "allow_read": workers._allow_read(),
+    problem = next((int(p.name[8:]) for p in [cwd, *cwd.parents, *(Path(str(a)) for a in args[:1])]
+                    if re.fullmatch(r"Problem_[123]", p.name)), 0)
+    for a in args[:1]:
+        m = re.search(r"Problem_([123])", str(a))
+        problem = problem or (int(m.group(1)) if m else 0)
+    policy.write_text(json.dumps({"problem": problem, "deny_read": workers._deny_read(), "allow_read": workers._allow_read(),
                                   "allow_write": [str(r) for r in roots]}))
     os.chmod(policy, 0o644)
     env = workers._env(home)

@@ -402,7 +402,7 @@ def _make_guard(deny_read, allow_read, allow_write, what="the code under test"):
         deny = _under(p, deny_read)
         if deny is None:
             return True
-        allow = _under(p, allow_read)
+        allow = _under(p, allow_read + allow_write)  # the more specific rule wins
         return allow is not None and len(allow) >= len(deny)
 
     def norm(p):
@@ -451,7 +451,8 @@ def arm(deny_read, allow_read, allow_write, what="the code under test") -> None:
 
 # ---- the worker process ----------------------------------------------------------------------
 
-PRELOAD = {1: ("numpy", "tensorflow", "keras", "matplotlib.pyplot", "sklearn.svm", "skimage.feature"),
+PRELOAD = {0: ("ctypes", "numpy", "tensorflow", "keras"),
+           1: ("numpy", "tensorflow", "keras", "matplotlib.pyplot", "sklearn.svm", "skimage.feature"),
            2: ("numpy", "tensorflow", "keras", "matplotlib.pyplot", "PIL.Image"),
            3: ("numpy", "tensorflow", "keras", "gymnasium", "matplotlib.pyplot")}
 
@@ -465,7 +466,7 @@ def _preload(problem: int) -> None:
     null = os.open(os.devnull, os.O_WRONLY)
     os.dup2(null, 2)
     try:
-        for name in PRELOAD.get(problem, ()):
+        for name in ("ctypes",) + PRELOAD.get(problem, PRELOAD[0]):
             try:
                 importlib.import_module(name)
             except Exception:
@@ -581,6 +582,7 @@ def run_script_main(argv: list[str]) -> None:
     problem_dir = str(Path(script).resolve().parent)
     sys.path.insert(0, problem_dir)  # as `python SCRIPT` puts the script's folder first
     sys.argv = [script, *args]
+    _preload(int(policy.get("problem", 0)))  # TensorFlow loads its C libraries before the guard
     arm(policy["deny_read"], policy["allow_read"] + [problem_dir], policy["allow_write"],
         what="the script under test")
     runpy.run_path(script, run_name="__main__")

@@ -28,6 +28,7 @@ import atexit
 import builtins
 import os
 import pickle
+import secrets
 import select
 import shutil
 import signal
@@ -199,7 +200,8 @@ def _env(home: Path) -> dict:
             "LANG": "C.UTF-8", "LC_ALL": "C.UTF-8", "MPLBACKEND": "Agg", "SDL_VIDEODRIVER": "dummy",
             "CUDA_VISIBLE_DEVICES": "", "TF_CPP_MIN_LOG_LEVEL": "2", "KERAS_HOME": str(home / ".keras"),
             "MPLCONFIGDIR": str(home / ".matplotlib"), "KIT_DATASETS": str(kit.datasets_dir()),
-            "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", str(os.cpu_count() or 1))}
+            "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", str(os.cpu_count() or 1)),
+            "KIT_SANDBOX_TAG": TAG}
 
 
 def _own(path: Path, user) -> None:
@@ -207,31 +209,43 @@ def _own(path: Path, user) -> None:
         os.chown(path, user.pw_uid, user.pw_gid)
 
 
-def _kill_user(uid: int) -> None:
+# Every process this run starts for submission code carries this tag in its environment, so that
+# what a worker left behind can be found and killed without touching other runs' workers.
+TAG = os.environ.get("KIT_SANDBOX_TAG") or secrets.token_hex(8)
+
+
+def _kill_user(uid: int, tag: str | None = TAG) -> None:
+    """Kill the processes of `uid` that carry `tag` (every one of them with tag=None)."""
+    needle = f"KIT_SANDBOX_TAG={tag}".encode() if tag else None
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
             try:
-                if entry.stat().st_uid == uid and int(entry.name) != os.getpid():
-                    os.kill(int(entry.name), signal.SIGKILL)
+                if entry.stat().st_uid != uid or int(entry.name) == os.getpid():
+                    continue
+                if needle is not None and needle not in (entry / "environ").read_bytes():
+                    continue
+                os.kill(int(entry.name), signal.SIGKILL)
             except (OSError, ProcessLookupError):
                 pass
 
 
 def _remove_user_files(uid: int) -> None:
-    """Files the worker user left in the shared temporary folders (a stash for a later part)."""
+    """What the worker user left in the shared temporary folders (a stash for a later part)."""
     for top in ("/tmp", "/var/tmp", "/dev/shm"):
-        for dirpath, dirnames, filenames in os.walk(top, topdown=True):
-            for name in dirnames + filenames:
-                path = os.path.join(dirpath, name)
-                try:
-                    if os.lstat(path).st_uid == uid:
-                        if os.path.isdir(path) and not os.path.islink(path):
-                            shutil.rmtree(path, ignore_errors=True)
-                        else:
-                            os.unlink(path)
-                except OSError:
-                    pass
-            dirnames[:] = [d for d in dirnames if os.path.isdir(os.path.join(dirpath, d))]
+        try:
+            entries = list(os.scandir(top))
+        except OSError:
+            continue
+        for entry in entries:
+            try:
+                if entry.stat(follow_symlinks=False).st_uid != uid:
+                    continue
+                if entry.is_dir(follow_symlinks=False):
+                    shutil.rmtree(entry.path, ignore_errors=True)
+                else:
+                    os.unlink(entry.path)
+            except OSError:
+                pass
 
 
 # ---- one worker process -----------------------------------------------------------------------
@@ -242,7 +256,8 @@ class _Process:
     def __init__(self, problem: int):
         self.user = sandbox_user()
         _SERIAL[0] += 1
-        self.folder = _root() / f"w{_SERIAL[0]}"
+        # An unguessable name: the sandbox root cannot be listed, so no worker finds another's.
+        self.folder = _root() / f"w{_SERIAL[0]}-{secrets.token_hex(8)}"
         self.home, self.code = self.folder / "home", self.folder / "code"
         for d in (self.folder, self.home, self.code):
             d.mkdir()
@@ -320,11 +335,9 @@ class _Process:
             except OSError:
                 pass
         try:
-            os.killpg(self.proc.pid, signal.SIGKILL)
+            os.killpg(self.proc.pid, signal.SIGKILL)  # the worker and all it started
         except (ProcessLookupError, PermissionError):
             pass
-        if self.user is not None:
-            _kill_user(self.user.pw_uid)
         try:
             self.proc.wait(timeout=10)
         except subprocess.TimeoutExpired:
@@ -473,6 +486,8 @@ class Worker:
 
     def _config(self, proc: _Process) -> dict:
         problem, code, home = self.problem, proc.code, proc.home
+        for p in home.iterdir():  # a waiting process's folder starts empty (nothing planted)
+            shutil.rmtree(p) if p.is_dir() and not p.is_symlink() else p.unlink()
         support = code / "support"
         src = kit.REPO_ROOT / "tests" / f"problem_{problem}"
         (support / f"problem_{problem}").mkdir(parents=True)
@@ -555,5 +570,8 @@ def stop_all(spares: bool = False) -> None:
         for proc in list(_SPARES.values()):
             proc.kill()
         _SPARES.clear()
+        user = sandbox_user()
+        if user is not None:
+            _kill_user(user.pw_uid)  # anything this run's workers left running
         if _ROOT is not None:
             shutil.rmtree(_ROOT, ignore_errors=True)

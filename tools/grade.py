@@ -13,17 +13,16 @@ repository. A graded file that is missing gives zero for its parts, saying so.
 Each problem's tests (tests/problem_N, only the tests that carry a part or an end-to-end
 check) run in their own pytest process with a wall-time limit per test, per problem and for
 the whole grading; a process that is killed or dies gives zero to the test it was running
-and the rest of the problem is run again without it. The process gets resource limits
-(CPU time, address space, file size, and the process count when it runs as the
-unprivileged user) and, when this command runs as root and the user 'grader-student'
-exists, runs as that user. The results file is written in every case.
+and the rest of the problem is run again without it.
 
-What is NOT isolated yet (the worker-per-part work of issue 8): the student's code still
-runs inside the pytest process, next to the reference solution (which the harness needs to
-grade each part on its own), the grader-only tests and the harness's results file, so a
-hostile submission can read the reference or forge that process's results. The limits
-here bound what it can cost (time, memory, disk, processes); the final results file is
-written by this process, never by the student's.
+The pytest process is trusted: it holds the reference solution, the grader-only tests and the
+results, and never runs the student's code. That code runs only in worker processes the tests
+start (tests/workers.py: one per handout part, fresh, with the submission's regions of that part
+and the reference's regions of the other parts only), which return values, never verdicts. When
+this command runs as root and the user 'grader-student' exists, the workers run as that user,
+which cannot read the repository's reference, tests or tools, or this command's work folder;
+everywhere they get limits on memory, CPU time, file size and wall time (a time budget per part),
+and an audit-hook guard (no processes, signals, sockets, or files outside their own folder).
 
 A missing data set is an error of the grader's setup: the command stops before grading
 (exit status 3, results file with "setup_error"), so the maximum score is the same on
@@ -331,12 +330,14 @@ def _kill_group(proc) -> None:
         pass
 
 
-def _kill_user_processes(uid: int) -> None:
-    """Kill what the student's user left behind (a daemon that left the process group)."""
+def _kill_user_processes(uid: int, tag: str) -> None:
+    """Kill what this grading's workers left behind (a daemon that left the process group):
+    the processes of the student's user whose environment carries this grading's tag."""
+    needle = f"KIT_SANDBOX_TAG={tag}".encode()
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
             try:
-                if entry.stat().st_uid == uid:
+                if entry.stat().st_uid == uid and needle in (entry / "environ").read_bytes():
                     os.kill(int(entry.name), signal.SIGKILL)
             except (OSError, ProcessLookupError):
                 pass
@@ -410,6 +411,10 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
     started = time.monotonic()
     limit = min(opts.per_problem, max(0.0, deadline - started))
     status, attempts, outputs, memory = "graded", 0, [], {}
+    # Worker folders live outside the (root-only) work folder, so the worker user can reach them.
+    sandbox_base = Path(tempfile.mkdtemp(prefix=f"grade-sandbox-p{problem}-"))
+    tag = sandbox_base.name.rsplit("-", 1)[-1] + os.urandom(4).hex()
+    os.chmod(sandbox_base, 0o711)
     while pending:
         attempts += 1
         run_dir = work / f"p{problem}-run{attempts}"
@@ -417,9 +422,6 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
         home = run_dir / "home"
         home.mkdir()
         events_path, results_path = run_dir / "events.jsonl", run_dir / "results.json"
-        if user is not None:
-            for p in (run_dir, home):
-                os.chown(p, user.pw_uid, user.pw_gid)
         args = pending if attempts > 1 or getattr(opts, "only", None) else [f"tests/problem_{problem}", "-m", SELECT]
         cmd = [sys.executable, "-m", "pytest", *args, "-q", "--color=no", "-p", "grade_plugin",
                "--continue-on-collection-errors",
@@ -428,10 +430,18 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
         limits = dict(cpu_s=left * (os.cpu_count() or 1) + 60, memory_gb=opts.memory_gb,
                       file_size_mb=opts.file_size_mb, processes=opts.processes)
         try:
-            proc = subprocess.Popen(cmd, cwd=REPO_ROOT, env=_child_env(run_dir, events_path, home),
+            env = _child_env(run_dir, events_path, home)
+            env["KIT_SANDBOX_DENY"] = str(work)      # the workers may not read the grading folder
+            env["KIT_SANDBOX_ROOT"] = str(sandbox_base)
+            env["KIT_SANDBOX_TAG"] = tag
+            if user is not None:
+                env["KIT_SANDBOX_USER"] = user.pw_name
+            # The pytest process is trusted (it runs no student code): it keeps this user; the
+            # workers it starts switch to the unprivileged one.
+            proc = subprocess.Popen(cmd, cwd=REPO_ROOT, env=env,
                                     stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                     stderr=subprocess.STDOUT, start_new_session=True,
-                                    preexec_fn=_limits_and_user(limits, user))
+                                    preexec_fn=_limits_and_user(limits, None))
         except OSError as exc:               # the grader's machine, not the submission
             status, reason = "crashed", f"Problem {problem}'s tests could not be started ({exc})"
             break
@@ -445,8 +455,8 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
         reports, current, finished = watch["reports"], watch["current"], watch["finished"]
         memory = watch["memory"] or memory
         _kill_group(proc)                      # children it left behind in its group
-        if user is not None and user.pw_name == STUDENT_USER and not getattr(opts, "shared_user", False):
-            _kill_user_processes(user.pw_uid)
+        if user is not None:
+            _kill_user_processes(user.pw_uid, tag)   # what a worker may have left behind
         outputs.append(output.text())
         harness = _harness_results(results_path) if finished and stop is None else {}
         forged = [n for n, r in harness.items() if n in reports
@@ -496,6 +506,7 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
         reason = ""
     for nodeid in pending:
         done[nodeid] = {"outcome": "failed", "message": reason}
+    shutil.rmtree(sandbox_base, ignore_errors=True)
     return {"status": status, "seconds": round(time.monotonic() - started, 1), "attempts": attempts,
             "memory_mib": memory, "output_tail": "\n".join(outputs)[-20000:], "results": done}
 
@@ -617,21 +628,20 @@ def _student_user(name: str | None):
 
 
 def _check_user(user) -> str | None:
-    """None when the unprivileged user can run this Python, pytest and read the tests."""
-    probe = ("import pytest, sys; sys.path.insert(0, sys.argv[1]); import grade_plugin; "
-             "open(sys.argv[2] + '/conftest.py').read()")
+    """None when the unprivileged user can run this Python (the workers' interpreter)."""
     try:
-        proc = subprocess.run([sys.executable, "-c", probe, str(PLUGIN_DIR), str(REPO_ROOT / "tests")],
-                              cwd="/", env={"PATH": os.environ.get("PATH", "/usr/bin:/bin")},
-                              capture_output=True, text=True, timeout=120,
-                              preexec_fn=_limits_and_user(dict(cpu_s=120, memory_gb=DEFAULTS["memory_gb"],
+        proc = subprocess.run([sys.executable, "-I", "-c", "import numpy, tensorflow"], cwd="/",
+                              env={"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "HOME": "/",
+                                   "TF_CPP_MIN_LOG_LEVEL": "3"},
+                              capture_output=True, text=True, timeout=180,
+                              preexec_fn=_limits_and_user(dict(cpu_s=180, memory_gb=DEFAULTS["memory_gb"],
                                                                file_size_mb=1, processes=DEFAULTS["processes"]), user))
     except (OSError, subprocess.SubprocessError) as exc:
         proc = argparse.Namespace(returncode=-1, stderr=str(exc))
     if proc.returncode != 0:
-        return (f"grader setup: the user '{user.pw_name}' cannot run {sys.executable} with pytest and "
-                f"read {REPO_ROOT / 'tests'} ({proc.stderr.strip()[-300:]}); make them readable "
-                "(chmod -R a+rX) or grade without root")
+        return (f"grader setup: the user '{user.pw_name}' cannot run {sys.executable} with numpy and "
+                f"TensorFlow ({proc.stderr.strip()[-300:]}); make the interpreter and its packages "
+                "readable by other users (chmod o+rX on them and o+x on the folders above)")
     return None
 
 
@@ -664,15 +674,11 @@ def grade(submission, problems=(1, 2, 3), opts=None, manifest=None, work_root=No
             return results
     work = Path(tempfile.mkdtemp(prefix="grade-", dir=work_root))
     try:
-        if user is not None:
-            os.chmod(work, 0o711)
+        os.chmod(work, 0o700)  # the submission's copy and the results: for the trusted side only
         runs = {}
         try:
             kit, notes = discover(Path(submission), work, problems)
             results["notes"] = notes
-            if user is not None:
-                for path in [kit, *kit.rglob("*")]:
-                    os.chmod(path, 0o755 if path.is_dir() else 0o644)
         except SubmissionError as exc:
             results["notes"] = [f"the submission could not be read: {exc}; every part gets zero"]
             kit = None
@@ -748,7 +754,7 @@ def parse_args(argv=None):
     parser.add_argument("--process-limit", dest="processes", type=int, default=DEFAULTS["processes"],
                         help="processes and threads of the unprivileged user (root only)")
     parser.add_argument("--output-limit-kb", dest="output_kb", type=int, default=DEFAULTS["output_kb"])
-    parser.add_argument("--run-as", default=None, help=f"user the tests run as when root (default {STUDENT_USER})")
+    parser.add_argument("--run-as", default=None, help=f"user the student's code runs as when root (default {STUDENT_USER})")
     parser.add_argument("--shared-user", action="store_true",
                         help="other gradings run as the same user at once (grade_all.py --jobs > 1): "
                              "do not kill that user's leftover processes")
