@@ -19,13 +19,17 @@ python3.11 -m venv /autograder/venv
 /autograder/venv/bin/python -m pip install --quiet --upgrade pip
 /autograder/venv/bin/python -m pip install --quiet -r "$SRC/kit/requirements.txt"
 
-# The student's code runs as this user (tools/grade.py switches to it when run as root).
+# The student's code runs as this user, in worker processes the tests start (tests/workers.py);
+# the grading itself (tests, reference solution, results) runs as root.
 id -u grader-student >/dev/null 2>&1 || \
     useradd --system --no-create-home --shell /usr/sbin/nologin grader-student
-# It must read the kit (the current harness runs the student's code inside the test process,
-# which needs the reference and the tests: see README, "what is not isolated yet"), and nothing
-# of /autograder is writable by it.
-chmod -R a+rX "$SRC" /autograder/venv
+# What the user may read: the Python environment and the data sets. Nothing else of /autograder
+# (the reference solution, the tests, the submission, the results) is readable by it; the folders
+# above are passable only. tests/workers.py also re-checks the kit's folders when it starts.
+chmod -R go-rwx "$SRC" /autograder/results 2>/dev/null || true
+chmod 711 /autograder "$SRC"
+chmod -R a+rX /autograder/venv
+[ -d "$SRC/datasets" ] && chmod -R a+rX "$SRC/datasets"
 chmod +x /autograder/run_autograder 2>/dev/null || true
 
 # Fail the image build, not every submission, when the kit cannot grade.
