@@ -145,6 +145,22 @@ def _short_message(rep, call):
 
 
 @pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    """While a pointed test (and its fixtures) runs, the submission's code may run only in a
+    worker process (kit.worker): the harness refuses to import it here."""
+    pointed = item.get_closest_marker("part") is not None or item.get_closest_marker("e2e") is not None
+    kit.POINTED_TEST = item.nodeid if pointed and ENFORCE_WORKERS else None
+    try:
+        yield
+    finally:
+        kit.POINTED_TEST = None
+
+
+# Turned on once every pointed test drives the submission through kit.worker (issue 8).
+ENFORCE_WORKERS = False
+
+
+@pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_makereport(item, call):
     outcome = yield
     rep = outcome.get_result()

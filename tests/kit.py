@@ -67,6 +67,9 @@ def _log_access(problem, name, source, part=None):
         if entry not in ACCESS_LOG:
             ACCESS_LOG.add(entry)
             todo += _DEPS.get(entry, ())
+# conftest sets this to the node id of a running pointed test (part / e2e marker): the submission's
+# graded files may then be used only through kit.worker. (The reference, source="ref", is fine.)
+POINTED_TEST: str | None = None
 FULL_TRACE = bool(os.environ.get("KIT_FULL_TRACE"))  # conftest: --kit-full-trace
 
 
@@ -153,6 +156,11 @@ class LazyModule:
 
     def _module(self):
         spec = object.__getattribute__(self, "_spec")
+        problem, name, source, part = spec
+        if POINTED_TEST and name in GRADED[problem] and source != "ref":
+            pytest.fail(f"harness error in {POINTED_TEST}: a pointed test must run the submission's "
+                        f"Problem_{problem}/{name}.py in a worker (kit.worker), never in the test "
+                        "process", pytrace=False)
         _log_access(*spec)
         return _load_now(*spec)
 
