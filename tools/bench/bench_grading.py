@@ -8,7 +8,9 @@
    grade.py   python tools/grade.py SUB --problems N (discovery, a process per problem with
               limits, the per-test watchdog, merged results)
    and, with --full, the plain `pytest tests/problem_N --kit-root=SUB` (every test of the
-   folder, the grader command before grade.py).
+   folder, the grader command before grade.py); with --before DIR, DIR/tools/grade.py of a
+   checkout of the kit before the worker isolation of issue 8 (`git worktree add DIR 8a5bc4f`),
+   the cost of isolation being the ratio of grade.py to it (goal: at most 1.30).
    Prints the median wall and CPU time of each and the ratios to the baseline (goal: at most
    1.30). CPU time (user + sys of the command and its children) is far less sensitive to
    the machine's load than wall time.
@@ -94,6 +96,8 @@ def main(argv=None) -> int:
     parser.add_argument("--class-size", type=int, default=4)
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--full", action="store_true", help="also time plain `pytest tests/problem_N`")
+    parser.add_argument("--before", default=None,
+                        help="a checkout of the kit before worker isolation: also time its grade.py")
     args = parser.parse_args(argv)
     problems = sorted(int(p) for p in args.problems.split(","))
     try:
@@ -111,10 +115,16 @@ def main(argv=None) -> int:
         full = [[py, "-m", "pytest", f"tests/problem_{p}", "-q", f"--kit-root={sub}"] for p in problems]
         via = [py, str(REPO / "tools" / "grade.py"), str(sub), "--problems", args.problems,
                "--out", str(tmp / "graded.json"), "--quiet"]
-        times = {"baseline": [], "grade.py": [], "full": []}
-        cpu = {"baseline": [], "grade.py": [], "full": []}
+        before = None
+        if args.before:
+            before = [py, str(Path(args.before).resolve() / "tools" / "grade.py"), str(sub), "--problems",
+                      args.problems, "--out", str(tmp / "before.json"), "--quiet"]
+        times = {"baseline": [], "grade.py": [], "full": [], "before": []}
+        cpu = {"baseline": [], "grade.py": [], "full": [], "before": []}
         for r in range(args.rounds):
             order = ["baseline", "grade.py"] if r % 2 == 0 else ["grade.py", "baseline"]
+            if before:
+                order.insert(r % 2, "before")
             if args.full:
                 order.append("full")
             for what in order:
@@ -123,6 +133,8 @@ def main(argv=None) -> int:
                     times[what].append(sum(_timed(c) for c in plain))
                 elif what == "full":
                     times[what].append(sum(_timed(c) for c in full))
+                elif what == "before":
+                    times[what].append(_timed(before, cwd=Path(args.before)))
                 else:
                     times[what].append(_timed(via))
                 cpu[what].append(sum(CPU[n:]))
@@ -154,8 +166,12 @@ def main(argv=None) -> int:
     print("| how | wall (s) | wall ratio | CPU (s) | CPU ratio |")
     print("| --- | ---: | ---: | ---: | ---: |")
     rows = [("baseline", f"baseline: `pytest tests/problem_N -m \"{grade.SELECT}\"`"),
+            ("before", "`tools/grade.py` before isolation (student code inside the test process)"),
             ("grade.py", "`tools/grade.py` (limits, watchdog, merged results)"),
             ("full", "plain `pytest tests/problem_N` (every test of the folder)")]
+    if "before" in med:
+        print(f"\nCost of isolation (grade.py now / before): wall {med['grade.py'] / med['before']:.2f}, "
+              f"CPU {mcpu['grade.py'] / mcpu['before']:.2f} (goal: at most 1.30)\n")
     for key, label in rows:
         if key in med:
             print(f"| {label} | {med[key]:.1f} | {med[key] / med['baseline']:.2f} | {mcpu[key]:.1f} | "
