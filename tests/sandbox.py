@@ -100,7 +100,7 @@ def encode(value) -> bytes:
     out = [struct.pack(">Q", len(header)), header]
     for a in blobs:
         buf = io.BytesIO()
-        np.save(buf, np.ascontiguousarray(a), allow_pickle=False)
+        np.save(buf, a, allow_pickle=False)  # (np.ascontiguousarray would make 0-d arrays 1-d)
         data = buf.getvalue()
         out += [struct.pack(">Q", len(data)), data]
     return b"".join(out)
