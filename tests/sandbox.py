@@ -45,7 +45,7 @@ _CONFIG: dict = {}
 _MODULES: dict = {}  # (name, whole) -> module, or the text of its import error
 _ACCESSED: set = set()
 _PATCHES: list = []
-MAX_FRAME = 1 << 30  # largest message either side accepts (1 GiB)
+MAX_FRAME = 1 << 28  # largest message either side accepts (256 MiB)
 PRINT_LIMIT = 1 << 20
 
 # ---- the codec (both sides) ------------------------------------------------------------------
@@ -452,6 +452,8 @@ def arm(deny_read, allow_read, allow_write, what="the code under test") -> None:
 # ---- the worker process ----------------------------------------------------------------------
 
 PRELOAD = {0: ("ctypes", "numpy", "tensorflow", "keras"),
+           -1: ("numpy", "tensorflow", "keras", "matplotlib.pyplot", "sklearn.svm", "skimage.feature",
+                "PIL.Image", "gymnasium"),  # the zygote: every problem's
            1: ("numpy", "tensorflow", "keras", "matplotlib.pyplot", "sklearn.svm", "skimage.feature"),
            2: ("numpy", "tensorflow", "keras", "matplotlib.pyplot", "PIL.Image"),
            3: ("numpy", "tensorflow", "keras", "gymnasium", "matplotlib.pyplot")}
@@ -552,6 +554,85 @@ def _serve(rfd: int, wfd: int) -> None:
         send_frame(wfd, struct.pack(">Q", len(meta)) + meta + payload)
 
 
+def zygote_main(ctl_fd: int) -> None:
+    """`python sandbox.py --zygote FD`: import the libraries once, then fork one worker per
+    request (a fork after importing TensorFlow, before any op runs, is safe and saves its
+    3-10 s start-up per part). Requests come on a Unix socket with the worker's two pipe ends
+    attached; the answer is the worker's pid. The zygote runs no submission code."""
+    import socket
+    sys.modules["sandbox"] = sys.modules[__name__]
+    os.umask(0o077)
+    _preload(-1)
+    ctl = socket.socket(fileno=ctl_fd)
+    ctl.sendall(b"ready\n")
+    statuses: dict[int, int] = {}
+    while True:
+        try:
+            msg, fds, _, _ = socket.recv_fds(ctl, 65536, 2)
+        except OSError:
+            return
+        if not msg:
+            return
+        request = json.loads(msg)
+        while True:  # reap the workers that ended, keeping their exit status for the trusted side
+            try:
+                pid, status = os.waitpid(-1, os.WNOHANG)
+            except ChildProcessError:
+                break
+            if pid == 0:
+                break
+            statuses[pid] = status
+        if request["op"] == "status":
+            pid, status, waited = request["pid"], None, 0.0
+            while pid not in statuses and waited < 5:
+                try:
+                    got, st = os.waitpid(pid, os.WNOHANG)
+                except ChildProcessError:
+                    break
+                if got:
+                    statuses[got] = st
+                    break
+                import time
+                time.sleep(0.05)
+                waited += 0.05
+            status = statuses.pop(pid, None)
+            code = None if status is None else (os.waitstatus_to_exitcode(status))
+            ctl.sendall(json.dumps({"code": code}).encode() + b"\n")
+            continue
+        pid = os.fork()
+        if pid == 0:
+            ctl.close()
+            os.setsid()  # a session of its own: killpg stops it and all it may start
+            os.environ.update(request["env"])
+            os.chdir(request["home"])
+            import resource
+            cpu = int(request.get("cpu_s", 0))
+            if cpu:
+                resource.setrlimit(resource.RLIMIT_CPU, (cpu, cpu))
+            _worker(fds[0], fds[1])
+            os._exit(0)
+        for fd in fds:
+            os.close(fd)
+        ctl.sendall(json.dumps({"pid": pid}).encode() + b"\n")
+
+
+def _worker(rfd: int, wfd: int) -> None:
+    global PART, PROBLEM, _CONFIG
+    import pickle
+    send_frame(wfd, b"ready")
+    try:
+        config = pickle.loads(read_frame(rfd))
+    except EOFError:
+        return
+    _CONFIG, PART, PROBLEM = config, config["part"], config["problem"]
+    sys.path[:0] = [config["support"]]
+    os.chdir(config["home"])
+    arm(config["deny_read"], config["allow_read"], config["allow_write"])
+    _serve(rfd, wfd)
+    sys.stdout.flush()
+    os._exit(0)  # skip interpreter teardown (TensorFlow's can take seconds)
+
+
 def main() -> None:
     global PART, PROBLEM, _CONFIG
     import pickle
@@ -591,5 +672,7 @@ def run_script_main(argv: list[str]) -> None:
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "--script":
         run_script_main(sys.argv[2:])
+    elif len(sys.argv) > 1 and sys.argv[1] == "--zygote":
+        zygote_main(int(sys.argv[2]))
     else:
         main()

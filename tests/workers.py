@@ -52,7 +52,6 @@ LOG_LIMIT = 256 * 1024    # the worker's raw stdout/stderr kept for the grader
 
 _ROOT: Path | None = None
 _WORKERS: dict[tuple, "Worker"] = {}
-_SPARES: dict[int, "_Process"] = {}
 _SERIAL = [0]
 
 
@@ -182,7 +181,8 @@ def _limits(cpu_s: float, user):
                 resource.setrlimit(which, (value, value))
             except (ValueError, OSError):
                 pass
-        setlimit(resource.RLIMIT_CPU, int(cpu_s))
+        if cpu_s:
+            setlimit(resource.RLIMIT_CPU, int(cpu_s))
         setlimit(resource.RLIMIT_AS, int(MEMORY_GB * 2**30))
         setlimit(resource.RLIMIT_FSIZE, FILE_SIZE_MB * 2**20)
         setlimit(resource.RLIMIT_CORE, 0)
@@ -250,10 +250,89 @@ def _remove_user_files(uid: int) -> None:
 
 # ---- one worker process -----------------------------------------------------------------------
 
-class _Process:
-    """A started `python sandbox.py` (preloading its libraries, or waiting for its part)."""
+class _Zygote:
+    """`python sandbox.py --zygote`: the libraries imported once, a worker forked per part."""
 
-    def __init__(self, problem: int):
+    def __init__(self):
+        import socket
+        self.user = sandbox_user()
+        self.folder = _root() / f"zygote-{secrets.token_hex(8)}"
+        self.folder.mkdir()
+        os.chmod(self.folder, 0o700)
+        _own(self.folder, self.user)
+        self.ctl, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+        try:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-I", "-u", "-B", str(_root() / "runtime" / "sandbox.py"), "--zygote",
+                 str(theirs.fileno())],
+                pass_fds=(theirs.fileno(),), cwd=self.folder, env=_env(self.folder),
+                stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                start_new_session=True, preexec_fn=_limits(0, self.user))
+        finally:
+            theirs.close()
+        self.log = bytearray()
+        threading.Thread(target=self._drain, daemon=True).start()
+        self._buffer = b""
+        self.ctl.settimeout(START_TIMEOUT)
+        if self._line() != b"ready":
+            raise EOFError("the worker zygote did not start")
+
+    def _drain(self):
+        for chunk in iter(lambda: self.proc.stdout.read(65536), b""):
+            if len(self.log) < LOG_LIMIT:
+                self.log += chunk[:LOG_LIMIT - len(self.log)]
+
+    def _line(self) -> bytes:
+        while b"\n" not in self._buffer:
+            chunk = self.ctl.recv(65536)
+            if not chunk:
+                raise EOFError("the worker zygote ended")
+            self._buffer += chunk
+        line, _, self._buffer = self._buffer.partition(b"\n")
+        return line
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def fork(self, home: Path, fds, cpu_s: float) -> int:
+        import json
+        import socket
+        msg = {"op": "fork", "home": str(home), "env": _env(home), "cpu_s": int(cpu_s)}
+        socket.send_fds(self.ctl, [json.dumps(msg).encode()], list(fds))
+        return int(json.loads(self._line())["pid"])
+
+    def exit_code(self, pid: int):
+        import json
+        try:
+            self.ctl.sendall(json.dumps({"op": "status", "pid": pid}).encode())
+            return json.loads(self._line())["code"]
+        except (OSError, EOFError, ValueError):
+            return None
+
+    def kill(self) -> None:
+        try:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+        self.proc.wait()
+        self.ctl.close()
+
+
+_ZYGOTE: list = []
+
+
+def _zygote() -> _Zygote:
+    if not _ZYGOTE or not _ZYGOTE[0].alive():
+        if _ZYGOTE:
+            _ZYGOTE.pop().kill()
+        _ZYGOTE.append(_Zygote())
+    return _ZYGOTE[0]
+
+
+class _Process:
+    """One worker: forked by the zygote into a folder of its own, waiting for its part."""
+
+    def __init__(self, cpu_s: float = 3600):
         self.user = sandbox_user()
         _SERIAL[0] += 1
         # An unguessable name: the sandbox root cannot be listed, so no worker finds another's.
@@ -265,32 +344,28 @@ class _Process:
         os.chmod(self.code, 0o755)
         os.chmod(self.home, 0o700)
         _own(self.home, self.user)
+        self.zygote = _zygote()
         r1, w1 = os.pipe()   # trusted -> worker
         r2, w2 = os.pipe()   # worker -> trusted
-        self.started = time.monotonic()
         try:
-            self.proc = subprocess.Popen(
-                [sys.executable, "-I", "-u", "-B", str(_root() / "runtime" / "sandbox.py"),
-                 str(r1), str(w2), str(problem)],
-                pass_fds=(r1, w2), cwd=self.home, env=_env(self.home), stdin=subprocess.DEVNULL,
-                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True,
-                preexec_fn=_limits(3600, self.user))
+            self.pid = self.zygote.fork(self.home, (r1, w2), cpu_s)
         finally:
             os.close(r1)
             os.close(w2)
         self.tx, self.rx = w1, r2
-        self.log = bytearray()
-        self._reader = threading.Thread(target=self._drain, daemon=True)
-        self._reader.start()
         self.ready = False
+        self._code = None
 
-    def _drain(self):
-        for chunk in iter(lambda: self.proc.stdout.read(65536), b""):
-            if len(self.log) < LOG_LIMIT:
-                self.log += chunk[:LOG_LIMIT - len(self.log)]
+    @property
+    def log(self) -> bytearray:
+        return self.zygote.log
 
     def alive(self) -> bool:
-        return self.proc.poll() is None
+        try:
+            state = Path(f"/proc/{self.pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except (OSError, IndexError):
+            return False
+        return state not in ("Z", "X")
 
     def read(self, deadline: float, limit: int = sandbox.MAX_FRAME) -> bytes:
         """One frame from the worker, or raise TimeoutError / EOFError."""
@@ -335,43 +410,30 @@ class _Process:
             except OSError:
                 pass
         try:
-            os.killpg(self.proc.pid, signal.SIGKILL)  # the worker and all it started
+            os.killpg(self.pid, signal.SIGKILL)  # the worker and all it started
         except (ProcessLookupError, PermissionError):
             pass
-        try:
-            self.proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            pass
+        if self._code is None:
+            self._code = self.zygote.exit_code(self.pid)  # reaps it
         if self.user is not None:
             _remove_user_files(self.user.pw_uid)
         shutil.rmtree(self.folder, ignore_errors=True)
 
     def exit_reason(self) -> str:
-        try:
-            rc = self.proc.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            return "stopped answering"
+        deadline = time.monotonic() + 5
+        while self.alive() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        rc = self._code = self.zygote.exit_code(self.pid)
+        if rc is None:
+            return "ended"
         if rc < 0:
             sig = signal.Signals(-rc).name if -rc in signal.Signals._value2member_map_ else str(-rc)
-            why = {"SIGKILL": "killed (a memory limit, or a signal)", "SIGXCPU": "stopped at its CPU-time limit",
-                   "SIGXFSZ": "stopped at its file-size limit", "SIGSEGV": "crashed (segmentation fault)",
-                   "SIGABRT": "aborted (an error inside TensorFlow, or out of memory)",
-                   "SIGBUS": "crashed (bus error)"}.get(sig, f"ended by signal {sig}")
-            return why
+            return {"SIGKILL": "killed (a memory limit, or a signal)", "SIGXCPU": "stopped at its CPU-time limit",
+                    "SIGXFSZ": "stopped at its file-size limit", "SIGSEGV": "crashed (segmentation fault)",
+                    "SIGABRT": "aborted (an error inside TensorFlow, or out of memory)",
+                    "SIGBUS": "crashed (bus error)"}.get(sig, f"ended by signal {sig}")
         return (f"ended with exit status {rc} (the code under test called exit / os._exit, or "
                 "crashed)")
-
-
-def _spare(problem: int) -> _Process:
-    """A process for `problem`, ready or preloading; another one starts behind it."""
-    proc = _SPARES.pop(problem, None)
-    if proc is None or not proc.alive():
-        if proc is not None:
-            proc.kill()
-        proc = _Process(problem)
-    if os.environ.get("KIT_SANDBOX_SPARE", "1") != "0":
-        _SPARES[problem] = _Process(problem)
-    return proc
 
 
 class Worker:
@@ -468,8 +530,15 @@ class Worker:
         if self._proc is not None and self._proc.alive():
             return self._proc
         self._proc = None
+        try:
+            _zygote()  # its one start per run is the grader's, not the part's
+        except (OSError, EOFError) as exc:
+            raise WorkerFailed(f"the worker processes could not start ({exc})") from None
         t0 = time.monotonic()
-        proc = _spare(self.problem)
+        try:
+            proc = _Process(cpu_s=max(60, self.budget - self.spent) * (os.cpu_count() or 1) + 30)
+        except (OSError, EOFError) as exc:
+            raise WorkerFailed(f"the worker process for part {self.part} could not start ({exc})") from None
         try:
             config = self._config(proc)
             proc.wait_ready(t0 + START_TIMEOUT)
@@ -479,7 +548,7 @@ class Worker:
             proc.kill()
             raise WorkerFailed(f"the worker process for part {self.part} could not start ({exc}); "
                                f"its output:\n{log}") from None
-        # A start that was not hidden behind the previous test counts against the budget.
+        # The start counts against the part's budget (a fork: a fraction of a second).
         self.spent += time.monotonic() - t0
         self._proc = proc
         return proc
@@ -543,7 +612,9 @@ class Worker:
         if self._proc is not None and self._proc.alive():
             try:
                 self._proc.send({"op": "stop"})
-                self._proc.proc.wait(timeout=2)
+                deadline = time.monotonic() + 2
+                while self._proc.alive() and time.monotonic() < deadline:
+                    time.sleep(0.02)
             except (EOFError, subprocess.TimeoutExpired):
                 pass
         self._stop()
@@ -567,9 +638,8 @@ def stop_all(spares: bool = False) -> None:
         w.stop()
     _WORKERS.clear()
     if spares:
-        for proc in list(_SPARES.values()):
-            proc.kill()
-        _SPARES.clear()
+        while _ZYGOTE:
+            _ZYGOTE.pop().kill()
         user = sandbox_user()
         if user is not None:
             _kill_user(user.pw_uid)  # anything this run's workers left running
