@@ -37,6 +37,7 @@ TOP_LEVEL = ["Problem_1", "Problem_2", "Problem_3", "tests", "tools", "README.md
              "requirements.txt", "pyproject.toml", ".gitignore"]
 INSTRUCTOR_ONLY = ["tools/make_starter.py", "tools/check_platforms.py", "tools/starter_README.md",
                    "tools/bench", "tests/tools", "tools/gate.py", "tests/gate", "tools/sweep",
+                   "tools/hostile.py", "tests/hostile",   # the hostile-submission suite (attack code)
                    # graders' tools: the grading command, batch grading, the Gradescope autograder
                    "tools/grade.py", "tools/grade_all.py", "tools/make_autograder.py", "tools/autograder"]
 # Students get their own README (setup, data, commands, self-checks, submission), not this repository's.
