@@ -1,10 +1,48 @@
-"""Probes of Problem 1's self-checks: they run in the worker (see tests/sandbox.py)."""
+"""Probes of Problem 1's self-checks: they run in the worker (see tests/sandbox.py).
+
+Each probe builds the inputs the submission's function takes (tensors, the SVM with given
+weights), calls it and returns what it returned: no checks, no expected values (the tests
+in test_svm.py / test_svm_grading.py decide).
+"""
+import tensorflow as tf
+
 import sandbox
 
 
 def call_output(W, b, x, is_prediction=False):
+    """SVM.call on an SVM with weights W, b: model(x, is_prediction=...); None: model(x)."""
     svm_tf = sandbox.module("svm_tf")
     model = svm_tf.SVM(W.shape[0])
     model.W.assign(W)
     model.b.assign(b)
-    return model(x, is_prediction=is_prediction)
+    if is_prediction is None:  # the call's own default
+        return model(tf.constant(x))
+    return model(tf.constant(x), is_prediction=is_prediction)
+
+
+def loss_value(y_est, y, W, lam):
+    """loss(y_est, y, W, lam) on constant tensors, as it returned it."""
+    svm_tf = sandbox.module("svm_tf")
+    return svm_tf.loss(tf.constant(y_est), tf.constant(y), tf.constant(W), lam)
+
+
+def train_svm(data, epochs, phi_name=None):
+    """svm(data, epochs=epochs) with the basis function named phi_name (None: svm's default);
+    what it printed comes back in w.printed."""
+    svm_tf = sandbox.module("svm_tf")
+    if phi_name is None:
+        return svm_tf.svm(data, epochs=epochs)
+    return svm_tf.svm(data, basis_function=getattr(svm_tf, phi_name), epochs=epochs)
+
+
+def basis_features(phi_name, *xs):
+    """[phi(x) for x in xs] for the basis function named phi_name."""
+    svm_tf = sandbox.module("svm_tf")
+    phi = getattr(svm_tf, phi_name)
+    return [phi(x) for x in xs]
+
+
+def hog_data(path):
+    """get_hog_data(path) as it returned it."""
+    svm_tf = sandbox.module("svm_tf")
+    return svm_tf.get_hog_data(str(path))

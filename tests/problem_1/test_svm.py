@@ -6,17 +6,18 @@ They check parts ii (SVM.call, loss, svm training), vi (the basis functions, wit
 scikit-learn's classifier) and viii (get_hog_data on a tiny made-up data set). They do not check
 ix (`python svm_tf.py --type hog` on the real data: run it and read its test accuracy), nor
 everything the graders check.
+
+Your code runs in a worker process of its part (kit.worker); the probes that call it are in
+probes_p1.py, and the checks here.
 """
 import numpy as np
 import pytest
 
-from kit import explain, load, load_part
+import kit
+from kit import explain, load
+from problem_1 import probes_p1
 
-part_ii = load_part(1, "svm_tf", "1.ii")
-part_vi = load_part(1, "svm_tf", "1.vi")
-part_viii = load_part(1, "svm_tf", "1.viii")
 utils = load(1, "utils")
-tf = pytest.importorskip("tensorflow")
 
 
 def toy(generate, n_train=3000, n_eval=500, n_pred=1000, seed=0):
@@ -32,10 +33,13 @@ def toy(generate, n_train=3000, n_eval=500, n_pred=1000, seed=0):
 def test_call_shapes_and_labels():
     with explain("Problem 1 (ii): SVM.call must return one decision value xW - b per data point "
                  "(is_prediction=False) and one label, -1 or +1, per data point (prediction)."):
-        model = part_ii.SVM(4)
-        x = tf.random.normal((10, 4))
-        y_est = np.asarray(model(x, is_prediction=False))
-        labels = np.asarray(model(x, is_prediction=True))
+        w = kit.worker("1.ii")
+        rng = np.random.default_rng(0)
+        W = rng.normal(size=(4, 1)).astype(np.float32)
+        b = np.array([0.1], dtype=np.float32)
+        x = rng.normal(size=(10, 4)).astype(np.float32)
+        y_est = np.asarray(w.call(probes_p1.call_output, W, b, x, is_prediction=False))
+        labels = np.asarray(w.call(probes_p1.call_output, W, b, x, is_prediction=True))
         assert y_est.size == 10 and labels.size == 10, \
             f"for 10 points: {y_est.size} decision values and {labels.size} labels, expected 10 each"
         values = sorted(set(np.unique(labels).tolist()))
@@ -49,15 +53,16 @@ def test_call_shapes_and_labels():
 @pytest.mark.part("1.ii", points=1)
 def test_loss_is_zero_outside_the_margin_without_regulariser():
     with explain("Problem 1 (ii): loss must be the mean hinge loss plus lam * ||W||^2 (Eq. (1))."):
-        y_est = tf.constant([[2.0], [-3.0], [1.5]])
-        y = tf.constant([[1.0], [-1.0], [1.0]])
-        W = tf.ones((2, 1))
-        value = float(np.mean(part_ii.loss(y_est, y, W, 0.0)))
+        w = kit.worker("1.ii")
+        y_est = np.array([[2.0], [-3.0], [1.5]], dtype=np.float32)
+        y = np.array([[1.0], [-1.0], [1.0]], dtype=np.float32)
+        W = np.ones((2, 1), dtype=np.float32)
+        value = float(np.mean(w.call(probes_p1.loss_value, y_est, y, W, 0.0)))
         assert value == pytest.approx(0.0, abs=1e-7), \
             f"3 points outside the margin, lam = 0: loss {value:.4f}, expected 0"
-        value = float(np.mean(part_ii.loss(y_est, y, W, 0.5)))
+        value = float(np.mean(w.call(probes_p1.loss_value, y_est, y, W, 0.5)))
         assert value > 0.0, f"lam = 0.5, ||W||^2 = 2: loss {value:.4f}, expected lam * ||W||^2 > 0"
-        value = float(np.mean(part_ii.loss(-y_est, y, W, 0.0)))
+        value = float(np.mean(w.call(probes_p1.loss_value, -y_est, y, W, 0.0)))
         assert value > 1.0, f"3 points on the wrong side: loss {value:.4f}, expected more than 1"
 
 
@@ -65,7 +70,7 @@ def test_loss_is_zero_outside_the_margin_without_regulariser():
 def test_svm_separates_the_linear_data_set():
     with explain("Problem 1 (ii): svm() must train an SVM that separates the linear data set."):
         data, y_true = toy(utils.generate_data_lin)
-        y_pred = np.asarray(part_ii.svm(data, epochs=10)).reshape(-1, 1)
+        y_pred = np.asarray(kit.worker("1.ii").call(probes_p1.train_svm, data, 10)).reshape(-1, 1)
         accuracy = 100.0 * np.mean(y_pred == y_true)
         assert accuracy >= 97.0, f"accuracy {accuracy:.1f}% on the linear data set, expected at least 97%"
 
@@ -78,22 +83,25 @@ def test_custom_features_make_the_data_separable(kind, phi):
     with explain(f"Problem 1 (vi): {phi} must map the {kind} data to features a linear classifier "
                  "separates."):
         data, y_true = toy(lambda n: utils.generate_data_basis(kind, n))
-        features = lambda x: np.asarray(getattr(part_vi, phi)(x), dtype=np.float64)  # noqa: E731
-        clf = LinearSVC(loss="hinge", max_iter=50000).fit(features(data["x_train"]), data["y_train"].ravel())
-        accuracy = 100.0 * np.mean(clf.predict(features(data["x_pred"])) == y_true.ravel())
+        f_train, f_pred = (np.asarray(f, dtype=np.float64) for f in kit.worker("1.vi").call(
+            probes_p1.basis_features, phi, data["x_train"], data["x_pred"]))
+        clf = LinearSVC(loss="hinge", max_iter=50000).fit(f_train, data["y_train"].ravel())
+        accuracy = 100.0 * np.mean(clf.predict(f_pred) == y_true.ravel())
         assert accuracy >= 95.0, f"{phi}: a linear classifier reaches only {accuracy:.1f}% on {kind} (bar 95%)"
 
 
 @pytest.mark.part("1.viii", points=1)
-def test_get_hog_data_shapes_and_labels(tmp_path):
+def test_get_hog_data_shapes_and_labels():
     keys = ("train_pos", "train_neg", "eval_pos", "eval_neg", "test_pos", "test_neg")
     sizes = dict(zip(keys, (3, 2, 1, 2, 2, 1)))
     rng = np.random.default_rng(0)
-    np.savez(tmp_path / "tiny.npz", **{k: rng.integers(0, 256, (n, 128, 64, 3), dtype=np.uint8)
-                                       for k, n in sizes.items()})
+    arrays = {k: rng.integers(0, 256, (n, 128, 64, 3), dtype=np.uint8) for k, n in sizes.items()}
     with explain("Problem 1 (viii): get_hog_data must return (x, y) for train, eval and test: HOG "
                  "descriptors (n, 1152) and labels (n, 1), +1 for the positives (first), -1 after."):
-        splits = part_viii.get_hog_data(str(tmp_path / "tiny.npz"))
+        w = kit.worker("1.viii")
+        path = w.new_dir("tiny") / "tiny.npz"  # the worker reads it from its own folder
+        np.savez(path, **arrays)
+        splits = w.call(probes_p1.hog_data, path)
         assert len(splits) == 3, f"get_hog_data returned {len(splits)} items, expected 3 (x, y) pairs"
         for (x, y), name in zip(splits, ("train", "eval", "test")):
             n_pos, n_neg = sizes[name + "_pos"], sizes[name + "_neg"]

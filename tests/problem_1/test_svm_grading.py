@@ -1,9 +1,11 @@
 """Grading tests of Problem 1's svm_tf.py (grader-only: these hold reference computations).
 
-Each part is graded on its own: the module under test of part k is load_part(1, "svm_tf", k),
-the submission's regions of part k with the reference's regions of every other part. All of
-part (ii)'s regions (call, loss, the hyperparameters, train_step, eval_step) are the
-submission's together, so its loss is trained with its own learning rate.
+Each part is graded on its own: the submission's code runs only in the worker of part k
+(kit.worker(k)), whose svm_tf holds the submission's regions of part k with the reference's
+regions of every other part. All of part (ii)'s regions (call, loss, the hyperparameters,
+train_step, eval_step) are the submission's together, so its loss is trained with its own
+learning rate. The probes (probes_p1.py, probes_p1_grading.py) return raw values; every
+expected value and verdict is computed here.
 
 Accuracy bars come from tools/sweep/sweep_p1.py (sane lr / lam, mean or summed loss, 0.5 * lam,
 other basis functions) and sit below the lowest reasonable result with a stated margin; see
@@ -16,13 +18,11 @@ import numpy as np
 import pytest
 from sklearn.svm import LinearSVC
 
-from kit import explain, load, load_part, make_problem_dir, run_script, shared_dataset
+import kit
+from kit import explain, load, make_problem_dir, run_script, shared_dataset
+from problem_1 import probes_p1, probes_p1_grading
 
-part_ii = load_part(1, "svm_tf", "1.ii")
-part_vi = load_part(1, "svm_tf", "1.vi")
-part_viii = load_part(1, "svm_tf", "1.viii")
 utils = load(1, "utils")
-tf = pytest.importorskip("tensorflow")
 
 # Bars (percent accuracy on the prediction set), from the sweep: lowest reasonable result - margin.
 LINEAR_BAR = 97.0        # sweep min 100.0 (10 epochs): margin 3 points
@@ -46,14 +46,10 @@ def toy(generate, n_train, n_eval, n_pred, seed=0):
             "x_pred": x_pred, "name": "test"}, y_true
 
 
-def known_model(module, dim=3, seed=0):
+def known_weights(dim=3, seed=0):
+    """W, b of the SVM the call tests use (the probe assigns them to the submission's SVM)."""
     rng = np.random.default_rng(seed)
-    model = module.SVM(dim)
-    W = rng.normal(size=(dim, 1)).astype(np.float32)
-    b = np.array([0.3], dtype=np.float32)
-    model.W.assign(W)
-    model.b.assign(b)
-    return model, W, b
+    return rng.normal(size=(dim, 1)).astype(np.float32), np.array([0.3], dtype=np.float32)
 
 
 # ---- (ii) SVM.call ---------------------------------------------------------------------
@@ -62,9 +58,10 @@ def known_model(module, dim=3, seed=0):
 def test_call_training_output_is_xW_minus_b():
     with explain("Problem 1 (ii): SVM.call(x, is_prediction=False) must return the decision "
                  "values y_est = xW - b, one per data point."):
-        model, W, b = known_model(part_ii)
+        W, b = known_weights()
         x = np.random.default_rng(1).normal(size=(50, 3)).astype(np.float32)
-        out = as_column(model(tf.constant(x), is_prediction=False), 50, "y_est")
+        out = as_column(kit.worker("1.ii").call(probes_p1.call_output, W, b, x, is_prediction=False),
+                        50, "y_est")
         expected = x @ W - b
         err = np.abs(out - expected)
         assert err.max() < 1e-4, (f"for W = {W.ravel().round(3)}, b = {b}: y_est[0] = {out[0, 0]:.4f}, "
@@ -75,16 +72,17 @@ def test_call_training_output_is_xW_minus_b():
 def test_call_prediction_gives_sign_labels():
     with explain("Problem 1 (ii): SVM.call(x) in the prediction case (is_prediction=True, the "
                  "default) must return the labels sgn(xW - b), each -1 or +1."):
-        model, W, b = known_model(part_ii)
+        w = kit.worker("1.ii")
+        W, b = known_weights()
         x = np.random.default_rng(2).normal(size=(200, 3)).astype(np.float32)
         score = x @ W - b
         keep = np.abs(score.ravel()) > 1e-3  # a decision value of exactly 0 may go either way
-        labels = as_column(model(tf.constant(x), is_prediction=True), 200, "the labels")
+        labels = as_column(w.call(probes_p1.call_output, W, b, x, is_prediction=True), 200, "the labels")
         values = sorted(set(np.unique(labels[keep]).tolist()))
         assert set(values) <= {-1.0, 1.0}, f"the labels take the values {values[:6]}, expected -1 and +1"
         wrong = np.mean(labels[keep] != np.sign(score[keep]))
         assert wrong == 0, f"{100 * wrong:.1f}% of the labels differ from sgn(xW - b)"
-        default = as_column(model(tf.constant(x)), 200, "model(x)")
+        default = as_column(w.call(probes_p1.call_output, W, b, x, is_prediction=None), 200, "model(x)")
         assert np.array_equal(default[keep], labels[keep]), \
             "model(x) without is_prediction must give the labels (is_prediction=True is the default)"
 
@@ -92,7 +90,7 @@ def test_call_prediction_gives_sign_labels():
 # ---- (ii) loss ---------------------------------------------------------------------------
 
 def mean_loss(y_est, y, W, lam):
-    value = part_ii.loss(tf.constant(y_est), tf.constant(y), tf.constant(W), lam)
+    value = kit.worker("1.ii").call(probes_p1.loss_value, y_est, y, W, lam)
     return float(np.mean(np.asarray(value)))
 
 
@@ -133,34 +131,37 @@ def test_loss_gradient_matches_finite_differences():
     with explain("Problem 1 (ii): the loss must be computed with TensorFlow operations, so that "
                  "GradientTape can differentiate it with respect to y_est and W."):
         rng = np.random.default_rng(5)
-        y_est = tf.Variable(rng.normal(size=(16, 1)).astype(np.float64))
-        y = tf.constant(rng.choice([-1.0, 1.0], size=(16, 1)))
-        W = tf.Variable(rng.normal(size=(4, 1)))
-        with tf.GradientTape() as tape:
-            value = tf.reduce_mean(part_ii.loss(y_est, y, W, 0.2))
-        g_est, g_W = tape.gradient(value, [y_est, W])
+        ye0 = rng.normal(size=(16, 1)).astype(np.float64)
+        y = rng.choice([-1.0, 1.0], size=(16, 1))
+        w0 = rng.normal(size=(4, 1))
+        # The probe differentiates tf.reduce_mean(loss(...)) with GradientTape on float64 variables.
+        grads = kit.worker("1.ii").call(probes_p1_grading.loss_gradients, ye0, y, w0, 0.2)
+        g_est, g_W = grads["g_est"], grads["g_W"]
         assert g_est is not None and g_W is not None, \
             "GradientTape gives no gradient (None): the loss is not computed from its tensors"
 
         def f(ye, w):
-            return np.mean(np.maximum(0.0, 1.0 - y.numpy() * ye)) + 0.2 * np.sum(w ** 2)
-        eps, ye0, w0 = 1e-6, y_est.numpy(), W.numpy()
+            return np.mean(np.maximum(0.0, 1.0 - y * ye)) + 0.2 * np.sum(w ** 2)
+        eps = 1e-6
         # d/dW of lam ||W||^2 is 2 lam W (lam W with the 0.5 * lam convention).
-        g = g_W.numpy()
+        g = np.asarray(g_W)
         assert np.allclose(g, 2 * 0.2 * w0, atol=1e-5) or np.allclose(g, 0.2 * w0, atol=1e-5), \
             f"d loss / dW = {g.ravel().round(4)}, expected 2 * lam * W = {(0.4 * w0).ravel().round(4)}"
         num_est = np.array([(f(ye0 + eps * e, w0) - f(ye0 - eps * e, w0)) / (2 * eps)
                             for e in np.eye(16)[:, :, None]]).reshape(16, 1)
-        err = np.abs(g_est.numpy() - num_est).max()
+        err = np.abs(np.asarray(g_est) - num_est).max()
         assert err < 1e-5, f"d loss / d y_est differs from finite differences by up to {err:.3g}"
 
 
 # ---- (ii) svm(): hyperparameters, train_step, eval_step ---------------------------------
 
-def linear_svc_accuracy(data, y_true, features=lambda x: x):
+def linear_svc_accuracy(data, y_true, f_train=None, f_pred=None):
+    """scikit-learn's LinearSVC on the raw inputs, or on the features f_train / f_pred."""
+    f_train = data["x_train"] if f_train is None else f_train
+    f_pred = data["x_pred"] if f_pred is None else f_pred
     clf = LinearSVC(loss="hinge", C=1.0, max_iter=50000, random_state=0)
-    clf.fit(features(data["x_train"]), data["y_train"].ravel())
-    return 100.0 * np.mean(clf.predict(features(data["x_pred"])) == y_true.ravel())
+    clf.fit(f_train, data["y_train"].ravel())
+    return 100.0 * np.mean(clf.predict(f_pred) == y_true.ravel())
 
 
 @pytest.mark.part("1.ii", points=3)
@@ -176,7 +177,8 @@ def test_training_reaches_the_accuracy_bar(generate, epochs, bar):
                  f"together) must train an SVM that classifies the {kind} data set "
                  f"(5000 training points, {epochs} epochs) to at least {bar:g}% accuracy."):
         data, y_true = toy(getattr(utils, generate), 5000, 1000, 1000)
-        y_pred = as_column(part_ii.svm(data, epochs=epochs), 1000, "svm()'s predictions")
+        y_pred = as_column(kit.worker("1.ii").call(probes_p1.train_svm, data, epochs), 1000,
+                           "svm()'s predictions")
         accuracy = 100.0 * np.mean(y_pred == y_true)
         target = linear_svc_accuracy(data, y_true)
         assert accuracy >= bar, \
@@ -189,14 +191,15 @@ EPOCH_RE = re.compile(r"Epoch (\d+), Loss: ([-\d.naninf]+), Accuracy: ([\d.]+)%,
 
 
 @pytest.mark.part("1.ii", points=2)
-def test_train_and_eval_metrics_are_updated(capsys):
+def test_train_and_eval_metrics_are_updated():
     with explain("Problem 1 (ii): train_step must take an optimizer step and update the training "
                  "loss and accuracy; eval_step must update the evaluation loss and accuracy "
                  "(without training on the evaluation batches)."):
         data, _ = toy(utils.generate_data_non_lin, 2000, 500, 1)
         data["x_pred"] = data["x_eval"]  # eval of the last epoch uses the final weights
-        y_pred = as_column(part_ii.svm(data, epochs=5), 500, "svm()'s predictions")
-        epochs = [tuple(map(float, m.groups())) for m in EPOCH_RE.finditer(capsys.readouterr().out)]
+        w = kit.worker("1.ii")
+        y_pred = as_column(w.call(probes_p1.train_svm, data, 5), 500, "svm()'s predictions")
+        epochs = [tuple(map(float, m.groups())) for m in EPOCH_RE.finditer(w.printed)]
         assert len(epochs) == 5, f"expected one 'Epoch ...' line per epoch (5), got {len(epochs)}"
         first, last = epochs[0], epochs[-1]
         assert last[1] < first[1], \
@@ -211,15 +214,16 @@ def test_train_and_eval_metrics_are_updated(capsys):
 
 
 @pytest.mark.part("1.ii", points=1)
-def test_train_and_eval_metrics_are_kept_apart(capsys):
+def test_train_and_eval_metrics_are_kept_apart():
     """Eval labels flipped on purpose: a right model scores ~100% in training and ~0% in
     evaluation; metrics that mix the two batches land in between."""
     with explain("Problem 1 (ii): train_step must update only the training metrics and "
                  "eval_step only the evaluation metrics."):
         data, _ = toy(utils.generate_data_lin, 2000, 500, 1)
         data["y_eval"] = -data["y_eval"]
-        part_ii.svm(data, epochs=5)
-        epochs = [tuple(map(float, m.groups())) for m in EPOCH_RE.finditer(capsys.readouterr().out)]
+        w = kit.worker("1.ii")
+        w.call(probes_p1.train_svm, data, 5)
+        epochs = [tuple(map(float, m.groups())) for m in EPOCH_RE.finditer(w.printed)]
         assert len(epochs) == 5, f"expected one 'Epoch ...' line per epoch (5), got {len(epochs)}"
         train_acc, val_acc = epochs[-1][2], epochs[-1][4]
         assert train_acc >= 95.0 and val_acc <= 5.0, \
@@ -228,36 +232,35 @@ def test_train_and_eval_metrics_are_kept_apart(capsys):
              "(expected about 0%)")
 
 
-def spy_on_models(module, monkeypatch, W=None, b=None):
-    """Record the SVM instances svm() creates (optionally starting from given weights)."""
-    created = []
-
-    class Spy(module.SVM):
-        def __init__(self, dim):
-            super().__init__(dim)
-            if W is not None:
-                self.W.assign(np.asarray(W, dtype=np.float32))
-                self.b.assign(np.asarray(b, dtype=np.float32))
-            created.append(self)
-    monkeypatch.setattr(module, "SVM", Spy)
-    return created
-
-
 @pytest.mark.part("1.ii", points=1)
-def test_bias_is_not_regularised(monkeypatch):
+def test_bias_is_not_regularised():
     """All points far outside the margin: only the regulariser acts, and it leaves b alone."""
     with explain("Problem 1 (ii): only W is regularised: with every point far outside the margin "
                  "training must leave the bias b unchanged."):
         x = np.concatenate([np.full((64, 2), 50.0), np.full((64, 2), -50.0)]).astype(np.float32)
         y = np.concatenate([np.ones((64, 1)), -np.ones((64, 1))]).astype(np.float32)
         data = {"x_train": x, "y_train": y, "x_eval": x, "y_eval": y, "x_pred": x, "name": "test"}
-        models = spy_on_models(part_ii, monkeypatch, W=[[1.0], [1.0]], b=[0.5])
-        part_ii.svm(data, epochs=2)
-        b = float(np.asarray(models[0].b).ravel()[0])
+        # The probe starts svm()'s SVM from W = (1, 1), b = 0.5 and returns its final weights.
+        trained = kit.worker("1.ii").call(probes_p1_grading.train_from_weights, data, 2,
+                                          [[1.0], [1.0]], [0.5])
+        assert trained["b"], "svm() built no SVM"
+        b = float(np.asarray(trained["b"][0]).ravel()[0])
         assert b == pytest.approx(0.5, abs=1e-6), f"b moved from 0.5 to {b:.6f}"
 
 
 # ---- decision line of ret_dec_p (given code; checked with the reference) -----------------
+
+def spy_on_models(module, monkeypatch):
+    """Record the SVM instances svm() creates (the reference's: this test is not pointed)."""
+    created = []
+
+    class Spy(module.SVM):
+        def __init__(self, dim):
+            super().__init__(dim)
+            created.append(self)
+    monkeypatch.setattr(module, "SVM", Spy)
+    return created
+
 
 def test_decision_line_solves_xw_minus_b(monkeypatch):
     ref = load(1, "svm_tf", source="ref")
@@ -279,16 +282,16 @@ def test_basis_function_makes_data_separable(kind, phi_name):
                  f"features of shape (n, d) in which a linear SVM separates the two classes "
                  f"(at least {BASIS_BAR:g}% accuracy)."):
         data, y_true = toy(lambda n: utils.generate_data_basis(kind, n), 5000, 1000, 1000)
-        phi = getattr(part_vi, phi_name)
-        features = lambda x: np.asarray(phi(x), dtype=np.float64)  # noqa: E731
-        f = features(data["x_train"])
+        w = kit.worker("1.vi")
+        f, f_pred = (np.asarray(a, dtype=np.float64) for a in w.call(
+            probes_p1.basis_features, phi_name, data["x_train"], data["x_pred"]))
         assert f.ndim == 2 and f.shape[0] == 5000, \
             f"{phi_name} returned features of shape {f.shape} for 5000 points, expected (5000, d)"
-        svc = linear_svc_accuracy(data, y_true, features)
+        svc = linear_svc_accuracy(data, y_true, f, f_pred)
         assert svc >= BASIS_BAR, \
             f"scikit-learn's LinearSVC on {phi_name}'s features reaches {svc:.1f}%, the bar is {BASIS_BAR:g}%"
-        tf.keras.utils.set_random_seed(0)
-        y_pred = as_column(part_vi.svm(data, basis_function=phi, epochs=10), 1000, "svm()'s predictions")
+        # The worker sets the seeds to 0 before the call (as set_random_seed(0) here did).
+        y_pred = as_column(w.call(probes_p1.train_svm, data, 10, phi_name), 1000, "svm()'s predictions")
         accuracy = 100.0 * np.mean(y_pred == y_true)
         assert accuracy >= BASIS_BAR, \
             (f"the SVM (10 epochs) on {phi_name}'s features reaches {accuracy:.1f}%, the bar is "
@@ -304,23 +307,24 @@ def test_identity_features_do_not_separate_basis_sets(kind):
 # ---- (viii) get_hog_data ----------------------------------------------------------------
 
 @pytest.fixture
-def tiny_pedestrians(tmp_path, monkeypatch):
+def tiny_pedestrians():
+    """Six small uint8 splits of random crops, sizes all different (a swapped split shows)."""
     rng = np.random.default_rng(11)
     sizes = {"train_pos": 4, "train_neg": 3, "eval_pos": 2, "eval_neg": 3, "test_pos": 3, "test_neg": 2}
-    arrays = {k: rng.integers(0, 256, size=(n, 128, 64, 3), dtype=np.uint8) for k, n in sizes.items()}
-    np.savez(tmp_path / "pedestrian_dataset.npz", **arrays)
-    monkeypatch.chdir(tmp_path)
-    return tmp_path / "pedestrian_dataset.npz", arrays
+    return {k: rng.integers(0, 256, size=(n, 128, 64, 3), dtype=np.uint8) for k, n in sizes.items()}
 
 
 @pytest.mark.part("1.viii", points=3)
 def test_get_hog_data_features_and_labels(tiny_pedestrians):
-    path, arrays = tiny_pedestrians
+    arrays = tiny_pedestrians
     with explain("Problem 1 (viii): get_hog_data must return (x_train, y_train), (x_eval, y_eval), "
                  "(x_pred, y_true): each split's HOG descriptors, positives then negatives, with "
                  "labels +1 (pedestrian) / -1 of shape (n, 1)."):
-        HOG = load(1, "HOG")
-        splits = part_viii.get_hog_data(str(path))
+        HOG = load(1, "HOG")  # given code: the expected descriptors are computed here
+        w = kit.worker("1.viii")
+        path = w.new_dir("pedestrians") / "pedestrian_dataset.npz"  # in the worker's own folder
+        np.savez(path, **arrays)
+        splits = w.call(probes_p1.hog_data, path)
         assert len(splits) == 3, f"get_hog_data returned {len(splits)} items, expected 3 (x, y) pairs"
         for (x, y), name in zip(splits, ("train", "eval", "test")):
             pos, neg = arrays[name + "_pos"], arrays[name + "_neg"]
@@ -359,7 +363,9 @@ def test_hog_svm_end_to_end(tmp_path):
     accuracy = float(m.group(1))
     assert (problem / "hog_model" / "svm.weights.h5").is_file(), "Problem 1 (ix): no hog_model/svm.weights.h5"
     misclassified = np.load(problem / "hog_misclass_idx.npy")
-    assert list(elsewhere.iterdir()) == [], "Problem 1 (ix): outputs landed in the current folder"
+    # .script-home: the HOME that run_script gives the sandboxed script, not an output of it.
+    landed = [p.name for p in elsewhere.iterdir() if p.name != ".script-home"]
+    assert landed == [], f"Problem 1 (ix): outputs landed in the current folder: {landed}"
 
     HOG = load(1, "HOG")
     with np.load(npz) as f:
