@@ -604,6 +604,8 @@ def zygote_main(ctl_fd: int) -> None:
             ctl.close()
             os.setsid()  # a session of its own: killpg stops it and all it may start
             os.environ.update(request["env"])
+            import tempfile
+            tempfile.tempdir = None  # the zygote's was cached at import: take this TMPDIR
             os.chdir(request["home"])
             import resource
             cpu = int(request.get("cpu_s", 0))
