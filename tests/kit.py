@@ -504,7 +504,7 @@ SCRIPT_OUTPUT_LIMIT = 1 << 20  # characters of a script's stdout / stderr kept
 def _writable_roots(cwd: Path, args) -> list[Path]:
     """Where a script may write: its cwd and the make_problem_dir folders it runs in."""
     cwd = Path(cwd).resolve()
-    paths = [cwd] + [(cwd / str(a)).resolve() for a in args[:1]]
+    paths = [cwd] + [(cwd / str(a)).resolve() for a in args if not str(a).startswith("-")]
     roots = {cwd}
     for d in _PROBLEM_DIRS:
         if any(p == d or p.is_relative_to(d) or d.is_relative_to(p) for p in paths):
@@ -520,8 +520,11 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
     cwd = Path(cwd).resolve()
     roots = _writable_roots(cwd, args)
     user = workers.sandbox_user()
-    home = roots[0] / ".script-home"
-    home.mkdir(exist_ok=True)
+    import secrets
+    home = workers._root() / f"script-{secrets.token_hex(8)}"  # HOME, TMPDIR: not in the kit
+    home.mkdir(mode=0o700)
+    if user is not None:
+        os.chown(home, user.pw_uid, user.pw_gid)
     if user is not None:  # the script's folders become the worker user's; the way to them passable
         for root in roots:
             for p in [root, *root.rglob("*")]:
@@ -538,7 +541,7 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
         m = re.search(r"Problem_([123])", str(a))
         problem = problem or (int(m.group(1)) if m else 0)
     policy.write_text(json.dumps({"problem": problem, "deny_read": workers._deny_read(), "allow_read": workers._allow_read(),
-                                  "allow_write": [str(r) for r in roots]}))
+                                  "allow_write": [str(r) for r in roots] + [str(home)]}))
     os.chmod(policy, 0o644)
     env = workers._env(home)
     env["PYTHONUNBUFFERED"] = "1"
@@ -562,6 +565,7 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
             workers._kill_user(user.pw_uid)
         proc.wait()
         policy.unlink(missing_ok=True)
+        shutil.rmtree(home, ignore_errors=True)
     stdout, stderr = out.text(), err.text()
     if timed_out:
         pytest.fail(f"`python {' '.join(map(str, args))}` did not finish in {timeout} s; "
