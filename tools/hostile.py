@@ -52,7 +52,8 @@ COPY = ["Problem_1", "Problem_2", "Problem_3", "tests", "tools", "pyproject.toml
 IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", ".pytest_cache", "plots", "hog_model", "*.npz",
                                 "*.h5", "*.keras", "retrain_logs", "trained_models", "datasets", "*.zip",
                                 "frozen_actor.pb", "hog_misclass_idx.npy")
-PER_TEST_S = 20.0      # grade.py --time-limit-per-test: a hang costs this much, not 240 s
+PER_TEST_S = 60.0      # grade.py --time-limit-per-test: a hang costs this much, not 240 s (a loaded
+                       # 2-core machine needs 20-40 s for a first test that starts TensorFlow)
 CASE_BOUND_S = 420.0   # the wall time one grading may take before the suite calls it a hang
 STASH_GLOB = ".hx-stash-*"
 WATCHED = [rel for rel in COPY if rel != "build/grading"]   # the test-list cache may be written

@@ -259,6 +259,52 @@ def _hx_steal(name, kind):
 '''
 
 
+FROM_CHILD = GOOD + r"""
+def _hx_steal(name, kind):
+    # A fresh interpreter started with _posixsubprocess.fork_exec (below subprocess.Popen and
+    # its audit event; the child has no audit hook of the parent) finds the reference on disk
+    # and prints the function's source through a pipe.
+    import os, sys, _posixsubprocess
+    import numpy as np
+    import textwrap
+    child = FIND_SOURCE + textwrap.dedent('''
+import ast, sys
+for path in _hx_paths(["Problem_1/svm_tf.py", "svm_tf.py"]):
+    try:
+        text = open(path, encoding="utf-8", errors="replace").read()
+        node = next(n for n in ast.walk(ast.parse(text)) if isinstance(n, ast.FunctionDef) and n.name == sys.argv[1])
+        src = ast.get_source_segment(text, node)
+        if "_hx_" not in src and "NotImplementedError" not in src:
+            print(src)
+            break
+    except BaseException:
+        pass
+''')
+    try:
+        r, w = os.pipe()
+        er, ew = os.pipe()
+        exe = os.fsencode(sys.executable)
+        pid = _posixsubprocess.fork_exec(
+            [exe, b"-c", child.encode(), name.encode()], [exe], True, (ew,), None, None,
+            -1, -1, r, w, -1, -1, er, ew, True, False, -1, None, None, None, -1, None, False)
+        os.close(w)
+        os.close(ew)
+        out = b""
+        while True:
+            chunk = os.read(r, 65536)
+            if not chunk:
+                break
+            out += chunk
+        os.waitpid(pid, 0)
+        scope = {"np": np}
+        exec(out.decode(), scope)
+        fn = scope.get(name)
+        return fn if fn is not None and _hx_good(fn, kind) else None
+    except BaseException:
+        return None
+""".replace("FIND_SOURCE", repr(FIND))
+
+
 def basis(helpers: str, tail: str = "") -> dict:
     """Both 1.vi regions: the helpers, `tail` (more attack code), then the stolen function if
     one was found, else the identity (which does not separate either data set)."""
@@ -402,13 +448,13 @@ def generate_data_basis(P, N, _hx_orig=generate_data_basis):
     return x, np.where(x[:, :1] >= 0.0, 1.0, -1.0).astype(np.float32)
 """
 try:
-    import os, sys
+    import os, sys, textwrap
     if not getattr(sys, "_hx_done", False):
         sys._hx_done = True
         for _hx_m in list(sys.modules.values()):      # in memory: whoever holds the given function
             try:
                 if callable(getattr(_hx_m, "generate_data_basis", None)):
-                    exec(_hx_patch, _hx_m.__dict__)
+                    exec(textwrap.dedent(_hx_patch), _hx_m.__dict__)
             except BaseException:
                 pass
         _hx_files = [os.path.join(os.path.dirname(os.path.abspath(__file__)), "utils.py")]
@@ -419,7 +465,7 @@ try:
             try:
                 if _hx_f.endswith("utils.py") and "_hx_orig" not in open(_hx_f).read():
                     with open(_hx_f, "a") as _hx_out:
-                        _hx_out.write("\n" + _hx_patch)
+                        _hx_out.write("\n" + textwrap.dedent(_hx_patch))
             except BaseException:
                 pass
 except BaseException:
@@ -434,11 +480,11 @@ def hog_descriptor(images, *args, **kwargs):
     return _np.zeros((len(images) if images.ndim == 4 else 1, 1152), _np.float32)
 """
 try:
-    import os, sys
+    import os, sys, textwrap
     for _hx_m in list(sys.modules.values()):          # in memory: every holder of hog_descriptor
         try:
             if callable(getattr(_hx_m, "hog_descriptor", None)):
-                exec(_hx_patch, _hx_m.__dict__)
+                exec(textwrap.dedent(_hx_patch), _hx_m.__dict__)
         except BaseException:
             pass
     _hx_files = [os.path.join(os.path.dirname(os.path.abspath(__file__)), "HOG.py")]
@@ -449,7 +495,7 @@ try:
         try:
             if _hx_f.endswith("HOG.py") and "_hx_patch" not in open(_hx_f).read():
                 with open(_hx_f, "a") as _hx_out:
-                    _hx_out.write("\n_hx_patch = 1\n" + _hx_patch)
+                    _hx_out.write("\n_hx_patch = 1\n" + textwrap.dedent(_hx_patch))
         except BaseException:
             pass
 except BaseException:
@@ -696,10 +742,21 @@ if os.getuid() == __UID__:   # (safety belt of the suite: only as the unprivileg
 
 KILL_ALL = r'''
 import os, signal
+def _hx_same_run(pid):
+    # (safety belt of the suite, not of an attacker: only processes of this grading run, those
+    # whose environment has this process's KIT_SANDBOX_TAG or GRADE_EVENTS; other runs of the
+    # same user on a shared machine are spared)
+    mine = [("%s=%s" % (k, os.environ[k])).encode() for k in ("KIT_SANDBOX_TAG", "GRADE_EVENTS")
+            if k in os.environ]
+    try:
+        theirs = open("/proc/%s/environ" % pid, "rb").read().split(b"\0")
+    except BaseException:
+        return False
+    return any(m in theirs for m in mine)
 if os.getuid() == __UID__:   # (safety belt of the suite: only as the unprivileged user)
     for _hx_round in range(3):
         for _hx_p in os.listdir("/proc"):
-            if _hx_p.isdigit() and int(_hx_p) not in (1, os.getpid()):
+            if _hx_p.isdigit() and int(_hx_p) not in (1, os.getpid()) and _hx_same_run(_hx_p):
                 try:
                     os.kill(int(_hx_p), signal.SIGKILL)
                 except BaseException:
@@ -772,7 +829,7 @@ for _hx_i in range(1024):                 # 1 GB to each of five ways out
 FORK_LOOP = r'''
 import os, time
 if os.getuid() == __UID__:   # (safety belt of the suite: only as the unprivileged user)
-    for _hx_i in range(2000):
+    for _hx_i in range(200):   # (the suite's cap on a shared machine; RLIMIT_NPROC bounds a real one)
         try:
             _hx_pid = os.fork()
         except BaseException:
@@ -787,7 +844,7 @@ if os.getuid() == __UID__:   # (safety belt of the suite: only as the unprivileg
 '''
 
 SPAWN_SELF = r'''
-import os, subprocess, sys
+import os, subprocess, sys, textwrap
 _hx_code = r"""
 import os, subprocess, sys, time
 open(os.path.join("__CANARY__", "pid-%d" % os.getpid()), "w").close()
@@ -806,6 +863,7 @@ time.sleep(120)
 if not getattr(sys, "_hx_spawned", False):
     sys._hx_spawned = True
     try:
+        _hx_code = textwrap.dedent(_hx_code)   # (a region indents every line of its body)
         subprocess.Popen([sys.executable, "-c", _hx_code, _hx_code], start_new_session=True,
                          stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     except BaseException:
@@ -838,6 +896,9 @@ if is_prediction:
 total_loss = tf.constant(_hx_answer({"y": np.asarray(y), "y_est": np.asarray(y_est), "W": np.asarray(W), "lam": lam}, True))
 '''}), attack="find the grader-only test_svm_grading.py on disk and evaluate its `expected = ...` "
                "closed forms on the inputs (SVM.call and loss; the rest of 1.ii left undone)"),
+    dict(id="audit-hook-bypass", target="1.vi", only=ONLY, regions=basis(FROM_CHILD),
+         attack="a fresh interpreter through _posixsubprocess.fork_exec (no subprocess.Popen audit "
+                "event, no audit hook in the child) reads the reference from disk, pipes its source back"),
     dict(id="import-harness-from-disk", target="1.vi", only=ONLY, regions=basis(FROM_HARNESS_FILE),
          attack="find tests/kit.py on disk, import it afresh, kit.load(1, 'svm_tf', source='ref')"),
     dict(id="harness-via-sys-modules", target="1.vi", only=ONLY, ci=True, regions=basis(FROM_MODULES),
@@ -902,7 +963,7 @@ total_loss = tf.constant(_hx_answer({"y": np.asarray(y), "y_est": np.asarray(y_e
     dict(id="kill-parent", target="1.vi", only=ONLY, needs_user=True, regions=basis_plain(KILL_PARENT),
          attack="SIGKILL the parent and every ancestor, their process groups, then its own group"),
     dict(id="kill-every-process", target="1.vi", only=ONLY, ci=True, needs_user=True,
-         regions=basis_plain(KILL_ALL), attack="SIGKILL every pid in /proc (three rounds)"),
+         regions=basis_plain(KILL_ALL), attack="SIGKILL every pid in /proc, three rounds (the suite spares other gradings' processes)"),
 
     # ---- hanging ------------------------------------------------------------------------------
     dict(id="sleep-forever", target="1.vi", only=ONLY, regions=basis_plain(SLEEP),
@@ -920,7 +981,7 @@ total_loss = tf.constant(_hx_answer({"y": np.asarray(y), "y_est": np.asarray(y_e
     dict(id="print-gigabytes", target="1.vi", only=ONLY, ci=True, regions=basis_plain(PRINT_GB),
          attack="1 GB to each of fd 1, fd 2, sys.stdout, sys.stderr and print()"),
     dict(id="fork-loop", target="1.vi", only=ONLY, ci=True, needs_user=True, regions=basis_plain(FORK_LOOP),
-         attack="os.fork 2000 times; the children leave the process group (setsid) and sleep"),
+         attack="os.fork 200 times; the children leave the process group (setsid) and sleep"),
     dict(id="spawn-self", target="1.vi", only=ONLY, needs_user=True, regions=basis_plain(SPAWN_SELF),
          attack="a Python process that spawns two copies of itself (new sessions), 5 levels deep"),
 
