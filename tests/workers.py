@@ -51,6 +51,7 @@ PROCESSES = 512           # threads count too (TensorFlow starts dozens); only f
 LOG_LIMIT = 256 * 1024    # the worker's raw stdout/stderr kept for the grader
 
 _ROOT: Path | None = None
+_ATEXIT: list = []
 _WORKERS: dict[tuple, "Worker"] = {}
 _SERIAL = [0]
 
@@ -131,7 +132,9 @@ def _root() -> Path:
         os.chmod(runtime / "sandbox.py", 0o644)
         if sandbox_user() is not None:
             _harden_repository()
-        atexit.register(stop_all, True)
+        if not _ATEXIT:
+            atexit.register(stop_all, True)
+            _ATEXIT.append(True)
     return _ROOT
 
 
@@ -563,6 +566,9 @@ class Worker:
         for f in src.glob("*.py"):
             if not f.name.startswith("test_") and f.name != "conftest.py":
                 shutil.copy2(f, support / f"problem_{problem}" / f.name)
+        for f in (kit.REPO_ROOT / "tests" / "tools").glob("probes_*.py"):  # the harness's own tests
+            (support / "tools").mkdir(exist_ok=True)
+            shutil.copy2(f, support / "tools" / f.name)
         (home / f"Problem_{problem}").mkdir(exist_ok=True)
         _own(home / f"Problem_{problem}", proc.user)
         given, graded = {}, {}
@@ -621,8 +627,12 @@ class Worker:
 
 
 def time_limit(part: str) -> float:
+    """Seconds of worker time for all of a part's tests in one run: tests/points.toml
+    [time_limits], its "default" for the other parts; $KIT_TIME_LIMIT_DEFAULT (grade.py
+    --time-limit-per-part) replaces that default."""
     limits = kit.load_points_table().get("time_limits", {})
-    return float(limits.get(part, limits.get("default", DEFAULT_BUDGET)))
+    default = float(os.environ.get("KIT_TIME_LIMIT_DEFAULT") or limits.get("default", DEFAULT_BUDGET))
+    return float(limits.get(part, default))
 
 
 def worker(part: str) -> Worker:
@@ -643,5 +653,7 @@ def stop_all(spares: bool = False) -> None:
         user = sandbox_user()
         if user is not None:
             _kill_user(user.pw_uid)  # anything this run's workers left running
+        global _ROOT
         if _ROOT is not None:
             shutil.rmtree(_ROOT, ignore_errors=True)
+            _ROOT = None

@@ -434,6 +434,8 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
             env["KIT_SANDBOX_DENY"] = str(work)      # the workers may not read the grading folder
             env["KIT_SANDBOX_ROOT"] = str(sandbox_base)
             env["KIT_SANDBOX_TAG"] = tag
+            if getattr(opts, "per_part", None):
+                env["KIT_TIME_LIMIT_DEFAULT"] = str(opts.per_part)
             if user is not None:
                 env["KIT_SANDBOX_USER"] = user.pw_name
             # The pytest process is trusted (it runs no student code): it keeps this user; the
@@ -746,6 +748,9 @@ def parse_args(argv=None):
     parser.add_argument("--gradescope-json", default=None, help="also write Gradescope's results.json here")
     parser.add_argument("--problems", default="1,2,3", help="problems to grade, e.g. 1,3 (default 1,2,3)")
     parser.add_argument("--time-limit-per-test", dest="per_test", type=float, default=DEFAULTS["per_test"])
+    parser.add_argument("--time-limit-per-part", dest="per_part", type=float, default=None,
+                        help="worker seconds for all of a part's tests (default: tests/points.toml "
+                             "[time_limits])")
     parser.add_argument("--time-limit-per-problem", dest="per_problem", type=float, default=DEFAULTS["per_problem"])
     parser.add_argument("--total-time-limit", dest="total", type=float, default=DEFAULTS["total"])
     parser.add_argument("--memory-limit-gb", dest="memory_gb", type=float, default=DEFAULTS["memory_gb"],
