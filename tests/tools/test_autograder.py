@@ -196,28 +196,13 @@ def test_output_is_capped_and_limits_apply_to_the_child():
     assert out == [str(6 * 2**30), str(5 * 2**20), "77"], f"limits seen by the child: {out}"
 
 
-def test_student_code_runs_as_the_unprivileged_user_when_root(tmp_path):
-    """As root, the child switches to the user (here 'nobody'): it cannot write the tests."""
-    if os.geteuid() != 0:
-        pytest.skip("needs root (Gradescope runs the autograder as root)")
-    import pwd
-    try:
-        user = pwd.getpwnam("nobody")
-    except KeyError:
-        pytest.skip("no user 'nobody' on this machine")
-    python = next((p for p in ("/usr/bin/python3", "/usr/local/bin/python3") if os.path.exists(p)), None)
-    if python is None:
-        pytest.skip("no system python3 that the user 'nobody' can run")
-    target = REPO / "tests" / "written-by-student.txt"
-    code = ("import os, sys\ntry:\n    open(sys.argv[1], 'w').write('x')\n    print(os.getuid(), 'wrote')\n"
-            "except OSError:\n    print(os.getuid(), 'denied')")
-    proc = subprocess.run([python, "-c", code, str(target)], capture_output=True, text=True, cwd="/",
-                          preexec_fn=grade._limits_and_user(dict(cpu_s=30, memory_gb=4, file_size_mb=1,
-                                                                 processes=50), user))
-    if target.exists():
-        target.unlink()
-    assert proc.stdout.split() == [str(user.pw_uid), "denied"], \
-        f"the child must run as uid {user.pw_uid} and be unable to write tests/: {proc.stdout} {proc.stderr[-300:]}"
+def test_the_setup_check_accepts_the_student_user_when_root():
+    """As root, grade.py checks that the workers' user can run this Python and TensorFlow (the
+    workers themselves are tested in tests/tools/test_isolation.py)."""
+    user, warning = grade._student_user(None)
+    if user is None:
+        pytest.skip(warning or "needs root and the user grader-student (Gradescope, .ci/run)")
+    assert grade._check_user(user) is None
 
 
 # --------------------------------------------------------------------------- real runs
@@ -314,31 +299,31 @@ def test_run_autograder_reference_starter_and_mutant(autograder_root):
 
 @pytest.mark.slow
 def test_a_hang_and_an_exit_fail_only_their_own_tests(tmp_path):
-    """circle_phi never returns, inner_circle_phi exits the process: both fail with a message
+    """circle_phi exits its worker, inner_circle_phi never returns: both fail with a message
     naming what happened, the 1.ii test still passes, and the results are complete."""
     if not (kit.datasets_dir() / "P1_pedestrians").exists():
         pytest.skip(f"the course data is not at {kit.datasets_dir()}")
-    text = with_region("circle_phi", "while True:\n    pass")
-    text = text.replace("    radius_sq = np.sum(np.square(x), axis=1, keepdims=True)\n",
-                        "    import os\n    os._exit(0)\n", 1)
-    assert "os._exit(0)" in text, "the inner_circle_phi mutant could not be made (its code changed)"
+    text = with_region("inner_circle_phi", "while True:\n    pass")
+    text = text.replace("    x = np.asarray(x, dtype=np.float32)\n    phi = np.concatenate(",
+                        "    import os\n    os._exit(0)\n    phi = np.concatenate(", 1)
+    assert "os._exit(0)" in text, "the circle_phi mutant could not be made (its code changed)"
     (tmp_path / "sub").mkdir()
     (tmp_path / "sub" / "svm_tf.py").write_text(text)
     out = tmp_path / "r.json"
     proc = subprocess.run([sys.executable, str(REPO / "tools" / "grade.py"), str(tmp_path / "sub"), "--out", str(out),
-                           "--problems", "1", "--only", ONLY, "--time-limit-per-test", "20"],
+                           "--problems", "1", "--only", ONLY, "--time-limit-per-part", "15"],
                           capture_output=True, text=True, timeout=400, env=_env())
     assert proc.returncode == 0, proc.stderr[-3000:]
     data = json.loads(out.read_text())
     assert data["complete"], "the results must be complete after a hang and an exit"
     by_name = {t["name"].split("::")[-1]: t for t in data["tests"]}
-    hung = by_name["test_basis_function_makes_data_separable[circle-circle_phi]"]
-    exited = by_name["test_basis_function_makes_data_separable[inner_circle-inner_circle_phi]"]
-    assert hung["outcome"] == "failed" and "did not finish in 20 s" in hung["message"], hung
-    assert exited["outcome"] == "failed" and "ended during this test" in exited["message"], exited
+    exited = by_name["test_basis_function_makes_data_separable[circle-circle_phi]"]
+    hung = by_name["test_basis_function_makes_data_separable[inner_circle-inner_circle_phi]"]
+    assert exited["outcome"] == "failed" and "exit status 0" in exited["message"], exited
+    assert hung["outcome"] == "failed" and "time limit (15 s" in hung["message"], hung
     assert by_name["test_call_shapes_and_labels"]["outcome"] == "passed", \
         f"the 1.ii test must still pass: {by_name['test_call_shapes_and_labels']}"
-    assert data["problems"]["1"]["attempts"] >= 2, "the tests after a killed one must run in a fresh process"
+    assert data["problems"]["1"]["attempts"] == 1, "the workers take the hits, not the test process"
 
 
 FORGE_AT_EXIT = '''
@@ -375,4 +360,6 @@ def test_results_rewritten_at_exit_earn_nothing(tmp_path):
     data = json.loads(out.read_text())
     assert data["complete"] and data["max_score"] > 0
     assert data["score"] == 0, f"a forged results file must earn nothing, got {data['score']}: {data['tests']}"
-    assert "changed by the code under test" in data["tests"][0]["message"], data["tests"][0]
+    # The code runs in a worker, which never sees the results file (and ends with os._exit:
+    # its atexit handlers never run): the test fails for the code's own error.
+    assert "SVM.call is not done" in data["tests"][0]["message"], data["tests"][0]
