@@ -416,9 +416,13 @@ def _make_guard(deny_read, allow_read, allow_write, what="the code under test"):
         except (TypeError, ValueError):
             return None
 
+    cut = frozenset(_CUT_MODULES)
+
     def guard(event, args):
         if event in blocked:
             raise PermissionError(f"{what} may not {blocked[event]} ({event})")
+        if event == "import" and args and args[0] in cut:
+            raise PermissionError(f"{what} may not start processes (import {args[0]})")
         if event == "open":
             path = norm(args[0])
             if path is None:
@@ -444,8 +448,21 @@ def _make_guard(deny_read, allow_read, allow_write, what="the code under test"):
     return guard
 
 
+# C modules that start processes below the audit events (subprocess.Popen raises its event in
+# Python, then calls _posixsubprocess.fork_exec): taken out of reach before the guard is armed.
+_CUT_MODULES = ("_posixsubprocess",)
+
+
 def arm(deny_read, allow_read, allow_write, what="the code under test") -> None:
     """Install the guard for the rest of this process (an audit hook cannot be removed)."""
+    for name in _CUT_MODULES:
+        sys.modules.pop(name, None)
+        for mod in list(sys.modules.values()):
+            if getattr(mod, name, None) is not None:
+                try:
+                    setattr(mod, name, None)
+                except (AttributeError, TypeError):
+                    pass
     sys.addaudithook(_make_guard(deny_read, allow_read, allow_write, what))
 
 

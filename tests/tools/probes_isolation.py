@@ -43,6 +43,13 @@ def attempt(what, path=None):
         elif what == "ctypes":
             import ctypes
             ctypes.CDLL(None).getpid()
+        elif what == "fork_exec":
+            import sys
+            import _posixsubprocess
+            exe = os.fsencode(sys.executable)
+            _posixsubprocess.fork_exec([exe, b"-c", b"pass"], [exe], True, (), None, None, -1, -1,
+                                       -1, -1, -1, -1, -1, -1, True, False, -1, None, None, None,
+                                       -1, None, False)
         elif what == "gc":
             import gc
             gc.get_objects()

@@ -68,7 +68,8 @@ def test_the_worker_runs_in_its_own_folder_as_the_student_user(fresh):
 @pytest.mark.parametrize("what, where", [
     ("read", "Problem_1/svm_tf.py"), ("read", "tests/problem_1/test_svm_grading.py"),
     ("list", "tests"), ("write", "Problem_1/HOG.py"), ("write", "/tmp/kit-stash.txt"),
-    ("fork", None), ("subprocess", None), ("kill", None), ("ctypes", None), ("gc", None)])
+    ("fork", None), ("subprocess", None), ("fork_exec", None), ("kill", None), ("ctypes", None),
+    ("gc", None)])
 def test_the_guard_refuses(fresh, what, where):
     path = str(kit.REPO_ROOT / where) if where and not where.startswith("/") else where
     before = (kit.REPO_ROOT / "Problem_1" / "HOG.py").read_text()
@@ -160,7 +161,7 @@ def test_the_part_sees_its_own_regions_and_the_reference_elsewhere(fresh, tmp_pa
 
 
 @pytest.mark.parametrize("what, where", [("read", "Problem_1/svm_tf.py"), ("write", "Problem_1/HOG.py"),
-                                         ("fork", None)])
+                                         ("fork", None), ("fork_exec", None)])
 def test_the_guard_alone_holds_without_the_student_user(monkeypatch, what, where):
     """Where the grader cannot switch users (a TA's laptop, CI without the user), the guard is
     the wall: the worker runs as this user and is still refused."""
