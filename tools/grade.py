@@ -617,16 +617,21 @@ def to_gradescope(results: dict) -> dict:
 
 
 # --------------------------------------------------------------------------- the command
+GUARD_ONLY = ("the student's code runs behind the worker guard only, which native code (TensorFlow's "
+              "own file operations, say) can get past: for full isolation grade as root with the "
+              f"user {STUDENT_USER} (Gradescope does; create it with useradd --system --no-create-home "
+              f"{STUDENT_USER})")
+
+
 def _student_user(name: str | None):
     if os.geteuid() != 0:
-        return None, None
+        return None, f"not running as root: {GUARD_ONLY}"
     import pwd
     try:
         return pwd.getpwnam(name or STUDENT_USER), None
     except KeyError:
-        return None, (f"running as root and the user '{name or STUDENT_USER}' does not exist: "
-                      "the student's code runs as root (create it: useradd --system "
-                      f"--no-create-home {name or STUDENT_USER})")
+        return None, (f"running as root and the user '{name or STUDENT_USER}' does not exist: the "
+                      f"workers run as root; {GUARD_ONLY}")
 
 
 def _check_user(user) -> str | None:
