@@ -1,10 +1,12 @@
 """Grading tests of Problem 2: retrain.py, classify.py, detect.py (grader-only).
 
-Each part is graded on its own: a test of part k loads the file with the submission's
-region(s) of part k and the reference's other regions (kit.load_part), and builds every model
-it needs from small stand-ins for Inception-v3 (tests/problem_2/p2_support.py) with
+Each part is graded on its own: the submission's code runs only in the worker process of the
+test's part (kit.worker), which holds the file with the submission's region(s) of part k and
+the reference's other regions. The probes (tests/problem_2/probes_p2_grading.py) build every
+model there from small stand-ins for Inception-v3 (tests/problem_2/p2_support.py) with
 Inception-v3's sizes (2048-vectors, 8 x 8 regions), never with the submission's retrain()
-(one 2.iii test checks the submission's own (ii) and (iii) together, see there):
+(one 2.iii test checks the submission's own (ii) and (iii) together, see there), and return
+raw values; this file builds the same stand-ins, computes every expected value and decides:
 - a random tanh CNN (tiny_base) where any network will do;
 - colour_base, whose features are mean colours, where an image with planted red / green
   patches must be found by the detector (red -> cat, green -> dog).
@@ -15,15 +17,17 @@ logits from the conv scheme; numpy arrays or tensors; a saliency map at the netw
 size or at the image's. Thresholds and their measured spread: README, Problem 2 grading.
 """
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from kit import explain, load, load_part
+import kit
+from kit import explain
+from problem_2 import probes_p2_grading as probes
 from problem_2.p2_support import (BOTTLENECK, GREEN, GREY, IMG_SIZE, K, RED, as_log_scores,
                                   colour_base, is_probability, make_class_folders, noise_image,
                                   read_normalised, smooth_image, tiny_base, write_image)
+from problem_2.probes_p2 import weight_sum
 
 tf = pytest.importorskip("tensorflow")
 keras = pytest.importorskip("keras")
@@ -33,30 +37,15 @@ LABELS = ("cat", "dog", "neg")
 
 # ---- models as a submission's retrain() may build them -------------------------------------
 
-LAYOUTS = ("Sequential([base, classifier, softmax])", "Sequential([base, retrain_model])",
-           "Sequential([base, classifier with softmax activation])")
+LAYOUTS = probes.LAYOUTS  # SPEC.md's layouts of the full model (built in the worker)
 
 
-def full_model(base, kernel, bias, layout=LAYOUTS[0]):
-    """The full model in one of SPEC.md's layouts, with classifier weights (kernel, bias),
-    compiled as retrain.py saves it (classify may call model.evaluate)."""
-    n_features, n_classes = kernel.shape
-    if layout == LAYOUTS[0]:
-        classifier = keras.layers.Dense(n_classes, name="classifier")
-        model = keras.Sequential([base, classifier, keras.layers.Softmax()])
-    elif layout == LAYOUTS[1]:
-        features = keras.Input((n_features,))
-        classifier = keras.layers.Dense(n_classes, name="classifier")
-        head = keras.Model(features, keras.layers.Softmax()(classifier(features)))
-        model = keras.Sequential([base, head])
-    else:
-        classifier = keras.layers.Dense(n_classes, activation="softmax", name="classifier")
-        model = keras.Sequential([base, classifier])
-    model(np.zeros((1, IMG_SIZE, IMG_SIZE, 3), np.float32))  # build
-    classifier.set_weights([kernel, bias])
-    model.compile(loss=keras.losses.CategoricalCrossentropy(),
-                  metrics=[keras.metrics.CategoricalAccuracy()])
-    return model
+def same_stand_in(got_sum, base):
+    """The worker built the same stand-in network as the test (same seed, same weights)."""
+    want = weight_sum(base)
+    assert abs(got_sum - want) <= 1e-6 * want, (
+        f"test setup: the worker's stand-in network {base.name} differs from the test's "
+        f"(weight sums {got_sum:.6g} vs {want:.6g})")
 
 
 def random_head(n_features=BOTTLENECK, seed=0, scale=1.0):
@@ -73,15 +62,16 @@ def colour_head(gain=20.0, n_features=BOTTLENECK):
     return gain * np.eye(n_features, 3, dtype=np.float32), np.zeros(3, np.float32)
 
 
-def on_some_layout(check, base, kernel, bias, layouts=LAYOUTS):
-    """Pass when check(model) passes for one of SPEC.md's model layouts: a submission's
-    detect.py is written for the layout its own retrain() builds."""
+def on_some_layout(check, layouts=LAYOUTS):
+    """Pass when check(layout) passes for one of SPEC.md's model layouts (check(k) runs the
+    submission in the worker on the full model of layout k): a submission's detect.py is
+    written for the layout its own retrain() builds."""
     errors = []
-    for layout in layouts:
+    for k, layout in enumerate(layouts):
         try:
-            check(full_model(base, kernel, bias, layout))
+            check(k)
             return
-        except NotImplementedError:
+        except (NotImplementedError, kit.WorkerFailed):
             raise
         except Exception as exc:  # an assertion, or an error in the code under test
             errors.append((layout, exc))
@@ -102,22 +92,23 @@ def softmax(z):
 # ---- (i) get_bottleneck_dataset ------------------------------------------------------------
 
 @pytest.mark.part("2.i", points=3)
-def test_bottleneck_vectors_are_base_outputs_in_label_order(tmp_path, monkeypatch):
-    retrain = load_part(2, "retrain", "2.i")
+def test_bottleneck_vectors_are_base_outputs_in_label_order():
+    w = kit.worker("2.i")
     with explain("Problem 2 (i): get_bottleneck_dataset must return a data set of "
                  "(bottleneck vector, one-hot label) pairs, one per image, in the generator's "
                  "order: the base model's output on each normalised image with that image's "
                  "label."):
-        files = make_class_folders(tmp_path / "train", per_class=(2, 3, 2))
-        write_image(tmp_path / "train" / "other" / "ignored.jpg", smooth_image(IMG_SIZE, IMG_SIZE))
-        # Several batches, the last one partial, as with the real 450 images.
-        monkeypatch.setattr(retrain, "BOTTLENECK_BATCH_SIZE", 3, raising=False)
+        train = w.new_dir("train")
+        files = make_class_folders(train, per_class=(2, 3, 2))
+        write_image(train / "other" / "ignored.jpg", smooth_image(IMG_SIZE, IMG_SIZE))
+        # Several batches (3 images each), the last one partial, as with the real 450 images.
+        got = w.call(probes.bottleneck_pairs, train, batch_size=3)
         base = tiny_base()
+        same_stand_in(got["base_sum"], base)
 
-        ds, n = retrain.get_bottleneck_dataset(base, str(tmp_path / "train"), IMG_SIZE)
-
+        n = got["n"]
         assert int(n) == 7, f"7 images in the folder, got the count {n}"
-        pairs = list(ds.as_numpy_iterator())
+        pairs = got["pairs"]
         assert len(pairs) == 7, f"the data set must hold one element per image (7), got {len(pairs)}"
         x = np.stack([np.reshape(p[0], -1) for p in pairs])
         y = np.stack([np.reshape(p[1], -1) for p in pairs])
@@ -140,10 +131,6 @@ def test_bottleneck_vectors_are_base_outputs_in_label_order(tmp_path, monkeypatc
 
 # ---- (ii), (iii) retrain ---------------------------------------------------------------------
 
-class _StopAfterFit(Exception):
-    pass
-
-
 def separable_bottlenecks(n_per_class=30, dim=BOTTLENECK, seed=0):
     """Non-negative, bottleneck-like vectors (average-pooled ReLU outputs are): a random
     background with a block of 16 stronger features per class. Linearly separable."""
@@ -155,58 +142,19 @@ def separable_bottlenecks(n_per_class=30, dim=BOTTLENECK, seed=0):
     return x.astype(np.float32), y.astype(np.float32)
 
 
-def run_retrain(retrain, monkeypatch, tmp_path, steps, stop_after_fit, train=True):
-    """Run retrain() of module `retrain` on a synthetic, separable bottleneck set (2048-d) with
-    a tiny base network; returns what fit_classifier got, the base and the data."""
-    x, y = separable_bottlenecks()
-    base = tiny_base()
-    seen = {}
-    real_fit = retrain.fit_classifier
-
-    def fake_fit(retrain_model, loss, metric, train_batches, steps):
-        seen.update(retrain_model=retrain_model, loss=loss, metric=metric)
-        if train:
-            real_fit(retrain_model, loss, metric, train_batches, steps)
-        if stop_after_fit:
-            raise _StopAfterFit
-
-    monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(retrain, "create_base_model", lambda weights=None: base)
-    def bottlenecks(model, *args, **kwargs):
-        return tf.data.Dataset.from_tensor_slices((x, y)), len(x)
-
-    monkeypatch.setattr(retrain, "get_bottleneck_dataset", bottlenecks)
-    if hasattr(retrain, "cached_bottleneck_dataset"):  # the given cache around part (i)
-        monkeypatch.setattr(retrain, "cached_bottleneck_dataset", bottlenecks)
-    monkeypatch.setattr(retrain, "fit_classifier", fake_fit)
-    monkeypatch.setattr(retrain, "write_graph", lambda model, log_dir=None: None)  # not graded
-    monkeypatch.setattr(retrain, "STEPS", steps, raising=False)
-    try:
-        retrain.retrain("datasets/train", weights=None, steps=steps)
-    except _StopAfterFit:
-        pass
-    return seen, base, x, y
+def retrain_folder(w, name="retrain"):
+    """A fresh folder of the worker where retrain() runs (it writes trained_models/ there)."""
+    return w.new_dir(name)
 
 
-def find_classifier(model):
-    for layer in model.layers:
-        if layer.name == "classifier":
-            return layer
-        if isinstance(layer, keras.Model):
-            found = find_classifier(layer)
-            if found is not None:
-                return found
-    return None
-
-
-def head_output_kind(retrain_model, x):
+def output_kind(facts, x):
     """'probabilities' if the model outputs softmax(x W + b) of its "classifier" (the softmax
-    after or inside the Dense), 'logits' if it outputs x W + b; fails otherwise."""
-    classifier = find_classifier(retrain_model)
-    assert classifier is not None, 'no layer named "classifier" in the model'
-    kernel, bias = [np.asarray(w, np.float64) for w in classifier.get_weights()]
+    after or inside the Dense), 'logits' if it outputs x W + b; fails otherwise. facts: what
+    probes.head_facts returned for the model on x."""
+    assert facts["found"], 'no layer named "classifier" in the model'
+    kernel, bias = [np.asarray(w, np.float64) for w in facts["weights"]]
     logits = x.astype(np.float64) @ kernel + bias
-    out = np.asarray(retrain_model(x), np.float64)
+    out = np.asarray(facts["out"], np.float64)
     assert out.shape == (len(x), 3), f"one output per label expected, shape {(len(x), 3)}; got {out.shape}"
     if np.allclose(out, softmax(logits), atol=1e-5):
         return "probabilities", out
@@ -225,24 +173,22 @@ SENTENCE_II = ("Problem 2 (ii): the linear classifier must be one Dense layer na
 
 
 @pytest.mark.part("2.ii", points=1)
-def test_classifier_is_one_dense_layer_on_the_bottleneck(monkeypatch, tmp_path):
-    retrain = load_part(2, "retrain", "2.ii")
+def test_classifier_is_one_dense_layer_on_the_bottleneck():
+    w = kit.worker("2.ii")
     with explain(SENTENCE_II):
-        seen, _, x, _ = run_retrain(retrain, monkeypatch, tmp_path, steps=1, stop_after_fit=True,
-                                    train=False)
-        model = seen["retrain_model"]
-        classifier = find_classifier(model)
-        assert classifier is not None, 'no layer named "classifier" in the model'
-        assert isinstance(classifier, keras.layers.Dense), (
-            f'the "classifier" layer must be a Dense layer, got {type(classifier).__name__}')
+        x, y = separable_bottlenecks()
+        facts = w.call(probes.retrained_head, retrain_folder(w), x, y, steps=1, train=False)
+        assert facts["found"], 'no layer named "classifier" in the model'
+        assert facts["is_dense"], (
+            f'the "classifier" layer must be a Dense layer, got {facts["type"]}')
         n = BOTTLENECK * 3 + 3
-        assert classifier.count_params() == n, (
+        assert facts["params"] == n, (
             f"a linear classifier on {BOTTLENECK}-vectors for 3 labels has {BOTTLENECK}*3+3 = "
-            f"{n} parameters, got {classifier.count_params()}")
-        assert model.count_params() == n, (
+            f"{n} parameters, got {facts['params']}")
+        assert facts["model_params"] == n, (
             f"the model must train only the classifier's {n} parameters, it has "
-            f"{model.count_params()}")
-        head_output_kind(model, x)
+            f"{facts['model_params']}")
+        output_kind(facts, x)
 
 
 def labelled_batch(rng, n=12):
@@ -258,36 +204,30 @@ def labelled_batch(rng, n=12):
 
 
 @pytest.mark.part("2.ii", points=2)
-def test_loss_and_metric_fit_the_classifier_output(monkeypatch, tmp_path):
-    retrain = load_part(2, "retrain", "2.ii")
+def test_loss_and_metric_fit_the_classifier_output():
+    w = kit.worker("2.ii")
     with explain(SENTENCE_II):
-        seen, _, _, _ = run_retrain(retrain, monkeypatch, tmp_path, steps=1, stop_after_fit=True,
-                                    train=False)
-        model = seen["retrain_model"]
-        classifier = find_classifier(model)
-        assert classifier is not None, 'no layer named "classifier" in the model'
         # Classifier scores chosen by the test: kernel 2 * identity on the first 3 features.
-        classifier.set_weights([2.0 * np.eye(BOTTLENECK, 3, dtype=np.float32),
-                                np.zeros(3, np.float32)])
         scores, classes, x = labelled_batch(np.random.default_rng(5))
         y = np.eye(3, dtype=np.float32)[classes]
-        kind, out = head_output_kind(model, x)
+        facts = w.call(probes.loss_and_metric, retrain_folder(w), *separable_bottlenecks(),
+                       2.0 * np.eye(BOTTLENECK, 3, dtype=np.float32), x, y)
+        assert facts["found"], 'no layer named "classifier" in the model'
+        kind, out = output_kind(facts, x)
         p = softmax(scores)
         cross_entropy = float(np.mean(-np.log(p[np.arange(len(y)), classes])))
         accuracy = float(np.mean(p.argmax(1) == classes))  # 0.5 by construction
-        # The loss on the model's output as plain numbers: Keras's compiled model quietly
-        # takes the logits behind a Softmax layer, which would hide a loss that contradicts it.
-        loss_fn = keras.losses.get(seen["loss"]) if isinstance(seen["loss"], str) else seen["loss"]
-        loss = float(np.mean(np.asarray(loss_fn(tf.constant(y), tf.constant(out, tf.float32)))))
+        # The loss on the model's output as plain numbers (the probe applies it to the output
+        # it returned): Keras's compiled model quietly takes the logits behind a Softmax
+        # layer, which would hide a loss that contradicts it.
+        loss = float(np.mean(np.asarray(facts["loss"], np.float64)))
         assert abs(loss - cross_entropy) <= 1e-3 * max(1.0, cross_entropy), (
             f"on a batch where the model outputs {kind}, the loss gives {loss:.4f}, but the "
             f"cross-entropy of the class probabilities the model outputs is {cross_entropy:.4f}: "
             "the loss does not fit the model's output (e.g. a loss told the output is logits "
             "when it is probabilities, or the reverse, or a binary loss on 3 exclusive classes)")
         # The metric as the given fit_classifier compiles it (a string is resolved there).
-        model.compile(optimizer=keras.optimizers.SGD(learning_rate=0.01), loss=seen["loss"],
-                      metrics=[seen["metric"]])
-        result = model.evaluate(x, y, batch_size=len(x), verbose=0, return_dict=True)
+        result = w.call(probes.evaluate_metric, x, y)
         metrics = {k: float(v) for k, v in result.items() if k != "loss"}
         assert len(metrics) == 1, f"one evaluation metric expected, got {sorted(metrics)}"
         (name, value), = metrics.items()
@@ -305,12 +245,13 @@ TRAIN_ACCURACY_BAR = 0.80
 
 
 @pytest.mark.part("2.ii", points=2)
-def test_training_separates_a_separable_bottleneck_set(monkeypatch, tmp_path):
-    retrain = load_part(2, "retrain", "2.ii")
+def test_training_separates_a_separable_bottleneck_set():
+    w = kit.worker("2.ii")
     with explain(SENTENCE_II):
-        seen, _, x, y = run_retrain(retrain, monkeypatch, tmp_path, steps=TRAIN_STEPS,
-                                    stop_after_fit=True)
-        _, out = head_output_kind(seen["retrain_model"], x)
+        x, y = separable_bottlenecks()
+        facts = w.call(probes.retrained_head, retrain_folder(w), x, y, steps=TRAIN_STEPS,
+                       train=True)
+        _, out = output_kind(facts, x)
         accuracy = float(np.mean(np.argmax(out, 1) == np.argmax(y, 1)))
         assert accuracy >= TRAIN_ACCURACY_BAR, (
             f"after {TRAIN_STEPS} SGD steps (the given training code) on a linearly separable "
@@ -319,23 +260,25 @@ def test_training_separates_a_separable_bottleneck_set(monkeypatch, tmp_path):
 
 
 @pytest.mark.part("2.iii", points=2)
-def test_full_model_is_the_trained_classifier_on_the_base(monkeypatch, tmp_path):
-    retrain = load_part(2, "retrain", "2.iii")
+def test_full_model_is_the_trained_classifier_on_the_base():
+    w = kit.worker("2.iii")
     with explain("Problem 2 (iii): the full model must be a Sequential model of the base model "
                  "(first) and the newly trained classifier, from an image to the classifier's "
                  "output; retrain() saves it (given code)."):
-        seen, base, _, _ = run_retrain(retrain, monkeypatch, tmp_path, steps=1,
-                                       stop_after_fit=False, train=False)
-        path = tmp_path / "trained_models" / "trained.keras"
+        folder = retrain_folder(w)
+        facts = w.call(probes.saved_full_model, folder, *separable_bottlenecks())
+        base = tiny_base()
+        same_stand_in(facts["base_sum"], base)
+        path = folder / "trained_models" / "trained.keras"
         assert path.is_file(), "retrain() saved no model at trained_models/trained.keras"
-        model = keras.models.load_model(path)
+        model = keras.models.load_model(path)  # a saved file: the test reads it (safe mode)
         assert model.layers[0].name == base.name, (
             f"the base model must come first in the full model (detect.py uses "
             f"model.layers[0]); model.layers[0] is {model.layers[0].name!r}")
         images = np.random.default_rng(3).uniform(-1, 1, (4, IMG_SIZE, IMG_SIZE, 3)).astype(np.float32)
         features = np.asarray(base(images), np.float64)
-        classifier = find_classifier(seen["retrain_model"])
-        kernel, bias = [np.asarray(w, np.float64) for w in classifier.get_weights()]
+        assert facts["weights"] is not None, 'no layer named "classifier" in the trained model'
+        kernel, bias = [np.asarray(v, np.float64) for v in facts["weights"]]
         logits = features @ kernel + bias
         got = np.asarray(model(images), np.float64)
         assert got.shape == (4, 3), f"one output per label expected, shape (4, 3); got {got.shape}"
@@ -349,26 +292,30 @@ def test_full_model_is_the_trained_classifier_on_the_base(monkeypatch, tmp_path)
 
 
 @pytest.mark.part("2.iii", points=1)
-def test_full_model_ends_as_the_submissions_own_classifier(monkeypatch, tmp_path):
-    """The submission's own (ii) and (iii) together: the full model must give what its own
-    classifier gives (probabilities for a softmax classifier, logits for a logits one)."""
+def test_full_model_ends_as_the_submissions_own_classifier():
+    """The submission's own (ii) and (iii) together (its whole retrain.py, in the worker):
+    the full model must give what its own classifier gives (probabilities for a softmax
+    classifier, logits for a logits one)."""
+    w = kit.worker("2.iii")
     with explain("Problem 2 (iii): the full model must end with the same output as your "
                  "linear classifier of part (ii) (its activation included), on the base "
                  "model's features."):
-        (tmp_path / "own").mkdir()
-        try:
-            seen, base, _, _ = run_retrain(load(2, "retrain"), monkeypatch, tmp_path / "own",
-                                           steps=1, stop_after_fit=False, train=False)
-        except Exception:  # the submission's (ii) fails (graded there): use the reference's
-            (tmp_path / "ref").mkdir()
-            seen, base, _, _ = run_retrain(load_part(2, "retrain", "2.iii"), monkeypatch,
-                                           tmp_path / "ref", steps=1, stop_after_fit=False,
-                                           train=False)
-        path = Path.cwd() / "trained_models" / "trained.keras"
-        assert path.is_file(), "retrain() saved no model at trained_models/trained.keras"
-        model = keras.models.load_model(path)
         images = np.random.default_rng(4).uniform(-1, 1, (3, IMG_SIZE, IMG_SIZE, 3)).astype(np.float32)
-        own = np.asarray(seen["retrain_model"](base(images)), np.float64)
+        folder = retrain_folder(w, "own")
+        try:
+            facts = w.call(probes.saved_full_model, folder, *separable_bottlenecks(), whole=True,
+                         images=images)
+        except kit.SubmissionRaised as exc:
+            if exc.import_error:  # the file does not import: nothing runs
+                raise
+            # The submission's (ii) fails (graded there): use the reference's.
+            folder = retrain_folder(w, "ref")
+            facts = w.call(probes.saved_full_model, folder, *separable_bottlenecks(), whole=False,
+                         images=images)
+        path = folder / "trained_models" / "trained.keras"
+        assert path.is_file(), "retrain() saved no model at trained_models/trained.keras"
+        model = keras.models.load_model(path)  # a saved file: the test reads it (safe mode)
+        own = np.asarray(facts["own"], np.float64)
         got = np.asarray(model(images), np.float64)
         assert got.shape == own.shape and np.allclose(got, own, atol=1e-5), (
             f"your classifier gives {np.round(own[0], 4).tolist()} for the first image's "
@@ -393,24 +340,14 @@ def colour_folder(root):
     return wrong, sum(map(len, plan.values()))
 
 
-def colour_classifier():
-    """An image classifier on the mean colour, compiled as retrain.py saves the full model."""
-    model = keras.Sequential([keras.Input((IMG_SIZE, IMG_SIZE, 3)),
-                              keras.layers.GlobalAveragePooling2D(),
-                              keras.layers.Dense(3, name="classifier"), keras.layers.Softmax()])
-    model.layers[1].set_weights([20 * np.eye(3, dtype=np.float32), np.zeros(3, np.float32)])
-    model.compile(loss=keras.losses.CategoricalCrossentropy(),
-                  metrics=[keras.metrics.CategoricalAccuracy()])
-    return model
-
-
-def run_classify(tmp_path, capsys):
-    classify = load_part(2, "classify", "2.vi")
-    wrong, n = colour_folder(tmp_path / "test")
-    capsys.readouterr()
-    result = classify.classify(colour_classifier(), str(tmp_path / "test"))
-    out = capsys.readouterr().out
-    return out, wrong, n, result
+def run_classify():
+    """classify(colour_classifier(), folder) in the worker of 2.vi: what it printed, the
+    misclassified file names, the number of images."""
+    w = kit.worker("2.vi")
+    folder = w.new_dir("test")
+    wrong, n = colour_folder(folder)
+    w.call(probes.classify_colour_folder, folder)
+    return w.printed, wrong, n
 
 
 SENTENCE_VI = ("Problem 2 (vi): classify must classify every image of the test folder, print "
@@ -419,9 +356,9 @@ SENTENCE_VI = ("Problem 2 (vi): classify must classify every image of the test f
 
 
 @pytest.mark.part("2.vi", points=2)
-def test_classify_prints_count_and_accuracy(tmp_path, capsys):
+def test_classify_prints_count_and_accuracy():
     with explain(SENTENCE_VI):
-        out, wrong, n, _ = run_classify(tmp_path, capsys)
+        out, wrong, n = run_classify()
         m = re.search(r"Evaluated on (\d+) samples", out)
         assert m and int(m.group(1)) == n, (
             f"{n} test images: expected 'Evaluated on {n} samples.', printed "
@@ -435,9 +372,9 @@ def test_classify_prints_count_and_accuracy(tmp_path, capsys):
 
 
 @pytest.mark.part("2.vi", points=2)
-def test_classify_prints_exactly_the_misclassified_files(tmp_path, capsys):
+def test_classify_prints_exactly_the_misclassified_files():
     with explain(SENTENCE_VI):
-        out, wrong, _, _ = run_classify(tmp_path, capsys)
+        out, wrong, _ = run_classify()
         printed = set(re.findall(r"(?:cat|dog|neg)_\d\d\.jpg", out))
         assert printed == wrong, (f"the misclassified images are {sorted(wrong)}; printed: "
                                   f"{sorted(printed)}")
@@ -452,13 +389,13 @@ SENTENCE_VII = ("Problem 2 (vii): compute_brute_force_classification must return
 
 
 @pytest.mark.part("2.vii", points=1)
-def test_brute_force_shape_and_probabilities(tmp_path):
-    detect = load_part(2, "detect", "2.vii")
+def test_brute_force_shape_and_probabilities():
+    w = kit.worker("2.vii")
     with explain(SENTENCE_VII):
-        path = write_image(tmp_path / "img.jpg", smooth_image(120, 200, seed=4))
-        model = full_model(tiny_base(), *random_head(scale=2.0))
+        path = write_image(w.new_dir("image") / "img.jpg", smooth_image(120, 200, seed=4))
+        head = random_head(scale=2.0)
         for nH, nW in [(3, 5), (8, 8)]:
-            out = np.asarray(detect.compute_brute_force_classification(model, str(path), nH, nW))
+            out = np.asarray(w.call(probes.brute_force, path, *head, nH, nW))
             assert out.shape == (nH, nW, 3), f"nH={nH}, nW={nW}: expected shape ({nH}, {nW}, 3), got {out.shape}"
             assert is_probability(out), (
                 f"nH={nH}, nW={nW}: each window's entry must be class probabilities (>= 0, sum "
@@ -483,17 +420,16 @@ BRUTE_TIE, BRUTE_FAR_GAP = 0.02, 0.2
 
 
 @pytest.mark.part("2.vii", points=3)
-def test_brute_force_finds_the_window_holding_a_pattern(tmp_path):
-    detect = load_part(2, "detect", "2.vii")
+def test_brute_force_finds_the_window_holding_a_pattern():
+    w = kit.worker("2.vii")
     with explain(SENTENCE_VII):
         # Patterns two windows away from the border: with any padding up to a whole window,
         # no window around them is clipped by the border (a clipped window would see more).
         grid = (6, 8)
         cells = {(2, 5): RED, (3, 2): GREEN}
-        path = write_image(tmp_path / "planted.jpg", planted_image(240, 320, cells, grid),
-                           quality=100)
-        model = full_model(colour_base(), *colour_head())
-        out = np.asarray(detect.compute_brute_force_classification(model, str(path), *grid))
+        path = write_image(w.new_dir("image") / "planted.jpg",
+                           planted_image(240, 320, cells, grid), quality=100)
+        out = np.asarray(w.call(probes.brute_force, path, *colour_head(), *grid, base="colour"))
         assert out.shape == (6, 8, 3), f"nH=6, nW=8: expected shape (6, 8, 3), got {out.shape}"
         for (i, j), k in [((2, 5), 0), ((3, 2), 1)]:
             scores = out[:, :, k]
@@ -525,8 +461,8 @@ SENTENCE_X = ("Problem 2 (x): compute_convolutional_KxK_classification must run 
 CONV_TOL = 2e-3
 
 
-def check_linearity(detect, model, base, kernel, bias, path):
-    out = np.asarray(detect.compute_convolutional_KxK_classification(model, str(path)))
+def check_linearity(w, layout, base, kernel, bias, path):
+    out = np.asarray(w.call(probes.conv_regions, path, kernel, bias, layout=layout))
     assert out.shape == (K, K, 3), f"expected shape ({K}, {K}, 3), got {out.shape}"
     scores = as_log_scores(out).reshape(K * K, 3)
     pooled = np.asarray(base.predict_on_batch(read_normalised(path)[None]), np.float64)
@@ -542,29 +478,28 @@ def check_linearity(detect, model, base, kernel, bias, path):
 
 
 @pytest.mark.part("2.x", points=2)
-def test_conv_regions_average_to_the_whole_image(tmp_path):
-    detect = load_part(2, "detect", "2.x")
+def test_conv_regions_average_to_the_whole_image():
+    w = kit.worker("2.x")
     with explain(SENTENCE_X):
-        path = write_image(tmp_path / "img.jpg", smooth_image(200, 260, seed=6))
-        base = tiny_base()
+        path = write_image(w.new_dir("image") / "img.jpg", smooth_image(200, 260, seed=6))
+        base = tiny_base()  # the worker's stand-in (same seed): the test's expected values
         kernel, bias = random_head(scale=2.0)
-        on_some_layout(lambda m: check_linearity(detect, m, base, kernel, bias, path),
-                       base, kernel, bias)
+        on_some_layout(lambda k: check_linearity(w, k, base, kernel, bias, path))
 
 
 @pytest.mark.part("2.x", points=3)
-def test_conv_region_holding_a_pattern_scores_highest(tmp_path):
-    detect = load_part(2, "detect", "2.x")
+def test_conv_region_holding_a_pattern_scores_highest():
+    w = kit.worker("2.x")
     with explain(SENTENCE_X):
         cells = {(1, 6): RED, (6, 2): GREEN}
         # 296 = 8 cells of 37 pixels: the image's cells are the last convolution's regions.
-        path = write_image(tmp_path / "planted.jpg",
+        path = write_image(w.new_dir("image") / "planted.jpg",
                            planted_image(296, 296, cells, (8, 8), margin=True))
-        base = colour_base()
         kernel, bias = colour_head()
 
-        def check(model):
-            out = np.asarray(detect.compute_convolutional_KxK_classification(model, str(path)))
+        def check(layout):
+            out = np.asarray(w.call(probes.conv_regions, path, kernel, bias, base="colour",
+                                    layout=layout))
             assert out.shape == (K, K, 3), f"expected shape ({K}, {K}, 3), got {out.shape}"
             for (i, j), k in [((1, 6), 0), ((6, 2), 1)]:
                 scores = out[:, :, k]
@@ -573,7 +508,7 @@ def test_conv_region_holding_a_pattern_scores_highest(tmp_path):
                     f"a {LABELS[k]} pattern fills region (row {i}, column {j}), the highest "
                     f"{LABELS[k]} score is at {top}")
 
-        on_some_layout(check, base, kernel, bias)
+        on_some_layout(check)
 
 
 # ---- (xii) saliency ------------------------------------------------------------------------
@@ -584,13 +519,15 @@ SENTENCE_XII = ("Problem 2 (xii): compute_and_plot_saliency must compute the sal
                 "\"classifier\" output before the softmax) with respect to the image.")
 
 
-def run_saliency(detect, model, path, tmp_path, monkeypatch):
-    workdir = tmp_path / "Problem_2"
-    workdir.mkdir(exist_ok=True)
-    monkeypatch.chdir(workdir)  # the plot goes to ../plots/saliency.png
-    M, top_class = detect.compute_and_plot_saliency(model, str(path))
-    assert (tmp_path / "plots" / "saliency.png").is_file(), "no plot at ../plots/saliency.png"
-    return np.asarray(M, np.float64), int(np.asarray(top_class))
+def run_saliency(w, path, kernel, bias, seed, layout, base):
+    """compute_and_plot_saliency in the worker of 2.xii, run from a fresh folder's Problem_2/
+    (the plot goes to ../plots/saliency.png): (M, top_class)."""
+    top = w.new_dir("saliency")
+    (top / "Problem_2").mkdir()
+    got = w.call(probes.saliency, path, top / "Problem_2", kernel, bias, seed=seed, layout=layout)
+    same_stand_in(got["base_sum"], base)
+    assert (top / "plots" / "saliency.png").is_file(), "no plot at ../plots/saliency.png"
+    return np.asarray(got["M"], np.float64), int(np.asarray(got["top_class"]))
 
 
 def fd_saliency(score, x, pixels, eps):
@@ -642,8 +579,8 @@ def saliency_rel_error(M, top_class, base, kernel, bias, path, raw):
     return float(rel), got, ref
 
 
-def check_saliency(detect, model, base, kernel, bias, path, raw, tmp_path, monkeypatch):
-    M, top_class = run_saliency(detect, model, path, tmp_path, monkeypatch)
+def check_saliency(w, layout, base, seed, kernel, bias, path, raw):
+    M, top_class = run_saliency(w, path, kernel, bias, seed, layout, base)
     h, w = raw.shape[:2]
     assert M.ndim == 2 and M.shape in {(h, w), (IMG_SIZE, IMG_SIZE)}, (
         f"M must be a 2-D map of the image's size {(h, w)} or the network input's "
@@ -663,15 +600,14 @@ def check_saliency(detect, model, base, kernel, bias, path, raw, tmp_path, monke
 
 
 @pytest.mark.part("2.xii", points=1)
-def test_saliency_map_shape_sign_and_top_class(tmp_path, monkeypatch):
-    detect = load_part(2, "detect", "2.xii")
+def test_saliency_map_shape_sign_and_top_class():
+    w = kit.worker("2.xii")
     with explain(SENTENCE_XII):
         raw = smooth_image(48, 64, seed=8)
-        path = write_image(tmp_path / "img.jpg", raw)
+        path = write_image(w.new_dir("image") / "img.jpg", raw)
         base = tiny_base()
         kernel, bias = random_head(seed=1, scale=2.0)
-        model = full_model(base, kernel, bias)
-        M, top_class = run_saliency(detect, model, path, tmp_path, monkeypatch)
+        M, top_class = run_saliency(w, path, kernel, bias, 0, 0, base)
         assert M.ndim == 2 and M.shape in {(48, 64), (IMG_SIZE, IMG_SIZE)}, (
             f"M must be a 2-D map of the image's size (48, 64) or the network input's "
             f"{(IMG_SIZE, IMG_SIZE)}, got shape {M.shape}")
@@ -685,14 +621,12 @@ def test_saliency_map_shape_sign_and_top_class(tmp_path, monkeypatch):
 
 
 @pytest.mark.part("2.xii", points=3)
-def test_saliency_matches_finite_differences_of_the_top_score(tmp_path, monkeypatch):
-    detect = load_part(2, "detect", "2.xii")
+def test_saliency_matches_finite_differences_of_the_top_score():
+    w = kit.worker("2.xii")
     with explain(SENTENCE_XII):
-        path = tmp_path / "img.jpg"
+        path = w.new_dir("image") / "img.jpg"
         write_image(path, smooth_image(48, 64, seed=9), quality=100)
         raw = np.asarray(tf.io.decode_jpeg(tf.io.read_file(str(path)), channels=3))
         base = tiny_base(seed=2)
         kernel, bias = random_head(seed=2, scale=2.0)
-        on_some_layout(lambda m: check_saliency(detect, m, base, kernel, bias, path, raw,
-                                                tmp_path, monkeypatch),
-                       base, kernel, bias)
+        on_some_layout(lambda k: check_saliency(w, k, base, 2, kernel, bias, path, raw))

@@ -23,7 +23,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kit import explain, load, load_part, make_problem_dir, run_script, shared_dataset
+import kit
+from kit import explain, load, make_problem_dir, run_script, shared_dataset
+from problem_2 import probes_p2_grading as probes
 from problem_2.p2_support import IMG_SIZE, as_log_scores, smooth_image, write_image
 
 tf = pytest.importorskip("tensorflow")
@@ -56,14 +58,19 @@ def test_inception_v3_has_the_interface_the_kit_uses(inception):
 
 @pytest.mark.slow
 @pytest.mark.part("2.x", points=1)
-def test_conv_on_inception_v3_gives_8x8_regions(inception, tmp_path):
-    detect = load_part(2, "detect", "2.x")
-    base, model, kernel, bias = inception
+def test_conv_on_inception_v3_gives_8x8_regions(inception):
+    w = kit.worker("2.x")
+    base, _, kernel, bias = inception
     with explain("Problem 2 (x): on Inception-v3 at 299 x 299, "
                  "compute_convolutional_KxK_classification must classify the 8 x 8 regions of "
                  "mixed10, the last convolution: the mean of their scores is the whole image's."):
-        path = write_image(tmp_path / "img.jpg", smooth_image(240, 320, seed=1))
-        out = np.asarray(detect.compute_convolutional_KxK_classification(model, str(path)))
+        folder = w.new_dir("inception")
+        path = write_image(folder / "img.jpg", smooth_image(240, 320, seed=1))
+        # The worker builds the same Inception-v3 with this fixture's weights, and the full
+        # model Sequential([base, classifier, softmax]) with its classifier (kernel, bias).
+        base.save_weights(folder / "inception.weights.h5")
+        out = np.asarray(w.call(probes.inception_conv_regions, path,
+                                folder / "inception.weights.h5", kernel, bias))
         assert out.shape == (8, 8, 3), f"K = 8 for Inception-v3 at 299 x 299, got shape {out.shape}"
         image = tf.image.resize(tf.io.decode_jpeg(tf.io.read_file(str(path))), (IMG_SIZE, IMG_SIZE))
         pooled = np.asarray(base.predict_on_batch(image[None] / 127.5 - 1), np.float64)[0]
