@@ -518,6 +518,14 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
     the test with what it printed."""
     import workers
     cwd = Path(cwd).resolve()
+    if workers.MODE == "inprocess":  # Windows: no sandbox, no limits (a student's own checks)
+        try:
+            return subprocess.run([sys.executable, *map(str, args)], cwd=cwd, env=script_env(),
+                                  capture_output=True, text=True, timeout=timeout)
+        except subprocess.TimeoutExpired as exc:
+            out = exc.stdout.decode("utf-8", "replace") if isinstance(exc.stdout, bytes) else (exc.stdout or "")
+            pytest.fail(f"`python {' '.join(map(str, args))}` did not finish in {timeout} s; "
+                        f"last output:\n{out[-3000:]}", pytrace=False)
     roots = _writable_roots(cwd, args)
     user = workers.sandbox_user()
     import secrets

@@ -541,6 +541,28 @@ def _error_record(exc: BaseException) -> dict:
             "import_error": isinstance(exc, (ImportError, SubmissionMissing)) and text.startswith(("Could not import", "Problem_"))}
 
 
+def handle(request: dict) -> bytes:
+    """Run one call request; the answer frame's bytes (meta, then the value or the error)."""
+    out = _CappedText()
+    _ACCESSED.clear()
+    _reseed()
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
+            probe = importlib.import_module(request["module"])
+            fn = getattr(probe, request["function"])
+            value = fn(*request.get("args", ()), **request.get("kwargs", {}))
+        try:
+            payload = encode({"ok": True, "value": value})
+        except CodecError as exc:
+            payload = encode({"ok": False, "codec": str(exc)})
+    except BaseException as exc:  # SystemExit and KeyboardInterrupt from the code: report them
+        payload = encode({"ok": False, "error": _error_record(exc)})
+    finally:
+        _undo_patches()
+    meta = encode({"printed": out.text(), "accessed": sorted(map(list, _ACCESSED), key=str)})
+    return struct.pack(">Q", len(meta)) + meta + payload
+
+
 def _serve(rfd: int, wfd: int) -> None:
     import pickle
     while True:
@@ -550,25 +572,20 @@ def _serve(rfd: int, wfd: int) -> None:
             return
         if request.get("op") == "stop":
             return
-        out = _CappedText()
-        _ACCESSED.clear()
-        _reseed()
-        try:
-            with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
-                probe = importlib.import_module(request["module"])
-                fn = getattr(probe, request["function"])
-                value = fn(*request.get("args", ()), **request.get("kwargs", {}))
-            try:
-                body = {"ok": True, "value": value}
-                payload = encode(body)
-            except CodecError as exc:
-                payload = encode({"ok": False, "codec": str(exc)})
-        except BaseException as exc:  # SystemExit and KeyboardInterrupt from the code: report them
-            payload = encode({"ok": False, "error": _error_record(exc)})
-        finally:
-            _undo_patches()
-        meta = encode({"printed": out.text(), "accessed": sorted(map(list, _ACCESSED), key=str)})
-        send_frame(wfd, struct.pack(">Q", len(meta)) + meta + payload)
+        send_frame(wfd, handle(request))
+
+
+@contextlib.contextmanager
+def in_process(config: dict, modules: dict):
+    """Serve calls inside this process with `config` (the "inprocess" mode of tests/workers.py,
+    for machines that cannot start workers: no isolation)."""
+    global _CONFIG, PART, PROBLEM, _MODULES
+    saved = (_CONFIG, PART, PROBLEM, _MODULES)
+    _CONFIG, PART, PROBLEM, _MODULES = config, config["part"], config["problem"], modules
+    try:
+        yield
+    finally:
+        _CONFIG, PART, PROBLEM, _MODULES = saved
 
 
 def zygote_main(ctl_fd: int) -> None:

@@ -50,6 +50,12 @@ FILE_SIZE_MB = 512
 PROCESSES = 512           # threads count too (TensorFlow starts dozens); only for the own user
 LOG_LIMIT = 256 * 1024    # the worker's raw stdout/stderr kept for the grader
 
+# How workers start: "fork" (Linux: forked from a zygote that imported TensorFlow once),
+# "spawn" (a fresh interpreter per worker: macOS, where forking after TensorFlow is unsafe), or
+# "inprocess" (Windows, which has neither fork nor fd passing: no isolation, for a student's own
+# self-checks only; grade.py refuses to grade that way).
+MODE = os.environ.get("KIT_SANDBOX") or (
+    "inprocess" if os.name == "nt" else "fork" if sys.platform.startswith("linux") else "spawn")
 _ROOT: Path | None = None
 _ATEXIT: list = []
 _WORKERS: dict[tuple, "Worker"] = {}
@@ -335,7 +341,7 @@ def _zygote() -> _Zygote:
 class _Process:
     """One worker: forked by the zygote into a folder of its own, waiting for its part."""
 
-    def __init__(self, cpu_s: float = 3600):
+    def __init__(self, cpu_s: float = 3600, problem: int = 0):
         self.user = sandbox_user()
         _SERIAL[0] += 1
         # An unguessable name: the sandbox root cannot be listed, so no worker finds another's.
@@ -347,11 +353,21 @@ class _Process:
         os.chmod(self.code, 0o755)
         os.chmod(self.home, 0o700)
         _own(self.home, self.user)
-        self.zygote = _zygote()
+        self.zygote, self.popen = None, None
         r1, w1 = os.pipe()   # trusted -> worker
         r2, w2 = os.pipe()   # worker -> trusted
         try:
-            self.pid = self.zygote.fork(self.home, (r1, w2), cpu_s)
+            if MODE == "spawn":
+                self.popen = subprocess.Popen(
+                    [sys.executable, "-I", "-u", "-B", str(_root() / "runtime" / "sandbox.py"),
+                     str(r1), str(w2), str(problem)],
+                    pass_fds=(r1, w2), cwd=self.home, env=_env(self.home), stdin=subprocess.DEVNULL,
+                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+                    preexec_fn=_limits(cpu_s, self.user))
+                self.pid = self.popen.pid
+            else:
+                self.zygote = _zygote()
+                self.pid = self.zygote.fork(self.home, (r1, w2), cpu_s)
         finally:
             os.close(r1)
             os.close(w2)
@@ -361,9 +377,19 @@ class _Process:
 
     @property
     def log(self) -> bytearray:
-        return self.zygote.log
+        return self.zygote.log if self.zygote else bytearray()
+
+    def _exit_code(self):
+        if self.popen is not None:
+            try:
+                return self.popen.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                return None
+        return self.zygote.exit_code(self.pid)
 
     def alive(self) -> bool:
+        if self.popen is not None:
+            return self.popen.poll() is None
         try:
             state = Path(f"/proc/{self.pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
         except (OSError, IndexError):
@@ -417,7 +443,7 @@ class _Process:
         except (ProcessLookupError, PermissionError):
             pass
         if self._code is None:
-            self._code = self.zygote.exit_code(self.pid)  # reaps it
+            self._code = self._exit_code()  # reaps it
         if self.user is not None:
             _remove_user_files(self.user.pw_uid)
         shutil.rmtree(self.folder, ignore_errors=True)
@@ -426,7 +452,7 @@ class _Process:
         deadline = time.monotonic() + 5
         while self.alive() and time.monotonic() < deadline:
             time.sleep(0.05)
-        rc = self._code = self.zygote.exit_code(self.pid)
+        rc = self._code = self._exit_code()
         if rc is None:
             return "ended"
         if rc < 0:
@@ -451,23 +477,28 @@ class Worker:
         self.printed = ""
         self._proc: _Process | None = None
         self._dirs = 0
-        self.failures = 0
+        self._local = None
 
     # -- the folder the test shares with the worker
     @property
     def dir(self) -> Path:
+        if MODE == "inprocess":
+            if self._local is None:
+                self._call_here("sandbox", "workdir", (), {})
+            return Path(self._local[0]["home"])
         return self._ensure().home
 
     def new_dir(self, name: str = "data") -> Path:
         self._dirs += 1
         path = self.dir / f"{name}-{self._dirs}"
         path.mkdir(parents=True)
-        _own(path, self._proc.user)
+        if self._proc is not None:
+            _own(path, self._proc.user)
         return path
 
     def share(self, path: Path) -> Path:
         """Make files the test wrote under w.dir readable (and writable) by the worker."""
-        user = self._ensure().user
+        user = self._ensure().user if MODE != "inprocess" else None
         if user is not None:
             for p in [Path(path), *Path(path).rglob("*")]:
                 os.chown(p, user.pw_uid, user.pw_gid)
@@ -478,6 +509,8 @@ class Worker:
         module, name = fn.__module__, fn.__qualname__
         if "." in name or name.startswith("<"):
             raise ValueError(f"kit.worker().call needs a top-level function of a probe module, not {name}")
+        if MODE == "inprocess":
+            return self._answer(self._call_here(module, name, args, kwargs))
         left = self.budget - self.spent
         if left <= 0:
             raise WorkerFailed(f"part {self.part}'s time budget ({self.budget:g} s for all its tests, "
@@ -509,6 +542,28 @@ class Worker:
             raise WorkerFailed(f"the worker process running the code under test {reason} during "
                                "this test") from None
         self.spent += time.monotonic() - t0
+        return self._answer(frame)
+
+    def _call_here(self, module, name, args, kwargs) -> bytes:
+        """The "inprocess" mode: the probe runs in this process (no isolation, no limits)."""
+        if self._local is None:
+            folder = Path(tempfile.mkdtemp(prefix="kit-inprocess-"))
+            atexit.register(shutil.rmtree, folder, True)
+            proc = argparse_namespace(code=folder / "code", home=folder / "home", user=None)
+            proc.code.mkdir()
+            proc.home.mkdir()
+            self._local = (self._config(proc), {})
+            self._local[0]["support"] = str(kit.REPO_ROOT / "tests")
+        config, modules = self._local
+        cwd = os.getcwd()
+        os.chdir(config["home"])
+        try:
+            with sandbox.in_process(config, modules):
+                return sandbox.handle({"module": module, "function": name, "args": args, "kwargs": kwargs})
+        finally:
+            os.chdir(cwd)
+
+    def _answer(self, frame: bytes):
         try:
             (m,) = struct.unpack_from(">Q", frame, 0)
             meta, body = sandbox.decode(frame[8:8 + m]), sandbox.decode(frame[8 + m:])
@@ -534,12 +589,14 @@ class Worker:
             return self._proc
         self._proc = None
         try:
-            _zygote()  # its one start per run is the grader's, not the part's
+            if MODE == "fork":
+                _zygote()  # its one start per run is the grader's, not the part's
         except (OSError, EOFError) as exc:
             raise WorkerFailed(f"the worker processes could not start ({exc})") from None
         t0 = time.monotonic()
         try:
-            proc = _Process(cpu_s=max(60, self.budget - self.spent) * (os.cpu_count() or 1) + 30)
+            proc = _Process(cpu_s=max(60, self.budget - self.spent) * (os.cpu_count() or 1) + 30,
+                            problem=self.problem)
         except (OSError, EOFError) as exc:
             raise WorkerFailed(f"the worker process for part {self.part} could not start ({exc})") from None
         try:
@@ -624,6 +681,11 @@ class Worker:
             except (EOFError, subprocess.TimeoutExpired):
                 pass
         self._stop()
+
+
+def argparse_namespace(**kw):
+    import argparse
+    return argparse.Namespace(**kw)
 
 
 def time_limit(part: str) -> float:

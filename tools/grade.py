@@ -35,11 +35,15 @@ import hashlib
 import json
 import os
 import re
-import resource
 import shutil
 import signal
 import subprocess
 import sys
+try:
+    import resource
+except ImportError:  # Windows
+    sys.exit("grade.py grades on Linux or macOS (it runs the student's code in worker processes "
+             "with POSIX limits); on Windows use WSL or Gradescope")
 import tempfile
 import threading
 import time

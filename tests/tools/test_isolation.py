@@ -18,6 +18,8 @@ from tools import probes_isolation as probes
 @pytest.fixture
 def fresh(monkeypatch):
     """Workers of this test only (and a small budget where a test asks for one)."""
+    if workers.MODE == "inprocess":
+        pytest.skip("this machine runs the probes in the test process (KIT_SANDBOX=inprocess): no isolation")
     workers.stop_all()
     yield
     workers.stop_all()
@@ -165,6 +167,8 @@ def test_the_part_sees_its_own_regions_and_the_reference_elsewhere(fresh, tmp_pa
 def test_the_guard_alone_holds_without_the_student_user(monkeypatch, what, where):
     """Where the grader cannot switch users (a TA's laptop, CI without the user), the guard is
     the wall: the worker runs as this user and is still refused."""
+    if workers.MODE == "inprocess":
+        pytest.skip("this machine runs the probes in the test process (KIT_SANDBOX=inprocess): no isolation")
     workers.stop_all(True)
     monkeypatch.setenv("KIT_SANDBOX_USER", "no-such-user-here")
     try:
