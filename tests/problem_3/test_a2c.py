@@ -5,6 +5,9 @@ rendering, export, command lines) with stand-ins for the Critic; only the two en
 runs of A2C.py need a real one (they skip until it is written). The graded outcome checks
 of 3.v train the submitted Critic; the short training runs (3.vi) are an end-to-end check
 (no points unless tests/points.toml gives some).
+
+Your Critic runs in a worker process of its part (kit.worker); the probes that call it are in
+probes_p3.py, and the checks here.
 """
 import re
 import signal
@@ -17,6 +20,7 @@ import pytest
 
 import kit
 from kit import load, make_problem_dir, run_script
+from problem_3 import probes_p3
 
 STATE_DIM, ACTION_DIM = 4, 2
 # the one format of A2C.py's episode lines, training and test alike
@@ -432,13 +436,13 @@ def test_a2c_script_ctrl_c_still_plots_tests_and_exports(a2c, tmp_path):
 
 
 # ----------------------------------------------------------------- graded outcome checks (Critic)
-# Part 3.v is graded on load_part(3, "A2C", "3.v"): the submission's Critic regions with the given
-# code (A2C.py has no other part). The bars come from tools/bench/sweep_a2c_critic.py, which runs
+# Part 3.v runs in the worker of part 3.v (kit.worker("3.v"): the submission's Critic regions with
+# the given code around them; A2C.py has no other part); the probes that call it are in
+# probes_p3.py, the checks here. The bars come from tools/bench/sweep_a2c_critic.py, which runs
 # the measurements below on reasonable critics (README, Problem 3: thresholds):
 LOSS_DROP_BAR = .5      # last-10 mean / first squared TD error, 400 steps; sweep max 0.28 (Adam 1e-3)
 VALUE_TOLERANCE = .15   # max |V(s) - 2.5| after 1000 steps, constant reward; sweep max 0.06 (Adam 1e-3)
-
-part_v = kit.load_part(3, "A2C", "3.v")
+GAMMA = .6              # the handout's discount (A2C.py's given GAMMA, see test_constants_as_in_the_handout)
 
 
 def _transitions(n, seed):
@@ -449,33 +453,38 @@ def _transitions(n, seed):
     return state, reward, state_next
 
 
-def new_critic(a2c, seed=0):
-    """A Critic built after seeding, so its initial weights are the same every run."""
-    import keras
-    keras.utils.set_random_seed(seed)
-    return a2c.Critic(STATE_DIM)
-
-
-def measure_loss_drop(critic, steps=400):
-    """Trains on one fixed batch whose reward is a step function of the cart position (1, or
-    -10 beyond 1) and s' is s plus a little noise, so a smooth value function with small TD
-    errors exists; returns the (first, mean of the last 10) mean squared TD errors."""
+def loss_drop_batch():
+    """One fixed batch whose reward is a step function of the cart position (1, or -10 beyond 1)
+    and s' is s plus a little noise, so a smooth value function with small TD errors exists."""
     rng = np.random.default_rng(1)
     state = rng.normal(size=(128, STATE_DIM)).astype(np.float32)
     state_next = (state + .1 * rng.normal(size=state.shape)).astype(np.float32)
     reward = np.where(state[:, :1] > 1, -10., 1.).astype(np.float32)
-    losses = [float(np.mean(np.square(np.asarray(critic.train_step(state, reward, state_next)))))
-              for _ in range(steps)]
+    return state, reward, state_next
+
+
+def loss_drop(td_errors):
+    """(first, mean of the last 10) mean squared TD errors of a run of train_steps."""
+    losses = [float(np.mean(np.square(np.asarray(td)))) for td in td_errors]
     return losses[0], float(np.mean(losses[-10:]))
 
 
-def measure_constant_reward(critic, steps=1000):
-    """Reward 1 at every step and s' = s: returns V(s) of 64 states after training."""
+def constant_reward_batch():
+    """64 states with reward 1 at every step (the test trains with s' = s)."""
     state = np.random.default_rng(2).normal(size=(64, STATE_DIM)).astype(np.float32)
-    reward = np.ones((64, 1), np.float32)
-    for _ in range(steps):
-        critic.train_step(state, reward, state)
-    return np.asarray(critic.nn(state), np.float64)
+    return state, np.ones((64, 1), np.float32)
+
+
+def measure_loss_drop(critic, steps=400):
+    """loss_drop of `critic` trained on loss_drop_batch, in this process: for
+    tools/bench/sweep_a2c_critic.py (the test runs the same in the worker)."""
+    return loss_drop(probes_p3.train_repeatedly(critic, *loss_drop_batch(), steps))
+
+
+def measure_constant_reward(critic, steps=1000):
+    """V(s) of constant_reward_batch after training, in this process (the sweep, as above)."""
+    return np.asarray(probes_p3.train_on_constant_reward(critic, *constant_reward_batch(), steps),
+                      np.float64)
 
 
 @pytest.mark.part("3.v", points=1)
@@ -483,11 +492,11 @@ def test_critic_value_network_and_td_error_shapes():
     with kit.explain("Problem 3 (v): the Critic's value network self.nn must map a batch of states "
                      "(batch_size x 4) to one value V(s) per state (batch_size x 1), and train_step "
                      "must return one TD error per transition (batch_size x 1)."):
-        critic = new_critic(part_v)
+        w = kit.worker("3.v")
         state, reward, state_next = _transitions(37, 0)
-        shape = tuple(np.shape(critic.nn(state)))
+        shape = tuple(np.shape(w.call(probes_p3.start_critic, 0, state)))
         assert shape == (37, 1), f"self.nn on 37 states returned shape {shape}, expected (37, 1)"
-        td_error = np.asarray(critic.train_step(state, reward, state_next))
+        td_error = np.asarray(w.call(probes_p3.train_step, state, reward, state_next))
         assert td_error.shape == (37, 1), \
             f"train_step on 37 transitions returned shape {td_error.shape}, expected (37, 1)"
         assert np.all(np.isfinite(td_error)), "train_step returned NaN or infinite TD errors"
@@ -497,7 +506,8 @@ def test_critic_value_network_and_td_error_shapes():
 def test_critic_loss_falls_on_a_fixed_batch():
     with kit.explain("Problem 3 (v): training the Critic on one fixed batch of transitions "
                      "(train_step, 400 times) must reduce its squared TD error (Eq. 16)."):
-        first, last = measure_loss_drop(new_critic(part_v))
+        td_errors = kit.worker("3.v").call(probes_p3.fixed_batch_td_errors, 0, *loss_drop_batch(), 400)
+        first, last = loss_drop(td_errors)
         assert last < LOSS_DROP_BAR * first, (
             f"the mean squared TD error went from {first:.3g} to {last:.3g} (mean of the last 10 "
             f"steps) in 400 steps; it must fall below {LOSS_DROP_BAR} x {first:.3g}")
@@ -505,75 +515,55 @@ def test_critic_loss_falls_on_a_fixed_batch():
 
 @pytest.mark.part("3.v", points=2)
 def test_critic_learns_the_value_of_a_constant_reward():
-    target = 1 / (1 - part_v.GAMMA)
+    target = 1 / (1 - GAMMA)
     with kit.explain(f"Problem 3 (v): with reward 1 at every step and s' = s, the Critic trained "
                      f"with train_step must learn the reward-to-go V(s) = 1 / (1 - GAMMA) = {target:g} "
                      f"(where the TD error of Eq. 14 is zero)."):
-        value = measure_constant_reward(new_critic(part_v))
+        value = np.asarray(kit.worker("3.v").call(probes_p3.constant_reward_values, 0,
+                                                  *constant_reward_batch(), 1000), np.float64)
         assert np.abs(value - target).max() < VALUE_TOLERANCE, (
             f"after 1000 train_steps V(s) lies in [{value.min():.3f}, {value.max():.3f}], "
             f"not within {VALUE_TOLERANCE} of {target:g}")
 
 
-class StepBudget:
-    """Wraps an environment and counts down the steps left of a training budget."""
-
-    def __init__(self, env, steps):
-        self.env, self.left = env, steps
-        self.observation_space, self.action_space = env.observation_space, env.action_space
-
-    def reset(self, **kwargs):
-        return self.env.reset(**kwargs)
-
-    def step(self, action):
-        self.left -= 1
-        return self.env.step(action)
-
-
-class RandomActor:
-    def get_action(self, state):
-        return int(np.random.randint(ACTION_DIM))
-
-
 SHORT_RUN_MARGIN = 30.  # 3.vi: trained - random mean test reward; sweep worst 62.6 (Adam 3e-3)
 
 
+def short_run_margin(trained, baseline):
+    """What the trained policy's mean test reward must beat the random one's by: 30, or 4
+    standard errors of the difference where that is more."""
+    return max(SHORT_RUN_MARGIN, 4 * np.hypot(np.std(trained), np.std(baseline)) / np.sqrt(len(trained)))
+
+
 def short_run(a2c, seed, make_critic=None):
-    """One short seeded run of the given training loop and Actor (4000 steps, batches of 256)
-    with a2c's Critic (or make_critic()); returns the test rewards of the trained policy and of
-    a random one (20 episodes each, the same initial states) and the margin the first must beat
-    the second by: 30, or 4 standard errors of the difference where that is more."""
-    import keras
-    keras.utils.set_random_seed(seed)
-    actor = a2c.Actor(STATE_DIM, ACTION_DIM)
-    env = StepBudget(a2c.make_env(), 4000)
-    buffer = a2c.ReplayBuffer(10 * 256, STATE_DIM)
-    critic = make_critic() if make_critic else a2c.Critic(STATE_DIM)
-    episode = 0
-    while env.left > 0:  # one episode at a time, on one replay buffer
-        a2c.train(env, actor, critic, 1, batch_size=256, replay_buffer=buffer,
-                  seed=seed if episode == 0 else None)
-        episode += 1
-    trained = a2c.run_actor(a2c.make_env(), actor, 20, render=False, seed=100)
-    baseline = a2c.run_actor(a2c.make_env(), RandomActor(), 20, render=False, seed=100)
-    margin = max(SHORT_RUN_MARGIN, 4 * np.hypot(np.std(trained), np.std(baseline)) / np.sqrt(20))
-    return trained, baseline, margin
+    """probes_p3.short_run_rewards and its margin, in this process: for
+    tools/bench/sweep_a2c_critic.py (the test runs the run in the worker of 3.vi)."""
+    trained, baseline = probes_p3.short_run_rewards(a2c, seed, make_critic)
+    return trained, baseline, short_run_margin(trained, baseline)
 
 
 @pytest.mark.e2e("3.vi", causes=("3.v",))
-def test_short_training_runs_beat_a_random_policy(a2c):
-    """Short seeded runs with the submitted Critic. The given actor sometimes collapses onto
-    one action, whatever the critic, so a run may fail by bad luck: one of up to three seeded
-    runs must beat a random policy over 20 test episodes by the margin of short_run."""
+def test_short_training_runs_beat_a_random_policy():
+    """Short seeded runs (probes_p3.short_run_rewards: 4000 steps of the given loop and Actor,
+    batches of 256, 20 test episodes against a random policy's) with the submitted Critic. The
+    given actor sometimes collapses onto one action, whatever the critic, so a run may fail by
+    bad luck: one of up to three seeded runs must beat a random policy by short_run_margin."""
+    w = kit.worker("3.vi")
     results = []
     for seed in (1, 2, 3):
-        missing = None
+        missing = failed = None
         try:
-            trained, baseline, margin = short_run(a2c, seed)
+            trained, baseline = w.call(probes_p3.short_run, seed)
         except NotImplementedError as exc:
-            missing = str(exc)
+            missing = exc.message
+        except (kit.SubmissionRaised, kit.WorkerFailed) as exc:
+            failed = kit.failure_text(exc, f"Problem 3 (vi): the short training run (seed {seed}) "
+                                           "with your Critic must run to its end.")
         if missing:  # failed outside the except block: one message, no chained traceback
             pytest.fail(f"Problem 3 (vi): the training run needs the Critic: {missing}", pytrace=False)
+        if failed:
+            pytest.fail(failed, pytrace=False)
+        margin = short_run_margin(trained, baseline)
         results.append(f"seed {seed}: trained policy {np.mean(trained):.1f}, random "
                        f"{np.mean(baseline):.1f}, margin needed {margin:.1f}")
         if np.mean(trained) > np.mean(baseline) + margin:

@@ -1,6 +1,9 @@
 """Problem 3 (v), grader-only: the Critic's TD error and its semi-gradient update, checked
 against computations made here from the critic's own network (they reveal the solution,
-so this file is not shipped), and the starter kit's stubbed Critic."""
+so this file is not shipped), and the starter kit's stubbed Critic.
+
+The Critic runs in the worker of part 3.v; probes_p3_grading.py returns its network's values
+and their derivatives, and the TD error and gradients they must give are computed here."""
 import importlib.util
 
 import numpy as np
@@ -8,8 +11,10 @@ import pytest
 
 import kit
 from kit import load
+from problem_3 import probes_p3, probes_p3_grading
 
 STATE_DIM = 4
+GAMMA = .6  # the handout's discount (A2C.py's given GAMMA)
 
 
 def _transitions(n, seed):
@@ -20,21 +25,12 @@ def _transitions(n, seed):
     return state, reward, state_next
 
 
-def _values(critic, states):
-    return np.asarray(critic.nn(states), np.float64).reshape(len(states), 1)
+def _values(values, n):
+    return np.asarray(values, np.float64).reshape(n, 1)
 
 
-def _flat(variables):
-    return np.concatenate([np.asarray(v).ravel() for v in variables])
-
-
-part_v = kit.load_part(3, "A2C", "3.v")
-
-
-def _new_critic(seed=0):
-    import keras
-    keras.utils.set_random_seed(seed)
-    return part_v.Critic(STATE_DIM)
+def _flat(arrays):
+    return np.concatenate([np.asarray(a, np.float64).ravel() for a in arrays])
 
 
 @pytest.mark.part("3.v", points=2)
@@ -42,15 +38,15 @@ def test_td_error_is_reward_plus_discounted_next_value_minus_value():
     with kit.explain("Problem 3 (v): train_step must return the TD error of Eq. (14), "
                      "r + GAMMA * V(s') - V(s), from the value network before its update, one per "
                      "transition (batch_size x 1)."):
-        critic = _new_critic()
-        # make V vary strongly with the state, so each term of the TD error is visible
-        for v in critic.nn.trainable_variables:
-            v.assign(np.random.default_rng(5).normal(0, .5, v.shape).astype(np.float32))
+        w = kit.worker("3.v")
         state, reward, state_next = _transitions(50, 0)
-        v, v_next = _values(critic, state), _values(critic, state_next)
+        # make V vary strongly with the state (every weight drawn from N(0, 0.5)), so each term
+        # of the TD error is visible
+        v, v_next = w.call(probes_p3_grading.critic_with_drawn_weights, 0, 5, .5, state, state_next)
+        v, v_next = _values(v, 50), _values(v_next, 50)
         assert np.std(v) > .3 and np.std(v_next) > .3, "the test needs V(s) that varies with s"
-        expected = reward + part_v.GAMMA * v_next - v   # Eq. (14), with the network before the step
-        td_error = np.asarray(critic.train_step(state, reward, state_next))
+        expected = reward + GAMMA * v_next - v   # Eq. (14), with the network before the step
+        td_error = np.asarray(w.call(probes_p3.train_step, state, reward, state_next))
         assert td_error.shape == (50, 1), \
             f"train_step on 50 transitions returned shape {td_error.shape}, expected (50, 1)"
         err = np.abs(td_error - expected)
@@ -61,34 +57,47 @@ def test_td_error_is_reward_plus_discounted_next_value_minus_value():
             f"{td_error[worst, 0]:.4f} ({int((err > 1e-3).sum())} of 50 transitions differ)")
 
 
+def _sum_to(grad, shape):
+    """grad (of a broadcast result) summed back to an operand's shape, as backpropagation does."""
+    while grad.ndim > len(shape):
+        grad = grad.sum(axis=0)
+    for axis, n in enumerate(shape):
+        if n == 1 and grad.shape[axis] != 1:
+            grad = grad.sum(axis=axis, keepdims=True)
+    return grad
+
+
+def _chain(d_out, jacobians, weights):
+    """The gradient with respect to the weights, from d loss / d output and d output / d weights
+    (one Jacobian per variable, shaped output shape + variable shape; None: no dependence)."""
+    return _flat([np.zeros(np.shape(wt)) if jac is None else
+                  np.tensordot(d_out, np.asarray(jac, np.float64), axes=d_out.ndim)
+                  for jac, wt in zip(jacobians, weights)])
+
+
 @pytest.mark.part("3.v", points=2)
-def test_train_step_is_a_semi_gradient_step(tf):
+def test_train_step_is_a_semi_gradient_step():
     """With plain SGD in place of Adam, one train_step must move the parameters along
     -grad of sum (r + GAMMA * V(s') - V(s))^2 with V(s') held constant (any positive scale:
-    a mean, a sum or half of either), and not along the full gradient through V(s')."""
+    a mean, a sum or half of either), and not along the full gradient through V(s'). The
+    gradients are worked out here by the chain rule from the network's Jacobians."""
     with kit.explain("Problem 3 (v): the Critic's update must be a gradient step on the squared TD "
                      "error (Eq. 16), with V(s') held fixed as part of the label y (Eq. 15)."):
-        critic = _new_critic()
-        assert hasattr(critic, "optimizer"), \
-            "the given train_step applies self.optimizer, and the Critic has none"
-        critic.optimizer = tf.keras.optimizers.SGD(1e-3)
+        w = kit.worker("3.v")
         state, reward, state_next = _transitions(64, 1)
-        variables = critic.nn.trainable_variables
-        before = _flat(variables)
-
-        def gradient(semi):
-            with tf.GradientTape() as tape:
-                v_next = critic.nn(state_next)
-                if semi:
-                    v_next = tf.stop_gradient(v_next)
-                loss = tf.reduce_sum(tf.square(reward + part_v.GAMMA * v_next - critic.nn(state)))
-            return _flat(tape.gradient(loss, variables))
-
-        semi, full = gradient(True), gradient(False)
+        net = w.call(probes_p3_grading.critic_on_sgd, 0, 1e-3, state, state_next)
+        assert net["had_optimizer"], \
+            "the given train_step applies self.optimizer, and the Critic has none"
+        before = _flat(net["weights"])
+        value = np.asarray(net["value"], np.float64)
+        value_next = np.asarray(net["value_next"], np.float64)
+        # loss = sum over the broadcast TD errors td of td^2: d loss / d td = 2 td
+        d_td = 2 * (reward + GAMMA * value_next - value)
+        semi = _chain(_sum_to(-d_td, value.shape), net["d_value"], net["weights"])
+        full = semi + _chain(_sum_to(GAMMA * d_td, value_next.shape), net["d_value_next"], net["weights"])
         cos = lambda a, b: float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)))
         assert cos(semi, full) < .95, "the test's data must tell the two gradients apart"
-        critic.train_step(state, reward, state_next)
-        step = _flat(variables) - before
+        step = _flat(w.call(probes_p3_grading.sgd_step, state, reward, state_next)) - before
         assert np.linalg.norm(step) > 0, "train_step did not change the value network's weights"
         assert cos(step, -semi) > .999, (
             f"the update is not a gradient step on the squared TD error with V(s') fixed: its "

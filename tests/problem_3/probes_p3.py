@@ -1,0 +1,106 @@
+"""Probes of Problem 3's self-checks (test_a2c.py): they run in the worker (tests/sandbox.py).
+
+They build the inputs' stand-ins, call the submission's Critic (part 3.v: the submission's
+Critic regions with the given code around them) or its whole A2C.py (3.vi), and return raw
+values; every check and expected value is in the test. The helpers that take an `a2c` module
+or a critic also serve tools/bench/sweep_a2c_critic.py, which measures critics in its own
+process exactly as the tests do.
+"""
+import numpy as np
+
+import sandbox
+
+STATE_DIM, ACTION_DIM = 4, 2
+_current = {}  # the critic a test built, kept for the test's next calls in this worker
+
+
+def new_critic(a2c, seed=0):
+    """A Critic built after seeding, so its initial weights are the same every run."""
+    import keras
+    keras.utils.set_random_seed(seed)
+    return a2c.Critic(STATE_DIM)
+
+
+def keep(critic):
+    _current["critic"] = critic
+    return critic
+
+
+def start_critic(seed, state):
+    """A new Critic (kept for train_step below) and what its self.nn returns on `state`."""
+    critic = keep(new_critic(sandbox.module("A2C"), seed))
+    return critic.nn(state)
+
+
+def train_step(state, reward, state_next):
+    """What one train_step of the kept critic returns."""
+    return _current["critic"].train_step(state, reward, state_next)
+
+
+def train_repeatedly(critic, state, reward, state_next, steps):
+    """What train_step returns, `steps` times on one batch."""
+    return [critic.train_step(state, reward, state_next) for _ in range(steps)]
+
+
+def fixed_batch_td_errors(seed, state, reward, state_next, steps):
+    """A new Critic trained `steps` times on one batch: the TD errors of every step."""
+    critic = new_critic(sandbox.module("A2C"), seed)
+    return train_repeatedly(critic, state, reward, state_next, steps)
+
+
+def train_on_constant_reward(critic, state, reward, steps):
+    """Trains with s' = s `steps` times; returns V(s) (self.nn) afterwards."""
+    for _ in range(steps):
+        critic.train_step(state, reward, state)
+    return critic.nn(state)
+
+
+def constant_reward_values(seed, state, reward, steps):
+    return train_on_constant_reward(new_critic(sandbox.module("A2C"), seed), state, reward, steps)
+
+
+# ---- 3.vi: short training runs of the given loop and Actor with the submitted Critic ---------
+
+class StepBudget:
+    """Wraps an environment and counts down the steps left of a training budget."""
+
+    def __init__(self, env, steps):
+        self.env, self.left = env, steps
+        self.observation_space, self.action_space = env.observation_space, env.action_space
+
+    def reset(self, **kwargs):
+        return self.env.reset(**kwargs)
+
+    def step(self, action):
+        self.left -= 1
+        return self.env.step(action)
+
+
+class RandomActor:
+    def get_action(self, state):
+        return int(np.random.randint(ACTION_DIM))
+
+
+def short_run_rewards(a2c, seed, make_critic=None):
+    """One short seeded run of a2c's training loop and Actor (4000 steps, batches of 256) with
+    a2c's Critic (or make_critic()); returns the test rewards of the trained policy and of a
+    random one (20 episodes each, the same initial states)."""
+    import keras
+    keras.utils.set_random_seed(seed)
+    actor = a2c.Actor(STATE_DIM, ACTION_DIM)
+    env = StepBudget(a2c.make_env(), 4000)
+    buffer = a2c.ReplayBuffer(10 * 256, STATE_DIM)
+    critic = make_critic() if make_critic else a2c.Critic(STATE_DIM)
+    episode = 0
+    while env.left > 0:  # one episode at a time, on one replay buffer
+        a2c.train(env, actor, critic, 1, batch_size=256, replay_buffer=buffer,
+                  seed=seed if episode == 0 else None)
+        episode += 1
+    trained = a2c.run_actor(a2c.make_env(), actor, 20, render=False, seed=100)
+    baseline = a2c.run_actor(a2c.make_env(), RandomActor(), 20, render=False, seed=100)
+    return trained, baseline
+
+
+def short_run(seed):
+    """short_run_rewards with the submission's whole A2C.py (the worker of 3.vi)."""
+    return short_run_rewards(sandbox.module("A2C"), seed)
