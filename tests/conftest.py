@@ -157,7 +157,7 @@ def pytest_runtest_protocol(item, nextitem):
 
 
 # Turned on once every pointed test drives the submission through kit.worker (issue 8).
-ENFORCE_WORKERS = False
+ENFORCE_WORKERS = True
 
 
 @pytest.hookimpl(hookwrapper=True)

@@ -770,8 +770,7 @@ def parse_args(argv=None):
     parser.add_argument("--output-limit-kb", dest="output_kb", type=int, default=DEFAULTS["output_kb"])
     parser.add_argument("--run-as", default=None, help=f"user the student's code runs as when root (default {STUDENT_USER})")
     parser.add_argument("--shared-user", action="store_true",
-                        help="other gradings run as the same user at once (grade_all.py --jobs > 1): "
-                             "do not kill that user's leftover processes")
+                        help=argparse.SUPPRESS)  # no longer needed: leftovers are found by a per-run tag
     parser.add_argument("--manifest", default=None, help="test list from an earlier collection (grade_all.py)")
     parser.add_argument("--only", default=None, help=argparse.SUPPRESS)  # -k subset: the kit's own tests
     parser.add_argument("--keep", action="store_true", help="keep the work folder (debugging)")

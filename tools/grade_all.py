@@ -99,15 +99,40 @@ def is_complete(path: Path, digest: str) -> bool:
 
 
 # --------------------------------------------------------------------------- grading
+_USERS = None  # a queue of the student users free for a job (root only), see _job_users
+
+
+def _job_users(jobs: int) -> list[str]:
+    """As root: one unprivileged user per parallel job, grader-student, grader-student2, ...
+    (those that exist). Jobs that share a user share its process limit (RLIMIT_NPROC)."""
+    if os.geteuid() != 0:
+        return []
+    import pwd
+    names = [grade.STUDENT_USER] + [f"{grade.STUDENT_USER}{i}" for i in range(2, jobs + 1)]
+    found = []
+    for name in names:
+        try:
+            pwd.getpwnam(name)
+            found.append(name)
+        except KeyError:
+            pass
+    return found
+
+
 def _grade_one(sub: dict, out: Path, manifest_path: Path, args) -> dict:
     cmd = [sys.executable, str(REPO_ROOT / "tools" / "grade.py"), sub["path"], "--out", str(out),
            "--quiet", "--manifest", str(manifest_path), "--problems", args.problems,
            "--time-limit-per-problem", str(args.per_problem), "--total-time-limit", str(args.total)]
     if args.only:
         cmd += ["--only", args.only]
-    if args.jobs > 1:
-        cmd += ["--shared-user"]   # the user's leftover processes may be another job's tests
-    proc = subprocess.run(cmd, capture_output=True, text=True, stdin=subprocess.DEVNULL)
+    user = _USERS.get() if _USERS is not None else None
+    if user:
+        cmd += ["--run-as", user]   # a user per job: one submission's processes never crowd another's
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, stdin=subprocess.DEVNULL)
+    finally:
+        if user:
+            _USERS.put(user)
     if not out.is_file():   # grade.py always writes one; if it could not even start, say so
         grade.write_json(out, {"schema": grade.SCHEMA, "submission": sub["path"], "complete": False,
                                "setup_error": f"grade.py failed (exit {proc.returncode}): "
@@ -268,6 +293,17 @@ def main(argv=None) -> int:
             todo.append(s)
     if results:
         print(f"{len(results)} submissions already graded (resumed); {len(todo)} to grade", file=sys.stderr)
+    global _USERS
+    users = _job_users(args.jobs)
+    if users and len(users) < args.jobs:
+        print(f"grade_all.py: warning: {args.jobs} jobs share {len(users)} student user(s); for one "
+              f"each, create {', '.join(f'{grade.STUDENT_USER}{i}' for i in range(len(users) + 1, args.jobs + 1))} "
+              "(useradd --system --no-create-home NAME)", file=sys.stderr)
+    if len(users) >= args.jobs:
+        import queue
+        _USERS = queue.Queue()
+        for name in users[:args.jobs]:
+            _USERS.put(name)
     t0 = time.monotonic()
     progress = _Progress(len(subs), len(results))
     try:
