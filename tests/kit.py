@@ -667,7 +667,7 @@ def what_it_did(exc: BaseException) -> str:
         return str(exc.msg if getattr(exc, "msg", None) is not None else exc).strip()
     if type(exc).__name__ == "WorkerFailed":
         return str(exc).strip()
-    return f"raised {type(exc).__name__}: {exc}".strip()
+    return f"raised {type(exc).__name__}: {sandbox.clean_message(str(exc))}".strip()
 
 
 def failure_text(exc: BaseException, sentence=None) -> str:
@@ -704,4 +704,6 @@ def explain(sentence: str):
     except (ExplainedFailure, pytest.skip.Exception, pytest.xfail.Exception, KeyboardInterrupt):
         raise
     except (Exception, SystemExit, pytest.fail.Exception) as exc:  # sys.exit() in student code too
-        raise ExplainedFailure(failure_text(exc, sentence), sentence) from exc
+        # from None: the message already holds what happened and where (the student's frames);
+        # pytest would print the chained error's internals again.
+        raise ExplainedFailure(failure_text(exc, sentence), sentence) from None

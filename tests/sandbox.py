@@ -530,10 +530,28 @@ def _reseed() -> None:
             pass
 
 
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
+_KERAS_WRAP = re.compile(r"^Exception encountered when calling (?P<where>[\w.]+)\(\)\.\s*\n\s*\n(?P<inner>.*?)"
+                         r"(\n\s*\nArguments received by .*)?$", re.S)
+
+
+def clean_message(text: str) -> str:
+    """An error's message as a student should read it: no terminal colour codes, and Keras 3's
+    "Exception encountered when calling SVM.call()" wrapper reduced to the error inside it."""
+    text = _ANSI.sub("", text)
+    m = _KERAS_WRAP.match(text.strip())
+    if m and m.group("inner").strip():
+        inner = m.group("inner").strip()
+        if re.fullmatch(r"Problem \d \([ivxlc]+\): [^\n]*", inner):  # a stub's own line
+            return inner
+        return f"{inner} (in {m.group('where')}())"
+    return text
+
+
 def _error_record(exc: BaseException) -> dict:
     frames = format_frames(exc.__traceback__, _student_files())
     chain = error_chain(exc)
-    text = str(exc)
+    text = clean_message(str(exc))
     if isinstance(exc, KeyError) and exc.args:
         text = repr(exc.args[0])
     return {"type": type(exc).__name__, "module": type(exc).__module__, "message": text[:20000],

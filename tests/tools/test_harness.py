@@ -135,10 +135,11 @@ def test_other_end_to_end():
 
 
 def run_mini_kit(tmp_path, points=None):
-    """Run MINI_TESTS with this repository's conftest.py and kit.py in a throw-away tree."""
+    """Run MINI_TESTS with this repository's harness (conftest.py, kit.py, the worker runtime)
+    in a throw-away tree."""
     tree = tmp_path / "tree"
     (tree / "tests" / "problem_1").mkdir(parents=True)
-    for name in ("conftest.py", "kit.py"):
+    for name in ("conftest.py", "kit.py", "sandbox.py", "workers.py", "points.toml"):
         shutil.copy2(REPO_ROOT / "tests" / name, tree / "tests" / name)
     shutil.copy2(REPO_ROOT / "pyproject.toml", tree / "pyproject.toml")
     if points is not None:
