@@ -38,6 +38,7 @@ LABELS = ("cat", "dog", "neg")
 # ---- models as a submission's retrain() may build them -------------------------------------
 
 LAYOUTS = probes.LAYOUTS  # SPEC.md's layouts of the full model (built in the worker)
+full_model = probes.full_model  # (tools/sweep/sweep_p2.py builds them in its own process)
 
 
 def same_stand_in(got_sum, base):
