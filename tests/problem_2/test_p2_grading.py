@@ -25,7 +25,7 @@ import kit
 from kit import explain
 from problem_2 import probes_p2_grading as probes
 from problem_2.p2_support import (BOTTLENECK, GREEN, GREY, IMG_SIZE, K, RED, as_log_scores,
-                                  colour_base, is_probability, make_class_folders, noise_image,
+                                  is_probability, make_class_folders, noise_image,
                                   read_normalised, smooth_image, tiny_base, write_image)
 from problem_2.probes_p2 import weight_sum
 
