@@ -5,7 +5,6 @@ with respect to its weights); the TD error and the gradients they must give are 
 the test.
 """
 import numpy as np
-import tensorflow as tf
 
 import sandbox
 from problem_3 import probes_p3
@@ -24,6 +23,7 @@ def critic_on_sgd(seed, learning_rate, state, state_next):
     """A new Critic (kept for sgd_step) with plain SGD in place of its optimizer. Returns whether
     it had an optimizer, its weights, V(s), V(s') and their Jacobians with respect to the
     weights (one array per weight variable, shaped value shape + variable shape)."""
+    import tensorflow as tf  # here, not at the top: the test process imports this module too
     critic = probes_p3.keep(probes_p3.new_critic(sandbox.module("A2C"), seed))
     had_optimizer = hasattr(critic, "optimizer")
     critic.optimizer = tf.keras.optimizers.SGD(learning_rate)
