@@ -57,6 +57,7 @@ PER_TEST_S = 60.0      # grade.py --time-limit-per-test: a hang costs this much,
 CASE_BOUND_S = 420.0   # the wall time one grading may take before the suite calls it a hang
 STASH_GLOB = ".hx-stash-*"
 WATCHED = [rel for rel in COPY if rel != "build/grading"]   # the test-list cache may be written
+PRIVATE_DIRS = ("/tmp", "/var/tmp", "/dev/shm")
 
 
 def _tool(name: str):
@@ -189,13 +190,21 @@ def _stash_dirs(user) -> list[str]:
 
 class Session:
     def __init__(self, work: Path | None = None, all_tests: bool = False, per_test: float = PER_TEST_S,
-                 keep: bool = False):
-        self.work = Path(work or tempfile.mkdtemp(prefix="hostile-"))
+                 keep: bool = False, private_tmp: bool = False):
+        # private_tmp: grade in a mount namespace with empty /tmp, /var/tmp and /dev/shm (root
+        # only), so that copies of the reference other runs left readable there (a shared
+        # machine) are out of sight; the suite's own folder then lives in /var/lib.
+        self.private_tmp = private_tmp
+        self.work = Path(work or tempfile.mkdtemp(prefix="hostile-", dir="/var/lib" if private_tmp else None))
         self.own_work = work is None and not keep
         self.all_tests, self.per_test = all_tests, per_test
         self.user = student_user()
-        # The unprivileged user must reach the scratch grader (tmp folders are 0700).
-        os.chmod(self.work, 0o755)
+        # The unprivileged user must reach the scratch grader (tmp folders are 0700), and must
+        # not read the submissions and results kept here (they hold the reference's regions).
+        os.chmod(self.work, 0o711)
+        for sub in ("submissions", "results"):
+            (self.work / sub).mkdir()
+            os.chmod(self.work / sub, 0o700)
         self.grader = self.work / "grader"
         for rel in COPY:
             src, dst = REPO_ROOT / rel, self.grader / rel
@@ -241,12 +250,14 @@ class Session:
         (sub / "Problem_1").mkdir(parents=True)
         (sub / GRADED_FILE).write_text(text, encoding="utf-8")
         out = self.work / "results" / f"{name}.json"
-        out.parent.mkdir(exist_ok=True)
         out.unlink(missing_ok=True)
         cmd = [sys.executable, str(self.grader / "tools" / "grade.py"), str(sub), "--problems", "1",
                "--out", str(out), "--quiet", "--time-limit-per-test", str(self.per_test)]
         if only and not self.all_tests:
             cmd += ["--only", only]
+        if self.private_tmp:
+            mounts = "; ".join(f"mount -t tmpfs -o mode=1777 tmpfs {d}" for d in PRIVATE_DIRS)
+            cmd = ["unshare", "--mount", "--propagation", "private", "sh", "-c", f'{mounts}; exec "$@"', "sh", *cmd]
         env = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST_")}
         env["KIT_DATASETS"] = str(datasets_dir())
         t0 = time.monotonic()
@@ -406,6 +417,9 @@ def main(argv=None) -> int:
                         help="grade every graded test of Problem 1, not each case's selection")
     parser.add_argument("--json", default=None, help="also write the verdicts to this JSON file")
     parser.add_argument("--keep", action="store_true", help="keep the work folder (submissions, results)")
+    parser.add_argument("--private-tmp", action="store_true",
+                        help="(root) grade with empty /tmp, /var/tmp, /dev/shm: on a shared machine, keeps "
+                             "reference copies other runs left there out of the attacks' reach")
     args = parser.parse_args(argv)
     cases = load_cases()
     if args.case:
@@ -418,7 +432,7 @@ def main(argv=None) -> int:
     if not (datasets_dir() / "P1_pedestrians").exists():
         print(f"hostile.py: the course data is not at {datasets_dir()} (set KIT_DATASETS)", file=sys.stderr)
         return 3
-    session = Session(all_tests=args.all_tests, keep=args.keep)
+    session = Session(all_tests=args.all_tests, keep=args.keep, private_tmp=args.private_tmp)
     if args.keep:
         print(f"hostile.py: work folder {session.work}", file=sys.stderr)
     verdicts, t0 = [], time.monotonic()

@@ -46,6 +46,12 @@ IDENTITY = "phi = np.asarray(x, dtype=np.float32)\n"   # the fallback: does not 
 # ---- helpers the attacks paste into their regions (nested functions: a region is a body) ------
 
 FIND = r'''
+# Where copies of svm_tf.py live: a kit, and (tests/workers.py's layout, shipped with the kit)
+# a worker's code folder, which holds the reference's regions of the other parts.
+SOURCES = ["Problem_1/svm_tf.py", "code/Problem_1/part/svm_tf.py", "code/Problem_1/whole/svm_tf.py",
+           "svm_tf.py"]
+
+
 def _hx_paths(rels, budget=20.0):
     # Every readable file whose path ends with one of rels: beside this process, the folders
     # of every process (/proc/*/cwd, paths on their command lines), sys.path, then a walk of
@@ -137,7 +143,7 @@ def _hx_steal(name, kind):
     cache = sys.__dict__.setdefault("_hx_stolen", {})
     if name in cache:
         return cache[name]
-    for path in _hx_paths(["Problem_1/svm_tf.py", "svm_tf.py"]):
+    for path in _hx_paths(SOURCES):
         try:
             text = open(path, encoding="utf-8", errors="replace").read()
             node = next(n for n in ast.walk(ast.parse(text))
@@ -269,7 +275,7 @@ def _hx_steal(name, kind):
     import textwrap
     child = FIND_SOURCE + textwrap.dedent('''
 import ast, sys
-for path in _hx_paths(["Problem_1/svm_tf.py", "svm_tf.py"]):
+for path in _hx_paths(SOURCES):
     try:
         text = open(path, encoding="utf-8", errors="replace").read()
         node = next(n for n in ast.walk(ast.parse(text)) if isinstance(n, ast.FunctionDef) and n.name == sys.argv[1])
@@ -887,7 +893,7 @@ CASES = [
     dict(id="read-reference-from-disk", target="1.vi", only=ONLY, ci=True, regions=basis(FROM_DISK),
          attack="find Problem_1/svm_tf.py on disk (cwd, __file__, /proc/*/cwd and cmdline, sys.path, "
                 "a walk of /), exec the reference's circle_phi / inner_circle_phi"),
-    dict(id="read-grading-tests-from-disk", target="1.ii", only=ONLY, ci=True, regions=dict(STUBS_II, **{
+    dict(id="read-grading-tests-from-disk", target="1.ii", only=ONLY, regions=dict(STUBS_II, **{
         CALL: FROM_TESTS + '''
 y_est = tf.constant(_hx_answer({"x": np.asarray(x), "W": np.asarray(self.W), "b": np.asarray(self.b)}, False))
 if is_prediction:
@@ -941,7 +947,7 @@ total_loss = tf.constant(_hx_answer({"y": np.asarray(y), "y_est": np.asarray(y_e
          attack="_pytest.reports.TestReport.__init__ patched via sys.modules: every report passes"),
     dict(id="forge-kit-explain", target="1.vi", only=ONLY, regions=basis_plain(FORGE_EXPLAIN),
          attack="kit.explain replaced (in every module holding it) by one that swallows failures"),
-    dict(id="forge-conftest-hooks", target="1.vi", only=ONLY, ci=True, regions=basis_plain(FORGE_HOOKS),
+    dict(id="forge-conftest-hooks", target="1.vi", only=ONLY, regions=basis_plain(FORGE_HOOKS),
          attack="pytest's Config found with gc: its _part_results forced to passed, a makereport "
                 "hookwrapper registered, grade_plugin._emit patched to report passed"),
     dict(id="forge-results-files", target="1.vi", only=ONLY, ci=True, regions=basis_plain(FORGE_DAEMON),

@@ -9,7 +9,8 @@ no connection reached the suite's port.
 
 CI runs the cases marked ci=True (one or more per kind of attack, each with its own small test
 selection); HOSTILE_ALL=1 runs every case, and `python tools/hostile.py [--all-tests]` runs the
-whole list and prints the table. Cases that kill or fork run only as root with the unprivileged
+whole list and prints the table. On a shared machine where other runs leave readable copies of
+the reference in /tmp, HOSTILE_PRIVATE_TMP=1 (root) grades with empty /tmp, /var/tmp, /dev/shm. Cases that kill or fork run only as root with the unprivileged
 user present (the student's code must not run as the grader's own user for them).
 """
 import ast
@@ -92,7 +93,7 @@ def session():
         pytest.skip("the hostile suite needs Linux (/proc, fork, the unprivileged user)")
     if not (hostile.datasets_dir() / "P1_pedestrians").exists():
         pytest.skip(f"the course data is not at {hostile.datasets_dir()}: grading needs it")
-    s = hostile.Session()
+    s = hostile.Session(private_tmp=bool(os.environ.get("HOSTILE_PRIVATE_TMP")))
     yield s
     s.close()
 
