@@ -548,10 +548,24 @@ def clean_message(text: str) -> str:
     return text
 
 
+def _scrub_paths(text: str) -> str:
+    """The worker's own paths in a message (TensorFlow's "in user code" reports name files) as
+    the student knows them: Problem_3/A2C.py, not /tmp/kit-sandbox-.../code/Problem_3/part/A2C.py."""
+    for path, (shown, _) in sorted(_student_files().items(), key=lambda kv: -len(kv[0])):
+        text = text.replace(path, shown)
+    for variants in (_CONFIG.get("given") or {}).values():
+        if variants.get("path"):
+            text = text.replace(variants["path"], f"Problem_{PROBLEM}/{Path(variants['path']).name}")
+    for root, name in ((_CONFIG.get("home"), "<your folder>"), (str(Path(_CONFIG.get("home", "/nonexistent")).parent / "code"), "<kit>")):
+        if root:
+            text = text.replace(root, name)
+    return text
+
+
 def _error_record(exc: BaseException) -> dict:
     frames = format_frames(exc.__traceback__, _student_files())
     chain = error_chain(exc)
-    text = clean_message(str(exc))
+    text = _scrub_paths(clean_message(str(exc)))
     if isinstance(exc, KeyError) and exc.args:
         text = repr(exc.args[0])
     return {"type": type(exc).__name__, "module": type(exc).__module__, "message": text[:20000],
