@@ -574,6 +574,8 @@ class Worker:
             self._stop()
             raise WorkerFailed("the worker's answer is malformed")
         self.printed = meta.get("printed", "") if isinstance(meta.get("printed"), str) else ""
+        if self.printed:  # as if printed here: pytest shows it with a failure, or live with -s
+            sys.stdout.write(self.printed)
         for entry in meta.get("accessed") or ():
             if isinstance(entry, list) and len(entry) == 3:
                 kit._log_access(int(entry[0]), str(entry[1]), "kit", entry[2])
