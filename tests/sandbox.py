@@ -433,7 +433,8 @@ def _make_guard(deny_read, allow_read, allow_write, what="the code under test"):
             if writing and _under(path, allow_write) is None:
                 raise PermissionError(f"{what} may write only in its own folder, not {args[0]!r}")
             if not readable(path):
-                raise PermissionError(f"{what} may not read the grader's files ({args[0]!r})")
+                raise PermissionError(f"{what} may not read {args[0]!r}: a check's code reads only its "
+                                      "inputs, its own folder and the installed packages, not the kit's files")
         elif event in path_writes or event in path_reads or event in copies:
             for i, a in enumerate(args[:2]):
                 path = norm(a) if isinstance(a, (str, bytes, os.PathLike)) else None
@@ -443,7 +444,8 @@ def _make_guard(deny_read, allow_read, allow_write, what="the code under test"):
                 if write and _under(path, allow_write) is None:
                     raise PermissionError(f"{what} may change files only in its own folder ({event} {a!r})")
                 if not readable(path):
-                    raise PermissionError(f"{what} may not read the grader's files ({event} {a!r})")
+                    raise PermissionError(f"{what} may not read {a!r} ({event}): a check's code reads only "
+                                          "its inputs, its own folder and the installed packages")
 
     return guard
 
