@@ -305,14 +305,14 @@ def test_full_model_ends_as_the_submissions_own_classifier():
         folder = retrain_folder(w, "own")
         try:
             facts = w.call(probes.saved_full_model, folder, *separable_bottlenecks(), whole=True,
-                         images=images)
+                           images=images)
         except kit.SubmissionRaised as exc:
             if exc.import_error:  # the file does not import: nothing runs
                 raise
             # The submission's (ii) fails (graded there): use the reference's.
             folder = retrain_folder(w, "ref")
             facts = w.call(probes.saved_full_model, folder, *separable_bottlenecks(), whole=False,
-                         images=images)
+                           images=images)
         path = folder / "trained_models" / "trained.keras"
         assert path.is_file(), "retrain() saved no model at trained_models/trained.keras"
         model = keras.models.load_model(path)  # a saved file: the test reads it (safe mode)
