@@ -275,6 +275,7 @@ def main(argv=None) -> int:
     if not subs:
         parser.error(f"{src} holds no submission (a folder or a .zip per submission)")
     (out / "results").mkdir(parents=True, exist_ok=True)
+    os.chmod(out, 0o700)  # grades and submissions' results: for the grader only
     try:
         grade.check_setup(sorted({int(p) for p in args.problems.split(",")}))
         manifest = grade.build_manifest(args.only)
@@ -295,7 +296,7 @@ def main(argv=None) -> int:
         print(f"{len(results)} submissions already graded (resumed); {len(todo)} to grade", file=sys.stderr)
     global _USERS
     users = _job_users(args.jobs)
-    for folder in (src, out):
+    for folder in (src,):
         if users and folder.resolve().stat().st_mode & 0o005:
             print(f"grade_all.py: warning: {folder} is readable by other users, the student user "
                   "included (one student's code could read the others' submissions or results): "
