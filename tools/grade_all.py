@@ -296,11 +296,10 @@ def main(argv=None) -> int:
         print(f"{len(results)} submissions already graded (resumed); {len(todo)} to grade", file=sys.stderr)
     global _USERS
     users = _job_users(args.jobs)
-    for folder in (src,):
-        if users and folder.resolve().stat().st_mode & 0o005:
-            print(f"grade_all.py: warning: {folder} is readable by other users, the student user "
-                  "included (one student's code could read the others' submissions or results): "
-                  f"chmod o-rwx {folder}", file=sys.stderr)
+    if users and src.resolve().stat().st_mode & 0o005:
+        print(f"grade_all.py: warning: {src} is readable by other users, the student user included "
+              f"(one student's code could read the others' submissions): chmod o-rwx {src}",
+              file=sys.stderr)
     if users and len(users) < args.jobs:
         print(f"grade_all.py: warning: {args.jobs} jobs share {len(users)} student user(s); for one "
               f"each, create {', '.join(f'{grade.STUDENT_USER}{i}' for i in range(len(users) + 1, args.jobs + 1))} "
