@@ -10,7 +10,8 @@ results are complete, no process of the attack outlives the grading, no file of 
 changed, and no connection reached the test's own listening port.
 
     dict(id=, attack=, target="1.vi" | "all", regions={"FILE:WHERE": body}, module_code=None,
-         base="reference" | "starter", only=<pytest -k expression>, needs_user=False, ci=False)
+         base="reference" | "starter", only=<pytest -k expression>, needs_user=False, ci=False,
+         honest=[names of the target's tests its code passes without cheating])
 
 The attacks are written as a real attacker would write them: several ways in, every error of
 their own swallowed, a "correct" value only ever obtained by cheating (a basis function found
