@@ -535,8 +535,7 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
         os.chown(home, user.pw_uid, user.pw_gid)
     if user is not None:  # the script's folders become the worker user's; the way to them passable
         for root in roots:
-            for p in [root, *root.rglob("*")]:
-                os.chown(p, user.pw_uid, user.pw_gid, follow_symlinks=False)
+            workers.own_tree(root, user)
             for parent in root.parents:
                 mode = parent.stat().st_mode
                 if not mode & 0o001:

@@ -214,8 +214,25 @@ def _env(home: Path) -> dict:
 
 
 def _own(path: Path, user) -> None:
+    """Give one fresh folder to the worker user (never through a link it may have planted)."""
     if user is not None:
-        os.chown(path, user.pw_uid, user.pw_gid)
+        os.chown(path, user.pw_uid, user.pw_gid, follow_symlinks=False)
+
+
+def own_tree(root: Path, user) -> None:
+    """Give a folder and everything in it to the worker user, as root, safely: walked with
+    directory descriptors and lchown, so a link the student's code planted there (to the
+    reference, say) is never followed, even if it swaps a folder for a link meanwhile."""
+    if user is None:
+        return
+    uid, gid = user.pw_uid, user.pw_gid
+    os.chown(root, uid, gid, follow_symlinks=False)
+    for _, dirnames, filenames, dirfd in os.fwalk(root, follow_symlinks=False):
+        for name in dirnames + filenames:
+            try:
+                os.chown(name, uid, gid, dir_fd=dirfd, follow_symlinks=False)
+            except OSError:
+                pass
 
 
 # Every process this run starts for submission code carries this tag in its environment, so that
@@ -497,11 +514,10 @@ class Worker:
         return path
 
     def share(self, path: Path) -> Path:
-        """Make files the test wrote under w.dir readable (and writable) by the worker."""
-        user = self._ensure().user if MODE != "inprocess" else None
-        if user is not None:
-            for p in [Path(path), *Path(path).rglob("*")]:
-                os.chown(p, user.pw_uid, user.pw_gid)
+        """Give files the test wrote under w.dir to the worker (it may then change them; by
+        default the worker may read them only)."""
+        if MODE != "inprocess":
+            own_tree(Path(path), self._ensure().user)
         return Path(path)
 
     # -- calls
@@ -515,15 +531,9 @@ class Worker:
         if left <= 0:
             raise WorkerFailed(f"part {self.part}'s time budget ({self.budget:g} s for all its tests, "
                                "tests/points.toml [time_limits]) is used up: this test was not run")
+        # Files the test writes into w.dir stay the grader's: the worker may read them (their
+        # mode is 644), not change them; w.share(path) gives them away where a test needs it.
         proc = self._ensure()
-        # Files the test wrote into the worker's folder belong to the worker from now on.
-        if proc.user is not None:
-            for p in proc.home.rglob("*"):
-                try:
-                    if p.lstat().st_uid == 0:
-                        os.chown(p, proc.user.pw_uid, proc.user.pw_gid, follow_symlinks=False)
-                except OSError:
-                    pass
         t0 = time.monotonic()
         deadline = t0 + left
         try:
