@@ -704,24 +704,12 @@ def _worker(rfd: int, wfd: int) -> None:
 
 
 def main() -> None:
-    global PART, PROBLEM, _CONFIG
-    import pickle
+    """`python sandbox.py RFD WFD PROBLEM`: one worker in a fresh interpreter (the "spawn" mode)."""
     sys.modules["sandbox"] = sys.modules[__name__]  # probes `import sandbox`: this very module
     rfd, wfd, problem = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
     os.umask(0o077)
     _preload(problem)
-    send_frame(wfd, b"ready")
-    try:
-        config = pickle.loads(read_frame(rfd))
-    except EOFError:
-        return
-    _CONFIG, PART, PROBLEM = config, config["part"], config["problem"]
-    sys.path[:0] = [config["support"]]
-    os.chdir(config["home"])
-    arm(config["deny_read"], config["allow_read"], config["allow_write"])
-    _serve(rfd, wfd)
-    sys.stdout.flush()
-    os._exit(0)  # skip interpreter teardown (TensorFlow's can take seconds)
+    _worker(rfd, wfd)
 
 
 def run_script_main(argv: list[str]) -> None:

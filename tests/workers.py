@@ -600,6 +600,12 @@ class Worker:
         if self._proc is not None and self._proc.alive():
             return self._proc
         self._proc = None
+        # One worker at a time: another part's worker (its folder holds the reference's regions
+        # of this part) is stopped and its folder removed before this one starts, so no code can
+        # reach it (through /proc/<pid>/cwd, say, or TensorFlow's own file reads).
+        for other in _WORKERS.values():
+            if other is not self:
+                other.stop()
         try:
             if MODE == "fork":
                 _zygote()  # its one start per run is the grader's, not the part's
