@@ -681,8 +681,9 @@ class Worker:
         for p in code.rglob("*"):
             os.chmod(p, 0o755 if p.is_dir() else 0o644)
         return {"problem": problem, "part": self.part, "home": str(home), "support": str(support),
-                "given": given, "graded": graded, "deny_read": _deny_read(),
-                "allow_read": _allow_read() + [str(code)], "allow_write": [str(home)]}
+                "given": given, "graded": graded, "deny_read": _deny_read() + [str(_root())],
+                "allow_read": _allow_read() + [str(code), str(_root() / "runtime")],
+                "allow_write": [str(home)]}
 
     def _stop(self) -> None:
         if self._proc is not None:

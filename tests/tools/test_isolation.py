@@ -5,6 +5,7 @@ import os
 import pickle
 import socket
 import struct
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -180,3 +181,14 @@ def test_the_guard_alone_holds_without_the_student_user(monkeypatch, what, where
         assert "PermissionError" in result, f"{what} {where or ''} must be refused by the guard: {result}"
     finally:
         workers.stop_all(True)
+
+
+def test_another_parts_worker_is_gone_before_a_part_runs(fresh):
+    """Hostile case read-reference-from-disk: a worker found the other parts' workers through
+    /proc/<pid>/cwd, and their code folders hold the reference's regions of its part."""
+    first = kit.worker("1.ii").call(probes.whoami)
+    code = str(Path(first["workdir"]).parent / "code" / "Problem_1" / "part" / "svm_tf.py")
+    result = kit.worker("1.vi").call(probes.attempt, "read", code)
+    assert "FileNotFoundError" in result or "PermissionError" in result, \
+        f"the 1.ii worker's code must be out of the 1.vi worker's reach: {result}"
+    assert not Path(first["workdir"]).exists(), "the 1.ii worker's folder must be removed"
