@@ -533,6 +533,7 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
     home.mkdir(mode=0o700)
     if user is not None:
         os.chown(home, user.pw_uid, user.pw_gid)
+    opened = []  # folders made passable for the script: closed again after it
     if user is not None:  # the script's folders become the worker user's; the way to them passable
         for root in roots:
             workers.own_tree(root, user)
@@ -540,6 +541,7 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
                 mode = parent.stat().st_mode
                 if not mode & 0o001:
                     os.chmod(parent, mode | 0o001)
+                    opened.append((parent, mode))
     policy = workers._root() / f"script-policy-{len(_PROBLEM_DIRS)}-{os.getpid()}-{id(args)}.json"
     import json
     problem = next((int(p.name[8:]) for p in [cwd, *cwd.parents, *(Path(str(a)) for a in args[:1])]
@@ -573,11 +575,21 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
         proc.wait()
         policy.unlink(missing_ok=True)
         shutil.rmtree(home, ignore_errors=True)
+        if user is not None:  # the kit copies (the reference, in the kit's own runs) are the grader's again
+            for root in roots:
+                workers.own_tree(root, pwd_root())
+            for parent, mode in reversed(opened):
+                os.chmod(parent, mode)
     stdout, stderr = out.text(), err.text()
     if timed_out:
         pytest.fail(f"`python {' '.join(map(str, args))}` did not finish in {timeout} s; "
                     f"last output:\n{stdout[-3000:]}", pytrace=False)
     return subprocess.CompletedProcess(args, proc.returncode, stdout, stderr)
+
+
+def pwd_root():
+    import pwd
+    return pwd.getpwuid(0)
 
 
 class _Reader:
