@@ -390,6 +390,8 @@ def main(argv=None) -> int:
         print("gate: no cases to run", file=sys.stderr)
         return 2
     work = Path(args.keep).resolve() if args.keep else Path(tempfile.mkdtemp(prefix="gate-"))
+    work.mkdir(parents=True, exist_ok=True)
+    os.chmod(work, 0o700)  # the case kits are the reference with a region changed: the grader's only
     rows, tests, wrong, t_start = [], {}, 0, time.time()
     try:
         for problem in problems:
