@@ -169,13 +169,13 @@ def main(argv=None) -> int:
             ("before", "`tools/grade.py` before isolation (student code inside the test process)"),
             ("grade.py", "`tools/grade.py` (limits, watchdog, merged results)"),
             ("full", "plain `pytest tests/problem_N` (every test of the folder)")]
-    if "before" in med:
-        print(f"\nCost of isolation (grade.py now / before): wall {med['grade.py'] / med['before']:.2f}, "
-              f"CPU {mcpu['grade.py'] / mcpu['before']:.2f} (goal: at most 1.30)\n")
     for key, label in rows:
         if key in med:
             print(f"| {label} | {med[key]:.1f} | {med[key] / med['baseline']:.2f} | {mcpu[key]:.1f} | "
                   f"{mcpu[key] / mcpu['baseline']:.2f} |")
+    if "before" in med:
+        print(f"\nCost of isolation (grade.py now / before): wall {med['grade.py'] / med['before']:.2f}, "
+              f"CPU {mcpu['grade.py'] / mcpu['before']:.2f} (goal: at most 1.30)")
     if class_s is None:
         return 0
     per = class_s / args.class_size
