@@ -723,12 +723,13 @@ def worker(part: str) -> Worker:
     return _WORKERS[key]
 
 
-def stop_all(spares: bool = False) -> None:
-    """Stop every worker (the gate calls this between submissions); spares too at the end."""
+def stop_all(everything: bool = False) -> None:
+    """Stop every worker (the gate calls this between submissions); with everything=True (at
+    exit) the zygote too, this run's leftover processes, and the sandbox folder."""
     for w in list(_WORKERS.values()):
         w.stop()
     _WORKERS.clear()
-    if spares:
+    if everything:
         while _ZYGOTE:
             _ZYGOTE.pop().kill()
         user = sandbox_user()
