@@ -300,8 +300,21 @@ class _Zygote:
         threading.Thread(target=self._drain, daemon=True).start()
         self._buffer = b""
         self.ctl.settimeout(START_TIMEOUT)
-        if self._line() != b"ready":
-            raise EOFError("the worker zygote did not start")
+        try:
+            if self._line() != b"ready":
+                raise EOFError("it sent something else than 'ready'")
+        except (EOFError, OSError) as exc:
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.kill()
+            time.sleep(0.2)  # the rest of its output
+            log = bytes(self.log[-1500:]).decode("utf-8", "replace").strip()
+            who = f"the user {self.user.pw_name}" if self.user else "this user"
+            raise EOFError(f"the worker zygote did not start ({exc}); can {who} run {sys.executable} "
+                           "and import its packages? (the folders above them must be passable: "
+                           "chmod o+x; or set KIT_SANDBOX_USER to another user). Its output:\n"
+                           + log) from None
 
     def _drain(self):
         for chunk in iter(lambda: self.proc.stdout.read(65536), b""):
