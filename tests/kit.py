@@ -244,25 +244,9 @@ def _import_part(problem: int, name: str, part: str):
     sub_path = KIT_ROOT / rel
     if not sub_path.is_file():
         return f"{rel} is missing from the kit under test ({KIT_ROOT}): hand in your {rel}"
-    ref_path = REPO_ROOT / rel
     sub_text = sub_path.read_text(encoding="utf-8", errors="replace")
-    ref_text = ref_path.read_text(encoding="utf-8") if ref_path.is_file() else None
-    whole = None
-    if KIT_ROOT == REPO_ROOT or sub_text == ref_text:
-        whole = ""  # nothing to splice
-    elif ref_text is None or not (REPO_ROOT / "tools" / "make_starter.py").is_file():
-        whole = "this kit has no reference solution to take the other parts from"
-    else:
-        try:
-            text, origin = splice(sub_text, ref_text, part, rel)
-        except SpliceError as exc:
-            whole = str(exc)
-    if whole is not None:
-        if whole:
-            NOTES.setdefault(rel, f"{rel}: {whole}; every part of this file is graded with the "
-                                  "whole submitted file (a mistake in one part may fail another).")
-        return _load_now(problem, name, "kit")
-    if text == sub_text:
+    text, origin = splice_for_part(problem, name, part, sub_text)
+    if origin is None or text == sub_text:  # nothing to splice, or the whole file (noted)
         return _load_now(problem, name, "kit")
     path = _splice_root() / f"{len(_SPLICED)}-{part}" / rel  # one folder per spliced file
     path.parent.mkdir(parents=True, exist_ok=True)
