@@ -110,6 +110,7 @@ def test_the_gate_reports_wrong_labels_and_its_test_selection_changes_nothing(tm
         assert any(part in ("1.vi", None) for _, _, part in reaches), (nodeid, reaches)
 
 
+@pytest.mark.timeout(1500)  # the gate's own run takes 190-230 s on 2 cores: past pyproject's 300 s under load
 def test_full_gate_passes():
     """The whole list of variants and mistakes (83 cases: 190 s on 2 quiet cores).
     `python tools/gate.py --ci` runs the representative subset, for a quick look."""
