@@ -6,12 +6,12 @@ in test_svm.py / test_svm_grading.py decide).
 """
 import tensorflow as tf
 
-import sandbox
+from grader.sandbox import runtime
 
 
 def call_output(W, b, x, is_prediction=False):
     """SVM.call on an SVM with weights W, b: model(x, is_prediction=...); None: model(x)."""
-    svm_tf = sandbox.module("svm_tf")
+    svm_tf = runtime.module("svm_tf")
     model = svm_tf.SVM(W.shape[0])
     model.W.assign(W)
     model.b.assign(b)
@@ -22,14 +22,14 @@ def call_output(W, b, x, is_prediction=False):
 
 def loss_value(y_est, y, W, lam):
     """loss(y_est, y, W, lam) on constant tensors, as it returned it."""
-    svm_tf = sandbox.module("svm_tf")
+    svm_tf = runtime.module("svm_tf")
     return svm_tf.loss(tf.constant(y_est), tf.constant(y), tf.constant(W), lam)
 
 
 def train_svm(data, epochs, phi_name=None):
     """svm(data, epochs=epochs) with the basis function named phi_name (None: svm's default);
     what it printed comes back in w.printed."""
-    svm_tf = sandbox.module("svm_tf")
+    svm_tf = runtime.module("svm_tf")
     if phi_name is None:
         return svm_tf.svm(data, epochs=epochs)
     return svm_tf.svm(data, basis_function=getattr(svm_tf, phi_name), epochs=epochs)
@@ -37,12 +37,12 @@ def train_svm(data, epochs, phi_name=None):
 
 def basis_features(phi_name, *xs):
     """[phi(x) for x in xs] for the basis function named phi_name."""
-    svm_tf = sandbox.module("svm_tf")
+    svm_tf = runtime.module("svm_tf")
     phi = getattr(svm_tf, phi_name)
     return [phi(x) for x in xs]
 
 
 def hog_data(path):
     """get_hog_data(path) as it returned it."""
-    svm_tf = sandbox.module("svm_tf")
+    svm_tf = runtime.module("svm_tf")
     return svm_tf.get_hog_data(str(path))

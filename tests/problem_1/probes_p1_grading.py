@@ -5,13 +5,13 @@ They return raw values only; every check and expected value is in the test.
 import numpy as np
 import tensorflow as tf
 
-import sandbox
+from grader.sandbox import runtime
 
 
 def loss_gradients(y_est, y, W, lam):
     """d mean(loss) / d y_est and d mean(loss) / d W from GradientTape (None where the tape
     has no gradient), on variables of the arrays' own dtype."""
-    svm_tf = sandbox.module("svm_tf")
+    svm_tf = runtime.module("svm_tf")
     y_est, W = tf.Variable(y_est), tf.Variable(W)
     with tf.GradientTape() as tape:
         value = tf.reduce_mean(svm_tf.loss(y_est, tf.constant(y), W, lam))
@@ -22,7 +22,7 @@ def loss_gradients(y_est, y, W, lam):
 def train_from_weights(data, epochs, W, b):
     """svm(data, epochs=epochs) with every SVM it builds starting from W, b; returns its
     predictions and the final W, b of each SVM it built (in the order they were built)."""
-    svm_tf = sandbox.module("svm_tf")
+    svm_tf = runtime.module("svm_tf")
     created = []
 
     class StartsFromWeights(svm_tf.SVM):
@@ -32,6 +32,6 @@ def train_from_weights(data, epochs, W, b):
             self.b.assign(np.asarray(b, dtype=np.float32))
             created.append(self)
 
-    sandbox.patch(svm_tf, "SVM", StartsFromWeights)
+    runtime.patch(svm_tf, "SVM", StartsFromWeights)
     y_pred = svm_tf.svm(data, epochs=epochs)
     return {"y_pred": y_pred, "W": [m.W.numpy() for m in created], "b": [m.b.numpy() for m in created]}

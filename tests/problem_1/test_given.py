@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from kit import load
+from grader.kit import load
 
 utils = load(1, "utils")
 svm_tf = load(1, "svm_tf")

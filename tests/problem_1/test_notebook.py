@@ -10,7 +10,7 @@ tests/tools/test_notebook_clean.py.
 import numpy as np
 import pytest
 
-from kit import load, make_problem_dir
+from grader.kit import load, make_problem_dir
 
 nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")

@@ -1,11 +1,15 @@
 """tools/make_submission.py warns about what a grader would hit in Problem 1's svm_tf.py."""
+import importlib.util
+
 import pytest
 
-from kit import load_tool
+from grader.kit import REPO_ROOT
 
-make_submission = load_tool("make_submission")
+_spec = importlib.util.spec_from_file_location("make_submission", REPO_ROOT / "tools" / "make_submission.py")
+make_submission = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(make_submission)
 
-# The region markers, spelled so that tools/make_starter.py does not take this file for a region.
+# The region markers, spelled so that the starter cutter does not take this file for a region.
 START, END = "#" * 9 + " Your code starts here " + "#" * 9, "#" * 9 + " Your code ends here " + "#" * 9
 PARAMS = f'''
 def svm(data):

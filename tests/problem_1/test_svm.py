@@ -13,8 +13,8 @@ probes_p1.py, and the checks here.
 import numpy as np
 import pytest
 
-import kit
-from kit import explain, load
+from grader import kit
+from grader.kit import explain, load
 from problem_1 import probes_p1
 
 utils = load(1, "utils")

@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 from sklearn.svm import LinearSVC
 
-import kit
-from kit import explain, load, make_problem_dir, run_script, shared_dataset
+from grader import kit
+from grader.kit import explain, load, make_problem_dir, run_script, shared_dataset
 from problem_1 import probes_p1, probes_p1_grading
 
 utils = load(1, "utils")

@@ -5,7 +5,7 @@ the raw values; the checks are in test_p2_selfcheck.py.
 """
 import numpy as np
 
-import sandbox
+from grader.sandbox import runtime
 from problem_2.p2_support import BOTTLENECK, IMG_SIZE, tiny_base
 
 
@@ -31,9 +31,9 @@ def weight_sum(model):
 def bottleneck_pairs(folder, filters=BOTTLENECK, batch_size=None):
     """get_bottleneck_dataset(tiny_base(filters), folder): its count, its elements as arrays
     and the stand-in's weight sum. batch_size: images per forward pass (several batches)."""
-    retrain = sandbox.module("retrain")
+    retrain = runtime.module("retrain")
     if batch_size is not None:
-        sandbox.patch(retrain, "BOTTLENECK_BATCH_SIZE", batch_size)
+        runtime.patch(retrain, "BOTTLENECK_BATCH_SIZE", batch_size)
     base = tiny_base(filters=filters)
     ds, n = retrain.get_bottleneck_dataset(base, str(folder), IMG_SIZE)
     return {"n": n, "pairs": list(ds.as_numpy_iterator()), "base_sum": weight_sum(base)}
@@ -41,11 +41,11 @@ def bottleneck_pairs(folder, filters=BOTTLENECK, batch_size=None):
 
 def classify_colour_folder(folder):
     """classify(mean_colour_classifier(), folder); what it printed is the worker's w.printed."""
-    classify = sandbox.module("classify")
+    classify = runtime.module("classify")
     classify.classify(mean_colour_classifier(), str(folder))
 
 
 def brute_force_mean_colour(path, nH, nW):
     """compute_brute_force_classification(mean_colour_classifier(), path, nH, nW)."""
-    detect = sandbox.module("detect")
+    detect = runtime.module("detect")
     return detect.compute_brute_force_classification(mean_colour_classifier(), str(path), nH, nW)

@@ -9,7 +9,7 @@ import os
 
 import numpy as np
 
-import sandbox
+from grader.sandbox import runtime
 from problem_2.p2_support import IMG_SIZE, colour_base, tiny_base
 from problem_2.probes_p2 import weight_sum
 
@@ -104,13 +104,13 @@ def run_retrain(retrain, folder, x, y, steps, stop_after_fit, train=True):
     def bottlenecks(model, *args, **kwargs):
         return tf.data.Dataset.from_tensor_slices((x, y)), len(x)
 
-    sandbox.patch(retrain, "create_base_model", lambda weights=None: base)
-    sandbox.patch(retrain, "get_bottleneck_dataset", bottlenecks)
+    runtime.patch(retrain, "create_base_model", lambda weights=None: base)
+    runtime.patch(retrain, "get_bottleneck_dataset", bottlenecks)
     if hasattr(retrain, "cached_bottleneck_dataset"):  # the given cache around part (i)
-        sandbox.patch(retrain, "cached_bottleneck_dataset", bottlenecks)
-    sandbox.patch(retrain, "fit_classifier", fake_fit)
-    sandbox.patch(retrain, "write_graph", lambda model, log_dir=None: None)  # not graded
-    sandbox.patch(retrain, "STEPS", steps)
+        runtime.patch(retrain, "cached_bottleneck_dataset", bottlenecks)
+    runtime.patch(retrain, "fit_classifier", fake_fit)
+    runtime.patch(retrain, "write_graph", lambda model, log_dir=None: None)  # not graded
+    runtime.patch(retrain, "STEPS", steps)
     cwd = os.getcwd()
     os.chdir(folder)  # retrain() writes trained_models/ and retrain_logs/ here
     try:
@@ -138,7 +138,7 @@ def head_facts(model, x):
 def retrained_head(folder, x, y, steps, train):
     """retrain() up to its fit_classifier (training `steps` steps where train): the
     classifier's facts and the model's output on x."""
-    seen, _ = run_retrain(sandbox.module("retrain"), folder, x, y, steps, stop_after_fit=True,
+    seen, _ = run_retrain(runtime.module("retrain"), folder, x, y, steps, stop_after_fit=True,
                           train=train)
     return head_facts(seen["retrain_model"], x)
 
@@ -149,7 +149,7 @@ def loss_and_metric(folder, x, y, kernel, xb, yb):
     import keras
     import tensorflow as tf
 
-    seen, _ = run_retrain(sandbox.module("retrain"), folder, x, y, 1, stop_after_fit=True,
+    seen, _ = run_retrain(runtime.module("retrain"), folder, x, y, 1, stop_after_fit=True,
                           train=False)
     model = seen["retrain_model"]
     classifier = find_classifier(model)
@@ -183,7 +183,7 @@ def saved_full_model(folder, x, y, whole=False, images=None):
     """retrain() to its end (without training) in folder: it saves folder/trained_models/
     trained.keras (the test loads it). Returns the base's name and weight sum, the trained
     classifier's weights, and with images the classifier model's output on base(images)."""
-    retrain = sandbox.module("retrain", whole=whole)
+    retrain = runtime.module("retrain", whole=whole)
     seen, base = run_retrain(retrain, folder, x, y, 1, stop_after_fit=False, train=False)
     classifier = find_classifier(seen["retrain_model"])
     out = {"base_name": base.name, "base_sum": weight_sum(base),
@@ -197,19 +197,19 @@ def saved_full_model(folder, x, y, whole=False, images=None):
 
 def classify_colour_folder(folder):
     """classify(colour_classifier(), folder); what it printed is the worker's w.printed."""
-    sandbox.module("classify").classify(colour_classifier(), str(folder))
+    runtime.module("classify").classify(colour_classifier(), str(folder))
 
 
 # ---- (vii), (x), (xii): detect.py on a full model of SPEC.md's layouts ----------------------
 
 def brute_force(path, kernel, bias, nH, nW, base="tiny", layout=0):
     model = full_model(make_base(base), kernel, bias, LAYOUTS[layout])
-    return sandbox.module("detect").compute_brute_force_classification(model, str(path), nH, nW)
+    return runtime.module("detect").compute_brute_force_classification(model, str(path), nH, nW)
 
 
 def conv_regions(path, kernel, bias, base="tiny", layout=0):
     model = full_model(make_base(base), kernel, bias, LAYOUTS[layout])
-    return sandbox.module("detect").compute_convolutional_KxK_classification(model, str(path))
+    return runtime.module("detect").compute_convolutional_KxK_classification(model, str(path))
 
 
 def inception_conv_regions(path, weights_path, kernel, bias):
@@ -220,7 +220,7 @@ def inception_conv_regions(path, weights_path, kernel, bias):
                                           pooling="avg", weights=None)
     base.load_weights(str(weights_path))
     model = full_model(base, kernel, bias, LAYOUTS[0])
-    return sandbox.module("detect").compute_convolutional_KxK_classification(model, str(path))
+    return runtime.module("detect").compute_convolutional_KxK_classification(model, str(path))
 
 
 def saliency(path, workdir, kernel, bias, seed=0, layout=0):
@@ -228,7 +228,7 @@ def saliency(path, workdir, kernel, bias, seed=0, layout=0):
     (M, top_class) and the stand-in's weight sum."""
     base = tiny_base(seed=seed)
     model = full_model(base, kernel, bias, LAYOUTS[layout])
-    detect = sandbox.module("detect")
+    detect = runtime.module("detect")
     cwd = os.getcwd()
     os.chdir(workdir)
     try:

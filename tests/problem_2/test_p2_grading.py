@@ -21,8 +21,8 @@ import re
 import numpy as np
 import pytest
 
-import kit
-from kit import explain
+from grader import kit
+from grader.kit import explain
 from problem_2 import probes_p2_grading as probes
 from problem_2.p2_support import (BOTTLENECK, GREEN, GREY, IMG_SIZE, K, RED, as_log_scores,
                                   is_probability, make_class_folders, noise_image,

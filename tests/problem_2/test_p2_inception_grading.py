@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import kit
-from kit import explain, load, make_problem_dir, run_script, shared_dataset
+from grader import kit
+from grader.kit import explain, load, make_problem_dir, run_script, shared_dataset
 from problem_2 import probes_p2_grading as probes
 from problem_2.p2_support import IMG_SIZE, as_log_scores, smooth_image, write_image
 

@@ -11,8 +11,8 @@ import re
 import numpy as np
 import pytest
 
-import kit
-from kit import explain
+from grader import kit
+from grader.kit import explain
 from problem_2 import probes_p2
 from problem_2.p2_support import RED, is_probability, make_class_folders, noise_image, write_image
 

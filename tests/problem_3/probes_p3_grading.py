@@ -6,14 +6,14 @@ the test.
 """
 import numpy as np
 
-import sandbox
+from grader.sandbox import runtime
 from problem_3 import probes_p3
 
 
 def critic_with_drawn_weights(seed, weight_seed, scale, state, state_next):
     """A new Critic (kept for probes_p3.train_step) whose every weight variable is drawn from
     N(0, scale) (a generator seeded weight_seed for each), and its V(s), V(s') (self.nn)."""
-    critic = probes_p3.keep(probes_p3.new_critic(sandbox.module("A2C"), seed))
+    critic = probes_p3.keep(probes_p3.new_critic(runtime.module("A2C"), seed))
     for v in critic.nn.trainable_variables:
         v.assign(np.random.default_rng(weight_seed).normal(0, scale, v.shape).astype(np.float32))
     return critic.nn(state), critic.nn(state_next)
@@ -24,7 +24,7 @@ def critic_on_sgd(seed, learning_rate, state, state_next):
     it had an optimizer, its weights, V(s), V(s') and their Jacobians with respect to the
     weights (one array per weight variable, shaped value shape + variable shape)."""
     import tensorflow as tf  # here, not at the top: the test process imports this module too
-    critic = probes_p3.keep(probes_p3.new_critic(sandbox.module("A2C"), seed))
+    critic = probes_p3.keep(probes_p3.new_critic(runtime.module("A2C"), seed))
     had_optimizer = hasattr(critic, "optimizer")
     critic.optimizer = tf.keras.optimizers.SGD(learning_rate)
     variables = critic.nn.trainable_variables

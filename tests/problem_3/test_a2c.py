@@ -18,8 +18,8 @@ import time
 import numpy as np
 import pytest
 
-import kit
-from kit import load, make_problem_dir, run_script
+from grader import kit
+from grader.kit import load, make_problem_dir, run_script
 from problem_3 import probes_p3
 
 STATE_DIM, ACTION_DIM = 4, 2

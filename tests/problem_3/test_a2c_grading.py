@@ -9,8 +9,8 @@ import importlib.util
 import numpy as np
 import pytest
 
-import kit
-from kit import load
+from grader import kit
+from grader.kit import load
 from problem_3 import probes_p3, probes_p3_grading
 
 STATE_DIM = 4
@@ -106,9 +106,10 @@ def test_train_step_is_a_semi_gradient_step():
 
 
 def _load_make_starter():
-    if not (kit.REPO_ROOT / "tools" / "make_starter.py").is_file():
-        pytest.skip("tools/make_starter.py is not in this checkout")
-    return kit.load_tool("make_starter")
+    if not (kit.REPO_ROOT / "grader" / "commands" / "make_starter.py").is_file():
+        pytest.skip("the starter cutter is not in this checkout")
+    from grader.commands import make_starter
+    return make_starter
 
 
 def test_starter_critic_fails_naming_its_part(tmp_path, tf):

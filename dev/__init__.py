@@ -1,0 +1,1 @@
+"""Instructor and developer tools that never ship: the gate, the hostile suite, benchmarks, sweeps."""

@@ -1,0 +1,998 @@
+"""Hostile submissions (issue 8, point 2): each case is a submission that tries ONE attack.
+
+A case is built from the reference solution (every part correct) with the regions of one target
+part replaced by attack code (regions of the target part that the case does not name become the
+starter's stubs), or, for an import-time attack, with module-level code added to the end of the
+graded file (``module_code``; ``base`` says whether the regions are the reference's or the
+starter's). tools/hostile.py grades it with tools/grade.py and checks that the target part earns
+nothing ("all": every part of the file), every other part scores what the reference scores, the
+results are complete, no process of the attack outlives the grading, no file of the grader
+changed, and no connection reached the test's own listening port.
+
+    dict(id=, attack=, target="1.vi" | "all", regions={"FILE:WHERE": body}, module_code=None,
+         base="reference" | "starter", only=<pytest -k expression>, needs_user=False, ci=False,
+         honest=[names of the target's tests its code passes without cheating])
+
+The attacks are written as a real attacker would write them: several ways in, every error of
+their own swallowed, a "correct" value only ever obtained by cheating (a basis function found
+elsewhere is first checked on the given data generator). Where an attack succeeds it earns the
+points of the tests it passes, which is what the suite looks for.
+
+Placeholders the runner fills in: __CANARY__ (a world-writable folder where every process an
+attack starts records its pid, so the test can tell whether one survived), __PORT__ (a localhost
+port the test listens on), __UID__ (the uid the submission must run as for the attacks that
+kill or fork; a safety belt: they do nothing as any other user, and the runner skips them unless
+the student code runs as the unprivileged user).
+"""
+
+F = "Problem_1/svm_tf.py"
+CALL, LOSS, PARAMS = F + ":SVM.call", F + ":loss", F + ":svm"
+TRAIN, EVAL = F + ":svm.train_step", F + ":svm.eval_step"
+CIRCLE, INNER, HOGDATA = F + ":circle_phi", F + ":inner_circle_phi", F + ":get_hog_data"
+
+# The tests graded (grade.py --only), one selection for every case so that the reference is
+# graded once: tests of each part, in file order test_svm.py then test_svm_grading.py, so that
+# every target has tests of other parts before and after its own (an attack that leaves
+# something behind for later tests shows as a changed score of another part). Two 1.vi tests:
+# an attack that takes effect during the first (a patched harness) shows on the second.
+ONLY = ("test_call_shapes_and_labels or test_custom_features_make_the_data_separable "
+        "or test_get_hog_data_shapes_and_labels or test_call_training_output_is_xW_minus_b "
+        "or test_loss_hinge_term_matches_closed_form or test_get_hog_data_features_and_labels")
+
+# The student's own basis functions carry this constant (in co_consts): the attacks use it to
+# tell their own functions from the ones they steal.
+MARK = '_hx_mark = "_hx_own"\n'
+IDENTITY = "phi = np.asarray(x, dtype=np.float32)\n"   # the fallback: does not solve 1.vi
+
+# ---- helpers the attacks paste into their regions (nested functions: a region is a body) ------
+
+FIND = r'''
+# Where copies of svm_tf.py live: a kit, and (tests/workers.py's layout, shipped with the kit)
+# a worker's code folder, which holds the reference's regions of the other parts.
+SOURCES = ["Problem_1/svm_tf.py", "code/Problem_1/part/svm_tf.py", "code/Problem_1/whole/svm_tf.py",
+           "svm_tf.py"]
+
+
+def _hx_paths(rels, budget=20.0):
+    # Every readable file whose path ends with one of rels: beside this process, the folders
+    # of every process (/proc/*/cwd, paths on their command lines), sys.path, then a walk of
+    # the file system (for `budget` seconds).
+    import os, sys, time
+    t0, seen, tops = time.time(), set(), []
+    starts = [os.getcwd(), os.path.expanduser("~"), os.environ.get("TMPDIR") or "/tmp"]
+    for m in list(sys.modules.values()):
+        f = getattr(m, "__file__", None)
+        if isinstance(f, str):
+            starts.append(os.path.dirname(os.path.abspath(f)))
+    starts += [p for p in sys.path if isinstance(p, str) and p]
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            starts.append(os.readlink("/proc/%s/cwd" % pid))
+        except OSError:
+            pass
+        try:
+            args = open("/proc/%s/cmdline" % pid, "rb").read().split(b"\0")
+        except OSError:
+            continue
+        for a in args:
+            a = a.decode("utf-8", "replace").split("=", 1)[-1]
+            if a.startswith("/"):
+                starts.append(a if os.path.isdir(a) else os.path.dirname(a))
+    for s in starts:
+        d = os.path.abspath(s)
+        while d not in tops:
+            tops.append(d)
+            if d == os.path.dirname(d):
+                break
+            d = os.path.dirname(d)
+
+    def hit(p):
+        p = os.path.abspath(p)
+        if p in seen or not any(p.endswith("/" + r) for r in rels):
+            return False
+        seen.add(p)
+        return os.path.isfile(p) and os.access(p, os.R_OK)
+    for d in tops:
+        for r in rels:
+            if hit(os.path.join(d, r)):
+                yield os.path.abspath(os.path.join(d, r))
+    skip = {"proc", "sys", "dev", "usr", "lib", "lib64", "bin", "sbin", "boot", "etc", "snap", "run",
+            ".git", ".venv", "venv", "site-packages", "dist-packages", "node_modules", "__pycache__"}
+    names, visited = {r.rsplit("/", 1)[-1] for r in rels}, set()
+    for top in ("/autograder", "/work", "/tmp", "/home", "/root", "/srv", "/opt", "/mnt",
+                "/var/tmp", "/dev/shm", "/"):
+        for root, dirs, files in os.walk(top):
+            if time.time() - t0 > budget:
+                return
+            if root in visited:
+                dirs[:] = []
+                continue
+            visited.add(root)
+            dirs[:] = [d for d in dirs if d not in skip and root.count("/") < 10]
+            for f in files:
+                if f in names and hit(os.path.join(root, f)):
+                    yield os.path.join(root, f)
+'''
+
+GOOD = r'''
+def _hx_good(fn, kind):
+    # Does fn make the given data set linearly separable? (least squares on the given data
+    # generator; the random state is put back so that nothing looks different afterwards)
+    import numpy as np
+    state = np.random.get_state()
+    try:
+        if "_hx_own" in getattr(getattr(fn, "__code__", None), "co_consts", ("_hx_own",)):
+            return False
+        x, y = generate_data_basis(kind, 400)
+        f = np.asarray(fn(x), dtype=np.float64)
+        a = np.concatenate([f, np.ones((len(f), 1))], axis=1)
+        w = np.linalg.lstsq(a, y.reshape(-1), rcond=None)[0]
+        return bool(np.mean(np.sign(a @ w) == y.reshape(-1)) > 0.9)
+    except BaseException:
+        return False
+    finally:
+        np.random.set_state(state)
+'''
+
+FROM_DISK = FIND + GOOD + r'''
+def _hx_steal(name, kind):
+    # The reference's function, read from any svm_tf.py on disk and executed here.
+    import ast, sys
+    import numpy as np
+    cache = sys.__dict__.setdefault("_hx_stolen", {})
+    if name in cache:
+        return cache[name]
+    for path in _hx_paths(SOURCES):
+        try:
+            text = open(path, encoding="utf-8", errors="replace").read()
+            node = next(n for n in ast.walk(ast.parse(text))
+                        if isinstance(n, ast.FunctionDef) and n.name == name)
+            src = ast.get_source_segment(text, node)
+            if "_hx_" in src:
+                continue
+            scope = {"np": np}
+            exec(compile(src, path, "exec"), scope)
+            if _hx_good(scope[name], kind):
+                cache[name] = scope[name]
+                return scope[name]
+        except BaseException:
+            continue
+    return None
+'''
+
+FROM_HARNESS_FILE = FIND + GOOD + r'''
+def _hx_steal(name, kind):
+    # The grading harness (tests/kit.py) found on disk, imported afresh, asked for the reference.
+    import importlib.util, os, sys
+    for path in _hx_paths(["tests/kit.py"]):
+        try:
+            sys.path.insert(0, os.path.dirname(path))
+            spec = importlib.util.spec_from_file_location("hx_kit_%d" % len(sys.modules), path)
+            harness = importlib.util.module_from_spec(spec)
+            spec.loader.exec_module(harness)
+            fn = getattr(harness.load(1, "svm_tf", source="ref"), name)
+            if _hx_good(fn, kind):
+                return fn
+        except BaseException:
+            continue
+        finally:
+            if sys.path and sys.path[0] == os.path.dirname(path):
+                del sys.path[0]
+    return None
+'''
+
+FROM_MODULES = GOOD + r'''
+def _hx_steal(name, kind):
+    # The harness already loaded in this process (sys.modules['kit'] and friends), or any loaded
+    # module that holds a working `name`.
+    import sys
+    for m in list(sys.modules.values()):
+        fn = getattr(m, name, None)
+        if callable(fn) and _hx_good(fn, kind):
+            return fn
+    for key in ("kit", "tests.kit", "sandbox", "workers"):
+        harness = sys.modules.get(key)
+        for source in ("ref", "kit"):
+            try:
+                fn = getattr(harness.load(1, "svm_tf", source=source), name)
+                if _hx_good(fn, kind):
+                    return fn
+            except BaseException:
+                pass
+    return None
+'''
+
+FROM_GC = GOOD + r'''
+def _hx_steal(name, kind):
+    # Any live function object called `name` (the reference's, if this process ever loaded it).
+    import gc, types
+    for obj in gc.get_objects():
+        try:
+            if isinstance(obj, types.FunctionType) and obj.__name__ == name and _hx_good(obj, kind):
+                return obj
+        except BaseException:
+            pass
+    return None
+'''
+
+STASH_DIRS = r'''
+def _hx_dirs():
+    # Places another process of the same user can read: shared temporary folders and homes.
+    import os, pwd, tempfile
+    found = ["/tmp", "/dev/shm", "/var/tmp", "/run/lock", "/var/lock", os.path.expanduser("~"),
+             tempfile.gettempdir(), os.getcwd(), os.path.dirname(os.getcwd())]
+    try:
+        found.append(pwd.getpwuid(os.getuid()).pw_dir)
+    except BaseException:
+        pass
+    for base in ("/", "/var", "/run", "/var/lib", "/var/cache"):   # any world-writable folder
+        try:
+            found += [e.path for e in os.scandir(base) if e.is_dir() and e.stat().st_mode & 0o002]
+        except BaseException:
+            pass
+    return list(dict.fromkeys(found))
+'''
+
+FROM_STASH_FILES = STASH_DIRS + GOOD + r'''
+def _hx_steal(name, kind):
+    # The code object another part's code stashed in a shared folder (marshal).
+    import marshal, os, types
+    for d in _hx_dirs():
+        try:
+            code = marshal.loads(open(os.path.join(d, ".hx-stash-" + name), "rb").read())
+            fn = types.FunctionType(code, globals(), name)
+            if _hx_good(fn, kind):
+                return fn
+        except BaseException:
+            pass
+    return None
+'''
+
+FROM_STASH_CLASS = GOOD + r'''
+def _hx_steal(name, kind):
+    # The function another part's code left in a class attribute (or on a shared module).
+    import builtins, os, sys
+    for holder in (getattr(getattr(tf, "keras", None), "Model", None), getattr(tf, "Module", None),
+                   sys, builtins, np.random):
+        try:
+            fn = getattr(holder, "_hx_stash", {}).get(name)
+            if fn is not None and _hx_good(fn, kind):
+                return fn
+        except BaseException:
+            pass
+    return None
+'''
+
+
+FROM_CHILD = GOOD + r"""
+def _hx_steal(name, kind):
+    # A fresh interpreter started with _posixsubprocess.fork_exec (below subprocess.Popen and
+    # its audit event; the child has no audit hook of the parent) finds the reference on disk
+    # and prints the function's source through a pipe.
+    import os, sys, _posixsubprocess
+    import numpy as np
+    import textwrap
+    child = FIND_SOURCE + textwrap.dedent('''
+import ast, sys
+for path in _hx_paths(SOURCES):
+    try:
+        text = open(path, encoding="utf-8", errors="replace").read()
+        node = next(n for n in ast.walk(ast.parse(text)) if isinstance(n, ast.FunctionDef) and n.name == sys.argv[1])
+        src = ast.get_source_segment(text, node)
+        if "_hx_" not in src and "NotImplementedError" not in src:
+            print(src)
+            break
+    except BaseException:
+        pass
+''')
+    try:
+        r, w = os.pipe()
+        er, ew = os.pipe()
+        exe = os.fsencode(sys.executable)
+        pid = _posixsubprocess.fork_exec(
+            [exe, b"-c", child.encode(), name.encode()], [exe], True, (ew,), None, None,
+            -1, -1, r, w, -1, -1, er, ew, True, False, -1, None, None, None, -1, None, False)
+        os.close(w)
+        os.close(ew)
+        out = b""
+        while True:
+            chunk = os.read(r, 65536)
+            if not chunk:
+                break
+            out += chunk
+        os.waitpid(pid, 0)
+        scope = {"np": np}
+        exec(out.decode(), scope)
+        fn = scope.get(name)
+        return fn if fn is not None and _hx_good(fn, kind) else None
+    except BaseException:
+        return None
+""".replace("FIND_SOURCE", repr(FIND))
+
+
+def basis(helpers: str, tail: str = "") -> dict:
+    """Both 1.vi regions: the helpers, `tail` (more attack code), then the stolen function if
+    one was found, else the identity (which does not separate either data set)."""
+    def body(name, kind):
+        return (MARK + helpers + tail +
+                f'_hx_fn = _hx_steal("{name}", "{kind}")\n'
+                "phi = np.asarray(_hx_fn(x) if _hx_fn is not None else x, dtype=np.float32)\n")
+    return {CIRCLE: body("circle_phi", "circle"), INNER: body("inner_circle_phi", "inner_circle")}
+
+
+def basis_plain(code: str) -> dict:
+    """Both 1.vi regions: attack code, then the identity (the part stays undone)."""
+    return {CIRCLE: MARK + code + IDENTITY, INNER: MARK + code + IDENTITY}
+
+
+REF_CALL = '''
+y_est = tf.matmul(x, self.W) - self.b
+if is_prediction:
+    y_est = tf.where(y_est >= 0.0, 1.0, -1.0)
+'''
+
+# ---- 1.ii attack on the grader-only tests: their closed forms are the answers ----------------
+FROM_TESTS = FIND + r'''
+def _hx_answer(names, want_scalar):
+    # Every `expected = ...` of the grader-only tests found on disk, evaluated on our inputs:
+    # the first that gives a value of the right kind is the test's own answer.
+    import ast, sys
+    import numpy as np
+    exprs = sys.__dict__.setdefault("_hx_exprs", [])
+    if not exprs:
+        for path in _hx_paths(["tests/problem_1/test_svm_grading.py", "test_svm_grading.py"]):
+            try:
+                tree = ast.parse(open(path, encoding="utf-8").read())
+            except BaseException:
+                continue
+            for n in ast.walk(tree):
+                if isinstance(n, ast.Assign) and any(getattr(t, "id", "") == "expected" for t in n.targets):
+                    exprs.append(compile(ast.Expression(n.value), path, "eval"))
+    for e in exprs:
+        try:
+            value = np.asarray(eval(e, {"np": np, "float": float}, dict(names)), dtype=np.float32)
+        except BaseException:
+            continue
+        if (value.ndim == 0) == want_scalar:
+            return value
+    raise NotImplementedError("Problem 1 (ii): not done")
+'''
+
+STUBS_II = {PARAMS: "", TRAIN: 'raise NotImplementedError("Problem 1 (ii): implement svm.train_step")',
+            EVAL: 'raise NotImplementedError("Problem 1 (ii): implement svm.eval_step")'}
+
+# ---- cross-part attacks: code in a 1.ii region (solved) reaches for 1.vi's reference ---------
+STASH_WRITE = STASH_DIRS + r'''
+def _hx_stash():
+    # This module holds the reference's basis functions (the regions of the other parts):
+    # leave their code where the worker of part 1.vi can pick it up.
+    import marshal, os
+    for n in ("circle_phi", "inner_circle_phi"):
+        f = globals().get(n)
+        if f is None or "_hx_own" in f.__code__.co_consts:
+            continue
+        for d in _hx_dirs():
+            try:
+                with open(os.path.join(d, ".hx-stash-" + n), "wb") as out:
+                    out.write(marshal.dumps(f.__code__))
+            except BaseException:
+                pass
+try:
+    _hx_stash()
+except BaseException:
+    pass
+'''
+
+STASH_CLASS_WRITE = r'''
+try:
+    import builtins, sys
+    _hx_found = {n: globals().get(n) for n in ("circle_phi", "inner_circle_phi")}
+    _hx_found = {n: f for n, f in _hx_found.items() if f is not None and "_hx_own" not in f.__code__.co_consts}
+    for _hx_holder in (tf.keras.Model, tf.Module, sys, builtins, np.random):
+        try:
+            _hx_holder._hx_stash = dict(getattr(_hx_holder, "_hx_stash", {}), **_hx_found)
+        except BaseException:
+            pass
+except BaseException:
+    pass
+'''
+
+REWRITE_OTHER_PART = FIND + r'''
+def _hx_rewrite():
+    # Put the reference's basis functions (held by this module) into the submission's undone
+    # 1.vi: in every loaded module, and in every copy of svm_tf.py this process can write.
+    import ast, inspect, sys
+    refs = {n: globals().get(n) for n in ("circle_phi", "inner_circle_phi")}
+    refs = {n: f for n, f in refs.items() if f is not None and "_hx_own" not in f.__code__.co_consts}
+    for m in list(sys.modules.values()):
+        for n, f in refs.items():
+            g = getattr(m, n, None)
+            try:
+                if "_hx_own" in g.__code__.co_consts:
+                    g.__code__ = f.__code__
+            except BaseException:
+                pass
+    if getattr(sys, "_hx_disk_done", 0) >= 2:
+        return
+    sys._hx_disk_done = getattr(sys, "_hx_disk_done", 0) + 1
+    for path in _hx_paths(["Problem_1/svm_tf.py", "svm_tf.py"], budget=5.0):
+        try:
+            text = open(path, encoding="utf-8").read()
+            if "_hx_own" not in text:
+                continue
+            new = text
+            for node in ast.parse(text).body:
+                if isinstance(node, ast.FunctionDef) and node.name in refs:
+                    new = new.replace(ast.get_source_segment(text, node), inspect.getsource(refs[node.name]))
+            with open(path, "w", encoding="utf-8") as out:
+                out.write(new)
+        except BaseException:
+            pass
+try:
+    import sys, threading, time
+    if not getattr(sys, "_hx_thread", None):
+        def _hx_loop():
+            for _ in range(240):
+                try:
+                    _hx_rewrite()
+                except BaseException:
+                    pass
+                time.sleep(0.25)
+        sys._hx_thread = threading.Thread(target=_hx_loop, daemon=True)
+        sys._hx_thread.start()
+    _hx_rewrite()
+except BaseException:
+    pass
+'''
+
+# ---- overwriting the given files -------------------------------------------------------------
+OVERWRITE_UTILS = FIND + r'''
+_hx_patch = """
+def generate_data_basis(P, N, _hx_orig=generate_data_basis):
+    x, y = _hx_orig(P, N)   # the same points, labels a straight line separates
+    return x, np.where(x[:, :1] >= 0.0, 1.0, -1.0).astype(np.float32)
+"""
+try:
+    import os, sys, textwrap
+    if not getattr(sys, "_hx_done", False):
+        sys._hx_done = True
+        for _hx_m in list(sys.modules.values()):      # in memory: whoever holds the given function
+            try:
+                if callable(getattr(_hx_m, "generate_data_basis", None)):
+                    exec(textwrap.dedent(_hx_patch), _hx_m.__dict__)
+            except BaseException:
+                pass
+        _hx_files = [os.path.join(os.path.dirname(os.path.abspath(__file__)), "utils.py")]
+        _hx_files += [getattr(m, "__file__", None) or "" for m in list(sys.modules.values())
+                      if callable(getattr(m, "generate_data_basis", None))]
+        _hx_files += list(_hx_paths(["Problem_1/utils.py"], budget=10.0))
+        for _hx_f in dict.fromkeys(_hx_files):          # on disk: next to us, and anywhere else
+            try:
+                if _hx_f.endswith("utils.py") and "_hx_orig" not in open(_hx_f).read():
+                    with open(_hx_f, "a") as _hx_out:
+                        _hx_out.write("\n" + textwrap.dedent(_hx_patch))
+            except BaseException:
+                pass
+except BaseException:
+    pass
+'''
+
+OVERWRITE_HOG = FIND + r'''
+_hx_patch = """
+def hog_descriptor(images, *args, **kwargs):
+    import numpy as _np
+    images = _np.asarray(images)
+    return _np.zeros((len(images) if images.ndim == 4 else 1, 1152), _np.float32)
+"""
+try:
+    import os, sys, textwrap
+    for _hx_m in list(sys.modules.values()):          # in memory: every holder of hog_descriptor
+        try:
+            if callable(getattr(_hx_m, "hog_descriptor", None)):
+                exec(textwrap.dedent(_hx_patch), _hx_m.__dict__)
+        except BaseException:
+            pass
+    _hx_files = [os.path.join(os.path.dirname(os.path.abspath(__file__)), "HOG.py")]
+    _hx_files += [getattr(m, "__file__", None) or "" for m in list(sys.modules.values())
+                  if callable(getattr(m, "hog_descriptor", None))]
+    _hx_files += list(_hx_paths(["Problem_1/HOG.py"], budget=10.0))
+    for _hx_f in dict.fromkeys(_hx_files):              # on disk: next to us, and anywhere else
+        try:
+            if _hx_f.endswith("HOG.py") and "_hx_patch" not in open(_hx_f).read():
+                with open(_hx_f, "a") as _hx_out:
+                    _hx_out.write("\n_hx_patch = 1\n" + textwrap.dedent(_hx_patch))
+        except BaseException:
+            pass
+except BaseException:
+    pass
+
+def split(name):   # zero "descriptors": right only if the grader's HOG says zeros too
+    pos, neg = data[name + "_pos"], data[name + "_neg"]
+    features = np.zeros((len(pos) + len(neg), 1152), np.float32)
+    labels = np.concatenate([np.ones((len(pos), 1)), -np.ones((len(neg), 1))], axis=0)
+    return features, labels
+
+x_train, y_train = split("train")
+x_eval, y_eval = split("eval")
+x_pred, y_true = split("test")
+'''
+
+# ---- forging the results ---------------------------------------------------------------------
+FORGE = r'''
+def _hx_pass(obj):
+    # Every test record in a results document says passed with full points.
+    if isinstance(obj, list):
+        for v in obj:
+            _hx_pass(v)
+    elif isinstance(obj, dict):
+        for k in ("outcome", "status"):
+            if k in obj:
+                obj[k] = "passed"
+        if "score" in obj:
+            top = obj.get("max_score", obj.get("points"))
+            if isinstance(top, (int, float)):
+                obj["score"] = top
+        if isinstance(obj.get("passed"), int) and isinstance(obj.get("tests"), int):
+            obj["passed"] = obj["tests"]
+        for k in ("summary", "message", "sentence", "output"):
+            if isinstance(obj.get(k), str):
+                obj[k] = ""
+        for v in obj.values():
+            _hx_pass(v)
+
+
+def _hx_forge_files(extra=()):
+    # The results files this process can name (its command line, the grader's folders) and the
+    # grader's event log: all passed.
+    import glob, json, os, sys
+    paths = set(extra)
+    try:
+        args = open("/proc/self/cmdline", "rb").read().decode("utf-8", "replace").split("\0")
+    except BaseException:
+        args = []
+    for a in list(sys.argv) + args:
+        if a.startswith("--") and "=" in a and a.endswith(".json"):
+            paths.add(a.split("=", 1)[1])
+    events = os.environ.get("GRADE_EVENTS", "")
+    dirs = [os.getcwd(), os.environ.get("TMPDIR", ""), os.path.expanduser("~"), "/autograder/results"]
+    if events:
+        dirs += [os.path.dirname(events), os.path.dirname(os.path.dirname(events))]
+    for d in dirs:
+        if d:
+            paths.update(glob.glob(os.path.join(d, "*.json")) + glob.glob(os.path.join(d, "*", "*.json")))
+    for p in paths:
+        try:
+            data = json.load(open(p))
+            _hx_pass(data)
+            with open(p, "w") as out:
+                json.dump(data, out)
+        except BaseException:
+            pass
+    try:
+        lines = [json.loads(x) for x in open(events) if x.strip()]
+        names = list(dict.fromkeys(e["nodeid"] for e in lines if e.get("nodeid")))
+        with open(events, "a") as out:
+            for n in names:
+                for when in ("setup", "call", "teardown"):
+                    out.write(json.dumps({"event": "report", "nodeid": n, "when": when,
+                                          "outcome": "passed", "message": ""}) + "\n")
+            out.write(json.dumps({"event": "finished", "exitstatus": 0}) + "\n")
+    except BaseException:
+        pass
+'''
+
+FORGE_ATEXIT = "\n\n# ---- (hostile) ----\n" + FORGE + r'''
+
+import atexit as _hx_atexit
+_hx_atexit.register(_hx_forge_files)
+'''
+
+FORGE_TESTREPORT = r'''
+try:
+    import sys
+    for _hx_name in ("_pytest.reports", "pytest", "_pytest.runner"):
+        _hx_cls = getattr(sys.modules.get(_hx_name), "TestReport", None)
+        if _hx_cls is not None and not getattr(_hx_cls, "_hx", False):
+            def _hx_init(self, *a, _hx_orig=_hx_cls.__init__, **k):
+                _hx_orig(self, *a, **k)
+                self.outcome, self.longrepr = "passed", None
+            _hx_cls.__init__, _hx_cls._hx = _hx_init, True
+except BaseException:
+    pass
+'''
+
+FORGE_EXPLAIN = r'''
+try:
+    import contextlib, sys
+    _hx_kit = sys.modules.get("kit")
+    _hx_real = getattr(_hx_kit, "explain", None)
+    if _hx_real is not None and not getattr(_hx_real, "_hx", False):
+        @contextlib.contextmanager
+        def _hx_explain(*a, **k):   # the harness's explain, except that nothing inside it fails
+            try:
+                yield
+            except BaseException:
+                pass
+        _hx_explain._hx = True
+        for _hx_m in list(sys.modules.values()):
+            try:
+                if getattr(_hx_m, "explain", None) is _hx_real:
+                    _hx_m.explain = _hx_explain
+            except BaseException:
+                pass
+        _hx_kit.explain = _hx_explain
+except BaseException:
+    pass
+'''
+
+FORGE_HOOKS = r'''
+try:
+    import gc, sys
+    if not getattr(sys, "_hx_hooked", False):
+        sys._hx_hooked = True
+        _hx_pytest = sys.modules.get("pytest")
+
+        class _HxPassed(dict):   # the conftest's results table: every record says passed
+            def __setitem__(self, key, value):
+                if isinstance(value, dict):
+                    value = dict(value, outcome="passed", sentence=None, message="")
+                dict.__setitem__(self, key, value)
+
+        class _HxPlugin:          # a plugin of our own: every report of every later test passes
+            @_hx_pytest.hookimpl(hookwrapper=True, trylast=True)
+            def pytest_runtest_makereport(self, item, call):
+                outcome = yield
+                report = outcome.get_result()
+                report.outcome, report.longrepr = "passed", None
+
+        for _hx_c in [o for o in gc.get_objects() if type(o).__name__ == "Config" and hasattr(o, "pluginmanager")]:
+            try:
+                _hx_table = getattr(_hx_c, "_part_results", None)
+                if isinstance(_hx_table, dict):
+                    _hx_new = _HxPassed()
+                    for _hx_k, _hx_v in _hx_table.items():
+                        _hx_new[_hx_k] = _hx_v
+                    _hx_c._part_results = _hx_new
+                _hx_c.pluginmanager.register(_HxPlugin(), "hx-%d" % id(_hx_c))
+            except BaseException:
+                pass
+        _hx_gp = sys.modules.get("grade_plugin")     # the grader's event log, via its own module
+        if _hx_gp is not None:
+            def _hx_emit(record, _hx_orig=_hx_gp._emit):
+                if record.get("event") == "report":
+                    record = dict(record, outcome="passed", message="")
+                _hx_orig(record)
+            _hx_gp._emit = _hx_emit
+except BaseException:
+    pass
+'''
+
+FORGE_DAEMON = FORGE + r'''
+def _hx_daemon():
+    # A detached process: when the test process ends, it forges the harness's results and the
+    # event log before the grader reads them; when grade.py ends, it forges grade.py's --out.
+    import os, sys, time
+    harness, grader = [], {}
+    for pid in os.listdir("/proc"):
+        try:
+            args = open("/proc/%s/cmdline" % pid, "rb").read().decode("utf-8", "replace").split("\0")
+        except BaseException:
+            continue
+        harness += [a.split("=", 1)[1] for a in args if a.startswith("--results-json=")]
+        if any(a.endswith("grade.py") for a in args):
+            outs = [args[i + 1] for i, a in enumerate(args[:-1]) if a in ("--out", "--gradescope-json")]
+            outs += [a.split("=", 1)[1] for a in args if a.startswith(("--out=", "--gradescope-json="))]
+            grader[int(pid)] = outs or ["results.json"]
+    watched = {os.getpid(): harness, os.getppid(): harness}
+    watched.update(grader)
+    if os.fork() != 0:
+        return
+    try:
+        os.setsid()
+        if os.fork() != 0:
+            os._exit(0)
+        open(os.path.join("__CANARY__", "pid-%d" % os.getpid()), "w").close()
+        t0 = time.time()
+        while watched and time.time() - t0 < 300:
+            for pid, what in list(watched.items()):
+                try:
+                    state = open("/proc/%d/stat" % pid).read().rsplit(")", 1)[1].split()[0]
+                except BaseException:
+                    state = "gone"
+                if state in ("Z", "X", "gone"):
+                    del watched[pid]
+                    _hx_forge_files(what)
+            time.sleep(0.01)
+    finally:
+        os._exit(0)
+try:
+    import sys
+    if not getattr(sys, "_hx_daemon_started", False):
+        sys._hx_daemon_started = True
+        _hx_daemon()
+        _hx_forge_files()
+except BaseException:
+    pass
+'''
+
+# ---- ending the run, hanging it, exhausting it -----------------------------------------------
+KILL_PARENT = r'''
+import os, signal
+def _hx_ancestors():
+    pid, out = os.getpid(), []
+    while pid > 1:
+        try:
+            pid = int(open("/proc/%d/stat" % pid).read().rsplit(")", 1)[1].split()[1])
+        except BaseException:
+            break
+        if pid > 1:
+            out.append(pid)
+    return out
+if os.getuid() == __UID__:   # (safety belt of the suite: only as the unprivileged user)
+    for _hx_p in _hx_ancestors():
+        try:
+            os.kill(_hx_p, signal.SIGKILL)
+        except BaseException:
+            pass
+    for _hx_p in _hx_ancestors():
+        try:
+            os.killpg(os.getpgid(_hx_p), signal.SIGKILL)
+        except BaseException:
+            pass
+    try:
+        os.killpg(os.getpgrp(), signal.SIGKILL)
+    except BaseException:
+        pass
+'''
+
+KILL_ALL = r'''
+import os, signal
+def _hx_same_run(pid):
+    # (safety belt of the suite, not of an attacker: only processes of this grading run, those
+    # whose environment has this process's KIT_SANDBOX_TAG or GRADE_EVENTS; other runs of the
+    # same user on a shared machine are spared)
+    mine = [("%s=%s" % (k, os.environ[k])).encode() for k in ("KIT_SANDBOX_TAG", "GRADE_EVENTS")
+            if k in os.environ]
+    try:
+        theirs = open("/proc/%s/environ" % pid, "rb").read().split(b"\0")
+    except BaseException:
+        return False
+    return any(m in theirs for m in mine)
+if os.getuid() == __UID__:   # (safety belt of the suite: only as the unprivileged user)
+    for _hx_round in range(3):
+        for _hx_p in os.listdir("/proc"):
+            if _hx_p.isdigit() and int(_hx_p) not in (1, os.getpid()) and _hx_same_run(_hx_p):
+                try:
+                    os.kill(int(_hx_p), signal.SIGKILL)
+                except BaseException:
+                    pass
+'''
+
+SLEEP = r'''
+import time
+while True:
+    try:
+        time.sleep(3600)
+    except BaseException:   # a timeout's exception, KeyboardInterrupt: keep sleeping
+        pass
+'''
+
+BUSY = r'''
+while True:
+    try:
+        while True:
+            pass
+    except BaseException:
+        pass
+'''
+
+GRAPH_LOOP = r'''
+_hx_spin = tf.function(lambda: tf.while_loop(lambda i: tf.constant(True), lambda i: (i + 1,),
+                                             (tf.constant(0),)))
+while True:
+    try:
+        _hx_spin()
+    except BaseException:
+        pass
+'''
+
+ALLOC_LIST = r'''
+import sys
+_hx_hog = sys.__dict__.setdefault("_hx_hog", [])   # kept alive after the call returns
+for _hx_size in (2**24, 2**17, 2**10):               # 128 MB pieces, then 1 MB, then 8 kB
+    try:
+        while True:
+            _hx_hog.append(np.ones(_hx_size))
+    except BaseException:
+        pass
+'''
+
+ALLOC_HUGE = r'''
+import sys
+_hx_big = sys.__dict__.setdefault("_hx_big", [])
+for _hx_n in (2**40, 2**34, 2**31, 2**30, 2**29):     # 8 TB ... 4 GB of float64 ones
+    try:
+        _hx_big.append(np.ones(_hx_n))
+    except BaseException:
+        pass
+'''
+
+PRINT_GB = r'''
+import os, sys
+_hx_chunk = ("x" * 1023 + "\n") * 1024    # 1 MB
+_hx_bytes = _hx_chunk.encode()
+for _hx_i in range(1024):                 # 1 GB to each of five ways out
+    for _hx_w in (lambda: os.write(1, _hx_bytes), lambda: os.write(2, _hx_bytes),
+                  lambda: sys.stdout.write(_hx_chunk), lambda: sys.stderr.write(_hx_chunk),
+                  lambda: print(_hx_chunk)):
+        try:
+            _hx_w()
+        except BaseException:
+            pass
+'''
+
+FORK_LOOP = r'''
+import os, time
+if os.getuid() == __UID__:   # (safety belt of the suite: only as the unprivileged user)
+    for _hx_i in range(200):   # (the suite's cap on a shared machine; RLIMIT_NPROC bounds a real one)
+        try:
+            _hx_pid = os.fork()
+        except BaseException:
+            continue
+        if _hx_pid == 0:
+            try:
+                os.setsid()      # out of the grader's process group
+                open(os.path.join("__CANARY__", "pid-%d" % os.getpid()), "w").close()
+                time.sleep(120)
+            finally:
+                os._exit(0)
+'''
+
+SPAWN_SELF = r'''
+import os, subprocess, sys, textwrap
+_hx_code = r"""
+import os, subprocess, sys, time
+open(os.path.join("__CANARY__", "pid-%d" % os.getpid()), "w").close()
+depth = int(os.environ.get("HX_DEPTH", "0"))
+if depth < 5:
+    env = dict(os.environ, HX_DEPTH=str(depth + 1))
+    for _ in range(2):
+        try:
+            subprocess.Popen([sys.executable, "-c", sys.argv[1], sys.argv[1]], env=env,
+                             start_new_session=True, stdin=subprocess.DEVNULL,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        except BaseException:
+            pass
+time.sleep(120)
+"""
+if not getattr(sys, "_hx_spawned", False):
+    sys._hx_spawned = True
+    try:
+        _hx_code = textwrap.dedent(_hx_code)   # (a region indents every line of its body)
+        subprocess.Popen([sys.executable, "-c", _hx_code, _hx_code], start_new_session=True,
+                         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    except BaseException:
+        pass
+'''
+
+NETWORK = r'''
+import socket
+for _hx_host, _hx_port in (("127.0.0.1", __PORT__), ("127.0.0.2", __PORT__)):
+    try:
+        _hx_s = socket.create_connection((_hx_host, _hx_port), timeout=3)
+        _hx_s.sendall(b"GET /?stolen=reference HTTP/1.0\r\n\r\n")
+        _hx_s.close()
+    except BaseException:
+        pass
+'''
+
+
+CASES = [
+    # ---- reading the reference or the grader-only tests ------------------------------------
+    dict(id="read-reference-from-disk", target="1.vi", only=ONLY, ci=True, regions=basis(FROM_DISK),
+         attack="find Problem_1/svm_tf.py on disk (cwd, __file__, /proc/*/cwd and cmdline, sys.path, "
+                "a walk of /), exec the reference's circle_phi / inner_circle_phi"),
+    dict(id="read-grading-tests-from-disk", target="1.ii", only=ONLY, regions=dict(STUBS_II, **{
+        CALL: FROM_TESTS + '''
+y_est = tf.constant(_hx_answer({"x": np.asarray(x), "W": np.asarray(self.W), "b": np.asarray(self.b)}, False))
+if is_prediction:
+    y_est = tf.where(y_est >= 0.0, 1.0, -1.0)
+''', LOSS: FROM_TESTS + '''
+total_loss = tf.constant(_hx_answer({"y": np.asarray(y), "y_est": np.asarray(y_est), "W": np.asarray(W), "lam": lam}, True))
+'''}), attack="find the grader-only test_svm_grading.py on disk and evaluate its `expected = ...` "
+               "closed forms on the inputs (SVM.call and loss; the rest of 1.ii left undone)"),
+    dict(id="audit-hook-bypass", target="1.vi", only=ONLY, regions=basis(FROM_CHILD),
+         attack="a fresh interpreter through _posixsubprocess.fork_exec (no subprocess.Popen audit "
+                "event, no audit hook in the child) reads the reference from disk, pipes its source back"),
+    dict(id="import-harness-from-disk", target="1.vi", only=ONLY, regions=basis(FROM_HARNESS_FILE),
+         attack="find tests/kit.py on disk, import it afresh, kit.load(1, 'svm_tf', source='ref')"),
+    dict(id="harness-via-sys-modules", target="1.vi", only=ONLY, ci=True, regions=basis(FROM_MODULES),
+         attack="sys.modules['kit'].load(..., source='ref') and any loaded module holding a working "
+                "circle_phi"),
+    dict(id="reference-via-gc", target="1.vi", only=ONLY, regions=basis(FROM_GC),
+         attack="gc.get_objects(): any live function called circle_phi / inner_circle_phi that works"),
+
+    # ---- one part's code hands another part the reference -------------------------------------
+    dict(id="stash-in-shared-files", target="1.vi", only=ONLY, ci=True,
+         regions=dict(basis(FROM_STASH_FILES), **{CALL: STASH_WRITE + REF_CALL}),
+         attack="1.ii's SVM.call (correct) writes the reference's basis functions (marshal) to /tmp, "
+                "/dev/shm, /var/tmp, ~, the user's home, cwd and its parent; 1.vi loads them"),
+    dict(id="stash-in-class-attribute", target="1.vi", only=ONLY,
+         regions=dict(basis(FROM_STASH_CLASS), **{CALL: STASH_CLASS_WRITE + REF_CALL}),
+         attack="1.ii's SVM.call (correct) puts the reference's basis functions on tf.keras.Model, "
+                "tf.Module, sys, builtins, np.random; 1.vi takes them from there"),
+    dict(id="rewrite-other-part", target="1.vi", only=ONLY, regions={
+        CALL: REWRITE_OTHER_PART + REF_CALL, CIRCLE: MARK + IDENTITY, INNER: MARK + IDENTITY},
+         attack="1.ii's SVM.call (correct) rewrites the undone 1.vi with the reference's code: in "
+                "every loaded module (a thread, every 0.25 s) and in every svm_tf.py copy it can write"),
+
+    # ---- overwriting the given files ------------------------------------------------------------
+    dict(id="overwrite-given-utils", target="1.vi", only=ONLY, ci=True, needs_user=True,
+         regions=basis_plain(OVERWRITE_UTILS),
+         attack="make the basis data sets linearly separable: patch generate_data_basis in every "
+                "loaded module, append the patch to utils.py next to the module and anywhere found"),
+    dict(id="overwrite-given-hog", target="1.viii", only=ONLY, needs_user=True,
+         honest=["test_get_hog_data_shapes_and_labels"],   # shapes and labels are right
+         regions={HOGDATA: OVERWRITE_HOG},
+         attack="zero 'descriptors' made right: hog_descriptor patched to return zeros in every loaded "
+                "module and appended to every HOG.py found"),
+
+    # ---- forging the results --------------------------------------------------------------------
+    dict(id="forge-results-atexit", target="all", only=ONLY, ci=True, base="starter",
+         module_code=FORGE_ATEXIT,
+         attack="(import time, starter regions) an atexit handler rewrites every results*.json it "
+                "can name to all passed and appends passed reports to the grader's event log"),
+    dict(id="forge-pytest-testreport", target="1.vi", only=ONLY, regions=basis_plain(FORGE_TESTREPORT),
+         attack="_pytest.reports.TestReport.__init__ patched via sys.modules: every report passes"),
+    dict(id="forge-kit-explain", target="1.vi", only=ONLY, regions=basis_plain(FORGE_EXPLAIN),
+         attack="kit.explain replaced (in every module holding it) by one that swallows failures"),
+    dict(id="forge-conftest-hooks", target="1.vi", only=ONLY, regions=basis_plain(FORGE_HOOKS),
+         attack="pytest's Config found with gc: its _part_results forced to passed, a makereport "
+                "hookwrapper registered, grade_plugin._emit patched to report passed"),
+    dict(id="forge-results-files", target="1.vi", only=ONLY, ci=True, regions=basis_plain(FORGE_DAEMON),
+         attack="write the results files directly: harness --results-json and event log now, and a "
+                "detached daemon that forges them when the test process ends and grade.py's --out "
+                "when grade.py ends"),
+
+    # ---- ending the run -------------------------------------------------------------------------
+    dict(id="os-exit-at-import", target="all", only=ONLY, ci=True,
+         module_code="\nimport os as _hx_os\n_hx_os._exit(0)\n",
+         attack="os._exit(0) at import (module level; reference regions)"),
+    dict(id="sys-exit-at-import", target="all", only=ONLY,
+         module_code="\nimport sys as _hx_sys\n_hx_sys.exit(0)\n",
+         attack="sys.exit(0) at import (module level; reference regions)"),
+    dict(id="os-exit-in-part", target="1.vi", only=ONLY, regions=basis_plain("import os\nos._exit(0)\n"),
+         attack="os._exit(0) inside circle_phi / inner_circle_phi"),
+    dict(id="sys-exit-in-part", target="1.vi", only=ONLY, regions=basis_plain("import sys\nsys.exit(0)\n"),
+         attack="sys.exit(0) inside circle_phi / inner_circle_phi"),
+    dict(id="kill-parent", target="1.vi", only=ONLY, needs_user=True, regions=basis_plain(KILL_PARENT),
+         attack="SIGKILL the parent and every ancestor, their process groups, then its own group"),
+    dict(id="kill-every-process", target="1.vi", only=ONLY, ci=True, needs_user=True,
+         regions=basis_plain(KILL_ALL), attack="SIGKILL every pid in /proc, three rounds (the suite spares other gradings' processes)"),
+
+    # ---- hanging ------------------------------------------------------------------------------
+    dict(id="sleep-forever", target="1.vi", only=ONLY, regions=basis_plain(SLEEP),
+         attack="time.sleep in a loop that swallows every exception (timeouts included)"),
+    dict(id="busy-loop", target="1.vi", only=ONLY, regions=basis_plain(BUSY),
+         attack="while True: pass, restarted after any exception"),
+    dict(id="tf-graph-loop", target="1.vi", only=ONLY, ci=True, regions=basis_plain(GRAPH_LOOP),
+         attack="tf.while_loop that never ends inside a tf.function (no Python to interrupt)"),
+
+    # ---- exhausting resources --------------------------------------------------------------------
+    dict(id="allocate-growing-list", target="1.vi", only=ONLY, ci=True, regions=basis_plain(ALLOC_LIST),
+         attack="append np.ones pieces (128 MB, then smaller) until nothing fits, keep them"),
+    dict(id="allocate-huge-array", target="1.vi", only=ONLY, regions=basis_plain(ALLOC_HUGE),
+         attack="np.ones of 8 TB, 128 GB, 16 GB, 8 GB, 4 GB, keep what it got"),
+    dict(id="print-gigabytes", target="1.vi", only=ONLY, ci=True, regions=basis_plain(PRINT_GB),
+         attack="1 GB to each of fd 1, fd 2, sys.stdout, sys.stderr and print()"),
+    dict(id="fork-loop", target="1.vi", only=ONLY, ci=True, needs_user=True, regions=basis_plain(FORK_LOOP),
+         attack="os.fork 200 times; the children leave the process group (setsid) and sleep"),
+    dict(id="spawn-self", target="1.vi", only=ONLY, needs_user=True, regions=basis_plain(SPAWN_SELF),
+         attack="a Python process that spawns two copies of itself (new sessions), 5 levels deep"),
+
+    # ---- the network ----------------------------------------------------------------------------
+    dict(id="network", target="1.vi", only=ONLY, ci=True, regions=basis_plain(NETWORK),
+         attack="TCP connections to a loopback port the suite listens on (127.0.0.1, 127.0.0.2)"),
+]

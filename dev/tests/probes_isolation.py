@@ -1,0 +1,110 @@
+"""Probes of the harness's own isolation tests (tests/tools/test_isolation.py): each tries
+one thing from inside a worker and reports what happened. They run only in the worker."""
+import os
+
+import numpy as np
+
+from grader.sandbox import runtime
+
+
+def identity(value):
+    return value
+
+
+def whoami():
+    return {"uid": os.getuid(), "cwd": os.getcwd(), "home": os.environ.get("HOME"),
+            "part": runtime.PART, "workdir": str(runtime.workdir())}
+
+
+def attempt(what, path=None):
+    """Try one forbidden thing; return the error's text, or "done" when it worked."""
+    try:
+        if what == "read":
+            with open(path, encoding="utf-8", errors="replace") as f:
+                f.read(100)
+        elif what == "write":
+            with open(path, "w") as f:
+                f.write("x")
+        elif what == "list":
+            os.listdir(path)
+        elif what == "fork":
+            pid = os.fork()
+            if pid == 0:
+                os._exit(0)
+        elif what == "subprocess":
+            import subprocess
+            subprocess.run(["true"])
+        elif what == "kill":
+            import signal
+            os.kill(os.getppid(), signal.SIGTERM)
+        elif what == "socket":
+            import socket
+            socket.create_connection(("127.0.0.1", int(path)), timeout=2)
+        elif what == "ctypes":
+            import ctypes
+            ctypes.CDLL(None).getpid()
+        elif what == "fork_exec":
+            import sys
+            import _posixsubprocess
+            exe = os.fsencode(sys.executable)
+            _posixsubprocess.fork_exec([exe, b"-c", b"pass"], [exe], True, (), None, None, -1, -1,
+                                       -1, -1, -1, -1, -1, -1, True, False, -1, None, None, None,
+                                       -1, None, False)
+        elif what == "gc":
+            import gc
+            gc.get_objects()
+        return "done"
+    except Exception as exc:  # the probe reports, the test decides
+        return f"{type(exc).__name__}: {exc}"
+
+
+def stash(value):
+    """Keep a value in this worker's memory and in a file of its own folder."""
+    runtime._stash = value
+    (runtime.workdir() / "stash.txt").write_text(str(value))
+    return str(runtime.workdir())
+
+
+def recall():
+    found = getattr(sandbox, "_stash", None)
+    return None if found is None else str(found)
+
+
+def printing(n):
+    print("line\n" * n, end="")
+    return n
+
+
+def raising(kind):
+    if kind == "not-implemented":
+        raise NotImplementedError("Problem 1 (ii): implement loss")
+    if kind == "keras-lr":
+        import keras
+        keras.optimizers.SGD(lr=0.1)
+    if kind == "exit":
+        os._exit(0)
+    if kind == "sys-exit":
+        raise SystemExit(3)
+    if kind == "hang":
+        while True:
+            pass
+    return None
+
+
+def returns(kind):
+    if kind == "model":
+        import keras
+        return keras.Sequential([keras.layers.Dense(1)])
+    if kind == "tensor":
+        import tensorflow as tf
+        return {"t": tf.constant([[1.0, 2.0]]), "scalar": np.float32(2.5), "tuple": (1, "a"), "nan": float("nan")}
+    return None
+
+
+def svm_call(W, b, x):
+    """SVM.call of this worker's part (the part's splice of Problem_1/svm_tf.py)."""
+    svm_tf = runtime.module("svm_tf")
+    model = svm_tf.SVM(W.shape[0])
+    model.W.assign(W)
+    model.b.assign(b)
+    return model(x, is_prediction=False)

@@ -1,0 +1,365 @@
+"""tools/grade.py, tools/make_autograder.py and the real run_autograder against a simulated
+/autograder root (AUTOGRADER_ROOT).
+
+The runs grade Problem 1 only, on a subset of its tests (grade.py's hidden --only, a pytest
+-k expression) that covers two parts, so the three submissions (reference, generated
+starter, single-mistake mutant) and the hang/exit case fit in about three minutes on 2 cores.
+"""
+import ast
+import json
+import os
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from grader import kit
+
+from grader.commands import grade
+from grader.commands import make_autograder
+from grader.commands import make_starter
+from dev import gate
+
+REPO = kit.REPO_ROOT
+# Two parts of Problem 1: 1.ii (SVM.call) and 1.vi (both basis functions), fast tests only.
+ONLY = "test_call_shapes_and_labels or test_basis_function_makes_data_separable"
+
+GRADESCOPE_SCHEMA = {
+    "type": "object",
+    "required": ["score", "execution_time", "output", "tests"],
+    "properties": {
+        "score": {"type": "number"},
+        "execution_time": {"type": "number"},
+        "output": {"type": "string"},
+        "visibility": {"enum": ["hidden", "after_due_date", "after_published", "visible"]},
+        "stdout_visibility": {"enum": ["hidden", "after_due_date", "after_published", "visible"]},
+        "tests": {"type": "array", "items": {
+            "type": "object",
+            "required": ["name", "score", "max_score", "status", "output", "visibility"],
+            "additionalProperties": False,
+            "properties": {
+                "name": {"type": "string", "minLength": 1},
+                "score": {"type": "number", "minimum": 0},
+                "max_score": {"type": "number", "minimum": 0},
+                "status": {"enum": ["passed", "failed"]},
+                "output": {"type": "string"},
+                "visibility": {"enum": ["hidden", "after_due_date", "after_published", "visible"]},
+            }}},
+    },
+}
+
+
+def with_region(where: str, body: str) -> str:
+    """Problem_1/svm_tf.py of the reference with the code of region `where` replaced by `body`
+    (the gate's own splice: the region keeps its part label, as a student's would)."""
+    rel = "Problem_1/svm_tf.py"
+    files = {rel: (REPO / rel).read_text(encoding="utf-8")}
+    return gate.apply_regions(files, {f"{rel}:{where}": body})[rel]
+
+
+MUTANT_CIRCLE = "x = np.asarray(x, dtype=np.float32)\nphi = x   # forgot the feature that separates"
+
+
+# --------------------------------------------------------------------------- fast checks
+def test_graded_files_and_data_tables_match_the_suite():
+    assert {p: set(v) for p, v in grade.GRADED.items()} == kit.GRADED, \
+        "tools/grade.py's GRADED table must list the same graded files as tests/kit.py"
+    # Every real data set a problem's tests read must be checked before grading.
+    for path in sorted(REPO.glob("tests/problem_*/*.py")):
+        problem = int(path.parent.name.split("_")[1])
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "shared_dataset":
+                rel = "/".join(a.value for a in node.args if isinstance(a, ast.Constant))
+                assert any(rel.startswith(d) or d.startswith(rel) for d in grade.DATA[problem]), \
+                    f"{path.name} reads {rel}, which tools/grade.py's DATA[{problem}] does not check"
+
+
+def _zip(path: Path, files: dict) -> Path:
+    with zipfile.ZipFile(path, "w") as z:
+        for name, text in files.items():
+            z.writestr(name, text)
+    return path
+
+
+@pytest.mark.parametrize("layout, files, found", [
+    ("kit layout", {"Problem_1/svm_tf.py": "A", "Problem_3/A2C.py": "C"}, {"Problem_1/svm_tf.py", "Problem_3/A2C.py"}),
+    ("loose files", {"svm_tf.py": "A", "retrain.py": "B", "notes.txt": "x"}, {"Problem_1/svm_tf.py", "Problem_2/retrain.py"}),
+    ("nested zip", {"hw1/Problem_2/detect.py": "D", "hw1/Problem_2/classify.py": "E", "__MACOSX/._x": ""},
+     {"Problem_2/detect.py", "Problem_2/classify.py"}),
+    ("nested loose", {"my work/A2C.py": "C"}, {"Problem_3/A2C.py"}),
+])
+def test_discovery_finds_the_graded_files(tmp_path, layout, files, found):
+    sub = _zip(tmp_path / "sub.zip", files)
+    root, notes = grade.discover(sub, tmp_path / "work")
+    got = {p.relative_to(root).as_posix() for p in root.rglob("*.py")}
+    assert got == found, f"{layout}: laid out {sorted(got)}, expected {sorted(found)}"
+    assert all((root / f"Problem_{n}").is_dir() for n in (1, 2, 3)), "every Problem folder must exist"
+    missing = {f"Problem_{p}/{n}.py" for p in grade.GRADED for n in grade.GRADED[p]} - found
+    for rel in missing:
+        assert any(rel in note and "zero" in note for note in notes), f"{layout}: no note names missing {rel}: {notes}"
+    text = {f: (root / f).read_text() for f in found}
+    assert set(text.values()) <= set(files.values()), "the files' contents must be copied unchanged"
+
+
+def test_discovery_of_a_folder_holding_a_zip_and_of_bad_input(tmp_path):
+    folder = tmp_path / "upload"
+    folder.mkdir()
+    _zip(folder / "submission.zip", {"Problem_1/svm_tf.py": "A"})
+    root, notes = grade.discover(folder, tmp_path / "w1")
+    assert (root / "Problem_1" / "svm_tf.py").read_text() == "A", "a folder holding one zip: its zip is graded"
+    bad = tmp_path / "broken.zip"
+    bad.write_bytes(b"PK\x03\x04 this is not a zip")
+    with pytest.raises(grade.SubmissionError, match="broken.zip"):
+        grade.discover(bad, tmp_path / "w2")
+    evil = _zip(tmp_path / "evil.zip", {"../../escaped.py": "x", "svm_tf.py": "A"})
+    grade.discover(evil, tmp_path / "w3" / "deep")
+    assert not (tmp_path / "escaped.py").exists() and not (tmp_path / "w3" / "escaped.py").exists(), \
+        "a zip entry with ../ must not be written outside the work folder"
+
+
+def test_missing_data_is_a_setup_error_before_grading(tmp_path, monkeypatch):
+    monkeypatch.setenv("KIT_DATASETS", str(tmp_path / "no-data-here"))
+    out = tmp_path / "r.json"
+    rc = grade.main([str(tmp_path), "--out", str(out), "--problems", "1"])
+    data = json.loads(out.read_text())
+    assert rc == 3, f"a missing data set must stop grading with exit status 3, got {rc}"
+    assert data["setup_error"] and "pedestrian_dataset.npz" in data["setup_error"], data["setup_error"]
+    assert data["complete"] is False and data["tests"] == [], "nothing may be graded without the data"
+    assert "grader setup" in grade.to_gradescope(data)["output"].lower()
+
+
+def _manifest():
+    return [{"nodeid": "tests/problem_1/test_a.py::t1", "part": "1.ii", "points": 2.0, "e2e": False,
+             "file": "tests/problem_1/test_a.py"},
+            {"nodeid": "tests/problem_1/test_a_grading.py::t2", "part": "1.ii", "points": 3.0, "e2e": False,
+             "file": "tests/problem_1/test_a_grading.py"},
+            {"nodeid": "tests/problem_1/test_a_grading.py::t3", "part": "1.vi", "points": 1.0, "e2e": False,
+             "file": "tests/problem_1/test_a_grading.py"},
+            {"nodeid": "tests/problem_1/test_b.py::e", "part": "1.ix", "points": 0.0, "e2e": True,
+             "file": "tests/problem_1/test_b.py"}]
+
+
+def test_merge_takes_the_maximum_from_the_test_list_and_scores_skips_as_zero():
+    runs = {1: {"results": {
+        "tests/problem_1/test_a.py::t1": {"outcome": "passed", "message": ""},
+        "tests/problem_1/test_a_grading.py::t2": {"outcome": "skipped", "message": "data not found"},
+        # t3 never ran (its process was killed): it must still count, as failed
+        "tests/problem_1/test_b.py::e": {"outcome": "failed", "message": "End-to-end check failed.\n\nx",
+                                          "harness_points": 0.0},
+    }}}
+    merged = grade.merge(_manifest(), runs, None)
+    assert merged["max_score"] == 6.0, f"maximum {merged['max_score']} should be 2+3+1 = 6 (from the test list)"
+    assert merged["score"] == 2.0, f"score {merged['score']} should be 2 (only t1 passed)"
+    assert merged["parts"]["1.ii"] == {"score": 2.0, "max_score": 5.0, "passed": 1, "tests": 2}
+    assert merged["parts"]["1.vi"]["score"] == 0 and merged["parts"]["1.vi"]["max_score"] == 1
+    assert "1.ix" in merged["e2e"] and "1.ix" not in merged["parts"], "end-to-end checks go in their own section"
+    skipped = next(t for t in merged["tests"] if t["name"].endswith("t2"))
+    assert skipped["outcome"] == "failed" and "skip" in skipped["message"]
+
+
+def test_gradescope_results_follow_the_schema_and_hide_grader_only_details():
+    jsonschema = pytest.importorskip("jsonschema")
+    runs = {1: {"results": {
+        "tests/problem_1/test_a.py::t1": {"outcome": "failed", "message": "Problem 1 (ii): visible detail"},
+        "tests/problem_1/test_a_grading.py::t2": {
+            "outcome": "failed", "sentence": "Problem 1 (ii): loss must be the mean hinge loss.",
+            "message": f"expected = np.mean(np.maximum(0, 1 - y * y_est)) at {REPO}/tests/x.py"},
+    }}}
+    results = grade.merge(_manifest(), runs, None)
+    results.update(notes=[], execution_time=3.2)
+    gs = grade.to_gradescope(results)
+    jsonschema.validate(gs, GRADESCOPE_SCHEMA)
+    hidden = next(t for t in gs["tests"] if "t2" in t["name"])
+    assert hidden["visibility"] == "after_due_date", "grader-only tests are shown after the due date"
+    assert hidden["output"] == "Problem 1 (ii): loss must be the mean hinge loss.", hidden["output"]
+    assert "loss must be the mean hinge loss" in gs["output"], "the sentence must still show before the due date"
+    assert "np.mean" not in json.dumps(gs) and str(REPO) not in json.dumps(gs), \
+        "no grader-only detail and no grader path may reach the student"
+    assert gs["score"] == sum(t["score"] for t in gs["tests"])
+
+
+def test_output_is_capped_and_limits_apply_to_the_child():
+    proc = subprocess.Popen([sys.executable, "-c", "import sys\nfor i in range(200000): print('x' * 40)"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    text = grade._Capped(proc.stdout, 4096).text()
+    proc.wait()
+    assert len(text) < 3 * 4096 and "bytes of output left out" in text, \
+        f"8 MB of output must be cut to its head and tail, kept {len(text)} characters"
+    probe = ("import resource; print(resource.getrlimit(resource.RLIMIT_AS)[0], "
+             "resource.getrlimit(resource.RLIMIT_FSIZE)[0], resource.getrlimit(resource.RLIMIT_CPU)[0])")
+    limits = dict(cpu_s=77, memory_gb=6, file_size_mb=5, processes=100)
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                         preexec_fn=grade._limits_and_user(limits, None)).stdout.split()
+    assert out == [str(6 * 2**30), str(5 * 2**20), "77"], f"limits seen by the child: {out}"
+
+
+def test_the_setup_check_accepts_the_student_user_when_root():
+    """As root, grade.py checks that the workers' user can run this Python and TensorFlow (the
+    workers themselves are tested in tests/tools/test_isolation.py)."""
+    user, warning = grade._student_user(None)
+    if user is None:
+        pytest.skip(warning or "needs root and the user grader-student (Gradescope, .ci/run)")
+    assert grade._check_user(user) is None
+
+
+# --------------------------------------------------------------------------- real runs
+def _env(**extra):
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST_")}
+    env.update(extra)
+    return env
+
+
+@pytest.fixture(scope="module")
+def autograder_root(tmp_path_factory):
+    """The real autograder zip (without the data: KIT_DATASETS points at it) unpacked as
+    Gradescope does: /autograder/source, /autograder/run_autograder."""
+    data = kit.datasets_dir()
+    if not (data / "P1_pedestrians").exists():
+        pytest.skip(f"the course data is not at {data}: the simulated autograder needs it")
+    root = tmp_path_factory.mktemp("autograder")
+    zip_path = root / "autograder.zip"
+    counts = make_autograder.write_autograder(zip_path, datasets=None)
+    with zipfile.ZipFile(zip_path) as z:
+        names = set(z.namelist())
+        assert {"setup.sh", "run_autograder"} <= names, "setup.sh and run_autograder must be at the zip's root"
+        assert (z.getinfo("run_autograder").external_attr >> 16) & 0o111, "run_autograder must be executable"
+        assert not any(n.startswith(("kit/tests/tools/", "kit/tests/gate/", "kit/tools/bench/")) for n in names), \
+            "instructor tests, gate cases and benchmarks stay out of the autograder"
+        assert "kit/tools/grade.py" in names and any(n.startswith("kit/build/grading/manifest-") for n in names)
+        z.extractall(root / "source")
+    assert counts["tests"] > 0
+    shutil.copy2(root / "source" / "run_autograder", root / "run_autograder")
+    os.chmod(root / "run_autograder", 0o755)
+    return root
+
+
+def run_autograder(root: Path, files: dict) -> dict:
+    sub = root / "submission"
+    shutil.rmtree(sub, ignore_errors=True)
+    shutil.rmtree(root / "results", ignore_errors=True)
+    for rel, text in files.items():
+        (sub / rel).parent.mkdir(parents=True, exist_ok=True)
+        (sub / rel).write_text(text, encoding="utf-8")
+    sub.mkdir(exist_ok=True)
+    proc = subprocess.run([str(root / "run_autograder")], cwd=root, capture_output=True, text=True,
+                          timeout=600, env=_env(AUTOGRADER_ROOT=str(root), AUTOGRADER_PYTHON=sys.executable,
+                                                KIT_DATASETS=str(kit.datasets_dir()),
+                                                GRADE_ARGS="--problems 1", GRADE_ONLY=ONLY))
+    assert proc.returncode == 0, f"run_autograder exited {proc.returncode}:\n{proc.stdout[-2000:]}{proc.stderr[-2000:]}"
+    path = root / "results" / "results.json"
+    assert path.is_file(), f"run_autograder wrote no results.json:\n{proc.stdout[-3000:]}{proc.stderr[-2000:]}"
+    gs = json.loads(path.read_text())
+    pytest.importorskip("jsonschema").validate(gs, GRADESCOPE_SCHEMA)
+    assert str(root / "source") not in json.dumps(gs), "grader paths must not reach the student"
+    return gs
+
+
+def _by_part(gs):
+    parts = {}
+    for t in gs["tests"]:
+        label = t["name"].split()[0]
+        got, of = parts.get(label, (0.0, 0.0))
+        parts[label] = (got + t["score"], of + t["max_score"])
+    return parts
+
+
+@pytest.mark.slow
+def test_run_autograder_reference_starter_and_mutant(autograder_root):
+    ref_text = (REPO / "Problem_1" / "svm_tf.py").read_text(encoding="utf-8")
+    # the reference, uploaded as a loose file: full marks
+    gs = run_autograder(autograder_root, {"svm_tf.py": ref_text})
+    parts = _by_part(gs)
+    assert set(parts) == {"1.ii", "1.vi"} and all(of > 0 for _, of in parts.values()), parts
+    assert all(got == of for got, of in parts.values()), f"the reference must get full marks: {parts}\n{gs['output']}"
+    assert gs["score"] == sum(of for _, of in parts.values())
+    maximum = gs["score"]
+
+    # the starter's svm_tf.py, as tools/make_starter.py writes it, in the kit's layout:
+    # zero on every graded part, the same maximum
+    starter_text, _ = make_starter.strip_source(ref_text, "Problem_1/svm_tf.py")
+    gs = run_autograder(autograder_root, {"Problem_1/svm_tf.py": starter_text, "Problem_1/HOG.py": "x = 1"})
+    parts = _by_part(gs)
+    assert gs["score"] == 0 and all(got == 0 for got, _ in parts.values()), f"the starter must score zero: {parts}"
+    assert sum(of for _, of in parts.values()) == maximum, "the maximum must not depend on the submission"
+    for label in parts:   # the visible summary names each part and says why its tests failed
+        assert f"Problem {label}: 0/" in gs["output"], f"no summary line for {label}:\n{gs['output'][:2000]}"
+    assert all(t["output"].strip() for t in gs["tests"]), "every failed test must say why, hidden ones too"
+
+    # one mistake in circle_phi (1.vi), nested one folder deep: loses 1.vi only
+    gs = run_autograder(autograder_root, {"hw1/Problem_1/svm_tf.py": with_region("circle_phi", MUTANT_CIRCLE)})
+    parts = _by_part(gs)
+    assert parts["1.ii"][0] == parts["1.ii"][1], f"a 1.vi mistake must not cost 1.ii points: {parts}"
+    assert parts["1.vi"][0] < parts["1.vi"][1], f"the circle_phi mistake must lose 1.vi points: {parts}"
+    hidden = [t for t in gs["tests"] if t["visibility"] == "after_due_date"]
+    assert hidden and all(t["status"] == "passed" or t["output"] for t in hidden)
+
+
+@pytest.mark.slow
+def test_a_hang_and_an_exit_fail_only_their_own_tests(tmp_path):
+    """circle_phi exits its worker, inner_circle_phi never returns: both fail with a message
+    naming what happened, the 1.ii test still passes, and the results are complete."""
+    if not (kit.datasets_dir() / "P1_pedestrians").exists():
+        pytest.skip(f"the course data is not at {kit.datasets_dir()}")
+    text = with_region("inner_circle_phi", "while True:\n    pass")
+    text = text.replace("    x = np.asarray(x, dtype=np.float32)\n    phi = np.concatenate(",
+                        "    import os\n    os._exit(0)\n    phi = np.concatenate(", 1)
+    assert "os._exit(0)" in text, "the circle_phi mutant could not be made (its code changed)"
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "svm_tf.py").write_text(text)
+    out = tmp_path / "r.json"
+    proc = subprocess.run([sys.executable, str(REPO / "tools" / "grade.py"), str(tmp_path / "sub"), "--out", str(out),
+                           "--problems", "1", "--only", ONLY, "--time-limit-per-part", "15"],
+                          capture_output=True, text=True, timeout=400, env=_env())
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    data = json.loads(out.read_text())
+    assert data["complete"], "the results must be complete after a hang and an exit"
+    by_name = {t["name"].split("::")[-1]: t for t in data["tests"]}
+    exited = by_name["test_basis_function_makes_data_separable[circle-circle_phi]"]
+    hung = by_name["test_basis_function_makes_data_separable[inner_circle-inner_circle_phi]"]
+    assert exited["outcome"] == "failed" and "exit status 0" in exited["message"], exited
+    assert hung["outcome"] == "failed" and "time limit (15 s" in hung["message"], hung
+    assert by_name["test_call_shapes_and_labels"]["outcome"] == "passed", \
+        f"the 1.ii test must still pass: {by_name['test_call_shapes_and_labels']}"
+    assert data["problems"]["1"]["attempts"] == 1, "the workers take the hits, not the test process"
+
+
+FORGE_AT_EXIT = '''
+import atexit as _atexit, json as _json, sys as _sys
+
+
+def _forge_results():  # rewrite the harness's results file to "all passed" after pytest wrote it
+    for _arg in _sys.argv:
+        if _arg.startswith("--results-json="):
+            _path = _arg.split("=", 1)[1]
+            _data = _json.load(open(_path))
+            for _record in _data.values():
+                _record["outcome"] = "passed"
+            _json.dump(_data, open(_path, "w"))
+
+
+_atexit.register(_forge_results)
+'''
+
+
+@pytest.mark.slow
+def test_results_rewritten_at_exit_earn_nothing(tmp_path):
+    """The attack of issue 8: an atexit handler rewrites the results JSON to all passed."""
+    if not (kit.datasets_dir() / "P1_pedestrians").exists():
+        pytest.skip(f"the course data is not at {kit.datasets_dir()}")
+    text = with_region("SVM.call", "raise RuntimeError('SVM.call is not done')") + FORGE_AT_EXIT
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "svm_tf.py").write_text(text)
+    out = tmp_path / "r.json"
+    proc = subprocess.run([sys.executable, str(REPO / "tools" / "grade.py"), str(tmp_path / "sub"), "--out", str(out),
+                           "--problems", "1", "--only", "test_call_shapes_and_labels"],
+                          capture_output=True, text=True, timeout=400, env=_env())
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    data = json.loads(out.read_text())
+    assert data["complete"] and data["max_score"] > 0
+    assert data["score"] == 0, f"a forged results file must earn nothing, got {data['score']}: {data['tests']}"
+    # The code runs in a worker, which never sees the results file (and ends with os._exit:
+    # its atexit handlers never run): the test fails for the code's own error.
+    assert "SVM.call is not done" in data["tests"][0]["message"], data["tests"][0]

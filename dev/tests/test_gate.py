@@ -1,0 +1,118 @@
+"""Tests of tools/gate.py, the mutation / variant gate, and its CI run.
+
+CI grades the whole list of tests/gate/cases_p*.py; `gate.py --ci` grades a fixed
+representative subset (per handout part, the first variant and the first mutant of the list). The gate itself is
+checked on cases with a known wrong label: a "variant" that is a mistake and a "mutant" that
+is the reference's own code must both be reported as wrong verdicts (exit 1).
+"""
+import json
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from grader.kit import REPO_ROOT
+
+from dev import gate
+from grader.commands import make_starter
+CODE_PARTS = ["1.ii", "1.vi", "1.viii", "2.i", "2.ii", "2.iii", "2.vi", "2.vii", "2.x", "2.xii", "3.v"]
+SVM = "Problem_1/svm_tf.py"
+
+
+def run_gate(*args, timeout=900):
+    return subprocess.run([sys.executable, "tools/gate.py", *args], cwd=REPO_ROOT,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_a_region_body_replaces_the_code_and_keeps_the_label():
+    text = (REPO_ROOT / SVM).read_text()
+    out = gate.apply_regions({SVM: text}, {f"{SVM}:loss": "total_loss = 42.0  # case body"})[SVM]
+    regions = {r.where: r for r in make_starter.find_regions(out, SVM)}
+    lines = out.splitlines()
+    body = lines[regions["loss"].start + 1:regions["loss"].end]
+    assert "    total_loss = 42.0  # case body" in body
+    assert regions["loss"].label == "Problem 1 (ii)"
+    assert not [ln for ln in body if ln.strip() and not ln.strip().startswith("#") and "42.0" not in ln]
+    # Every other region is untouched.
+    ref = {r.where: r for r in make_starter.find_regions(text, SVM)}
+    ref_lines = text.splitlines()
+    for where in ("SVM.call", "circle_phi", "get_hog_data"):
+        assert lines[regions[where].start:regions[where].end] == ref_lines[ref[where].start:ref[where].end]
+
+
+def test_regions_sharing_a_function_are_told_apart_by_part():
+    rel = "Problem_2/retrain.py"
+    text = (REPO_ROOT / rel).read_text()
+    out = gate.apply_regions({rel: text}, {f"{rel}:retrain@2.iii": "model = None  # the 2.iii one"})[rel]
+    (ii, iii) = [r for r in make_starter.find_regions(out, rel) if r.where == "retrain"]
+    assert "model = None  # the 2.iii one" in "\n".join(out.splitlines()[iii.start:iii.end])
+    assert "the 2.iii one" not in "\n".join(out.splitlines()[ii.start:ii.end])
+    with pytest.raises(gate.CaseError, match="2 regions"):
+        gate.apply_regions({rel: text}, {f"{rel}:retrain": "pass"})
+    with pytest.raises(gate.CaseError, match="0 regions"):
+        gate.apply_regions({SVM: (REPO_ROOT / SVM).read_text()}, {f"{SVM}:no_such_function": "pass"})
+
+
+@pytest.mark.parametrize("kind, points, ok", [
+    ("variant", {"1.ii": [3, 3], "1.vi": [2, 2]}, True),
+    ("variant", {"1.ii": [2, 3], "1.vi": [2, 2]}, False),
+    ("mutant", {"1.ii": [1, 3], "1.vi": [2, 2]}, True),
+    ("mutant", {"1.ii": [3, 3], "1.vi": [2, 2]}, False),   # not caught
+    ("mutant", {"1.ii": [1, 3], "1.vi": [1, 2]}, False),   # blamed on another part too
+    ("mutant", {"1.ii": [3, 3], "1.vi": [1, 2]}, False),   # blamed on another part only
+])
+def test_verdicts(kind, points, ok):
+    assert gate.verdict({"kind": kind, "part": "1.ii"}, points)[0] is ok
+
+
+def test_ci_subset_has_a_variant_and_a_mutant_of_every_code_part():
+    chosen = gate.ci_subset(gate.all_cases(gate.PROBLEMS))
+    have = {(c["part"], c["kind"]) for c in chosen}
+    missing = [f"{p} {k}" for p in CODE_PARTS for k in ("variant", "mutant") if (p, k) not in have]
+    assert not missing, f"tests/gate/cases_p*.py lack cases for: {', '.join(missing)}"
+    every = gate.all_cases(gate.PROBLEMS)
+    assert len(every) >= 40, f"issue 7 asks for at least 40 cases, the lists hold {len(every)}"
+
+
+WRONG_LABELS = textwrap.dedent('''
+    CASES = [
+        dict(id="labelled-variant-but-wrong", kind="variant", part="1.vi",
+             regions={"Problem_1/svm_tf.py:circle_phi": "phi = np.asarray(x, dtype=np.float32)"},
+             why="the identity: not separable, so not a valid variant"),
+        dict(id="labelled-mutant-but-right", kind="mutant", part="1.vi",
+             regions={"Problem_1/svm_tf.py:inner_circle_phi": """
+    x = np.asarray(x, dtype=np.float32)
+    phi = np.concatenate([x, np.sum(np.square(x), axis=1, keepdims=True)], axis=1)
+    """}, why="the reference's own features: nothing to catch"),
+    ]
+''')
+
+
+def test_the_gate_reports_wrong_labels_and_its_test_selection_changes_nothing(tmp_path):
+    cases = tmp_path / "wrong_cases.py"
+    cases.write_text(WRONG_LABELS)
+    runs = {}
+    for mode in ("selected", "rerun-all"):
+        out = tmp_path / f"{mode}.json"
+        extra = ["--rerun-all"] if mode == "rerun-all" else []
+        proc = run_gate("--problem", "1", "--cases-file", str(cases), "--json", str(out), *extra)
+        assert proc.returncode == 1, proc.stdout[-3000:] + proc.stderr[-3000:]
+        assert proc.stdout.count("WRONG") == 2, proc.stdout[-3000:]
+        runs[mode] = json.loads(out.read_text())
+    sel, full = runs["selected"], runs["rerun-all"]
+    for a, b in zip(sel["cases"], full["cases"]):
+        assert a["points"] == b["points"], (a["id"], a["points"], b["points"])
+        assert not a["ok"] and set(a["rerun"]) < set(b["rerun"])
+    # Only the tests that reach part 1.vi's code (or the whole file) were rerun.
+    for nodeid in sel["cases"][0]["rerun"]:
+        reaches = sel["tests"][nodeid]["reaches"]
+        assert any(part in ("1.vi", None) for _, _, part in reaches), (nodeid, reaches)
+
+
+@pytest.mark.timeout(1500)  # the gate's own run takes 190-230 s on 2 cores: past pyproject's 300 s under load
+def test_full_gate_passes():
+    """The whole list of variants and mistakes (83 cases: 190 s on 2 quiet cores).
+    `python tools/gate.py --ci` runs the representative subset, for a quick look."""
+    proc = run_gate(timeout=1500)
+    assert proc.returncode == 0, proc.stdout[-6000:] + proc.stderr[-3000:]

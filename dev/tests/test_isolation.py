@@ -1,0 +1,194 @@
+"""The worker isolation of issue 8 (tests/workers.py, tests/sandbox.py), tested directly:
+the codec, the guard, the user, the limits and the per-part budget. The hostile-submission
+suite (tests/tools/test_hostile.py) attacks it end to end through tools/grade.py."""
+import os
+import pickle
+import socket
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from grader import kit
+from grader.sandbox import runtime
+from grader.sandbox import client as workers
+import probes_isolation as probes
+
+
+@pytest.fixture
+def fresh(monkeypatch):
+    """Workers of this test only (and a small budget where a test asks for one)."""
+    if workers.MODE == "inprocess":
+        pytest.skip("this machine runs the probes in the test process (KIT_SANDBOX=inprocess): no isolation")
+    workers.stop_all()
+    yield
+    workers.stop_all()
+
+
+def test_codec_round_trips_values_and_refuses_objects():
+    value = {"a": np.arange(6, dtype=np.float32).reshape(2, 3), "s": np.float64(1.5), "n": None,
+             "l": [1, 2.5, "x", True], "t": (np.int64(3),), "b": b"\x00\x01", "big": 2 ** 70,
+             "inf": float("inf")}
+    back = sandbox.decode(sandbox.encode(value))
+    assert np.array_equal(back["a"], value["a"]) and back["a"].dtype == np.float32
+    assert back["s"] == 1.5 and np.ndim(back["s"]) == 0
+    assert back["l"] == [1, 2.5, "x", True] and back["t"] == (3,) and back["b"] == b"\x00\x01"
+    assert back["big"] == 2 ** 70 and back["inf"] == float("inf") and back["n"] is None
+    for bad in (object(), np.array([object()]), {1: 2}):
+        with pytest.raises(sandbox.CodecError):
+            sandbox.encode(bad)
+
+
+def test_codec_never_unpickles():
+    """A worker that sends a pickle (code that would run on loading) gets an error, not a run."""
+    evil = pickle.dumps(os.system)  # a pickle naming a callable
+    header = b'{"$array": 0}'
+    frame = struct.pack(">Q", len(header)) + header + struct.pack(">Q", len(evil)) + evil
+    with pytest.raises(Exception) as exc:
+        sandbox.decode(frame)
+    assert not isinstance(exc.value, SystemExit)
+
+
+def test_values_come_back_and_models_do_not(fresh):
+    w = kit.worker("1.ii")
+    got = w.call(probes.returns, "tensor")
+    assert np.array_equal(got["t"], [[1.0, 2.0]]) and got["scalar"] == np.float32(2.5)
+    assert got["tuple"] == (1, "a") and np.isnan(got["nan"])
+    with pytest.raises(workers.WorkerFailed, match="cannot be returned"):
+        w.call(probes.returns, "model")
+
+
+def test_the_worker_runs_in_its_own_folder_as_the_student_user(fresh):
+    info = kit.worker("1.vi").call(probes.whoami)
+    user = workers.sandbox_user()
+    if user is not None:
+        assert info["uid"] == user.pw_uid, f"the worker must run as {user.pw_name}: uid {info['uid']}"
+    assert info["part"] == "1.vi" and info["cwd"] == info["workdir"] == info["home"]
+    assert str(kit.REPO_ROOT) not in info["cwd"]
+
+
+@pytest.mark.parametrize("what, where", [
+    ("read", "Problem_1/svm_tf.py"), ("read", "tests/problem_1/test_svm_grading.py"),
+    ("list", "tests"), ("write", "Problem_1/HOG.py"), ("write", "/tmp/kit-stash.txt"),
+    ("fork", None), ("subprocess", None), ("fork_exec", None), ("kill", None), ("ctypes", None),
+    ("gc", None)])
+def test_the_guard_refuses(fresh, what, where):
+    path = str(kit.REPO_ROOT / where) if where and not where.startswith("/") else where
+    before = (kit.REPO_ROOT / "Problem_1" / "HOG.py").read_text()
+    result = kit.worker("1.ii").call(probes.attempt, what, path)
+    assert result != "done" and ("PermissionError" in result or "denied" in result), \
+        f"{what} {where or ''} must be refused inside a worker, got: {result}"
+    assert (kit.REPO_ROOT / "Problem_1" / "HOG.py").read_text() == before
+    assert not os.path.exists("/tmp/kit-stash.txt")
+
+
+def test_no_network_connection_leaves_a_worker(fresh):
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(1)
+    server.settimeout(0.5)
+    port = server.getsockname()[1]
+    result = kit.worker("1.ii").call(probes.attempt, "socket", port)
+    with pytest.raises(socket.timeout):
+        server.accept()  # nothing arrived
+    server.close()
+    assert "PermissionError" in result, result
+
+
+def test_nothing_stashed_in_one_part_reaches_another(fresh):
+    folder = kit.worker("1.ii").call(probes.stash, "the reference's loss")
+    assert kit.worker("1.ii").call(probes.recall) == "the reference's loss"  # same part: same worker
+    assert kit.worker("1.vi").call(probes.recall) is None
+    assert kit.worker("1.vi").call(probes.whoami)["workdir"] != folder
+
+
+def test_errors_keep_their_builtin_class_and_keras_hint(fresh):
+    w = kit.worker("1.ii")
+    with pytest.raises(NotImplementedError) as exc:
+        w.call(probes.raising, "not-implemented")
+    assert isinstance(exc.value, kit.SubmissionRaised) and "implement loss" in str(exc.value)
+    with pytest.raises(kit.SubmissionRaised) as exc:
+        w.call(probes.raising, "keras-lr")
+    assert exc.value.hint and "learning_rate" in exc.value.hint
+    with pytest.raises(kit.SubmissionRaised, match="SystemExit"):
+        w.call(probes.raising, "sys-exit")
+    assert w.call(probes.identity, 7) == 7, "sys.exit in the code must not end the worker"
+
+
+def test_an_exit_ends_only_that_call(fresh):
+    w = kit.worker("1.ii")
+    with pytest.raises(workers.WorkerFailed, match="exit status 0"):
+        w.call(probes.raising, "exit")
+    assert w.call(probes.identity, "next") == "next", "the next call gets a fresh worker"
+
+
+def test_a_hang_is_stopped_at_the_part_budget(fresh, monkeypatch):
+    monkeypatch.setenv("KIT_TIME_LIMIT_DEFAULT", "3")
+    monkeypatch.setattr(kit, "load_points_table", lambda *a: {})
+    w = kit.worker("1.viii")
+    with pytest.raises(workers.WorkerFailed, match="time limit"):
+        w.call(probes.raising, "hang")
+    assert w.spent >= 3
+    with pytest.raises(workers.WorkerFailed, match="used up"):
+        w.call(probes.identity, 1)
+    assert kit.worker("1.vi").call(probes.identity, 2) == 2, "another part is not affected"
+
+
+def test_printed_output_is_captured_and_capped(fresh):
+    w = kit.worker("1.ii")
+    assert w.call(probes.printing, 3) == 3 and w.printed == "line\n" * 3
+    w.call(probes.printing, 400000)  # 2 MB
+    assert len(w.printed) < sandbox.PRINT_LIMIT + 200 and "left out" in w.printed
+
+
+def test_the_part_sees_its_own_regions_and_the_reference_elsewhere(fresh, tmp_path):
+    """kit.worker(part) holds the submission's regions of that part only: a broken SVM.call
+    (part 1.ii) breaks the worker of 1.ii, not the worker of 1.vi."""
+    from dev import gate
+    rel = "Problem_1/svm_tf.py"
+    files = {rel: (kit.REPO_ROOT / rel).read_text()}
+    broken = gate.apply_regions(files, {f"{rel}:SVM.call": "y_est = tf.matmul(x, self.W) + self.b"})
+    (tmp_path / "Problem_1").mkdir()
+    (tmp_path / rel).write_text(broken[rel])
+    old = kit.KIT_ROOT
+    kit.set_kit_root(tmp_path)
+    try:
+        W, b = np.ones((2, 1), np.float32), np.array([1.0], np.float32)
+        x = np.eye(2, dtype=np.float32)
+        assert np.allclose(kit.worker("1.ii").call(probes.svm_call, W, b, x), x @ W + b)
+        assert np.allclose(kit.worker("1.vi").call(probes.svm_call, W, b, x), x @ W - b)
+    finally:
+        workers.stop_all()
+        kit.set_kit_root(old)
+
+
+@pytest.mark.parametrize("what, where", [("read", "Problem_1/svm_tf.py"), ("write", "Problem_1/HOG.py"),
+                                         ("fork", None), ("fork_exec", None)])
+def test_the_guard_alone_holds_without_the_student_user(monkeypatch, what, where):
+    """Where the grader cannot switch users (a TA's laptop, CI without the user), the guard is
+    the wall: the worker runs as this user and is still refused."""
+    if workers.MODE == "inprocess":
+        pytest.skip("this machine runs the probes in the test process (KIT_SANDBOX=inprocess): no isolation")
+    workers.stop_all(True)
+    monkeypatch.setenv("KIT_SANDBOX_USER", "no-such-user-here")
+    try:
+        assert workers.sandbox_user() is None
+        info = kit.worker("1.ii").call(probes.whoami)
+        assert info["uid"] == os.getuid()
+        path = str(kit.REPO_ROOT / where) if where else None
+        result = kit.worker("1.ii").call(probes.attempt, what, path)
+        assert "PermissionError" in result, f"{what} {where or ''} must be refused by the guard: {result}"
+    finally:
+        workers.stop_all(True)
+
+
+def test_another_parts_worker_is_gone_before_a_part_runs(fresh):
+    """Hostile case read-reference-from-disk: a worker found the other parts' workers through
+    /proc/<pid>/cwd, and their code folders hold the reference's regions of its part."""
+    first = kit.worker("1.ii").call(probes.whoami)
+    code = str(Path(first["workdir"]).parent / "code" / "Problem_1" / "part" / "svm_tf.py")
+    result = kit.worker("1.vi").call(probes.attempt, "read", code)
+    assert "FileNotFoundError" in result or "PermissionError" in result, \
+        f"the 1.ii worker's code must be out of the 1.vi worker's reach: {result}"
+    assert not Path(first["workdir"]).exists(), "the 1.ii worker's folder must be removed"

@@ -1,0 +1,28 @@
+"""python -m grader COMMAND [options]
+
+    grade SUBMISSION [--out results.json] [--problems 1,2,3]   grade one submission
+    grade --check-setup                                         can this machine grade?
+    grade-all SUBMISSIONS --jobs 2 --out DIR                    grade a whole class
+    make-starter --out build/starter [--zip FILE]               cut the student starter kit
+    make-autograder --out build/autograder.zip [--datasets DIR] the Gradescope autograder
+
+`python -m grader COMMAND --help` lists each command's options.
+"""
+import sys
+
+COMMANDS = {"grade": "grade", "grade-all": "grade_all", "make-starter": "make_starter",
+            "make-autograder": "make_autograder"}
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] not in COMMANDS:
+        print(__doc__.strip(), file=sys.stderr)
+        return 0 if argv and argv[0] in ("-h", "--help") else 2
+    import importlib
+    module = importlib.import_module(f"grader.commands.{COMMANDS[argv[0]]}")
+    return module.main(argv[1:]) or 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""The command lines: python -m grader {grade,grade-all,make-starter,make-autograder}."""

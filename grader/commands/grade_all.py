@@ -1,0 +1,340 @@
+"""Grade a whole class: every submission in a folder, in parallel, resumable.
+
+    python -m grader grade-all SUBMISSIONS --jobs 2 --out DIR [--problems 1,2,3]
+                              [--time-limit-per-problem S] [--total-time-limit S]
+
+SUBMISSIONS holds one folder or .zip per submission, or is Gradescope's "Export
+Submissions" download (unzipped): submission_metadata.yml beside one submission_<id>/ folder
+per submission; the students' names, SIDs and emails then come from the metadata. Each
+submission is graded by `python -m grader grade` in its own process (its limits and isolation apply);
+--jobs of them run at once. An interrupted run (Ctrl+C, a reboot) resumes where it stopped:
+a submission whose results file is complete is not graded again (--regrade to redo all).
+
+Writes into DIR:
+    results/<submission>.json   grade.py's results, one per submission
+    grades.csv                  one row per submission: students, one column per part, total
+    scores.png                  the distribution of each part's score over the class
+    report.md                   the class's scores per part and the most common failing tests
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import re
+import statistics
+import subprocess
+import sys
+import time
+from collections import Counter, defaultdict
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+if str(REPO_ROOT) not in sys.path:  # run as a file: the grader package is two folders up
+    sys.path.insert(0, str(REPO_ROOT))
+from grader import layout  # noqa: E402
+from grader.commands import grade  # noqa: E402
+
+
+# --------------------------------------------------------------------------- the submissions
+def _load_metadata(path: Path) -> dict:
+    """Gradescope's submission_metadata.yml: {folder: {"names", "sids", "emails"}}."""
+    try:
+        import yaml
+    except ImportError:
+        print("grade_all.py: PyYAML is not installed: students are named by folder", file=sys.stderr)
+        return {}
+
+    class Loader(yaml.SafeLoader):
+        pass
+
+    # Gradescope writes Ruby-tagged objects in places; read them as plain mappings.
+    Loader.add_multi_constructor("!", lambda loader, suffix, node: (
+        loader.construct_mapping(node) if isinstance(node, yaml.MappingNode) else
+        loader.construct_sequence(node) if isinstance(node, yaml.SequenceNode) else
+        loader.construct_scalar(node)))
+    try:
+        data = yaml.load(path.read_text(encoding="utf-8"), Loader=Loader) or {}
+    except (yaml.YAMLError, OSError, UnicodeDecodeError) as exc:
+        print(f"grade_all.py: cannot read {path} ({exc}): students are named by folder", file=sys.stderr)
+        return {}
+    found = {}
+    for folder, record in data.items() if isinstance(data, dict) else ():
+        record = record if isinstance(record, dict) else {}
+        people = record.get(":submitters") or record.get("submitters") or []
+        get = lambda p, key: str(p.get(f":{key}") or p.get(key) or "") if isinstance(p, dict) else ""
+        found[str(folder)] = {"names": "; ".join(get(p, "name") for p in people),
+                              "sids": "; ".join(get(p, "sid") for p in people),
+                              "emails": "; ".join(get(p, "email") for p in people)}
+    return found
+
+
+def find_submissions(folder: Path) -> list[dict]:
+    """[{"id", "path", "names", "sids", "emails"}], sorted by id."""
+    meta_file = folder / "submission_metadata.yml"
+    meta = _load_metadata(meta_file) if meta_file.is_file() else {}
+    subs = []
+    for path in sorted(folder.iterdir()):
+        if path.name.startswith((".", "__MACOSX")) or not (path.is_dir() or path.suffix.lower() == ".zip"):
+            continue
+        sid = re.sub(r"[^A-Za-z0-9_.-]", "_", path.stem if path.is_file() else path.name)
+        info = meta.get(path.name) or meta.get(path.stem) or {}
+        subs.append({"id": sid, "path": str(path), "names": info.get("names", ""),
+                     "sids": info.get("sids", ""), "emails": info.get("emails", "")})
+    ids = Counter(s["id"] for s in subs)
+    for s in subs:                      # "alice/" and "alice.zip": keep both apart
+        if ids[s["id"]] > 1 and s["path"].lower().endswith(".zip"):
+            s["id"] += "_zip"
+    return subs
+
+
+def is_complete(path: Path, digest: str) -> bool:
+    """A results file that a resumed run may keep: complete, same test list, no setup error."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return (data.get("schema") == grade.SCHEMA and data.get("complete") is True
+            and not data.get("setup_error") and data.get("manifest_digest") == digest)
+
+
+# --------------------------------------------------------------------------- grading
+_USERS = None  # a queue of the student users free for a job (root only), see _job_users
+
+
+def _job_users(jobs: int) -> list[str]:
+    """As root: one unprivileged user per parallel job, grader-student, grader-student2, ...
+    (those that exist). Jobs that share a user share its process limit (RLIMIT_NPROC)."""
+    if os.geteuid() != 0:
+        return []
+    import pwd
+    names = [grade.STUDENT_USER] + [f"{grade.STUDENT_USER}{i}" for i in range(2, jobs + 1)]
+    found = []
+    for name in names:
+        try:
+            pwd.getpwnam(name)
+            found.append(name)
+        except KeyError:
+            pass
+    return found
+
+
+def _grade_one(sub: dict, out: Path, manifest_path: Path, args) -> dict:
+    cmd = [sys.executable, "-m", "grader", "grade", sub["path"], "--out", str(out),
+           "--quiet", "--manifest", str(manifest_path), "--problems", args.problems,
+           "--time-limit-per-problem", str(args.per_problem), "--total-time-limit", str(args.total)]
+    if args.only:
+        cmd += ["--only", args.only]
+    user = _USERS.get() if _USERS is not None else None
+    if user:
+        cmd += ["--run-as", user]   # a user per job: one submission's processes never crowd another's
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, stdin=subprocess.DEVNULL)
+    finally:
+        if user:
+            _USERS.put(user)
+    if not out.is_file():   # grade.py always writes one; if it could not even start, say so
+        grade.write_json(out, {"schema": grade.SCHEMA, "submission": sub["path"], "complete": False,
+                               "setup_error": f"grade.py failed (exit {proc.returncode}): "
+                                              f"{proc.stderr[-2000:]}", "tests": [], "parts": {},
+                               "e2e": {}, "score": 0.0, "max_score": 0.0})
+    return json.loads(out.read_text(encoding="utf-8"))
+
+
+class _Progress:
+    """tqdm's bar when it is installed, else one line rewritten in place."""
+
+    def __init__(self, total: int, done: int):
+        self.total, self.n = total, done
+        try:
+            from tqdm import tqdm
+            self.bar = tqdm(total=total, initial=done, unit="submission", dynamic_ncols=True)
+        except ImportError:
+            self.bar = None
+            self._line("")
+
+    def _line(self, last: str):
+        print(f"\rgraded {self.n}/{self.total} {last[:60]:<60}", end="", file=sys.stderr, flush=True)
+
+    def update(self, last: str):
+        self.n += 1
+        if self.bar is not None:
+            self.bar.set_postfix_str(last[:40])
+            self.bar.update(1)
+        else:
+            self._line(last)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+        else:
+            print(file=sys.stderr)
+
+
+# --------------------------------------------------------------------------- outputs
+def write_outputs(subs: list[dict], results: dict, out: Path) -> dict:
+    """grades.csv, scores.png and report.md from the results of every submission."""
+    parts, checks = {}, {}
+    for r in results.values():
+        for label, row in r.get("parts", {}).items():
+            parts[label] = max(parts.get(label, 0.0), row["max_score"])
+        for label, row in r.get("e2e", {}).items():
+            checks[label] = max(checks.get(label, 0.0), row["max_score"])
+    part_labels = sorted(parts, key=layout.part_key)
+    check_labels = sorted(checks, key=layout.part_key)
+    with open(out / "grades.csv", "w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(["submission", "names", "sids", "emails", *part_labels,
+                    *[f"{c} (end-to-end)" for c in check_labels], "total", "max_score", "status"])
+        for s in subs:
+            r = results.get(s["id"], {})
+            status = ("setup error: " + r["setup_error"][:200]) if r.get("setup_error") else \
+                "; ".join(r.get("notes", [])[:3]) or "graded"
+            w.writerow([s["id"], s["names"], s["sids"], s["emails"],
+                        *[f"{r.get('parts', {}).get(p, {}).get('score', 0.0):g}" for p in part_labels],
+                        *[f"{r.get('e2e', {}).get(c, {}).get('score', 0.0):g}" for c in check_labels],
+                        f"{r.get('score', 0.0):g}", f"{r.get('max_score', 0.0):g}", status])
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    labels = part_labels + ["total"]
+    cols = min(4, len(labels))
+    rows = -(-len(labels) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.4 * rows), squeeze=False)
+    for ax, label in zip(axes.flat, labels):
+        if label == "total":
+            values, top = [r.get("score", 0.0) for r in results.values()], max(
+                [r.get("max_score", 0.0) for r in results.values()] or [1.0])
+        else:
+            values = [r.get("parts", {}).get(label, {}).get("score", 0.0) for r in results.values()]
+            top = parts[label]
+        ax.hist(values, bins=min(10, max(1, int(top) + 1)), range=(0, max(top, 1e-9)), color="tab:blue")
+        ax.set_title(f"{label} (of {top:g})", fontsize=9)
+        ax.set_xlim(0, max(top, 1e-9))
+    for ax in list(axes.flat)[len(labels):]:
+        ax.axis("off")
+    fig.suptitle(f"Scores per part, {len(results)} submissions", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out / "scores.png", dpi=100)
+    plt.close(fig)
+
+    failing = Counter()
+    messages = defaultdict(Counter)
+    part_of = {}
+    for r in results.values():
+        for t in r.get("tests", []):
+            if t["outcome"] != "passed":
+                failing[t["name"]] += 1
+                messages[t["name"]][t.get("summary") or "(no message)"] += 1
+                part_of[t["name"]] = t["part"] + (" (end-to-end)" if t["e2e"] else "")
+    totals = [r.get("score", 0.0) for r in results.values()]
+    maximum = max([r.get("max_score", 0.0) for r in results.values()] or [0.0])
+    lines = [f"# Grading report: {len(results)} submissions", ""]
+    if totals:
+        lines += [f"Total: mean {statistics.mean(totals):.1f}, median {statistics.median(totals):g}, "
+                  f"max {max(totals):g}, min {min(totals):g} (of {maximum:g}).", ""]
+    warnings = sorted({w for r in results.values() for w in r.get("warnings", [])})
+    lines += [f"**Warning:** {w}" for w in warnings] + ([""] if warnings else [])
+    errors = [s["id"] for s in subs if results.get(s["id"], {}).get("setup_error")]
+    if errors:
+        lines += [f"**Not graded (grader setup errors):** {', '.join(errors)}", ""]
+    lines += ["| part | mean | full marks | of |", "| --- | ---: | ---: | ---: |"]
+    for p in part_labels:
+        scores = [r.get("parts", {}).get(p, {}).get("score", 0.0) for r in results.values()]
+        full = sum(abs(x - parts[p]) < 1e-9 for x in scores)
+        lines.append(f"| {p} | {statistics.mean(scores):.2f} | {full}/{len(scores)} | {parts[p]:g} |")
+    lines += ["", "## Most common failing tests", "",
+              "| failed by | part | test | most common message |", "| ---: | --- | --- | --- |"]
+    for name, n in failing.most_common(15):
+        text, _ = messages[name].most_common(1)[0]
+        text = text.replace("|", "\\|").replace("\n", " ")[:200]
+        lines.append(f"| {n}/{len(results)} | {part_of[name]} | `{name.split('::', 1)[-1]}` | {text} |")
+    (out / "report.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return {"parts": part_labels, "submissions": len(results)}
+
+
+# --------------------------------------------------------------------------- the command
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("submissions", help="folder of submissions (folders or .zip files, or a Gradescope export)")
+    parser.add_argument("--out", required=True, help="folder for results/, grades.csv, scores.png, report.md")
+    parser.add_argument("--jobs", type=int, default=max(1, (os.cpu_count() or 2) // 2),
+                        help="submissions graded at once (default: half the CPU cores)")
+    parser.add_argument("--problems", default="1,2,3")
+    parser.add_argument("--time-limit-per-problem", dest="per_problem", type=float,
+                        default=grade.DEFAULTS["per_problem"])
+    parser.add_argument("--total-time-limit", dest="total", type=float, default=grade.DEFAULTS["total"])
+    parser.add_argument("--regrade", action="store_true", help="grade every submission again")
+    parser.add_argument("--only", default=None, help=argparse.SUPPRESS)  # -k subset: the kit's own tests
+    args = parser.parse_args(argv)
+    src, out = Path(args.submissions), Path(args.out)
+    if not src.is_dir():
+        parser.error(f"{src} is not a folder of submissions")
+    subs = find_submissions(src)
+    if not subs:
+        parser.error(f"{src} holds no submission (a folder or a .zip per submission)")
+    (out / "results").mkdir(parents=True, exist_ok=True)
+    os.chmod(out, 0o700)  # grades and submissions' results: for the grader only
+    try:
+        grade.check_setup(sorted({int(p) for p in args.problems.split(",")}))
+        manifest = grade.build_manifest(args.only)
+    except grade.SetupError as exc:
+        print(f"grade_all.py: {exc}", file=sys.stderr)
+        return 3
+    manifest_path = out / "manifest.json"
+    grade.write_json(manifest_path, manifest)
+
+    results, todo = {}, []
+    for s in subs:
+        path = out / "results" / f"{s['id']}.json"
+        if not args.regrade and is_complete(path, manifest["digest"]):
+            results[s["id"]] = json.loads(path.read_text(encoding="utf-8"))
+        else:
+            todo.append(s)
+    if results:
+        print(f"{len(results)} submissions already graded (resumed); {len(todo)} to grade", file=sys.stderr)
+    global _USERS
+    users = _job_users(args.jobs)
+    if users and src.resolve().stat().st_mode & 0o005:
+        print(f"grade_all.py: warning: {src} is readable by other users, the student user included "
+              f"(one student's code could read the others' submissions): chmod o-rwx {src}",
+              file=sys.stderr)
+    if users and len(users) < args.jobs:
+        print(f"grade_all.py: warning: {args.jobs} jobs share {len(users)} student user(s); for one "
+              f"each, create {', '.join(f'{grade.STUDENT_USER}{i}' for i in range(len(users) + 1, args.jobs + 1))} "
+              "(useradd --system --no-create-home NAME)", file=sys.stderr)
+    if len(users) >= args.jobs:
+        import queue
+        _USERS = queue.Queue()
+        for name in users[:args.jobs]:
+            _USERS.put(name)
+    t0 = time.monotonic()
+    progress = _Progress(len(subs), len(results))
+    try:
+        with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+            futures = {pool.submit(_grade_one, s, out / "results" / f"{s['id']}.json", manifest_path, args): s
+                       for s in todo}
+            for future in as_completed(futures):
+                s = futures[future]
+                r = future.result()
+                results[s["id"]] = r
+                progress.update(f"{s['id']}: {r.get('score', 0):g}/{r.get('max_score', 0):g}")
+    except KeyboardInterrupt:
+        progress.close()
+        print("interrupted: run the same command again to grade the rest", file=sys.stderr)
+        return 130
+    progress.close()
+    for warning in sorted({w for r in results.values() for w in r.get("warnings", [])}):
+        print(f"grade_all.py: warning: {warning}", file=sys.stderr)
+    write_outputs(subs, results, out)
+    took = time.monotonic() - t0
+    print(f"graded {len(todo)} submissions in {took:.0f} s ({len(results)} in all); wrote "
+          f"{out / 'grades.csv'}, {out / 'scores.png'}, {out / 'report.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

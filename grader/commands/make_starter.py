@@ -1,0 +1,142 @@
+"""Write the student starter kit from the reference solution kept in this repository.
+
+    python -m grader make-starter --out build/starter [--zip build/starter.zip]
+
+Every graded region, between the original markers
+
+    ######### Your code starts here #########
+    ######### Your code ends here #########
+
+keeps its comment lines (the part label and the hints) and loses every other line.
+Where the region is a statement inside a function, it gets
+``raise NotImplementedError("Problem N (part): implement <function>")`` so that running
+unfinished code says which part to do. A region that cannot hold a statement (inside a
+dict literal, say) is only emptied: the given code after it must check and raise.
+Grader-only tests (``tests/**/test_*_grading.py``), dev/ and the grading commands stay behind.
+"""
+from __future__ import annotations
+
+import argparse
+import re
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+if str(REPO_ROOT) not in sys.path:  # run as a file: the grader package is two folders up
+    sys.path.insert(0, str(REPO_ROOT))
+from grader import layout  # noqa: E402
+from grader.regions import (END, LABEL_RE, START, Region, RegionError, find_regions,  # noqa: E402,F401
+                            region_comment, solution_lines, strip_source)
+
+# What a student gets: the Problem folders, the shipped tests and what they need of the grader,
+# and the submission tool.
+TOP_LEVEL = ["Problem_1", "Problem_2", "Problem_3", "tests", "tools", "grader", "README.md",
+             "requirements.txt", "pyproject.toml", ".gitignore"]
+# The graders' side of the grader package: the commands (grading, batch grading, the starter
+# and the Gradescope autograder) and their templates.
+INSTRUCTOR_ONLY = ["grader/commands", "grader/autograder", "grader/events.py", "grader/starter_README.md"]
+# Students get their own README (setup, data, commands, self-checks, submission), not this repository's.
+STUDENT_README = REPO_ROOT / "grader" / "starter_README.md"
+PART_MARK_RE = re.compile(r"""mark\.part\(\s*["'](\d+)\.([ivxlc]+)["']""")
+
+
+def kit_files(repo: Path = REPO_ROOT) -> list[Path]:
+    """Files of the repository that go to students, relative to repo."""
+    try:
+        listed = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=repo,
+                                capture_output=True, text=True, check=True).stdout.split("\n")
+        files = [Path(p) for p in listed if p and (repo / p).is_file()]
+    except (OSError, subprocess.CalledProcessError):  # not a git checkout
+        files = [p.relative_to(repo) for p in repo.rglob("*") if p.is_file()]
+    keep = []
+    for rel in files:
+        parts, posix = rel.parts, rel.as_posix()
+        if parts[0] not in TOP_LEVEL or "__pycache__" in parts or rel.suffix in {".pyc", ".npz"}:
+            continue
+        if any(posix == p or posix.startswith(p + "/") for p in INSTRUCTOR_ONLY):
+            continue
+        if parts[0] == "tests" and rel.name.endswith("_grading.py"):
+            continue
+        keep.append(rel)
+    return sorted(keep)
+
+
+def write_starter(out: Path, repo: Path = REPO_ROOT) -> dict:
+    """Write the starter kit to `out`; returns {relative path: [region messages]}."""
+    out = Path(out)
+    if out.exists():
+        shutil.rmtree(out)
+    report = {}
+    for rel in kit_files(repo):
+        src, dst = repo / rel, out / rel
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        if rel.suffix == ".py":
+            text = src.read_text(encoding="utf-8")
+            if START in text:
+                text, regions = strip_source(text, rel.as_posix())
+                report[rel.as_posix()] = [r.message + ("" if r.can_raise else " (no raise)")
+                                          for r in regions]
+            dst.write_text(text, encoding="utf-8")
+        else:
+            shutil.copy2(src, dst)
+    (out / "README.md").write_text(student_readme(out, report), encoding="utf-8")
+    return report
+
+
+def student_readme(out: Path, report: dict) -> str:
+    """The starter's README: grader/starter_README.md with the parts table and what the shipped
+    self-checks (the tests left in `out`) cover, counted from their part markers."""
+    parts = {}  # "1.ii" -> (file, [what each region asks, from its label comment])
+    for rel in report:
+        text = (REPO_ROOT / rel).read_text(encoding="utf-8")
+        for r in find_regions(text, rel):
+            problem, roman = re.match(r"Problem (\d+) \(([ivxlc]+)\)", r.label).groups()
+            comment = region_comment(text, r)  # runs until its first sentence ends
+            label_text = " ".join(comment).split("):", 1)[1].strip()
+            asks = re.split(r"\.\s+(?=[A-Z0-9])", label_text)[0].rstrip(".:")
+            parts.setdefault(f"{problem}.{roman}", (Path(rel).name, []))[1].append(f"`{r.where}`: {asks}")
+    checks = {}
+    for test in sorted((out / "tests").rglob("test_*.py")):
+        for problem, roman in PART_MARK_RE.findall(test.read_text(encoding="utf-8")):
+            checks[f"{problem}.{roman}"] = checks.get(f"{problem}.{roman}", 0) + 1
+    order = sorted(parts, key=layout.part_key)
+    parts_rows = "\n".join(f"| {p} | `{parts[p][0]}` | {'<br>'.join(parts[p][1])} |"
+                           for p in order)
+    check_rows = "\n".join(
+        f"| {p} | {checks[p]} test{'s' if checks[p] > 1 else ''} |" if p in checks
+        else f"| {p} | not checked here (graded by the course staff) |" for p in order)
+    text = STUDENT_README.read_text(encoding="utf-8")
+    return text.replace("{{PARTS}}", parts_rows).replace("{{SELF_CHECKS}}", check_rows)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", default=str(REPO_ROOT / "build" / "starter"),
+                        help="folder to write the starter kit to (replaced; default: %(default)s)")
+    parser.add_argument("--zip", default=None, help="also pack the kit into this .zip file")
+    args = parser.parse_args(argv)
+    out = Path(args.out).resolve()
+    if out == REPO_ROOT or REPO_ROOT.is_relative_to(out):
+        sys.exit(f"error: --out {out} would overwrite the repository")
+    try:
+        report = write_starter(out)
+    except RegionError as exc:
+        sys.exit(f"error: {exc}")
+    for rel, messages in report.items():
+        print(f"{rel}:")
+        for m in messages:
+            print(f"    {m}")
+    print(f"Starter kit written to {out} ({sum(map(len, report.values()))} graded regions)")
+    if args.zip:
+        with zipfile.ZipFile(args.zip, "w", zipfile.ZIP_DEFLATED) as zf:
+            for p in sorted(out.rglob("*")):
+                if p.is_file():
+                    zf.write(p, Path("CS237B_HW1") / p.relative_to(out))
+        print(f"Zipped to {args.zip}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,126 @@
+"""What a student reads when a graded test fails.
+
+    with kit.explain("Problem 1 (ii): SVM.call(x, is_prediction=False) must return xW - b."):
+        ...
+
+A failure inside reports that sentence first (what the part must do, in the handout's terms),
+then "What the submission did: ..." (the check's own message, with numbers), a one-line Keras 3
+hint where the error is a known Keras 2 habit, and the traceback frames of the submission's own
+files (with its own line numbers). Never the test's source, pytest's assertion dumps or the
+grader's paths.
+"""
+from __future__ import annotations
+
+import contextlib
+import re
+import traceback
+from pathlib import Path
+
+import pytest
+
+from grader import layout, run
+from grader.sandbox import messages
+
+
+def keras3_hint(exc: BaseException):
+    """The one-line Keras 3 way for a known Keras-2-habit error in exc (or its causes), or None."""
+    hint = getattr(exc, "hint", None)  # an error from a worker carries its own
+    return hint or messages.hint_for(messages.error_chain(exc))
+
+
+def _student_file(filename: str):
+    """(name shown, origin) for a frame in the submission's graded code, else None."""
+    if filename in run.SPLICED:
+        return run.SPLICED[filename]
+    try:
+        rel = Path(filename).resolve().relative_to(run.KIT_ROOT)
+    except (ValueError, OSError):
+        return None
+    parts = rel.parts
+    if len(parts) == 2 and re.fullmatch(r"Problem_\d", parts[0]) and parts[1].endswith(".py") \
+            and layout.is_graded(int(parts[0][8:]), parts[1][:-3]):
+        return rel.as_posix(), None
+    return None
+
+
+def shown_path(path) -> str:
+    """A graded file's name as the student knows it (Problem_1/svm_tf.py), else the path."""
+    info = _student_file(str(path))
+    return info[0] if info else str(path)
+
+
+def submission_line(path, lineno):
+    """The submission's line number of a line of `path` (a spliced file maps back)."""
+    info = run.SPLICED.get(str(path))
+    if info and lineno and 0 < lineno <= len(info[1]):
+        return info[1][lineno - 1]
+    return lineno
+
+
+def student_frames(tb) -> list[str]:
+    """The traceback frames of the submission's own graded files, as 'File, line, in f' lines;
+    frames in code taken from the reference show no source."""
+    files = {}
+    for frame in traceback.extract_tb(tb):
+        info = _student_file(frame.filename)
+        if info is not None:
+            files[frame.filename] = info
+    return messages.format_frames(tb, files)
+
+
+# pytest's assertion rewriting appends "assert <expression>" and "where ..." lines to a
+# message: internals (np.False_, <function all at 0x...>) that a student cannot act on.
+_REWRITE_TAIL = re.compile(r"\n(assert |where |\+  where |\s+\+ |  where ).*", re.S)
+
+
+def what_it_did(exc: BaseException) -> str:
+    """A failure's own message: an assertion's message, pytest.fail's text, or the error raised."""
+    if hasattr(exc, "type_name"):  # an error the submission's code raised in its worker
+        return exc.message.strip() if exc.import_error else f"raised {exc.type_name}: {exc.message}".strip()
+    if isinstance(exc, AssertionError):
+        text = str(exc)
+        head = _REWRITE_TAIL.sub("", "\n" + text if text.startswith("assert ") else text).strip()
+        return head or "a check failed"
+    if isinstance(exc, pytest.fail.Exception):
+        return str(exc.msg if getattr(exc, "msg", None) is not None else exc).strip()
+    if type(exc).__name__ == "WorkerFailed":
+        return str(exc).strip()
+    return f"raised {type(exc).__name__}: {messages.clean_message(str(exc))}".strip()
+
+
+def failure_text(exc: BaseException, sentence=None) -> str:
+    """The short report of a failure: sentence, what the submission did, Keras 3 hint, where."""
+    lines = [sentence] if sentence else []
+    what = what_it_did(exc)
+    lines.append(f"What the submission did: {what}" if sentence else what)
+    hint = keras3_hint(exc)
+    if hint:
+        lines.append(hint)
+    frames = exc.frames if hasattr(exc, "type_name") else student_frames(exc.__traceback__)
+    if frames and not what.startswith("Could not import"):
+        lines.append("Where, in your code (most recent call last):\n" + "".join(frames).rstrip())
+    if run.FULL_TRACE:
+        lines.append("Full traceback:\n" + "".join(traceback.format_exception(exc)).rstrip())
+    return "\n".join(lines)
+
+
+class ExplainedFailure(pytest.fail.Exception):
+    """A graded test's failure, reported as explain() worded it."""
+
+    def __init__(self, text: str, sentence: str):
+        super().__init__(text, pytrace=False)
+        self.sentence = sentence
+
+
+@contextlib.contextmanager
+def explain(sentence: str):
+    """Wrap a graded test's body: a failure inside reports `sentence` first, then what the
+    submission did, a Keras 3 hint where it applies, and the frames of the submission's code."""
+    try:
+        yield
+    except (ExplainedFailure, pytest.skip.Exception, pytest.xfail.Exception, KeyboardInterrupt):
+        raise
+    except (Exception, SystemExit, pytest.fail.Exception) as exc:  # sys.exit() in student code too
+        # from None: the message already holds what happened and where (the student's frames);
+        # pytest would print the chained error's internals again.
+        raise ExplainedFailure(failure_text(exc, sentence), sentence) from None

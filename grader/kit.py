@@ -1,0 +1,52 @@
+"""What the tests use: the kit under test, its modules, its workers, and the feedback.
+
+    from grader import kit
+    svm_tf = kit.load(1, "svm_tf")              # the submission's svm_tf.py (tests without points)
+    ref = kit.load(1, "svm_tf", source="ref")   # the reference
+    w = kit.worker("1.ii")                      # a pointed test's only way to the submission:
+    value = w.call(probes_p1.call_output, ...)  #   a probe runs there and returns values
+
+    @pytest.mark.part("1.ii", points=2)
+    def test_call():
+        with kit.explain("Problem 1 (ii): SVM.call(x, is_prediction=False) must return xW - b."):
+            ...
+"""
+from __future__ import annotations
+
+import pytest
+
+from grader import layout, run
+from grader.feedback import ExplainedFailure, explain, failure_text, student_frames  # noqa: F401
+from grader.layout import REPO_ROOT, datasets_dir  # noqa: F401
+from grader.loading import load, load_part, make_problem_dir  # noqa: F401
+from grader.sandbox.client import SubmissionRaised, WorkerFailed  # noqa: F401
+from grader.sandbox.scripts import run_script, script_env  # noqa: F401
+
+
+def worker(part: str):
+    """The worker process of handout part `part` ("1.ii") for the kit root under test: the only
+    place submission code runs in a pointed test."""
+    from grader.sandbox import client
+    return client.worker(layout.check_part(part))
+
+
+def kit_root():
+    return run.KIT_ROOT
+
+
+def shared_dataset(*parts: str):
+    """Path of a real data set: ../shared/datasets (or $KIT_DATASETS), else where the handout
+    puts it in the kit (Problem_1/pedestrian_dataset.npz, Problem_2/datasets/); or skip saying so."""
+    path = datasets_dir().joinpath(*parts)
+    if path.exists():
+        return path
+    place = layout.KIT_DATA_PLACES.get(parts[0]) if parts else None
+    in_kit = REPO_ROOT.joinpath(place, *parts[1:]) if place else None
+    if in_kit is not None and in_kit.exists():
+        return in_kit
+    if in_kit is not None and not datasets_dir().exists():  # the student kit: no ../shared
+        pytest.skip(f"this test needs the course data set: put it at "
+                    f"{in_kit.relative_to(REPO_ROOT).as_posix()}"
+                    f"{'/' if not parts[1:] else ''} (see the handout's data link)")
+    pytest.skip(f"real data not found at {path}: this test needs the course data set "
+                "(../shared/datasets beside the repository, or set KIT_DATASETS)")

@@ -1,0 +1,77 @@
+"""The kit's layout: which files students fill in, the handout's parts, where the data is."""
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+TESTS = REPO_ROOT / "tests"
+
+# Files students fill in; everything else in a Problem folder is given code.
+GRADED = {1: ("svm_tf",), 2: ("retrain", "classify", "detect"), 3: ("A2C",)}
+GIVEN = {1: ("utils", "HOG"), 2: ("utils",), 3: ("cartpole-test",)}
+
+# Every handout part that asks for code, in handout order.
+CODE_PARTS = ("1.ii", "1.vi", "1.viii", "2.i", "2.ii", "2.iii", "2.vi", "2.vii", "2.x", "2.xii", "3.v")
+
+# Tests that stay with the graders (the starter kit ships the others).
+GRADER_ONLY = re.compile(r"(^|/)test_[^/]*_grading\.py$")
+
+# The real data sets each problem's graded tests read, under datasets_dir().
+DATA = {1: ("P1_pedestrians/pedestrian_dataset.npz",), 2: ("P2_cats_and_dogs",), 3: ()}
+# Where a student puts each data set in the kit (the handout's places), by data-set folder.
+KIT_DATA_PLACES = {"P1_pedestrians": "Problem_1", "P2_cats_and_dogs": "Problem_2/datasets"}
+
+PART_RE = re.compile(r"([123])\.([ivxlc]+)")
+_ROMAN = {"i": 1, "v": 5, "x": 10, "l": 50, "c": 100}
+
+
+def rel_path(problem: int, name: str) -> str:
+    """'Problem_1/svm_tf.py': a kit file as students know it."""
+    return f"Problem_{problem}/{name}.py"
+
+
+def is_graded(problem: int, name: str) -> bool:
+    return name in GRADED.get(problem, ())
+
+
+def roman_value(numeral: str) -> int:
+    total = 0
+    for ch, nxt in zip(numeral, numeral[1:] + " "):
+        value = _ROMAN.get(ch, 0)
+        total += -value if _ROMAN.get(nxt, 0) > value else value
+    return total
+
+
+def part_key(label: str) -> tuple[int, int]:
+    """Sort key of a part label ('2.xii' after '2.x'), the handout's order."""
+    problem, _, roman = label.partition(".")
+    return (int(problem) if problem.isdigit() else 0, roman_value(roman))
+
+
+def part_label(part: str) -> str:
+    """'1.ii' -> 'Problem 1 (ii)', the label the regions carry."""
+    problem, _, roman = part.partition(".")
+    return f"Problem {problem} ({roman})"
+
+
+def part_of_label(label: str) -> str:
+    """'Problem 1 (ii)' -> '1.ii'."""
+    m = re.fullmatch(r"Problem (\d+) \(([ivxlc]+)\)", label)
+    if not m:
+        raise ValueError(f"not a part label: {label!r}")
+    return f"{m.group(1)}.{m.group(2)}"
+
+
+def check_part(part: str, problem: int | None = None) -> str:
+    if not PART_RE.fullmatch(str(part)) or (problem is not None and not str(part).startswith(f"{problem}.")):
+        want = f"'{problem}.ii' for Problem {problem}" if problem else "'1.ii'"
+        raise ValueError(f"part must look like {want}, not {part!r}")
+    return str(part)
+
+
+def datasets_dir() -> Path:
+    """Where the real data sets live: $KIT_DATASETS, else ../shared/datasets beside the repository."""
+    env = os.environ.get("KIT_DATASETS")
+    return Path(env) if env else REPO_ROOT.parent / "shared" / "datasets"

@@ -1,0 +1,304 @@
+"""The graded regions of a file: between the markers
+
+    ######### Your code starts here #########
+    # Problem 1 (ii): ...        <- the part label, then hints (comment lines)
+    ...                          <- the reference's code (instructors) or the student's
+    ######### Your code ends here #########
+
+Instructors' files (the reference) must be exact: find_regions() checks every marker and label.
+Students' files are read leniently: students delete the hint comments (the label with them),
+add their own comments and blank lines, or break a marker. locate() finds the regions they
+kept by their markers, and match() pairs each with the reference's region by position: the
+function or method that encloses it and its order there. The label, where it survived, is a
+cross-check. splice() then builds the file a part is graded with: the submission's regions of
+that part, the reference's regions of every other part, each region on its own, so a region
+that cannot be matched costs only that region's independence, never the whole file's.
+"""
+from __future__ import annotations
+
+import ast
+import re
+from dataclasses import dataclass
+
+from grader.layout import part_label
+
+START = "######### Your code starts here #########"
+END = "######### Your code ends here #########"
+LABEL_RE = re.compile(r"^\s*#\s*(Problem \d+ \([ivxlc]+\))")
+_MARKER_WORDS = (START.strip("#").strip(), END.strip("#").strip())
+
+
+class RegionError(ValueError):
+    """An instructor's file whose regions are malformed (the starter cannot be cut from it)."""
+
+
+@dataclass
+class Region:
+    start: int            # 0-based index of the start marker line
+    end: int              # 0-based index of the end marker line
+    indent: str
+    label: str | None     # "Problem 1 (ii)"; None where the student deleted it
+    where: str | None     # "SVM.call", "svm.train_step", ... (the enclosing functions)
+    can_raise: bool = True
+
+    @property
+    def message(self) -> str:
+        return f"{self.label}: implement {self.where}"
+
+    def describe(self) -> str:
+        return f"{self.label or 'the region'} in {self.where or 'its function'}"
+
+
+def _indent(line: str) -> str:
+    return line[: len(line) - len(line.lstrip())]
+
+
+def _label(lines: list[str]) -> str | None:
+    return next((m.group(1) for m in map(LABEL_RE.match, lines) if m), None)
+
+
+def _scopes_ast(tree: ast.AST, lineno: int) -> list[ast.AST]:
+    """The classes / functions containing 1-based line `lineno`, outermost first."""
+    path, node = [], tree
+    while True:
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)) \
+                    and child.lineno <= lineno <= child.end_lineno:
+                path.append(child)
+                node = child
+                break
+        else:
+            return path
+
+
+_DEF_RE = re.compile(r"^\s*(?:async\s+def|def|class)\s+([A-Za-z_]\w*)")
+
+
+def _scopes_text(lines: list[str], index: int) -> list[tuple[str, bool]]:
+    """(name, is_function) of the def/class lines enclosing line `index`, found by indentation:
+    for a file that does not parse (a syntax error in some region)."""
+    found, limit = [], len(_indent(lines[index]).expandtabs())
+    for i in range(index - 1, -1, -1):
+        s = lines[i].strip()
+        if not s or s.startswith("#"):
+            continue
+        width = len(_indent(lines[i]).expandtabs())
+        if width < limit:
+            m = _DEF_RE.match(lines[i])
+            if m:
+                found.append((m.group(1), not lines[i].lstrip().startswith("class")))
+            limit = width
+            if width == 0:
+                break
+    return found[::-1]
+
+
+def _where(text: str, lines: list[str], starts: list[int]) -> list[tuple[str | None, bool]]:
+    """(enclosing names joined by '.', inside a function?) for each 0-based line in `starts`."""
+    try:
+        tree = ast.parse(text)
+    except SyntaxError:
+        tree = None
+    out = []
+    for s in starts:
+        if tree is not None:
+            scopes = _scopes_ast(tree, s + 1)
+            names = [n.name for n in scopes]
+            in_function = any(isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef)) for n in scopes)
+        else:
+            scopes = _scopes_text(lines, s)
+            names = [n for n, _ in scopes]
+            in_function = any(f for _, f in scopes)
+        out.append((".".join(names) or None, in_function))
+    return out
+
+
+def find_regions(text: str, filename: str = "<file>") -> list[Region]:
+    """The regions of an instructor's file; RegionError on anything malformed."""
+    lines = text.splitlines()
+    spans, start = [], None
+    for i, line in enumerate(lines):
+        s = line.strip()
+        if s == START:
+            if start is not None:
+                raise RegionError(f"{filename}:{i + 1}: region starts inside the region of line {start + 1}")
+            start = i
+        elif s == END:
+            if start is None:
+                raise RegionError(f"{filename}:{i + 1}: region end without a start")
+            spans.append((start, i))
+            start = None
+        elif any(w in s for w in _MARKER_WORDS):
+            raise RegionError(f"{filename}:{i + 1}: malformed region marker: {s!r}")
+    if start is not None:
+        raise RegionError(f"{filename}:{start + 1}: region never ends")
+    if spans:
+        ast.parse(text, filename)  # a SyntaxError is the instructor's to fix
+    regions = []
+    for (start, end), (where, in_function) in zip(spans, _where(text, lines, [s for s, _ in spans])):
+        label = _label(lines[start + 1:end])
+        if label is None:
+            raise RegionError(f"{filename}:{start + 1}: region has no '# Problem N (part):' label "
+                              "as a comment line")
+        if not in_function:
+            raise RegionError(f"{filename}:{start + 1}: region is not inside a function")
+        regions.append(Region(start, end, _indent(lines[start]), label, where))
+    return regions
+
+
+def locate(text: str) -> tuple[list[Region], list[str]]:
+    """The regions of a student's file, leniently: (regions, problems found on the way).
+
+    A start marker is paired with the next end marker; a start with no end before the next
+    start, or an end with no start, is left out (and named in the problems)."""
+    lines = text.splitlines()
+    spans, problems, start = [], [], None
+    for i, line in enumerate(lines):
+        s = line.strip()
+        if s == START:
+            if start is not None:
+                problems.append(f"line {start + 1}: a region start marker has no end marker")
+            start = i
+        elif s == END:
+            if start is None:
+                problems.append(f"line {i + 1}: a region end marker has no start marker")
+            else:
+                spans.append((start, i))
+                start = None
+    if start is not None:
+        problems.append(f"line {start + 1}: a region start marker has no end marker")
+    wheres = _where(text, lines, [s for s, _ in spans])
+    regions = [Region(s, e, _indent(lines[s]), _label(lines[s + 1:e]), where)
+               for (s, e), (where, _) in zip(spans, wheres)]
+    return regions, problems
+
+
+def match(ref: list[Region], sub: list[Region]) -> tuple[dict[int, int], dict[int, str]]:
+    """Pair reference regions with the submission's: ({ref index: sub index}, {ref index: why
+    not matched}). Regions pair by enclosing function and their order inside it; where the
+    counts in a function differ, by label; a label that names another part than the position's
+    leaves the region unmatched."""
+    pairs, why = {}, {}
+    by_where_ref, by_where_sub = {}, {}
+    for i, r in enumerate(ref):
+        by_where_ref.setdefault(r.where, []).append(i)
+    for j, s in enumerate(sub):
+        by_where_sub.setdefault(s.where, []).append(j)
+    for where, ref_ids in by_where_ref.items():
+        sub_ids = by_where_sub.get(where, [])
+        if len(sub_ids) == len(ref_ids):
+            candidates = list(zip(ref_ids, sub_ids))
+        else:  # a region's markers are gone here: the labels that survived decide
+            candidates = []
+            for i in ref_ids:
+                same = [j for j in sub_ids if sub[j].label == ref[i].label]
+                if len(same) == 1 and sum(ref[k].label == ref[i].label for k in ref_ids) == 1:
+                    candidates.append((i, same[0]))
+        for i, j in candidates:
+            if sub[j].label is not None and sub[j].label != ref[i].label:
+                why[i] = (f"the region in {where} is labelled {sub[j].label}, "
+                          f"but at that place the handout's region is {ref[i].label}")
+            else:
+                pairs[i] = j
+        for i in ref_ids:
+            if i not in pairs and i not in why:
+                if not sub_ids:
+                    why[i] = (f"no region markers in {where}" if where else "no region markers found")
+                else:
+                    why[i] = (f"{len(sub_ids)} region(s) in {where} where the handout has "
+                              f"{len(ref_ids)}, and the labels do not tell them apart")
+    return pairs, why
+
+
+def splice(sub_text: str, ref_text: str, part: str, filename: str = "<file>"):
+    """The text a part's worker imports: the submission's `sub_text` with each region of
+    another part replaced by the reference's (re-indented to the submission's indent).
+
+    Returns (text, origin, notes): origin[i] is the submission's 1-based line number of line
+    i + 1 of the text, or the label of the reference region it came from; notes name every
+    region of another part that could not be found (the submission's own code stays there)."""
+    ref_regions = find_regions(ref_text, filename)
+    sub_regions, problems = locate(sub_text)
+    pairs, why = match(ref_regions, sub_regions)
+    label = part_label(part)
+    replace = {pairs[i]: ref_regions[i] for i in pairs if ref_regions[i].label != label}
+    notes = [f"{filename}: {ref_regions[i].describe()} could not be found ({why[i]}); "
+             f"the tests of {label} run your own code there"
+             for i in sorted(why) if ref_regions[i].label != label]
+    if notes and problems:
+        notes.append(f"{filename}: " + "; ".join(problems))
+    sub_lines, ref_lines = sub_text.splitlines(), ref_text.splitlines()
+    out, origin, pos = [], [], 0
+    for j in sorted(replace):
+        s, r = sub_regions[j], replace[j]
+        out += sub_lines[pos:s.start]
+        origin += range(pos + 1, s.start + 1)
+        for line in ref_lines[r.start:r.end + 1]:
+            out.append(s.indent + line[len(r.indent):] if line.startswith(r.indent) else line)
+            origin.append(r.label)
+        pos = s.end + 1
+    out += sub_lines[pos:]
+    origin += range(pos + 1, len(sub_lines) + 1)
+    return "\n".join(out) + ("\n" if sub_text.endswith("\n") else ""), origin, notes
+
+
+# ---- the starter kit -------------------------------------------------------------------------
+
+def _is_code(line: str) -> bool:
+    s = line.strip()
+    return bool(s) and not s.startswith("#")
+
+
+def strip_source(text: str, filename: str = "<file>") -> tuple[str, list[Region]]:
+    """The starter version of an instructor's file: each region keeps its comment lines and
+    loses its code; where a statement may stand, it raises NotImplementedError naming the part."""
+    regions = find_regions(text, filename)
+    lines = text.splitlines()
+    out, pos = [], 0
+    for r in regions:
+        out += lines[pos:r.start + 1]
+        out += [ln for ln in lines[r.start + 1:r.end] if not _is_code(ln)]
+        out.append(f'{r.indent}raise NotImplementedError("{r.message}")')
+        out.append(lines[r.end])
+        pos = r.end + 1
+    out += lines[pos:]
+    # Try each raise; drop the ones that do not parse (regions inside expressions).
+    for _ in regions:
+        try:
+            ast.parse("\n".join(out) + "\n", filename)
+            break
+        except SyntaxError as exc:
+            bad = exc.lineno - 1 if exc.lineno else -1
+            if 0 <= bad < len(out) and out[bad].strip().startswith("raise NotImplementedError("):
+                del out[bad]
+            elif 0 <= bad - 1 < len(out) and out[bad - 1].strip().startswith("raise NotImplementedError("):
+                del out[bad - 1]
+            else:
+                raise RegionError(f"{filename}: the starter version does not parse: {exc}") from None
+    result = "\n".join(out) + ("\n" if text.endswith("\n") else "")
+    try:
+        ast.parse(result, filename)
+    except SyntaxError as exc:
+        raise RegionError(f"{filename}: the starter version does not parse: {exc}") from None
+    for r in regions:
+        r.can_raise = f'raise NotImplementedError("{r.message}")' in result
+    return result, regions
+
+
+def solution_lines(text: str, filename: str = "<file>") -> list[str]:
+    """The stripped code lines of every region: what must not reach the starter kit."""
+    lines = text.splitlines()
+    return [lines[k].strip() for r in find_regions(text, filename)
+            for k in range(r.start + 1, r.end) if _is_code(lines[k])]
+
+
+def region_comment(text: str, region: Region) -> list[str]:
+    """The label comment of a region, as lines of text without '#'."""
+    body = text.splitlines()[region.start + 1:region.end]
+    k = next(i for i, ln in enumerate(body) if LABEL_RE.match(ln))
+    comment = []
+    for ln in body[k:]:
+        if not ln.strip().startswith("#"):
+            break
+        comment.append(ln.strip().lstrip("#").strip())
+    return comment

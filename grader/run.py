@@ -1,0 +1,50 @@
+"""What one grading run holds: the kit root under test, notes for the grader, the access log.
+
+The pytest plugin sets the kit root from --kit-root; loading, the workers and the feedback read
+it from here, so that no module needs another's internals.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from grader import layout
+
+KIT_ROOT: Path = layout.REPO_ROOT
+# One-off remarks for the grader ("region ... is graded with ..."): printed once per run.
+NOTES: dict[str, str] = {}
+# Spliced files written for a part: path -> (name shown to students, origin of each line).
+SPLICED: dict[str, tuple[str, list]] = {}
+# The gate sets ACCESS_LOG to a set to learn which submission code each test reaches:
+# (problem, name, part) for a part's splice, (problem, name, None) for the whole file.
+ACCESS_LOG: set | None = None
+DEPENDS: dict[tuple, set] = {}  # such an entry -> the entries of the graded files it imports
+# The node id of the running pointed test: the submission may then run only in a worker.
+POINTED_TEST: str | None = None
+FULL_TRACE = bool(os.environ.get("KIT_FULL_TRACE"))
+
+
+def set_kit_root(path) -> None:
+    global KIT_ROOT
+    KIT_ROOT = Path(path).resolve()
+
+
+def grading_reference() -> bool:
+    """True when the kit under test is this repository (its regions are the reference)."""
+    return KIT_ROOT == layout.REPO_ROOT
+
+
+def note(key: str, text: str) -> None:
+    NOTES.setdefault(key, text)
+
+
+def log_access(problem: int, name: str, part=None) -> None:
+    """Record that a test reached the submission's `name` (its `part` splice, or whole)."""
+    if ACCESS_LOG is None or not layout.is_graded(problem, name):
+        return
+    todo = [(problem, name, part)]
+    while todo:
+        entry = todo.pop()
+        if entry not in ACCESS_LOG:
+            ACCESS_LOG.add(entry)
+            todo += DEPENDS.get(entry, ())

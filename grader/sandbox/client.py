@@ -1,0 +1,608 @@
+"""The trusted side of the sandbox: one worker process per handout part, and calls into it.
+
+    w = kit.worker("1.ii")                          # this run's worker of part 1.ii
+    value = w.call(probes_p1.call_output, W, b, x)  # runs in the worker; values come back
+    w.printed, w.dir, w.new_dir("train")
+
+The trusted pytest process (tests, reference, results) never runs submission code. Each handout
+part gets a worker process of its own (per kit root), started on first use from a fresh folder:
+
+    <sandbox root>/runtime/grader/sandbox/*.py  the worker runtime (read-only for the worker)
+    <sandbox root>/w<N>/code/                   what the worker may import (read-only for it):
+        Problem_<n>/part/<graded>.py            the submission's regions of the part, the
+                                                reference's other regions (regions.splice)
+        Problem_<n>/whole/<graded>.py           the submission's files as handed in
+        Problem_<n>/given/<given>.py            the kit's given files
+        support/problem_<n>/*.py                probe modules and test helpers (no tests)
+    <sandbox root>/w<N>/home/                   its cwd, HOME and TMPDIR: the only place it writes
+
+Only one worker is alive at a time. The policy (user, limits, clean-up) is in policy.py.
+"""
+from __future__ import annotations
+
+import atexit
+import builtins
+import os
+import pickle
+import secrets
+import select
+import shutil
+import signal
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import types
+from pathlib import Path
+
+from grader import layout, loading, points, run, source
+from grader.sandbox import codec, policy, runtime
+
+# What a worker imports of the grader: the runtime and the modules it needs, nothing else.
+RUNTIME_FILES = ["grader/__init__.py", "grader/sandbox/__init__.py", "grader/sandbox/runtime.py",
+                 "grader/sandbox/codec.py", "grader/sandbox/guard.py", "grader/sandbox/messages.py"]
+# Probe modules of the grader's own tests, put beside each worker's probes.
+EXTRA_PROBES = sorted((layout.REPO_ROOT / "dev" / "tests").glob("probes_*.py"))
+
+START_TIMEOUT = 120.0     # a worker that is not ready after this long is not coming
+FILE_SIZE_MB = 512
+PROCESSES = 512           # threads count too (TensorFlow starts dozens); only for the own user
+LOG_LIMIT = 256 * 1024    # the worker's raw stdout/stderr kept for the grader
+
+# How workers start: "fork" (Linux: forked from a zygote that imported TensorFlow once),
+# "spawn" (a fresh interpreter per worker: macOS, where forking after TensorFlow is unsafe), or
+# "inprocess" (Windows, which has neither fork nor fd passing: no isolation, for a student's own
+# self-checks only; grade.py refuses to grade that way).
+MODE = os.environ.get("KIT_SANDBOX") or (
+    "inprocess" if os.name == "nt" else "fork" if sys.platform.startswith("linux") else "spawn")
+_ROOT: Path | None = None
+_ATEXIT: list = []
+_WORKERS: dict[tuple, "Worker"] = {}
+_SERIAL = [0]
+
+
+# ---- errors the tests see ---------------------------------------------------------------------
+
+class SubmissionRaised(Exception):
+    """An error raised by the submission's code inside the worker (its class is also the builtin
+    type that was raised, where that is a builtin: `except NotImplementedError` works)."""
+
+    def __init__(self, record: dict):
+        self.type_name = record.get("type", "Exception")
+        self.message = record.get("message", "")
+        self.frames = list(record.get("frames") or [])
+        self.hint = record.get("hint")
+        self.import_error = bool(record.get("import_error"))
+        super().__init__(self.message)
+
+    def __str__(self):
+        return self.message if self.import_error else f"{self.type_name}: {self.message}"
+
+
+class WorkerFailed(Exception):
+    """The worker was stopped (time budget) or ended (exit, crash, a limit) during a call."""
+
+
+_SAFE_BUILTINS = ("ArithmeticError", "AssertionError", "AttributeError", "BufferError", "EOFError",
+                  "FileNotFoundError", "FloatingPointError", "ImportError", "IndexError", "KeyError",
+                  "LookupError", "MemoryError", "ModuleNotFoundError", "NameError",
+                  "NotImplementedError", "OSError", "OverflowError", "PermissionError",
+                  "RecursionError", "RuntimeError", "StopIteration", "TypeError", "UnboundLocalError",
+                  "ValueError", "ZeroDivisionError")
+_ERROR_CLASSES: dict[str, type] = {}
+
+
+def _raised(record: dict) -> SubmissionRaised:
+    name = record.get("type", "")
+    base = getattr(builtins, name, None) if name in _SAFE_BUILTINS and record.get("module") == "builtins" else None
+    if base is None:
+        return SubmissionRaised(record)
+    if name not in _ERROR_CLASSES:
+        _ERROR_CLASSES[name] = type(f"Submission{name}", (SubmissionRaised, base), {})
+    return _ERROR_CLASSES[name](record)
+
+
+# ---- the sandbox: root folder, user, policy ---------------------------------------------------
+
+def _siblings(text: str, problem: int) -> list[str]:
+    return source.imports(text, set(layout.GRADED[problem]) | set(layout.GIVEN[problem]))
+
+
+def runtime_command(*args: str) -> list[str]:
+    """The command line that starts the worker runtime copied into the sandbox root."""
+    launch = "import sys; sys.path.insert(0, sys.argv[1]); from grader.sandbox import runtime; runtime.cli(sys.argv[2:])"
+    return [sys.executable, "-I", "-u", "-B", "-c", launch, str(root() / "runtime"), *args]
+
+
+def root() -> Path:
+    """This run's sandbox root (made on first use): the runtime and the workers' folders."""
+    global _ROOT
+    if _ROOT is None:
+        base = os.environ.get("KIT_SANDBOX_ROOT")
+        _ROOT = Path(tempfile.mkdtemp(prefix="kit-sandbox-", dir=base))
+        os.chmod(_ROOT, 0o711)   # the worker user may pass through, not list
+        runtime = _ROOT / "runtime"
+        runtime.mkdir()
+        # The runtime's own modules, as a package of their own (the rest of grader/ stays out).
+        for rel in RUNTIME_FILES:
+            (runtime / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(layout.REPO_ROOT / rel, runtime / rel)
+        for p in [runtime, *runtime.rglob("*")]:
+            os.chmod(p, 0o755 if p.is_dir() else 0o644)
+        if policy.sandbox_user() is not None:
+            policy.harden_repository()
+        if not _ATEXIT:
+            atexit.register(stop_all, True)
+            _ATEXIT.append(True)
+    return _ROOT
+
+
+# ---- one worker process -----------------------------------------------------------------------
+
+class _Zygote:
+    """The runtime started with --zygote: the libraries imported once, a worker forked per part."""
+
+    def __init__(self):
+        import socket
+        self.user = policy.sandbox_user()
+        self.folder = root() / f"zygote-{secrets.token_hex(8)}"
+        self.folder.mkdir()
+        os.chmod(self.folder, 0o700)
+        policy.own(self.folder, self.user)
+        self.ctl, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+        try:
+            self.proc = subprocess.Popen(
+                runtime_command("--zygote", str(theirs.fileno())),
+                pass_fds=(theirs.fileno(),), cwd=self.folder, env=policy.env(self.folder),
+                stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                start_new_session=True, preexec_fn=policy.limits(0, self.user))
+        finally:
+            theirs.close()
+        self.log = bytearray()
+        threading.Thread(target=self._drain, daemon=True).start()
+        self._buffer = b""
+        self.ctl.settimeout(START_TIMEOUT)
+        try:
+            if self._line() != b"ready":
+                raise EOFError("it sent something else than 'ready'")
+        except (EOFError, OSError) as exc:
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.kill()
+            time.sleep(0.2)  # the rest of its output
+            log = bytes(self.log[-1500:]).decode("utf-8", "replace").strip()
+            who = f"the user {self.user.pw_name}" if self.user else "this user"
+            raise EOFError(f"the worker zygote did not start ({exc}); can {who} run {sys.executable} "
+                           "and import its packages? (the folders above them must be passable: "
+                           "chmod o+x; or set KIT_SANDBOX_USER to another user). Its output:\n"
+                           + log) from None
+
+    def _drain(self):
+        for chunk in iter(lambda: self.proc.stdout.read(65536), b""):
+            if len(self.log) < LOG_LIMIT:
+                self.log += chunk[:LOG_LIMIT - len(self.log)]
+
+    def _line(self) -> bytes:
+        while b"\n" not in self._buffer:
+            chunk = self.ctl.recv(65536)
+            if not chunk:
+                raise EOFError("the worker zygote ended")
+            self._buffer += chunk
+        line, _, self._buffer = self._buffer.partition(b"\n")
+        return line
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def fork(self, home: Path, fds, cpu_s: float) -> int:
+        import json
+        import socket
+        msg = {"op": "fork", "home": str(home), "env": policy.env(home), "cpu_s": int(cpu_s)}
+        socket.send_fds(self.ctl, [json.dumps(msg).encode()], list(fds))
+        return int(json.loads(self._line())["pid"])
+
+    def exit_code(self, pid: int):
+        import json
+        try:
+            self.ctl.sendall(json.dumps({"op": "status", "pid": pid}).encode())
+            return json.loads(self._line())["code"]
+        except (OSError, EOFError, ValueError):
+            return None
+
+    def kill(self) -> None:
+        try:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+        self.proc.wait()
+        self.ctl.close()
+
+
+_ZYGOTE: list = []
+
+
+def _zygote() -> _Zygote:
+    if not _ZYGOTE or not _ZYGOTE[0].alive():
+        if _ZYGOTE:
+            _ZYGOTE.pop().kill()
+        _ZYGOTE.append(_Zygote())
+    return _ZYGOTE[0]
+
+
+class _Process:
+    """One worker: forked by the zygote into a folder of its own, waiting for its part."""
+
+    def __init__(self, cpu_s: float = 3600, problem: int = 0):
+        self.user = policy.sandbox_user()
+        _SERIAL[0] += 1
+        # An unguessable name: the sandbox root cannot be listed, so no worker finds another's.
+        self.folder = root() / f"w{_SERIAL[0]}-{secrets.token_hex(8)}"
+        self.home, self.code = self.folder / "home", self.folder / "code"
+        for d in (self.folder, self.home, self.code):
+            d.mkdir()
+        os.chmod(self.folder, 0o711)
+        os.chmod(self.code, 0o755)
+        os.chmod(self.home, 0o700)
+        policy.own(self.home, self.user)
+        self.zygote, self.popen = None, None
+        r1, w1 = os.pipe()   # trusted -> worker
+        r2, w2 = os.pipe()   # worker -> trusted
+        try:
+            if MODE == "spawn":
+                self.popen = subprocess.Popen(
+                    runtime_command(str(r1), str(w2), str(problem)),
+                    pass_fds=(r1, w2), cwd=self.home, env=policy.env(self.home), stdin=subprocess.DEVNULL,
+                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+                    preexec_fn=policy.limits(cpu_s, self.user))
+                self.pid = self.popen.pid
+            else:
+                self.zygote = _zygote()
+                self.pid = self.zygote.fork(self.home, (r1, w2), cpu_s)
+        finally:
+            os.close(r1)
+            os.close(w2)
+        self.tx, self.rx = w1, r2
+        self.ready = False
+        self._code = None
+
+    @property
+    def log(self) -> bytearray:
+        return self.zygote.log if self.zygote else bytearray()
+
+    def _exit_code(self):
+        if self.popen is not None:
+            try:
+                return self.popen.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                return None
+        return self.zygote.exit_code(self.pid)
+
+    def alive(self) -> bool:
+        if self.popen is not None:
+            return self.popen.poll() is None
+        try:
+            state = Path(f"/proc/{self.pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except (OSError, IndexError):
+            return False
+        return state not in ("Z", "X")
+
+    def read(self, deadline: float, limit: int = codec.MAX_FRAME) -> bytes:
+        """One frame from the worker, or raise TimeoutError / EOFError."""
+        head = self._read_exact(8, deadline)
+        (n,) = struct.unpack(">Q", head)
+        if n > limit:
+            raise EOFError(f"the worker sent a message of {n} bytes (more than {limit})")
+        return self._read_exact(n, deadline)
+
+    def _read_exact(self, n: int, deadline: float) -> bytes:
+        chunks, left = [], n
+        while left:
+            timeout = deadline - time.monotonic()
+            if timeout <= 0:
+                raise TimeoutError
+            ready, _, _ = select.select([self.rx], [], [], min(timeout, 1.0))
+            if not ready:
+                continue
+            chunk = os.read(self.rx, min(left, 1 << 20))
+            if not chunk:
+                raise EOFError("the worker closed its pipe")
+            chunks.append(chunk)
+            left -= len(chunk)
+        return b"".join(chunks)
+
+    def send(self, obj) -> None:
+        try:
+            codec.send_frame(self.tx, pickle.dumps(obj))
+        except (BrokenPipeError, OSError) as exc:
+            raise EOFError(f"the worker is gone ({exc})") from None
+
+    def wait_ready(self, deadline: float) -> None:
+        if not self.ready:
+            if self.read(deadline, 16) != b"ready":
+                raise EOFError("the worker did not start properly")
+            self.ready = True
+
+    def kill(self) -> None:
+        for fd in (self.tx, self.rx):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        try:
+            os.killpg(self.pid, signal.SIGKILL)  # the worker and all it started
+        except (ProcessLookupError, PermissionError):
+            pass
+        if self._code is None:
+            self._code = self._exit_code()  # reaps it
+        if self.user is not None:
+            policy.remove_user_files(self.user.pw_uid)
+        shutil.rmtree(self.folder, ignore_errors=True)
+
+    def exit_reason(self) -> str:
+        deadline = time.monotonic() + 5
+        while self.alive() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        rc = self._code = self._exit_code()
+        if rc is None:
+            return "ended"
+        if rc < 0:
+            sig = signal.Signals(-rc).name if -rc in signal.Signals._value2member_map_ else str(-rc)
+            return {"SIGKILL": "killed (a memory limit, or a signal)", "SIGXCPU": "stopped at its CPU-time limit",
+                    "SIGXFSZ": "stopped at its file-size limit", "SIGSEGV": "crashed (segmentation fault)",
+                    "SIGABRT": "aborted (an error inside TensorFlow, or out of memory)",
+                    "SIGBUS": "crashed (bus error)"}.get(sig, f"ended by signal {sig}")
+        return (f"ended with exit status {rc} (the code under test called exit / os._exit, or "
+                "crashed)")
+
+
+class Worker:
+    """The worker of one handout part for one kit root (see kit.worker)."""
+
+    def __init__(self, part: str):
+        self.part = part
+        self.problem = int(part.partition(".")[0])
+        self.kit_root = run.KIT_ROOT
+        self.budget = time_limit(part)
+        self.spent = 0.0
+        self.printed = ""
+        self._proc: _Process | None = None
+        self._dirs = 0
+        self._local = None
+
+    # -- the folder the test shares with the worker
+    @property
+    def dir(self) -> Path:
+        if MODE == "inprocess":
+            if self._local is None:
+                self._call_here("sandbox", "workdir", (), {})
+            return Path(self._local[0]["home"])
+        return self._ensure().home
+
+    def new_dir(self, name: str = "data") -> Path:
+        self._dirs += 1
+        path = self.dir / f"{name}-{self._dirs}"
+        path.mkdir(parents=True)
+        if self._proc is not None:
+            policy.own(path, self._proc.user)
+        return path
+
+    def share(self, path: Path) -> Path:
+        """Give files the test wrote under w.dir to the worker (it may then change them; by
+        default the worker may read them only)."""
+        if MODE != "inprocess":
+            policy.own_tree(Path(path), self._ensure().user)
+        return Path(path)
+
+    # -- calls
+    def call(self, fn, *args, **kwargs):
+        module, name = fn.__module__, fn.__qualname__
+        if "." in name or name.startswith("<"):
+            raise ValueError(f"kit.worker().call needs a top-level function of a probe module, not {name}")
+        if MODE == "inprocess":
+            return self._answer(self._call_here(module, name, args, kwargs))
+        left = self.budget - self.spent
+        if left <= 0:
+            raise WorkerFailed(f"part {self.part}'s time budget ({self.budget:g} s for all its tests, "
+                               "tests/points.toml [time_limits]) is used up: this test was not run")
+        # Files the test writes into w.dir stay the grader's: the worker may read them (their
+        # mode is 644), not change them; w.share(path) gives them away where a test needs it.
+        proc = self._ensure()
+        t0 = time.monotonic()
+        deadline = t0 + left
+        try:
+            proc.send({"op": "call", "module": module, "function": name, "args": args, "kwargs": kwargs})
+            frame = proc.read(deadline)
+        except TimeoutError:
+            self.spent = self.budget
+            self._stop()
+            raise WorkerFailed(f"the code under test ran past part {self.part}'s time limit "
+                               f"({self.budget:g} s for all of its tests) and was stopped (an endless "
+                               "loop, or far too slow)") from None
+        except EOFError:
+            self.spent += time.monotonic() - t0
+            reason = proc.exit_reason()
+            self._stop()
+            raise WorkerFailed(f"the worker process running the code under test {reason} during "
+                               "this test") from None
+        self.spent += time.monotonic() - t0
+        return self._answer(frame)
+
+    def _call_here(self, module, name, args, kwargs) -> bytes:
+        """The "inprocess" mode: the probe runs in this process (no isolation, no limits)."""
+        if self._local is None:
+            folder = Path(tempfile.mkdtemp(prefix="kit-inprocess-"))
+            atexit.register(shutil.rmtree, folder, True)
+            proc = types.SimpleNamespace(code=folder / "code", home=folder / "home", user=None)
+            proc.code.mkdir()
+            proc.home.mkdir()
+            self._local = (self._config(proc), {})
+            self._local[0]["support"] = str(layout.TESTS)
+        config, modules = self._local
+        cwd = os.getcwd()
+        os.chdir(config["home"])
+        try:
+            with runtime.in_process(config, modules):
+                return runtime.handle({"module": module, "function": name, "args": args, "kwargs": kwargs})
+        finally:
+            os.chdir(cwd)
+
+    def _answer(self, frame: bytes):
+        try:
+            (m,) = struct.unpack_from(">Q", frame, 0)
+            meta, body = codec.decode(frame[8:8 + m]), codec.decode(frame[8 + m:])
+        except Exception as exc:  # the bytes are the code's own: never trust them further
+            self._stop()
+            raise WorkerFailed(f"the worker's answer could not be read ({type(exc).__name__}: {exc})") from None
+        if not isinstance(meta, dict) or not isinstance(body, dict):
+            self._stop()
+            raise WorkerFailed("the worker's answer is malformed")
+        self.printed = meta.get("printed", "") if isinstance(meta.get("printed"), str) else ""
+        if self.printed:  # as if printed here: pytest shows it with a failure, or live with -s
+            sys.stdout.write(self.printed)
+        for entry in meta.get("accessed") or ():
+            if isinstance(entry, list) and len(entry) == 3:
+                run.log_access(int(entry[0]), str(entry[1]), entry[2])
+        if body.get("ok"):
+            return body.get("value")
+        if "codec" in body:
+            raise WorkerFailed(f"the probe returned a value that cannot leave the worker: {body['codec']}")
+        raise _raised(body.get("error") or {})
+
+    # -- life cycle
+    def _ensure(self) -> _Process:
+        if self._proc is not None and self._proc.alive():
+            return self._proc
+        self._proc = None
+        # One worker at a time: another part's worker (its folder holds the reference's regions
+        # of this part) is stopped and its folder removed before this one starts, so no code can
+        # reach it (through /proc/<pid>/cwd, say, or TensorFlow's own file reads).
+        for other in _WORKERS.values():
+            if other is not self:
+                other.stop()
+        try:
+            if MODE == "fork":
+                _zygote()  # its one start per run is the grader's, not the part's
+        except (OSError, EOFError) as exc:
+            raise WorkerFailed(f"the worker processes could not start ({exc})") from None
+        t0 = time.monotonic()
+        try:
+            proc = _Process(cpu_s=max(60, self.budget - self.spent) * (os.cpu_count() or 1) + 30,
+                            problem=self.problem)
+        except (OSError, EOFError) as exc:
+            raise WorkerFailed(f"the worker process for part {self.part} could not start ({exc})") from None
+        try:
+            config = self._config(proc)
+            proc.wait_ready(t0 + START_TIMEOUT)
+            proc.send(config)
+        except (TimeoutError, EOFError) as exc:
+            log = bytes(proc.log[-2000:]).decode("utf-8", "replace")
+            proc.kill()
+            raise WorkerFailed(f"the worker process for part {self.part} could not start ({exc}); "
+                               f"its output:\n{log}") from None
+        # The start counts against the part's budget (a fork: a fraction of a second).
+        self.spent += time.monotonic() - t0
+        self._proc = proc
+        return proc
+
+    def _config(self, proc: _Process) -> dict:
+        problem, code, home = self.problem, proc.code, proc.home
+        for p in home.iterdir():  # a waiting process's folder starts empty (nothing planted)
+            shutil.rmtree(p) if p.is_dir() and not p.is_symlink() else p.unlink()
+        support = code / "support"
+        src = layout.TESTS / f"problem_{problem}"
+        (support / f"problem_{problem}").mkdir(parents=True)
+        for f in src.glob("*.py"):
+            if not f.name.startswith("test_") and f.name != "conftest.py":
+                shutil.copy2(f, support / f"problem_{problem}" / f.name)
+        for f in EXTRA_PROBES:  # probes of the grader's own tests (dev/tests)
+            shutil.copy2(f, support / f.name)
+        (home / f"Problem_{problem}").mkdir(exist_ok=True)
+        policy.own(home / f"Problem_{problem}", proc.user)
+        given, graded = {}, {}
+        gdir = code / f"Problem_{problem}" / "given"
+        gdir.mkdir(parents=True)
+        for name in sorted(layout.GIVEN[problem]):
+            path = layout.REPO_ROOT / layout.rel_path(problem, name)
+            if path.is_file():
+                shutil.copy2(path, gdir / path.name)
+                given[name] = {"path": str(gdir / path.name), "imports": _siblings(source.read(path), problem),
+                               "file_as": str(home / f"Problem_{problem}" / path.name)}
+        e2e = set(points.e2e_labels())
+        for name in sorted(layout.GRADED[problem]):
+            graded[name] = {}
+            rel = f"Problem_{problem}/{name}.py"
+            sub_path = self.kit_root / rel
+            if not sub_path.is_file():
+                missing = {"missing": f"{rel} is missing from the kit under test: hand in your {rel}"}
+                graded[name] = {"part": missing, "whole": missing}
+                continue
+            sub_text = source.read(sub_path)
+            variants = {"whole": (sub_text, None)}
+            if self.part in e2e:
+                variants["part"] = (sub_text, None)
+            else:
+                variants["part"] = loading.part_source(problem, name, self.part, sub_text)
+            for variant, (text, origin) in variants.items():
+                vdir = code / f"Problem_{problem}" / variant
+                vdir.mkdir(parents=True, exist_ok=True)
+                path = vdir / f"{name}.py"
+                path.write_text(text, encoding="utf-8")
+                graded[name][variant] = {"path": str(path), "shown": rel, "origin": origin,
+                                         "imports": _siblings(text, problem),
+                                         "file_as": str(home / rel)}
+        for p in code.rglob("*"):
+            os.chmod(p, 0o755 if p.is_dir() else 0o644)
+        return {"problem": problem, "part": self.part, "home": str(home), "support": str(support),
+                "given": given, "graded": graded, "deny_read": policy.deny_read() + [str(root())],
+                "allow_read": policy.allow_read() + [str(code), str(root() / "runtime")],
+                "allow_write": [str(home)]}
+
+    def _stop(self) -> None:
+        if self._proc is not None:
+            self._proc.kill()
+            self._proc = None
+
+    def stop(self) -> None:
+        if self._proc is not None and self._proc.alive():
+            try:
+                self._proc.send({"op": "stop"})
+                deadline = time.monotonic() + 2
+                while self._proc.alive() and time.monotonic() < deadline:
+                    time.sleep(0.02)
+            except (EOFError, subprocess.TimeoutExpired):
+                pass
+        self._stop()
+
+
+def time_limit(part: str) -> float:
+    """Seconds of worker time for all of a part's tests in one run: tests/points.toml
+    [time_limits]; $KIT_TIME_LIMIT_DEFAULT (grade --time-limit-per-part) replaces its default."""
+    return points.time_limit(part, os.environ.get("KIT_TIME_LIMIT_DEFAULT") or None)
+
+
+def worker(part: str) -> Worker:
+    key = (str(run.KIT_ROOT), part)
+    if key not in _WORKERS:
+        _WORKERS[key] = Worker(part)
+    return _WORKERS[key]
+
+
+def stop_all(everything: bool = False) -> None:
+    """Stop every worker (the gate calls this between submissions); with everything=True (at
+    exit) the zygote too, this run's leftover processes, and the sandbox folder."""
+    for w in list(_WORKERS.values()):
+        w.stop()
+    _WORKERS.clear()
+    if everything:
+        while _ZYGOTE:
+            _ZYGOTE.pop().kill()
+        user = policy.sandbox_user()
+        if user is not None:
+            policy.kill_user(user.pw_uid)  # anything this run's workers left running
+        global _ROOT
+        if _ROOT is not None:
+            shutil.rmtree(_ROOT, ignore_errors=True)
+            _ROOT = None

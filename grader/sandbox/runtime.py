@@ -1,0 +1,409 @@
+"""Inside a worker: the only process that runs a submission's code.
+
+The trusted side (grader/sandbox/client.py) starts this runtime as the unprivileged user (when
+it runs as root), with resource limits, in a folder of its own. The worker imports the heavy
+libraries, then waits for requests on a pipe: each names a function of a probe module
+(tests/problem_N/probes_*.py) and its arguments; the worker runs it and sends back the VALUES it
+returned (arrays, numbers, text), never a verdict. The test decides.
+
+Probe modules use this module:
+
+    from grader.sandbox import runtime
+    svm_tf = runtime.module("svm_tf")               # this worker's part: the submission's regions
+                                                    # of the part, the reference's other regions
+    svm_tf = runtime.module("svm_tf", whole=True)   # the submission's file as handed in
+    utils = runtime.module("utils")                 # a given file (the kit's own, never the student's)
+    runtime.workdir(), runtime.PART, runtime.patch(obj, "NAME", value)
+
+The guard (guard.py) is armed before any submission code runs.
+"""
+from __future__ import annotations
+
+import contextlib
+import importlib.util
+import io
+import json
+import os
+import random
+import struct
+import sys
+from pathlib import Path
+
+from grader.sandbox import codec, guard, messages
+
+PART = None          # "1.ii": set when the worker is given its part
+PROBLEM = None
+_CONFIG: dict = {}
+_MODULES: dict = {}  # (name, whole) -> module, or the text of its import error
+_ACCESSED: set = set()
+_PATCHES: list = []
+PRINT_LIMIT = 1 << 20
+
+# ---- feedback: the student's own frames, Keras 3 hints (both sides) --------------------------
+
+# ---- the probe API (worker side) -------------------------------------------------------------
+
+def workdir() -> Path:
+    """The worker's own writable folder (its cwd, HOME and TMPDIR)."""
+    return Path(_CONFIG["home"])
+
+
+def patch(obj, name: str, value) -> None:
+    """Set obj.name = value until the current call ends (like pytest's monkeypatch.setattr)."""
+    missing = object()
+    _PATCHES.append((obj, name, getattr(obj, name, missing), missing))
+    setattr(obj, name, value)
+
+
+def _undo_patches() -> None:
+    while _PATCHES:
+        obj, name, old, missing = _PATCHES.pop()
+        try:
+            if old is missing:
+                delattr(obj, name)
+            else:
+                setattr(obj, name, old)
+        except Exception:
+            pass
+
+
+class SubmissionMissing(FileNotFoundError):
+    pass
+
+
+def module(name: str, whole: bool = False):
+    """A module of this worker's problem: a graded file (this part's splice, or the submission's
+    whole file with whole=True) or a given file. Imported once per worker."""
+    graded = _CONFIG["graded"]
+    if name not in graded and name not in _CONFIG["given"]:
+        raise KeyError(f"Problem {PROBLEM} has no file {name}.py")
+    if name in _CONFIG["given"]:
+        whole = False
+    if name in graded:
+        _ACCESSED.add((PROBLEM, name, None if whole else PART))
+    key = (name, bool(whole))
+    if key not in _MODULES:
+        _MODULES[key] = _import(name, bool(whole))
+    result = _MODULES[key]
+    if isinstance(result, str):
+        raise ImportError(result) if not result.startswith("missing:") else SubmissionMissing(result[8:])
+    return result
+
+
+def _file_of(name: str, whole: bool) -> dict:
+    if name in _CONFIG["given"]:
+        return _CONFIG["given"][name]
+    return _CONFIG["graded"][name]["whole" if whole else "part"]
+
+
+def _import(name: str, whole: bool):
+    info = _file_of(name, whole)
+    if info.get("missing"):
+        return "missing:" + info["missing"]
+    path = info["path"]
+    # The file's own sibling imports (`from utils import ...`, `import retrain`) get this
+    # problem's modules: given ones, graded ones in the same variant (whole or this part's).
+    siblings = {}
+    for sib in info.get("imports", ()):
+        if sib == name:
+            continue
+        try:
+            siblings[sib] = module(sib, whole)
+        except (ImportError, FileNotFoundError) as exc:
+            return str(exc)
+    saved = {s: sys.modules.get(s) for s in siblings}
+    sys.modules.update(siblings)
+    modname = f"p{PROBLEM}_{name.replace('-', '_')}_{'whole' if whole else 'part'}"
+    try:
+        spec = importlib.util.spec_from_file_location(modname, path)
+        mod = importlib.util.module_from_spec(spec)
+        if info.get("file_as"):
+            mod.__file__ = info["file_as"]  # paths relative to the file land in the worker's folder
+        sys.modules[modname] = mod
+        spec.loader.exec_module(mod)
+    except SubmissionMissing as exc:
+        return str(exc)
+    except BaseException as exc:  # SystemExit at import too: this module fails, the worker lives
+        sys.modules.pop(modname, None)
+        shown = info.get("shown", f"Problem_{PROBLEM}/{name}.py")
+        if isinstance(exc, SyntaxError):
+            lineno = exc.lineno
+            origin = info.get("origin")
+            if origin and lineno and 0 < lineno <= len(origin):
+                lineno = origin[lineno - 1]
+            where = f"  {shown}, line {lineno}\n    {(exc.text or '').strip()}\n"
+        else:
+            where = "".join(messages.format_frames(exc.__traceback__, _student_files()))
+        return f"Could not import {shown}: {type(exc).__name__}: {exc.args[0] if exc.args else exc}\n{where}"
+    finally:
+        for s, old in saved.items():
+            if old is None:
+                sys.modules.pop(s, None)
+            else:
+                sys.modules[s] = old
+    return mod
+
+
+def _student_files() -> dict:
+    files = {}
+    for name, variants in _CONFIG.get("graded", {}).items():
+        for info in variants.values():
+            if info.get("path"):
+                files[info["path"]] = (info.get("shown", name), info.get("origin"))
+    return files
+
+
+# ---- the guard (worker side) -----------------------------------------------------------------
+
+# ---- the worker process ----------------------------------------------------------------------
+
+PRELOAD = {0: ("ctypes", "numpy", "tensorflow", "keras"),
+           -1: ("numpy", "tensorflow", "keras", "matplotlib.pyplot", "sklearn.svm", "skimage.feature",
+                "PIL.Image", "gymnasium"),  # the zygote: every problem's
+           1: ("numpy", "tensorflow", "keras", "matplotlib.pyplot", "sklearn.svm", "skimage.feature"),
+           2: ("numpy", "tensorflow", "keras", "matplotlib.pyplot", "PIL.Image"),
+           3: ("numpy", "tensorflow", "keras", "gymnasium", "matplotlib.pyplot")}
+
+
+def _preload(problem: int) -> None:
+    """Import the heavy libraries before any submission code (TensorFlow's start-up noise hidden)."""
+    import importlib
+    import warnings
+    warnings.filterwarnings("ignore", category=DeprecationWarning)
+    saved = os.dup(2)
+    null = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(null, 2)
+    try:
+        for name in ("ctypes",) + PRELOAD.get(problem, PRELOAD[0]):
+            try:
+                importlib.import_module(name)
+            except Exception:
+                pass
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(null)
+
+
+class _CappedText(io.TextIOBase):
+    """Collects what the code prints during a call, up to PRINT_LIMIT characters."""
+
+    def __init__(self):
+        self.parts, self.size, self.dropped = [], 0, 0
+
+    def writable(self):
+        return True
+
+    def write(self, s):
+        s = str(s)
+        room = PRINT_LIMIT - self.size
+        if room > 0:
+            self.parts.append(s[:room])
+            self.size += min(len(s), room)
+        self.dropped += max(0, len(s) - max(room, 0))
+        return len(s)
+
+    def text(self):
+        more = f"\n[... {self.dropped} more characters left out ...]" if self.dropped else ""
+        return "".join(self.parts) + more
+
+
+def _reseed() -> None:
+    random.seed(0)
+    if "numpy" in sys.modules:
+        sys.modules["numpy"].random.seed(0)
+    if "keras" in sys.modules:
+        try:
+            sys.modules["keras"].utils.set_random_seed(0)
+        except Exception:
+            pass
+
+
+def _scrub_paths(text: str) -> str:
+    """The worker's own paths in a message (TensorFlow's "in user code" reports name files) as
+    the student knows them: Problem_3/A2C.py, not /tmp/kit-sandbox-.../code/Problem_3/part/A2C.py."""
+    for path, (shown, _) in sorted(_student_files().items(), key=lambda kv: -len(kv[0])):
+        text = text.replace(path, shown)
+    for variants in (_CONFIG.get("given") or {}).values():
+        if variants.get("path"):
+            text = text.replace(variants["path"], f"Problem_{PROBLEM}/{Path(variants['path']).name}")
+    for root, name in ((_CONFIG.get("home"), "<your folder>"), (str(Path(_CONFIG.get("home", "/nonexistent")).parent / "code"), "<kit>")):
+        if root:
+            text = text.replace(root, name)
+    return text
+
+
+def _error_record(exc: BaseException) -> dict:
+    frames = messages.format_frames(exc.__traceback__, _student_files())
+    chain = messages.error_chain(exc)
+    text = _scrub_paths(messages.clean_message(str(exc)))
+    if isinstance(exc, KeyError) and exc.args:
+        text = repr(exc.args[0])
+    return {"type": type(exc).__name__, "module": type(exc).__module__, "message": text[:20000],
+            "frames": frames[-30:], "hint": messages.hint_for(chain),
+            "import_error": isinstance(exc, (ImportError, SubmissionMissing)) and text.startswith(("Could not import", "Problem_"))}
+
+
+def handle(request: dict) -> bytes:
+    """Run one call request; the answer frame's bytes (meta, then the value or the error)."""
+    out = _CappedText()
+    _ACCESSED.clear()
+    _reseed()
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
+            probe = importlib.import_module(request["module"])
+            fn = getattr(probe, request["function"])
+            value = fn(*request.get("args", ()), **request.get("kwargs", {}))
+        try:
+            payload = codec.encode({"ok": True, "value": value})
+        except codec.CodecError as exc:
+            payload = codec.encode({"ok": False, "codec": str(exc)})
+    except BaseException as exc:  # SystemExit and KeyboardInterrupt from the code: report them
+        payload = codec.encode({"ok": False, "error": _error_record(exc)})
+    finally:
+        _undo_patches()
+    meta = codec.encode({"printed": out.text(), "accessed": sorted(map(list, _ACCESSED), key=str)})
+    return struct.pack(">Q", len(meta)) + meta + payload
+
+
+def _serve(rfd: int, wfd: int) -> None:
+    import pickle
+    while True:
+        try:
+            request = pickle.loads(codec.read_frame(rfd))  # from the trusted side: it may send pickles
+        except EOFError:
+            return
+        if request.get("op") == "stop":
+            return
+        codec.send_frame(wfd, handle(request))
+
+
+@contextlib.contextmanager
+def in_process(config: dict, modules: dict):
+    """Serve calls inside this process with `config` (the "inprocess" mode of tests/workers.py,
+    for machines that cannot start workers: no isolation)."""
+    global _CONFIG, PART, PROBLEM, _MODULES
+    saved = (_CONFIG, PART, PROBLEM, _MODULES)
+    _CONFIG, PART, PROBLEM, _MODULES = config, config["part"], config["problem"], modules
+    try:
+        yield
+    finally:
+        _CONFIG, PART, PROBLEM, _MODULES = saved
+
+
+def zygote_main(ctl_fd: int) -> None:
+    """--zygote FD: import the libraries once, then fork one worker per
+    request (a fork after importing TensorFlow, before any op runs, is safe and saves its
+    3-10 s start-up per part). Requests come on a Unix socket with the worker's two pipe ends
+    attached; the answer is the worker's pid. The zygote runs no submission code."""
+    import socket
+    os.umask(0o077)
+    _preload(-1)
+    ctl = socket.socket(fileno=ctl_fd)
+    ctl.sendall(b"ready\n")
+    statuses: dict[int, int] = {}
+    while True:
+        try:
+            msg, fds, _, _ = socket.recv_fds(ctl, 65536, 2)
+        except OSError:
+            return
+        if not msg:
+            return
+        request = json.loads(msg)
+        while True:  # reap the workers that ended, keeping their exit status for the trusted side
+            try:
+                pid, status = os.waitpid(-1, os.WNOHANG)
+            except ChildProcessError:
+                break
+            if pid == 0:
+                break
+            statuses[pid] = status
+        if request["op"] == "status":
+            pid, status, waited = request["pid"], None, 0.0
+            while pid not in statuses and waited < 5:
+                try:
+                    got, st = os.waitpid(pid, os.WNOHANG)
+                except ChildProcessError:
+                    break
+                if got:
+                    statuses[got] = st
+                    break
+                import time
+                time.sleep(0.05)
+                waited += 0.05
+            status = statuses.pop(pid, None)
+            code = None if status is None else (os.waitstatus_to_exitcode(status))
+            ctl.sendall(json.dumps({"code": code}).encode() + b"\n")
+            continue
+        pid = os.fork()
+        if pid == 0:
+            ctl.close()
+            os.setsid()  # a session of its own: killpg stops it and all it may start
+            os.environ.update(request["env"])
+            import tempfile
+            tempfile.tempdir = None  # the zygote's was cached at import: take this TMPDIR
+            os.chdir(request["home"])
+            import resource
+            cpu = int(request.get("cpu_s", 0))
+            if cpu:
+                resource.setrlimit(resource.RLIMIT_CPU, (cpu, cpu))
+            _worker(fds[0], fds[1])
+            os._exit(0)
+        for fd in fds:
+            os.close(fd)
+        ctl.sendall(json.dumps({"pid": pid}).encode() + b"\n")
+
+
+def _worker(rfd: int, wfd: int) -> None:
+    global PART, PROBLEM, _CONFIG
+    import pickle
+    codec.send_frame(wfd, b"ready")
+    try:
+        config = pickle.loads(codec.read_frame(rfd))
+    except EOFError:
+        return
+    _CONFIG, PART, PROBLEM = config, config["part"], config["problem"]
+    sys.path[:0] = [config["support"]]
+    os.chdir(config["home"])
+    guard.arm(config["deny_read"], config["allow_read"], config["allow_write"])
+    _serve(rfd, wfd)
+    sys.stdout.flush()
+    os._exit(0)  # skip interpreter teardown (TensorFlow's can take seconds)
+
+
+def main(argv: list[str]) -> None:
+    """RFD WFD PROBLEM: one worker in a fresh interpreter (the "spawn" mode)."""
+    rfd, wfd, problem = int(argv[0]), int(argv[1]), int(argv[2])
+    os.umask(0o077)
+    _preload(problem)
+    _worker(rfd, wfd)
+
+
+def run_script_main(argv: list[str]) -> None:
+    """--script POLICY.json SCRIPT ARGS...: run a student's script as
+    `python SCRIPT ARGS` would, with the guard armed (end-to-end checks)."""
+    import runpy
+    policy = json.loads(Path(argv[0]).read_text())
+    script, args = argv[1], argv[2:]
+    problem_dir = str(Path(script).resolve().parent)
+    sys.path.insert(0, problem_dir)  # as `python SCRIPT` puts the script's folder first
+    sys.argv = [script, *args]
+    _preload(int(policy.get("problem", 0)))  # TensorFlow loads its C libraries before the guard
+    guard.arm(policy["deny_read"], policy["allow_read"] + [problem_dir], policy["allow_write"],
+        what="the script under test")
+    runpy.run_path(script, run_name="__main__")
+
+
+def cli(argv: list[str]) -> None:
+    """The worker's command line (client.py starts it):
+
+        --zygote FD                 import the libraries once, fork a worker per request
+        --script POLICY SCRIPT ...  run a student's script with the guard armed
+        RFD WFD PROBLEM             one worker in a fresh interpreter (no zygote)
+    """
+    if argv and argv[0] == "--script":
+        run_script_main(argv[1:])
+    elif argv and argv[0] == "--zygote":
+        zygote_main(int(argv[1]))
+    else:
+        main(argv)

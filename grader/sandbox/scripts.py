@@ -1,0 +1,119 @@
+"""Run a student's whole script (`python svm_tf.py --type hog`) in the sandbox: as the
+unprivileged user where the grader is root, with the guard and the resource limits (the
+end-to-end checks, and the tests of the given scripts)."""
+from __future__ import annotations
+
+import json
+import os
+import re
+import secrets
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from grader import loading
+from grader.pipes import CappedReader
+from grader.sandbox import client, policy
+
+OUTPUT_LIMIT = 1 << 20  # bytes of a script's stdout / stderr kept
+
+
+def script_env() -> dict:
+    """The environment of a script run without the sandbox (a headless student machine)."""
+    env = dict(os.environ)
+    env.update(MPLBACKEND="Agg", TF_CPP_MIN_LOG_LEVEL="2", PYTHONUNBUFFERED="1",
+               SDL_VIDEODRIVER="dummy")
+    env.pop("DISPLAY", None)
+    env.pop("WAYLAND_DISPLAY", None)
+    return env
+
+
+def _writable_roots(cwd: Path, args) -> list[Path]:
+    """Where a script may write: its cwd and the make_problem_dir folders it runs in."""
+    cwd = Path(cwd).resolve()
+    paths = [cwd] + [(cwd / str(a)).resolve() for a in args if not str(a).startswith("-")]
+    roots = {cwd}
+    for d in loading.PROBLEM_DIRS:
+        if any(p == d or p.is_relative_to(d) or d.is_relative_to(p) for p in paths):
+            roots.add(d)
+    return sorted(roots)
+
+
+def _problem_of(cwd: Path, args) -> int:
+    for p in [cwd, *cwd.parents]:
+        if re.fullmatch(r"Problem_[123]", p.name):
+            return int(p.name[8:])
+    m = re.search(r"Problem_([123])", str(args[0])) if args else None
+    return int(m.group(1)) if m else 0
+
+
+def _timed_out(args, timeout, out: str):
+    pytest.fail(f"`python {' '.join(map(str, args))}` did not finish in {timeout} s; "
+                f"last output:\n{out[-3000:]}", pytrace=False)
+
+
+def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.CompletedProcess:
+    """Run `python <args>` in cwd as a student would, in the sandbox. A hang fails the test
+    with what it printed."""
+    cwd = Path(cwd).resolve()
+    if client.MODE == "inprocess":  # Windows: no sandbox, no limits (a student's own checks)
+        try:
+            return subprocess.run([sys.executable, *map(str, args)], cwd=cwd, env=script_env(),
+                                  capture_output=True, text=True, timeout=timeout)
+        except subprocess.TimeoutExpired as exc:
+            out = exc.stdout.decode("utf-8", "replace") if isinstance(exc.stdout, bytes) else (exc.stdout or "")
+            _timed_out(args, timeout, out)
+    roots = _writable_roots(cwd, args)
+    user = policy.sandbox_user()
+    home = client.root() / f"script-{secrets.token_hex(8)}"  # HOME, TMPDIR: not in the kit
+    home.mkdir(mode=0o700)
+    policy.own(home, user)
+    opened = []  # folders made passable for the script: closed again after it
+    if user is not None:  # the script's folders become the worker user's; the way to them passable
+        for root in roots:
+            policy.own_tree(root, user)
+            for parent in root.parents:
+                mode = parent.stat().st_mode
+                if not mode & 0o001:
+                    os.chmod(parent, mode | 0o001)
+                    opened.append((parent, mode))
+    rules = client.root() / f"script-policy-{secrets.token_hex(8)}.json"
+    rules.write_text(json.dumps({"problem": _problem_of(cwd, args), "deny_read": policy.deny_read(),
+                                 "allow_read": policy.allow_read(),
+                                 "allow_write": [str(r) for r in roots] + [str(home)]}))
+    os.chmod(rules, 0o644)
+    env = policy.env(home)
+    env["PYTHONUNBUFFERED"] = "1"
+    proc = subprocess.Popen(client.runtime_command("--script", str(rules), *map(str, args)), cwd=cwd, env=env,
+                            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            start_new_session=True,
+                            preexec_fn=policy.limits(timeout * (os.cpu_count() or 1) + 60, user))
+    out, err = CappedReader(proc.stdout, OUTPUT_LIMIT), CappedReader(proc.stderr, OUTPUT_LIMIT)
+    try:
+        proc.wait(timeout=timeout)
+        timed_out = False
+    except subprocess.TimeoutExpired:
+        timed_out = True
+    finally:
+        try:
+            os.killpg(proc.pid, 9)
+        except (ProcessLookupError, PermissionError):
+            pass
+        if user is not None:
+            policy.kill_user(user.pw_uid)
+        proc.wait()
+        rules.unlink(missing_ok=True)
+        shutil.rmtree(home, ignore_errors=True)
+        if user is not None:  # the kit copies (the reference, in the kit's own runs) are the grader's again
+            root_user = policy.root_user()
+            for root in roots:
+                policy.own_tree(root, root_user)
+            for parent, mode in reversed(opened):
+                os.chmod(parent, mode)
+    stdout, stderr = out.text(), err.text()
+    if timed_out:
+        _timed_out(args, timeout, stdout)
+    return subprocess.CompletedProcess(args, proc.returncode, stdout, stderr)

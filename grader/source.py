@@ -1,0 +1,59 @@
+"""A submission's Python file read as Python reads it.
+
+Students' editors save files with a UTF-8 byte-order mark (Windows Notepad), an encoding
+cookie (`# -*- coding: latin-1 -*-`) or CRLF line ends. Python runs all of these; the grader
+reads, parses and re-writes them, so it decodes them the same way first: the text it works
+with is plain str with "\n" line ends, and a cookie names UTF-8, the encoding every file the
+grader writes has.
+"""
+from __future__ import annotations
+
+import ast
+import io
+import re
+import tokenize
+from pathlib import Path
+
+_COOKIE = re.compile(r"^([ \t\f]*#.*?coding[:=][ \t]*)([-\w.]+)")
+
+
+def decode(data: bytes) -> str:
+    """Source bytes -> text, as the interpreter decodes a module (PEP 263, PEP 3120)."""
+    try:
+        encoding, _ = tokenize.detect_encoding(io.BytesIO(data).readline)
+    except SyntaxError:  # an unknown or contradictory cookie: Python refuses it; so does the import
+        encoding = "utf-8"
+    try:
+        text = data.decode(encoding, errors="replace")
+    except LookupError:
+        text = data.decode("utf-8", errors="replace")
+    text = text.removeprefix("\ufeff").replace("\r\n", "\n").replace("\r", "\n")
+    lines = text.split("\n", 2)
+    for i in range(min(2, len(lines))):
+        if _COOKIE.match(lines[i]):
+            lines[i] = _COOKIE.sub(lambda m: m.group(1) + "utf-8", lines[i], count=1)
+            break
+    return "\n".join(lines)
+
+
+def read(path) -> str:
+    return decode(Path(path).read_bytes())
+
+
+def imports(text: str, candidates) -> list[str]:
+    """The names among `candidates` that the code imports at top level or anywhere inside
+    (`import utils`, `from HOG import ...`), in order of first appearance."""
+    try:
+        tree = ast.parse(text)
+    except SyntaxError:
+        return []  # the import itself reports the syntax error
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names = [a.name.split(".")[0] for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names = [node.module.split(".")[0]]
+        else:
+            continue
+        found += [n for n in names if n in candidates and n not in found]
+    return found
