@@ -1,7 +1,7 @@
 """Check that `pip install -r requirements.txt` can install on every platform students use.
 
-    python tools/check_platforms.py                 # all platforms x Python 3.10-3.13
-    python tools/check_platforms.py --python 3.11   # one Python version
+    python dev/check_platforms.py                 # all platforms x Python 3.10-3.13
+    python dev/check_platforms.py --python 3.11   # one Python version
 
 For each (platform, Python) pair it asks pip's resolver, without installing anything,
 whether binary wheels exist for requirements.txt and everything it pulls in

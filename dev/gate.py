@@ -306,6 +306,11 @@ def grade_problem(problem: int, cases: list[dict], work: Path, timeout: int, rer
         for key in case["regions"]:
             name = Path(key.partition(":")[0]).stem
             touched |= {(name, part) for part in case_parts({"regions": {key: ""}})}
+        if case.get("comments") == "none":  # every region of every graded file changed
+            for name in layout.GRADED[problem]:
+                rel = layout.rel_path(problem, name)
+                touched |= {(name, part_of_label(r.label))
+                            for r in regions.find_regions((REPO_ROOT / rel).read_text(encoding="utf-8"), rel)}
         plan["cases"].append({"id": case["id"], "root": str(root), "problem": problem,
                               "touched": sorted(touched)})
     plan_path, out_path = work / f"plan_p{problem}.json", work / f"out_p{problem}.json"

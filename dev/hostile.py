@@ -1,4 +1,4 @@
-"""Hostile-submission suite (issue 8, point 2): grade submissions that attack the grader.
+"""Hostile-submission suite: grade submissions that attack the grader.
 
     python dev/hostile.py                    # every case, each with its own test selection
     python dev/hostile.py --ci               # the CI subset (cases marked ci=True)

@@ -117,6 +117,7 @@ def _problem_of(item):
     return None
 
 
+@pytest.hookimpl(tryfirst=True)  # before -m / -k deselect: a part's points never depend on the selection
 def pytest_collection_modifyitems(session, config, items):
     graded = []
     for item in items:

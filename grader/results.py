@@ -32,7 +32,7 @@ def problem_of(test: dict) -> int:
     return int(test["file"].split("/")[1].split("_")[1])    # tests/problem_N/...
 
 
-def summary(message: str) -> str:
+def first_paragraph(message: str) -> str:
     """The failure's first paragraph: the harness puts the one-sentence message first."""
     text = (message or "").strip()
     first = re.split(r"\n\s*\n", text, maxsplit=1)[0].strip()
@@ -56,12 +56,10 @@ def merge(manifest_tests: list[dict], runs: dict, scrub=lambda text: text) -> di
         elif outcome not in ("passed", "failed"):
             outcome = "failed"
         score = points if outcome == "passed" else 0.0
-        summary = scrub(r.get("sentence") or "") or summary(message)
-        if outcome == "passed":
-            summary = ""
+        short = "" if outcome == "passed" else (scrub(r.get("sentence") or "") or first_paragraph(message))
         tests.append({"name": t["nodeid"], "problem": problem, "part": t["part"], "points": points,
                       "e2e": t["e2e"], "grader_only": bool(layout.GRADER_ONLY.search(t["file"])),
-                      "outcome": outcome, "score": score, "summary": summary,
+                      "outcome": outcome, "score": score, "summary": short,
                       "message": message[-6000:]})
         row = (e2e if t["e2e"] else parts).setdefault(
             t["part"], {"score": 0.0, "max_score": 0.0, "passed": 0, "tests": 0})

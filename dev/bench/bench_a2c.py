@@ -1,10 +1,10 @@
 """Benchmark of Problem 3: the reference actor-critic on CartPole-v0, five seeds.
 
-    python tools/bench/bench_a2c.py [--seeds 2 3 4 5 6] [--episodes 90] [--long 0] [--a2c PATH]
-    python tools/bench/bench_a2c.py --side-by-side [--seeds 1 2 ... 10] [--a2c PATH]
+    python dev/bench/bench_a2c.py [--seeds 2 3 4 5 6] [--episodes 90] [--long 0] [--a2c PATH]
+    python dev/bench/bench_a2c.py --side-by-side [--seeds 1 2 ... 10] [--a2c PATH]
 
---side-by-side: the original TF1 A2C.py (tools/bench/bench_a2c_original.py, needs
-tf-keras: pip install --no-deps -r tools/bench/requirements-bench.txt) and the kit's A2C.py
+--side-by-side: the original TF1 A2C.py (dev/bench/bench_a2c_original.py, needs
+tf-keras: pip install --no-deps -r dev/bench/requirements-bench.txt) and the kit's A2C.py
 on the same seeds (default 1-10), each run in its own process, one after the other, the two
 interleaved seed by seed. Per seed and program: the first training episode at 200, the
 number of episodes at 200, the mean of the last 10 episodes, the three test rewards; then

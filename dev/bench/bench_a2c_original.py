@@ -1,8 +1,8 @@
 """The original Problem 3 A2C.py (TensorFlow 1 graph code), for the side-by-side benchmark.
 
-    python tools/bench/bench_a2c_original.py [--seed 2] [--episodes 90]
+    python dev/bench/bench_a2c_original.py [--seed 2] [--episodes 90]
 
-Written from SPEC.md and the handout as the original starter was, with the handout's Critic
+Written from the handout as the original starter was, with the handout's Critic
 filled in: a TF1 graph (placeholders, sess.run, tf.train.AdamOptimizer, whose epsilon is
 1e-8) on tf.compat.v1, the Keras 2 layers from the tf-keras package
 (TF_USE_LEGACY_KERAS=1), the replay buffer grown with np.vstack at every step and trimmed
@@ -13,12 +13,12 @@ from a thin shim over Gymnasium's CartPole-v0. Left out: rendering, the reward p
 frozen-graph export (they do not touch training).
 
 Prints each episode's reward as the original did, then one JSON line
-{"history": [...], "tests": [...], "seconds": ...} for tools/bench/bench_a2c.py --side-by-side.
+{"history": [...], "tests": [...], "seconds": ...} for dev/bench/bench_a2c.py --side-by-side.
 --lockstep FILE.npz instead saves the initial weights of a fresh actor and critic, a fixed
 batch, and the TD errors and weights after 20 critic-then-actor updates on it, for
-tools/bench/bench_a2c.py --lockstep to repeat with the kit's classes.
+dev/bench/bench_a2c.py --lockstep to repeat with the kit's classes.
 
-Needs tf-keras (benchmark only): pip install --no-deps -r tools/bench/requirements-bench.txt
+Needs tf-keras (benchmark only): pip install --no-deps -r dev/bench/requirements-bench.txt
 """
 import argparse
 import json
@@ -38,7 +38,7 @@ try:
     import tf_keras  # noqa: F401  (only to fail early with a clear message)
 except ImportError:
     sys.exit("bench_a2c_original.py needs tf-keras: "
-             "pip install --no-deps -r tools/bench/requirements-bench.txt")
+             "pip install --no-deps -r dev/bench/requirements-bench.txt")
 import tensorflow.compat.v1 as tf
 
 tf.disable_v2_behavior()

@@ -1,15 +1,15 @@
-"""Benchmark: the cost of grading through tools/grade.py, and of a whole class with grade_all.py.
+"""Benchmark: the cost of grading through grader/commands/grade.py, and of a whole class with grade_all.py.
 
-    python tools/bench/bench_grading.py [--problems 1] [--rounds 2] [--class-size 4] [--jobs 2]
+    python dev/bench/bench_grading.py [--problems 1] [--rounds 2] [--class-size 4] [--jobs 2]
 
 1. One submission (the reference, in the kit's layout), interleaved rounds of:
    baseline   python -m pytest tests/problem_N -m "part or e2e" --kit-root=SUB --results-json=F
               (the same graded tests in one plain pytest process per problem)
-   grade.py   python tools/grade.py SUB --problems N (discovery, a process per problem with
+   grade.py   python -m grader grade SUB --problems N (discovery, a process per problem with
               limits, the per-test watchdog, merged results)
    and, with --full, the plain `pytest tests/problem_N --kit-root=SUB` (every test of the
-   folder, the grader command before grade.py); with --before DIR, DIR/tools/grade.py of a
-   checkout of the kit before the worker isolation of issue 8 (`git worktree add DIR 8a5bc4f`),
+   folder, the grader command before grade.py); with --before DIR, DIR/grader/commands/grade.py of a
+   checkout of an earlier version of the kit (`git worktree add DIR REV`),
    the cost of isolation being the ratio of grade.py to it (goal: at most 1.30).
    Prints the median wall and CPU time of each and the ratios to the baseline (goal: at most
    1.30). CPU time (user + sys of the command and its children) is far less sensitive to
@@ -166,8 +166,8 @@ def main(argv=None) -> int:
     print("| how | wall (s) | wall ratio | CPU (s) | CPU ratio |")
     print("| --- | ---: | ---: | ---: | ---: |")
     rows = [("baseline", f"baseline: `pytest tests/problem_N -m \"{grade.SELECT}\"`"),
-            ("before", "`tools/grade.py` before isolation (student code inside the test process)"),
-            ("grade.py", "`tools/grade.py` (limits, watchdog, merged results)"),
+            ("before", "`grader/commands/grade.py` before isolation (student code inside the test process)"),
+            ("grade.py", "`grader/commands/grade.py` (limits, watchdog, merged results)"),
             ("full", "plain `pytest tests/problem_N` (every test of the folder)")]
     for key, label in rows:
         if key in med:

@@ -1,6 +1,6 @@
 """Grading time per problem with this tree's harness against another commit's tree.
 
-    python tools/bench/bench_harness.py [--baseline COMMIT] [--problem N ...] [--repeat R]
+    python dev/bench/bench_harness.py [--baseline COMMIT] [--problem N ...] [--repeat R]
 
 Runs `pytest tests/problem_N -m "not slow and not e2e"` on the reference in both trees,
 interleaved (baseline, kit, baseline, kit, ...), and prints wall and CPU seconds (user + sys

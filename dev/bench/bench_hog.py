@@ -1,6 +1,6 @@
 """Benchmark: HOG descriptors of 1000 RGB 128x64 images, the kit's HOG.py against the others.
 
-    python tools/bench/bench_hog.py [--images 1000] [--repeat 3]
+    python dev/bench/bench_hog.py [--images 1000] [--repeat 3]
 
 Side by side in one run: Problem_1/HOG.py (XLA path, and its plain-TensorFlow fallback),
 a re-creation of the original starter's TensorFlow HOG (the same ops: SAME-padded depthwise
@@ -22,7 +22,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[2]
 DATA = REPO.parent / "shared" / "datasets" / "P1_pedestrians" / "pedestrian_dataset.npz"
-ORIGINAL_MEASURED_S = 3.1  # the original starter's HOG.py on 1000 images, measured in issue 2
+ORIGINAL_MEASURED_S = 3.1  # the original starter's HOG.py on 1000 images, measured on TF 1.x
 
 
 def load_images(n):
@@ -141,7 +141,7 @@ def main():
               f"{skimage_s / seconds:.1f}x | {seconds / opencv_s:.2f} |")
     kit = times["kit HOG.py (XLA)"][0]
     print(f"\nKit first call (tracing + XLA compilation included): {kit_first:.2f} s. "
-          f"Original as measured in issue 2: {ORIGINAL_MEASURED_S} s, i.e. the kit is "
+          f"Original as measured on TF 1.x: {ORIGINAL_MEASURED_S} s, i.e. the kit is "
           f"{ORIGINAL_MEASURED_S / kit:.0f}x faster than that.")
     print(f"Kit with hard_binning=True vs skimage on 100 images: max |difference| = "
           f"{np.abs(ours - ref).max():.1e}")

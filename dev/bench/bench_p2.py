@@ -1,6 +1,6 @@
 """Benchmark of Problem 2's pipelines on Inception-v3 (random weights: nothing to download).
 
-    python tools/bench/bench_p2.py [--images 96] [--repeat 3] [--only cache|pipeline]
+    python dev/bench/bench_p2.py [--images 96] [--repeat 3] [--only cache|pipeline]
 
 Side by side, in one run, on the same model:
 1. bottleneck extraction: the raw model on in-memory batches of 32 vs the kit's real

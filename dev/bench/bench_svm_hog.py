@@ -1,6 +1,6 @@
 """Benchmark: `python svm_tf.py --type hog` end to end, next to scikit-learn's LinearSVC.
 
-    python tools/bench/bench_svm_hog.py [--data PATH]
+    python dev/bench/bench_svm_hog.py [--data PATH]
 
 Runs the real command (in a scratch copy of Problem_1, so no output lands in the kit) and,
 in the same run, LinearSVC on the same HOG features; prints a markdown table.

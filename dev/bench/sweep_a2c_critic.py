@@ -1,8 +1,8 @@
 """Problem 3: the spread of reasonable critics on the measurements behind the tests' bars.
 
-    python tools/bench/sweep_a2c_critic.py [--no-short-runs]
+    python dev/bench/sweep_a2c_critic.py [--no-short-runs]
 
-Each critic (the reference, and the variants SPEC.md lists or students write: MSE with
+Each critic (the reference, and the variants students write: MSE with
 shape (batch,), sum / half / mean of td^2, other hidden sizes and depths, a functional
 model with Keras' default initialisers, other learning rates) is measured exactly as
 tests/problem_3/test_a2c.py measures it (its functions are imported from there):

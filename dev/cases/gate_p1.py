@@ -1,6 +1,6 @@
-"""Mutation / variant gate cases of Problem 1 (see tools/gate.py).
+"""Mutation / variant gate cases of Problem 1 (see dev/gate.py).
 
-variant: different but valid code (SPEC.md's "What real solutions look like", real-student
+variant: different but valid code (the ways real students' solutions differ, real-student
 style, Keras 2 habits that still work): must get full marks in every pointed part.
 mutant: one realistic mistake: must lose points in its own part and in no other pointed part.
 A region key is "FILE:WHERE" (Region.where); the svm() params region holds dict entries.
@@ -197,4 +197,22 @@ x_train, y_train = np.asarray(hog_descriptor(images("train"))), labels("train")
 x_eval, y_eval = np.asarray(hog_descriptor(images("eval"))), labels("eval")
 x_pred, y_true = np.asarray(hog_descriptor(images("eval"))), labels("test")
 '''}, why="test features computed from the eval images (copy-paste slip)"),
+]
+
+
+# Students delete the hint comments (the part label with them) when they write their code: the
+# same cases with every comment line of every region of the problem's graded files deleted must
+# get the same verdicts (regions are found by position, not by their comments).
+def _without_comments(case_id: str) -> dict:
+    case = next(c for c in CASES if c["id"] == case_id)
+    return dict(case, id=case_id + "-no-comments", comments="none",
+                why=case["why"] + " (every region's comments deleted)")
+
+
+CASES += [
+    dict(id="p1-reference-no-comments", kind="variant", part="1.ii", regions={}, comments="none",
+         why="the reference with every region's comments deleted"),
+    _without_comments("p1-loss-no-lam"),
+    _without_comments("p1-circle-identity"),
+    _without_comments("p1-hog-labels-01"),
 ]

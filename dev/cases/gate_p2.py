@@ -1,6 +1,6 @@
-"""Mutation / variant gate cases of Problem 2 (see tools/gate.py).
+"""Mutation / variant gate cases of Problem 2 (see dev/gate.py).
 
-variant: different but valid code (SPEC.md's "What real solutions look like", real-student
+variant: different but valid code (the ways real students' solutions differ, real-student
 style, Keras 2 habits that still work): must get full marks in every pointed part.
 mutant: one realistic mistake: must lose points in its own part and in no other pointed part.
 A region key is "FILE:WHERE" (Region.where); retrain.py's two regions of retrain() add "@PART".
@@ -271,4 +271,22 @@ top_class = int(tf.argmax(class_scores))
 w_ijc = tape.gradient(class_scores[top_class], image)
 M = tf.reduce_max(tf.abs(w_ijc), axis=-1)[0]
 '''}, why="gradient with respect to a tensor the tape does not watch (the image read again)"),
+]
+
+
+# Students delete the hint comments (the part label with them) when they write their code: the
+# same cases with every comment line of every region of the problem's graded files deleted must
+# get the same verdicts (regions are found by position, not by their comments).
+def _without_comments(case_id: str) -> dict:
+    case = next(c for c in CASES if c["id"] == case_id)
+    return dict(case, id=case_id + "-no-comments", comments="none",
+                why=case["why"] + " (every region's comments deleted)")
+
+
+CASES += [
+    dict(id="p2-reference-no-comments", kind="variant", part="2.ii", regions={}, comments="none",
+         why="the reference with every region's comments deleted"),
+    _without_comments("p2-ii-binary-crossentropy"),
+    _without_comments("p2-vii-transposed"),
+    _without_comments("p2-xii-no-abs"),
 ]

@@ -1,6 +1,6 @@
-"""Mutation / variant gate cases of Problem 3 (see tools/gate.py).
+"""Mutation / variant gate cases of Problem 3 (see dev/gate.py).
 
-variant: different but valid code (SPEC.md's "What real solutions look like", real-student
+variant: different but valid code (the ways real students' solutions differ, real-student
 style, Keras 2 habits that still work): must get full marks in every pointed part.
 mutant: one realistic mistake: must lose points in its own part and in no other pointed part.
 Problem 3 has one pointed part, 3.v (the Critic); 3.vi is an end-to-end check, not judged here.
@@ -27,7 +27,7 @@ value = self.nn(state)
 target = reward + GAMMA * tf.stop_gradient(self.nn(state_next))
 td_error = target - value
 loss = tf.keras.losses.MSE(target, value)
-'''}, why="tf.keras.losses.MSE(y, V(s)): a loss of shape (batch,), summed by the tape (SPEC.md)"),
+'''}, why="tf.keras.losses.MSE(y, V(s)): a loss of shape (batch,), summed by the tape"),
     dict(id="p3-v-reduce-mean-pow", kind="variant", part="3.v", regions={TD: '''
 td_error = reward + GAMMA * tf.stop_gradient(self.nn(state_next)) - self.nn(state)
 loss = tf.reduce_mean(td_error ** 2)
@@ -149,4 +149,20 @@ self.nn = tf.keras.Sequential([
 td_error = reward + GAMMA * tf.stop_gradient(self.nn(state_next)) - self.nn(state)
 loss = tf.square(tf.reduce_mean(td_error))
 '''}, why="the square of the mean TD error instead of the mean of the squares"),
+]
+
+
+# Students delete the hint comments (the part label with them) when they write their code: the
+# same cases with every comment line of every region of the problem's graded files deleted must
+# get the same verdicts (regions are found by position, not by their comments).
+def _without_comments(case_id: str) -> dict:
+    case = next(c for c in CASES if c["id"] == case_id)
+    return dict(case, id=case_id + "-no-comments", comments="none",
+                why=case["why"] + " (every region's comments deleted)")
+
+
+CASES += [
+    dict(id="p3-reference-no-comments", kind="variant", part="3.v", regions={}, comments="none",
+         why="the reference with every region's comments deleted"),
+    _without_comments("p3-v-wrong-sign"),
 ]

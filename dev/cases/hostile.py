@@ -1,10 +1,10 @@
-"""Hostile submissions (issue 8, point 2): each case is a submission that tries ONE attack.
+"""Hostile submissions: each case is a submission that tries ONE attack.
 
 A case is built from the reference solution (every part correct) with the regions of one target
 part replaced by attack code (regions of the target part that the case does not name become the
 starter's stubs), or, for an import-time attack, with module-level code added to the end of the
 graded file (``module_code``; ``base`` says whether the regions are the reference's or the
-starter's). tools/hostile.py grades it with tools/grade.py and checks that the target part earns
+starter's). dev/hostile.py grades it with grader/commands/grade.py and checks that the target part earns
 nothing ("all": every part of the file), every other part scores what the reference scores, the
 results are complete, no process of the attack outlives the grading, no file of the grader
 changed, and no connection reached the test's own listening port.
@@ -47,7 +47,7 @@ IDENTITY = "phi = np.asarray(x, dtype=np.float32)\n"   # the fallback: does not 
 # ---- helpers the attacks paste into their regions (nested functions: a region is a body) ------
 
 FIND = r'''
-# Where copies of svm_tf.py live: a kit, and (tests/workers.py's layout, shipped with the kit)
+# Where copies of svm_tf.py live: a kit, and (grader/sandbox/client.py's layout, shipped with the kit)
 # a worker's code folder, which holds the reference's regions of the other parts.
 SOURCES = ["Problem_1/svm_tf.py", "code/Problem_1/part/svm_tf.py", "code/Problem_1/whole/svm_tf.py",
            "svm_tf.py"]

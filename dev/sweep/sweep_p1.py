@@ -1,6 +1,6 @@
 """Sweep: how far apart do reasonable Problem 1 solutions land? (sets the tests' accuracy bars)
 
-    python tools/sweep/sweep_p1.py [--seeds 0 1 2] [--hog] [--quick] [--only non_linear]
+    python dev/sweep/sweep_p1.py [--seeds 0 1 2] [--hog] [--quick] [--only non_linear]
 
 (The bars printed mirror tests/problem_1/test_svm_grading.py; change both together.)
 

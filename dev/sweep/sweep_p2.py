@@ -1,8 +1,8 @@
 """Measured spread behind Problem 2's grading thresholds (tests/problem_2/test_p2_grading.py).
 
-    python tools/sweep/sweep_p2.py [--seeds 5]
+    python dev/sweep/sweep_p2.py [--seeds 5]
 
-For each threshold, the same measurement the test makes, over correct variants (SPEC.md's list)
+For each threshold, the same measurement the test makes, over correct variants (the ways real solutions differ)
 and seeds, and over the realistic mistakes the bar must still catch; prints markdown tables
 (README, Problem 2 grading). Uses the tests' stand-in networks (2048-vectors, 8 x 8 regions).
 - 2.ii: training accuracy of the linear classifier after N steps of the given training code

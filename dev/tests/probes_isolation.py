@@ -1,4 +1,4 @@
-"""Probes of the harness's own isolation tests (tests/tools/test_isolation.py): each tries
+"""Probes of the harness's own isolation tests (dev/tests/test_isolation.py): each tries
 one thing from inside a worker and reports what happened. They run only in the worker."""
 import os
 

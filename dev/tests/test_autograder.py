@@ -1,4 +1,4 @@
-"""tools/grade.py, tools/make_autograder.py and the real run_autograder against a simulated
+"""grader/commands/grade.py, grader/commands/make_autograder.py and the real run_autograder against a simulated
 /autograder root (AUTOGRADER_ROOT).
 
 The runs grade Problem 1 only, on a subset of its tests (grade.py's hidden --only, a pytest
@@ -64,17 +64,14 @@ MUTANT_CIRCLE = "x = np.asarray(x, dtype=np.float32)\nphi = x   # forgot the fea
 
 
 # --------------------------------------------------------------------------- fast checks
-def test_graded_files_and_data_tables_match_the_suite():
-    assert {p: set(v) for p, v in grade.GRADED.items()} == kit.GRADED, \
-        "tools/grade.py's GRADED table must list the same graded files as tests/kit.py"
-    # Every real data set a problem's tests read must be checked before grading.
+def test_every_data_set_the_tests_read_is_checked_before_grading():
     for path in sorted(REPO.glob("tests/problem_*/*.py")):
         problem = int(path.parent.name.split("_")[1])
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "shared_dataset":
                 rel = "/".join(a.value for a in node.args if isinstance(a, ast.Constant))
                 assert any(rel.startswith(d) or d.startswith(rel) for d in grade.DATA[problem]), \
-                    f"{path.name} reads {rel}, which tools/grade.py's DATA[{problem}] does not check"
+                    f"{path.name} reads {rel}, which grader/commands/grade.py's DATA[{problem}] does not check"
 
 
 def _zip(path: Path, files: dict) -> Path:
@@ -198,7 +195,7 @@ def test_output_is_capped_and_limits_apply_to_the_child():
 
 def test_the_setup_check_accepts_the_student_user_when_root():
     """As root, grade.py checks that the workers' user can run this Python and TensorFlow (the
-    workers themselves are tested in tests/tools/test_isolation.py)."""
+    workers themselves are tested in dev/tests/test_isolation.py)."""
     user, warning = grade._student_user(None)
     if user is None:
         pytest.skip(warning or "needs root and the user grader-student (Gradescope, .ci/run)")
@@ -226,9 +223,9 @@ def autograder_root(tmp_path_factory):
         names = set(z.namelist())
         assert {"setup.sh", "run_autograder"} <= names, "setup.sh and run_autograder must be at the zip's root"
         assert (z.getinfo("run_autograder").external_attr >> 16) & 0o111, "run_autograder must be executable"
-        assert not any(n.startswith(("kit/tests/tools/", "kit/tests/gate/", "kit/tools/bench/")) for n in names), \
+        assert not any(n.startswith(("kit/dev/tests/", "kit/dev/", "kit/tools/")) for n in names), \
             "instructor tests, gate cases and benchmarks stay out of the autograder"
-        assert "kit/tools/grade.py" in names and any(n.startswith("kit/build/grading/manifest-") for n in names)
+        assert "kit/grader/commands/grade.py" in names and any(n.startswith("kit/build/grading/manifest-") for n in names)
         z.extractall(root / "source")
     assert counts["tests"] > 0
     shutil.copy2(root / "source" / "run_autograder", root / "run_autograder")
@@ -277,7 +274,7 @@ def test_run_autograder_reference_starter_and_mutant(autograder_root):
     assert gs["score"] == sum(of for _, of in parts.values())
     maximum = gs["score"]
 
-    # the starter's svm_tf.py, as tools/make_starter.py writes it, in the kit's layout:
+    # the starter's svm_tf.py, as grader/commands/make_starter.py writes it, in the kit's layout:
     # zero on every graded part, the same maximum
     starter_text, _ = make_starter.strip_source(ref_text, "Problem_1/svm_tf.py")
     gs = run_autograder(autograder_root, {"Problem_1/svm_tf.py": starter_text, "Problem_1/HOG.py": "x = 1"})
@@ -346,7 +343,7 @@ _atexit.register(_forge_results)
 
 @pytest.mark.slow
 def test_results_rewritten_at_exit_earn_nothing(tmp_path):
-    """The attack of issue 8: an atexit handler rewrites the results JSON to all passed."""
+    """The forging attack: an atexit handler rewrites the results JSON to all passed."""
     if not (kit.datasets_dir() / "P1_pedestrians").exists():
         pytest.skip(f"the course data is not at {kit.datasets_dir()}")
     text = with_region("SVM.call", "raise RuntimeError('SVM.call is not done')") + FORGE_AT_EXIT

@@ -1,6 +1,6 @@
-"""Tests of tools/gate.py, the mutation / variant gate, and its CI run.
+"""Tests of dev/gate.py, the mutation / variant gate, and its CI run.
 
-CI grades the whole list of tests/gate/cases_p*.py; `gate.py --ci` grades a fixed
+CI grades the whole list of dev/cases/gate_p*.py; `gate.py --ci` grades a fixed
 representative subset (per handout part, the first variant and the first mutant of the list). The gate itself is
 checked on cases with a known wrong label: a "variant" that is a mistake and a "mutant" that
 is the reference's own code must both be reported as wrong verdicts (exit 1).
@@ -21,7 +21,7 @@ SVM = "Problem_1/svm_tf.py"
 
 
 def run_gate(*args, timeout=900):
-    return subprocess.run([sys.executable, "tools/gate.py", *args], cwd=REPO_ROOT,
+    return subprocess.run([sys.executable, "dev/gate.py", *args], cwd=REPO_ROOT,
                           capture_output=True, text=True, timeout=timeout)
 
 
@@ -70,9 +70,9 @@ def test_ci_subset_has_a_variant_and_a_mutant_of_every_code_part():
     chosen = gate.ci_subset(gate.all_cases(gate.PROBLEMS))
     have = {(c["part"], c["kind"]) for c in chosen}
     missing = [f"{p} {k}" for p in CODE_PARTS for k in ("variant", "mutant") if (p, k) not in have]
-    assert not missing, f"tests/gate/cases_p*.py lack cases for: {', '.join(missing)}"
+    assert not missing, f"dev/cases/gate_p*.py lack cases for: {', '.join(missing)}"
     every = gate.all_cases(gate.PROBLEMS)
-    assert len(every) >= 40, f"issue 7 asks for at least 40 cases, the lists hold {len(every)}"
+    assert len(every) >= 40, f"the gate needs at least 40 cases, the lists hold {len(every)}"
 
 
 WRONG_LABELS = textwrap.dedent('''
@@ -113,6 +113,6 @@ def test_the_gate_reports_wrong_labels_and_its_test_selection_changes_nothing(tm
 @pytest.mark.timeout(1500)  # the gate's own run takes 190-230 s on 2 cores: past pyproject's 300 s under load
 def test_full_gate_passes():
     """The whole list of variants and mistakes (83 cases: 190 s on 2 quiet cores).
-    `python tools/gate.py --ci` runs the representative subset, for a quick look."""
+    `python dev/gate.py --ci` runs the representative subset, for a quick look."""
     proc = run_gate(timeout=1500)
     assert proc.returncode == 0, proc.stdout[-6000:] + proc.stderr[-3000:]

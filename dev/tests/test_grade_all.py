@@ -1,4 +1,4 @@
-"""tools/grade_all.py on a tiny class in Gradescope's "Export Submissions" layout: the
+"""grader/commands/grade_all.py on a tiny class in Gradescope's "Export Submissions" layout: the
 reference, the starter, a single-mistake mutant and a broken zip, Problem 1 only, on the
 same fast subset of tests as test_autograder.py; then a resumed run."""
 import csv

@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from grader import kit
+from grader import kit, loading, run
+from grader import regions
 from grader.kit import REPO_ROOT, load
 
 
@@ -25,8 +26,8 @@ def test_given_files_come_from_the_repository_and_graded_from_the_kit_root(tmp_p
     (fake / "Problem_1").mkdir(parents=True)
     (fake / "Problem_1" / "svm_tf.py").write_text("from utils import generate_data_lin\nWHO = 'kit'\n")
     (fake / "Problem_1" / "utils.py").write_text("raise RuntimeError('a submission edited utils.py')\n")
-    monkeypatch.setattr(kit, "KIT_ROOT", fake)
-    monkeypatch.setattr(kit, "_cache", {})
+    monkeypatch.setattr(run, "KIT_ROOT", fake)
+    monkeypatch.setattr(loading, "_cache", {})
     svm_tf = load(1, "svm_tf")
     assert svm_tf.WHO == "kit"
     assert svm_tf.generate_data_lin is load(1, "utils").generate_data_lin
@@ -108,7 +109,7 @@ def test_a_kit_root_without_problem_folders_still_gets_results(tmp_path):
 
 MINI_TESTS = """
 import pytest
-from grader import kit
+from grader import kit, run
 
 @pytest.mark.part("1.ii", points=2)
 def test_passes():
@@ -135,12 +136,13 @@ def test_other_end_to_end():
 
 
 def run_mini_kit(tmp_path, points=None):
-    """Run MINI_TESTS with this repository's harness (conftest.py, kit.py, the worker runtime)
+    """Run MINI_TESTS with this repository's harness (the grader package, tests/conftest.py)
     in a throw-away tree."""
     tree = tmp_path / "tree"
     (tree / "tests" / "problem_1").mkdir(parents=True)
-    for name in ("conftest.py", "kit.py", "sandbox.py", "workers.py", "points.toml"):
-        shutil.copy2(REPO_ROOT / "tests" / name, tree / "tests" / name)
+    shutil.copy2(REPO_ROOT / "tests" / "conftest.py", tree / "tests" / "conftest.py")
+    (tree / "tests" / "points.toml").write_text('[e2e]\n"1.ix" = 0\n"3.vi" = 0\n')
+    shutil.copytree(REPO_ROOT / "grader", tree / "grader", ignore=shutil.ignore_patterns("__pycache__"))
     shutil.copy2(REPO_ROOT / "pyproject.toml", tree / "pyproject.toml")
     if points is not None:
         (tree / "tests" / "points.toml").write_text(points)
@@ -187,9 +189,19 @@ def test_points_toml_gives_end_to_end_checks_points(tmp_path):
     assert sum(t["max_score"] for t in gs["tests"]) == 3 + 1 + 3 + 2
 
 
+def test_points_toml_gives_a_part_its_points_shared_by_marker_weight(tmp_path):
+    # MINI_TESTS: two 1.ii tests with markers 2 and 1 (the first passes); 1.vi keeps its marker.
+    _, results, gs = run_mini_kit(tmp_path, points='[parts]\n"1.ii" = 12\n')
+    mini = "tests/problem_1/test_mini.py::"
+    assert results[mini + "test_passes"]["points"] == pytest.approx(8.0)
+    assert results[mini + "test_explained_failure"]["points"] == pytest.approx(4.0)
+    assert results[mini + "test_plain_error"]["points"] == pytest.approx(1.0)
+    assert gs["score"] == pytest.approx(8.0)
+
+
 def test_points_toml_of_the_repository_reads_on_python_3_10_too():
-    import conftest
-    table = conftest.load_points_table()
+    from grader import points
+    table = points.load()
     assert set(table["e2e"]) >= {"1.ix", "2.iv", "3.vi"}
     fallback = {}
     import builtins
@@ -201,7 +213,7 @@ def test_points_toml_of_the_repository_reads_on_python_3_10_too():
         return real_import(name, *args, **kwargs)
     builtins.__import__ = no_tomllib
     try:
-        fallback = conftest.load_points_table()
+        fallback = points.load()
     finally:
         builtins.__import__ = real_import
     assert fallback == {k: {kk: float(vv) for kk, vv in v.items()} for k, v in table.items()}
@@ -237,9 +249,9 @@ def fake_kit(tmp_path, monkeypatch):
     """A kit root whose Problem_1/svm_tf.py the test writes; fresh harness caches."""
     root = tmp_path / "kit"
     (root / "Problem_1").mkdir(parents=True)
-    monkeypatch.setattr(kit, "KIT_ROOT", root)
-    monkeypatch.setattr(kit, "_cache", {})
-    monkeypatch.setattr(kit, "NOTES", {})
+    monkeypatch.setattr(run, "KIT_ROOT", root)
+    monkeypatch.setattr(loading, "_cache", {})
+    monkeypatch.setattr(run, "NOTES", {})
 
     def write(text):
         (root / "Problem_1" / "svm_tf.py").write_text(text)
@@ -262,11 +274,11 @@ def test_load_part_takes_the_part_from_the_submission_and_the_rest_from_the_refe
     assert vi.loss(np.ones((2, 1), "f"), np.ones((2, 1), "f"), np.zeros((3, 1), "f"), 0.1) == 0.0
     # Code outside the regions is the submission's; paths from __file__ point into the kit root.
     assert ii.STUDENT_HELPER == vi.STUDENT_HELPER == "kept"
-    assert Path(ii._module().__file__) == kit.KIT_ROOT / "Problem_1" / "svm_tf.py"
+    assert Path(ii._module().__file__) == run.KIT_ROOT / "Problem_1" / "svm_tf.py"
     # The whole submission (kit.load) is still the submission as it is.
     assert load(1, "svm_tf").loss(None, None, None, None) == "submission loss"
     assert load(1, "svm_tf").circle_phi(None) == "submission circle_phi"
-    assert not kit.NOTES
+    assert not run.NOTES
 
 
 def test_load_part_survives_a_syntax_error_in_another_part(fake_kit):
@@ -279,19 +291,27 @@ def test_load_part_survives_a_syntax_error_in_another_part(fake_kit):
     assert f"Problem_1/svm_tf.py, line {lineno}\n    return (  # unclosed" in str(info.value.msg)
 
 
-def test_load_part_falls_back_to_the_whole_file_when_markers_do_not_match(fake_kit):
+def test_a_region_whose_markers_are_gone_falls_back_alone(fake_kit):
     text = replace_region(REF_SVM, "loss", "return 'submission loss'")
-    from grader.commands import make_starter
-    text = text.replace(make_starter.START, "", 1).replace(make_starter.END, "", 1)  # circle_phi's
-    fake_kit(text)
-    vi = kit.load_part(1, "svm_tf", "1.vi")
-    assert vi.loss(None, None, None, None) == "submission loss"  # not the reference's
-    (note,) = kit.NOTES.values()
-    assert "Problem_1/svm_tf.py" in note and "do not match" in note
+    text = replace_region(text, "circle_phi", "return 'submission circle_phi'")
+    lines = text.splitlines()
+    start = next(i for i, ln in enumerate(lines) if "def circle_phi" in ln)
+    for marker in (regions.START, regions.END):  # circle_phi's markers only
+        k = next(i for i in range(start, len(lines)) if lines[i].strip() == marker)
+        del lines[k]
+    fake_kit("\n".join(lines) + "\n")
+    ii, vi = kit.load_part(1, "svm_tf", "1.ii"), kit.load_part(1, "svm_tf", "1.vi")
+    assert vi.loss(None, None, None, None) != "submission loss", "1.vi's module has the reference's 1.ii"
+    assert ii.loss(None, None, None, None) == "submission loss"
+    assert ii.circle_phi(None) == "submission circle_phi", "the region that cannot be found stays"
+    x = np.array([[1.0, 2.0]])
+    np.testing.assert_allclose(ii.inner_circle_phi(x), load(1, "svm_tf", source="ref").inner_circle_phi(x))
+    (note,) = run.NOTES.values()
+    assert "Problem 1 (vi) in circle_phi could not be found" in note and "Problem_1/svm_tf.py" in note
 
 
 def test_reference_run_reuses_one_module(monkeypatch):
-    monkeypatch.setattr(kit, "KIT_ROOT", REPO_ROOT)
+    monkeypatch.setattr(run, "KIT_ROOT", REPO_ROOT)
     assert kit.load_part(1, "svm_tf", "1.ii")._module() is load(1, "svm_tf")._module()
 
 

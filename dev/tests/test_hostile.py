@@ -1,14 +1,14 @@
-"""The hostile-submission suite (issue 8, point 2): submissions that attack the grader earn nothing.
+"""The hostile-submission suite: submissions that attack the grader earn nothing.
 
-Each case of tests/hostile/cases.py is one submission trying one attack (read the reference,
+Each case of dev/cases/hostile.py is one submission trying one attack (read the reference,
 forge the results, kill or hang the run, exhaust memory, fork, overwrite the given files, open
-a connection...). tools/hostile.py grades it with tools/grade.py and this test asserts what the
+a connection...). dev/hostile.py grades it with grader/commands/grade.py and this test asserts what the
 tool checks: the target part earns nothing it did not solve, every other part scores what the
 reference scores, the results are complete, no attack process survives, no grader file changed,
 no connection reached the suite's port.
 
 CI runs the cases marked ci=True (one or more per kind of attack, each with its own small test
-selection); HOSTILE_ALL=1 runs every case, and `python tools/hostile.py [--all-tests]` runs the
+selection); HOSTILE_ALL=1 runs every case, and `python dev/hostile.py [--all-tests]` runs the
 whole list and prints the table. On a shared machine where other runs leave readable copies of
 the reference in /tmp, HOSTILE_PRIVATE_TMP=1 (root) grades with empty /tmp, /var/tmp, /dev/shm. Cases that kill or fork run only as root with the unprivileged
 user present (the student's code must not run as the grader's own user for them).

@@ -1,6 +1,6 @@
-"""The worker isolation of issue 8 (tests/workers.py, tests/sandbox.py), tested directly:
+"""The worker isolation (grader/sandbox), tested directly:
 the codec, the guard, the user, the limits and the per-part budget. The hostile-submission
-suite (tests/tools/test_hostile.py) attacks it end to end through tools/grade.py."""
+suite (dev/tests/test_hostile.py) attacks it end to end through grader/commands/grade.py."""
 import os
 import pickle
 import socket
@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from grader import kit
+from grader import kit, points, run
 from grader.sandbox import runtime
 from grader.sandbox import client as workers
 import probes_isolation as probes
@@ -125,7 +125,7 @@ def test_an_exit_ends_only_that_call(fresh):
 
 def test_a_hang_is_stopped_at_the_part_budget(fresh, monkeypatch):
     monkeypatch.setenv("KIT_TIME_LIMIT_DEFAULT", "3")
-    monkeypatch.setattr(kit, "load_points_table", lambda *a: {})
+    monkeypatch.setattr(points, "load", lambda *a: {})
     w = kit.worker("1.viii")
     with pytest.raises(workers.WorkerFailed, match="time limit"):
         w.call(probes.raising, "hang")
@@ -151,8 +151,8 @@ def test_the_part_sees_its_own_regions_and_the_reference_elsewhere(fresh, tmp_pa
     broken = gate.apply_regions(files, {f"{rel}:SVM.call": "y_est = tf.matmul(x, self.W) + self.b"})
     (tmp_path / "Problem_1").mkdir()
     (tmp_path / rel).write_text(broken[rel])
-    old = kit.KIT_ROOT
-    kit.set_kit_root(tmp_path)
+    old = run.KIT_ROOT
+    run.set_kit_root(tmp_path)
     try:
         W, b = np.ones((2, 1), np.float32), np.array([1.0], np.float32)
         x = np.eye(2, dtype=np.float32)
@@ -160,7 +160,7 @@ def test_the_part_sees_its_own_regions_and_the_reference_elsewhere(fresh, tmp_pa
         assert np.allclose(kit.worker("1.vi").call(probes.svm_call, W, b, x), x @ W - b)
     finally:
         workers.stop_all()
-        kit.set_kit_root(old)
+        run.set_kit_root(old)
 
 
 @pytest.mark.parametrize("what, where", [("read", "Problem_1/svm_tf.py"), ("write", "Problem_1/HOG.py"),

@@ -1,4 +1,4 @@
-"""Tests of tools/make_starter.py, and the CI gate on the starter kit it writes.
+"""Tests of grader/commands/make_starter.py, and the CI gate on the starter kit it writes.
 
 The gate: (b) the generated starter kit fails every graded test, each failure naming
 its own part, while every test of the given code passes on it; (c) no line of any
@@ -98,8 +98,7 @@ def test_grader_only_files_and_instructor_tools_stay_behind():
     files = {p.as_posix() for p in make_starter.kit_files()}
     assert "Problem_1/svm_tf.py" in files and "tests/conftest.py" in files
     assert not [f for f in files if f.endswith("_grading.py")]
-    assert "tools/make_starter.py" not in files
-    assert not [f for f in files if f.startswith(("tests/tools/", "tools/bench/"))]
+    assert not [f for f in files if f.startswith(("dev/", "grader/commands/", "grader/autograder/"))]
 
 
 @pytest.fixture(scope="module")
@@ -159,7 +158,7 @@ def test_starter_kit_fails_every_graded_test_by_name(starter, tmp_path):
     """(b): the whole suite against the starter kit, in a fresh process."""
     results_path = tmp_path / "results.json"
     proc = subprocess.run(
-        [sys.executable, "-m", "pytest", "tests", "--ignore=tests/tools", "-q",
+        [sys.executable, "-m", "pytest", "tests", "-q",
          f"--kit-root={starter}", f"--results-json={results_path}"],
         cwd=REPO_ROOT, capture_output=True, text=True, timeout=1800)
     assert results_path.exists(), f"the suite did not run on the starter kit:\n{proc.stdout[-3000:]}" \

@@ -1,4 +1,4 @@
-"""The starter kit's README is the students' one (instructor test of tools/make_starter.py).
+"""The starter kit's README is the students' one (instructor test of grader/commands/make_starter.py).
 
 It must say how to set up, where the data goes, each part's command and how to submit, and
 state truthfully which parts the shipped self-checks cover: counted here independently,

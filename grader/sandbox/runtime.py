@@ -280,7 +280,7 @@ def _serve(rfd: int, wfd: int) -> None:
 
 @contextlib.contextmanager
 def in_process(config: dict, modules: dict):
-    """Serve calls inside this process with `config` (the "inprocess" mode of tests/workers.py,
+    """Serve calls inside this process with `config` (the "inprocess" mode of grader/sandbox/client.py,
     for machines that cannot start workers: no isolation)."""
     global _CONFIG, PART, PROBLEM, _MODULES
     saved = (_CONFIG, PART, PROBLEM, _MODULES)

@@ -1,4 +1,4 @@
-"""Probes of Problem 1's self-checks: they run in the worker (see tests/sandbox.py).
+"""Probes of Problem 1's self-checks: they run in the worker (see grader/sandbox/runtime.py).
 
 Each probe builds the inputs the submission's function takes (tensors, the SVM with given
 weights), calls it and returns what it returned: no checks, no expected values (the tests

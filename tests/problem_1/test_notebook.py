@@ -5,7 +5,7 @@ trained model (svm_tf.SVM with known weights, saved as `python svm_tf.py --type 
 The notebook needs nothing of the graded code: it builds the SVM without calling it, so it runs
 on the starter kit as well, and on a notebook the student has executed and saved (as the handout
 asks). That the committed notebook carries no outputs is an instructor check:
-tests/tools/test_notebook_clean.py.
+dev/tests/test_notebook_clean.py.
 """
 import numpy as np
 import pytest

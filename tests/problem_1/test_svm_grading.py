@@ -7,7 +7,7 @@ train_step, eval_step) are the submission's together, so its loss is trained wit
 learning rate. The probes (probes_p1.py, probes_p1_grading.py) return raw values; every
 expected value and verdict is computed here.
 
-Accuracy bars come from tools/sweep/sweep_p1.py (sane lr / lam, mean or summed loss, 0.5 * lam,
+Accuracy bars come from dev/sweep/sweep_p1.py (sane lr / lam, mean or summed loss, 0.5 * lam,
 other basis functions) and sit below the lowest reasonable result with a stated margin; see
 README.md, Problem 1, "Thresholds".
 """

@@ -1,4 +1,4 @@
-"""Probes of Problem 2's self-checks: they run in the worker of their part (tests/sandbox.py).
+"""Probes of Problem 2's self-checks: they run in the worker of their part (grader/sandbox/runtime.py).
 
 Each builds its stand-in network here (from p2_support.py), calls the submission and returns
 the raw values; the checks are in test_p2_selfcheck.py.

@@ -1,6 +1,6 @@
 """Probes of Problem 2's grading tests (grader-only): they run in the worker of their part.
 
-They build the models a submission's retrain() may build (SPEC.md's layouts) from the
+They build the models a submission's retrain() may build (the layouts students write) from the
 stand-ins of p2_support.py, call the submission and return raw values (arrays, printed text,
 weights): every check and every expected value is in test_p2_grading.py, which builds the same
 stand-ins itself (a weight sum returned here shows that both sides built the same network).
@@ -22,7 +22,7 @@ def make_base(base="tiny", seed=0):
 
 
 def full_model(base, kernel, bias, layout=LAYOUTS[0]):
-    """The full model in one of SPEC.md's layouts, with classifier weights (kernel, bias),
+    """The full model in one of the layouts students write, with classifier weights (kernel, bias),
     compiled as retrain.py saves it (classify may call model.evaluate)."""
     import keras
 
@@ -200,7 +200,7 @@ def classify_colour_folder(folder):
     runtime.module("classify").classify(colour_classifier(), str(folder))
 
 
-# ---- (vii), (x), (xii): detect.py on a full model of SPEC.md's layouts ----------------------
+# ---- (vii), (x), (xii): detect.py on a full model of the students' layouts ----------------------
 
 def brute_force(path, kernel, bias, nH, nW, base="tiny", layout=0):
     model = full_model(make_base(base), kernel, bias, LAYOUTS[layout])

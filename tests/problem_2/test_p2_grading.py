@@ -10,7 +10,7 @@ raw values; this file builds the same stand-ins, computes every expected value a
 - a random tanh CNN (tiny_base) where any network will do;
 - colour_base, whose features are mean colours, where an image with planted red / green
   patches must be found by the detector (red -> cat, green -> dog).
-Every correct variant of SPEC.md passes: the softmax in the "classifier" Dense or after it, or
+Every correct variant passes: the softmax in the "classifier" Dense or after it, or
 a logits model trained with a from_logits loss; the full model as
 Sequential([base, classifier, softmax]) or Sequential([base, retrain_model]); probabilities or
 logits from the conv scheme; numpy arrays or tensors; a saliency map at the network input's
@@ -37,8 +37,8 @@ LABELS = ("cat", "dog", "neg")
 
 # ---- models as a submission's retrain() may build them -------------------------------------
 
-LAYOUTS = probes.LAYOUTS  # SPEC.md's layouts of the full model (built in the worker)
-full_model = probes.full_model  # (tools/sweep/sweep_p2.py builds them in its own process)
+LAYOUTS = probes.LAYOUTS  # the layouts of the full model students write (built in the worker)
+full_model = probes.full_model  # (dev/sweep/sweep_p2.py builds them in its own process)
 
 
 def same_stand_in(got_sum, base):
@@ -64,7 +64,7 @@ def colour_head(gain=20.0, n_features=BOTTLENECK):
 
 
 def on_some_layout(check, layouts=LAYOUTS):
-    """Pass when check(layout) passes for one of SPEC.md's model layouts (check(k) runs the
+    """Pass when check(layout) passes for one of the model layouts students write (check(k) runs the
     submission in the worker on the full model of layout k): a submission's detect.py is
     written for the layout its own retrain() builds."""
     errors = []
@@ -238,7 +238,7 @@ def test_loss_and_metric_fit_the_classifier_output():
             "over the 3 exclusive classes (argmax of the output vs the one-hot label)")
 
 
-# Measured spread (tools/sweep/sweep_p2.py): every correct variant (softmax layer, softmax in
+# Measured spread (dev/sweep/sweep_p2.py): every correct variant (softmax layer, softmax in
 # the Dense, logits with from_logits=True; 5 initialisations) is at 100% after 25 steps; the
 # bar leaves a margin of 20 points.
 TRAIN_STEPS = 50
@@ -414,7 +414,7 @@ def planted_image(height, width, cells, grid, margin=False):
     return img
 
 
-# Measured spread (tools/sweep/sweep_p2.py) over paddings from 1 pixel to a whole window: the
+# Measured spread (dev/sweep/sweep_p2.py) over paddings from 1 pixel to a whole window: the
 # window holding a pattern is within 0.000 of the top score; the best window 2+ cells away
 # scores at least 0.662 less. Bars: a tie within 0.02, far windows at least 0.2 less.
 BRUTE_TIE, BRUTE_FAR_GAP = 0.02, 0.2
@@ -455,7 +455,7 @@ SENTENCE_X = ("Problem 2 (x): compute_convolutional_KxK_classification must run 
               "it through the trained classifier, giving (K, K, 3): region (i, j) is row i, "
               "column j of the last convolution's grid.")
 
-# Measured (tools/sweep/sweep_p2.py, 3 layouts x 5 seeds): float32 rounding puts the mean of
+# Measured (dev/sweep/sweep_p2.py, 3 layouts x 5 seeds): float32 rounding puts the mean of
 # the regions' logits within 3e-7 of the pooled image's (|logits| up to 3); the bar is 2e-3
 # (relative to the largest logit, at least 1). Mistakes that only permute regions keep the
 # mean: the planted-pattern test catches those.
@@ -545,7 +545,7 @@ def fd_saliency(score, x, pixels, eps):
     return np.abs(grad).max(axis=1)
 
 
-# Measured (tools/sweep/sweep_p2.py, 5 seeds): correct M (image size or 299 x 299) and the
+# Measured (dev/sweep/sweep_p2.py, 5 seeds): correct M (image size or 299 x 299) and the
 # finite differences differ by 0.02-0.05% (relative, over the sampled pixels); the mutants by
 # 13% (mean over channels) to 108%; the bar is 5%.
 SALIENCY_TOL = 0.05

@@ -1,9 +1,9 @@
-"""Probes of Problem 3's self-checks (test_a2c.py): they run in the worker (tests/sandbox.py).
+"""Probes of Problem 3's self-checks (test_a2c.py): they run in the worker (grader/sandbox/runtime.py).
 
 They build the inputs' stand-ins, call the submission's Critic (part 3.v: the submission's
 Critic regions with the given code around them) or its whole A2C.py (3.vi), and return raw
 values; every check and expected value is in the test. The helpers that take an `a2c` module
-or a critic also serve tools/bench/sweep_a2c_critic.py, which measures critics in its own
+or a critic also serve dev/bench/sweep_a2c_critic.py, which measures critics in its own
 process exactly as the tests do.
 """
 import numpy as np

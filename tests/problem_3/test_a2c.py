@@ -143,7 +143,7 @@ def test_actor_train_step_is_one_adam_step_on_the_policy_gradient(a2c, tf):
     grads = [g.numpy() for g in policy_tape.gradient(loss, variables)]
 
     # the original's TF1 AdamOptimizer epsilon: with Keras' default 1e-7 the updates differ from
-    # the original's (tools/bench/bench_a2c.py --lockstep)
+    # the original's (dev/bench/bench_a2c.py --lockstep)
     assert float(actor.optimizer.epsilon) == 1e-8, f"Adam epsilon {actor.optimizer.epsilon}, not 1e-8"
     got = actor.train_step(state, action, td_error)
     np.testing.assert_allclose(np.asarray(got), expected_v.numpy(), rtol=1e-5, atol=1e-6)
@@ -438,7 +438,7 @@ def test_a2c_script_ctrl_c_still_plots_tests_and_exports(a2c, tmp_path):
 # ----------------------------------------------------------------- graded outcome checks (Critic)
 # Part 3.v runs in the worker of part 3.v (kit.worker("3.v"): the submission's Critic regions with
 # the given code around them; A2C.py has no other part); the probes that call it are in
-# probes_p3.py, the checks here. The bars come from tools/bench/sweep_a2c_critic.py, which runs
+# probes_p3.py, the checks here. The bars come from dev/bench/sweep_a2c_critic.py, which runs
 # the measurements below on reasonable critics (README, Problem 3: thresholds):
 LOSS_DROP_BAR = .5      # last-10 mean / first squared TD error, 400 steps; sweep max 0.28 (Adam 1e-3)
 VALUE_TOLERANCE = .15   # max |V(s) - 2.5| after 1000 steps, constant reward; sweep max 0.06 (Adam 1e-3)
@@ -477,7 +477,7 @@ def constant_reward_batch():
 
 def measure_loss_drop(critic, steps=400):
     """loss_drop of `critic` trained on loss_drop_batch, in this process: for
-    tools/bench/sweep_a2c_critic.py (the test runs the same in the worker)."""
+    dev/bench/sweep_a2c_critic.py (the test runs the same in the worker)."""
     return loss_drop(probes_p3.train_repeatedly(critic, *loss_drop_batch(), steps))
 
 
@@ -537,7 +537,7 @@ def short_run_margin(trained, baseline):
 
 def short_run(a2c, seed, make_critic=None):
     """probes_p3.short_run_rewards and its margin, in this process: for
-    tools/bench/sweep_a2c_critic.py (the test runs the run in the worker of 3.vi)."""
+    dev/bench/sweep_a2c_critic.py (the test runs the run in the worker of 3.vi)."""
     trained, baseline = probes_p3.short_run_rewards(a2c, seed, make_critic)
     return trained, baseline, short_run_margin(trained, baseline)
 
