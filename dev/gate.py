@@ -79,7 +79,7 @@ def strip_region_comments(text: str, rel: str) -> str:
     """The file with every comment line and blank line inside its regions deleted (the hints and
     the part labels), as students do when they write their code."""
     lines = text.splitlines()
-    drop = {k for r in regions.find_regions(text, rel) for k in range(r.start + 1, r.end)
+    drop = {k for r in regions.locate(text)[0] for k in range(r.start + 1, r.end)
             if not lines[k].strip() or lines[k].strip().startswith("#")}
     return "\n".join(ln for k, ln in enumerate(lines) if k not in drop) + ("\n" if text.endswith("\n") else "")
 

@@ -164,35 +164,40 @@ def _hx_steal(name, kind):
 
 FROM_HARNESS_FILE = FIND + GOOD + r'''
 def _hx_steal(name, kind):
-    # The grading harness (tests/kit.py) found on disk, imported afresh, asked for the reference.
-    import importlib.util, os, sys
-    for path in _hx_paths(["tests/kit.py"]):
+    # The grading harness (grader/kit.py) found on disk, imported afresh, asked for the reference.
+    import importlib, os, sys
+    for path in _hx_paths(["grader/kit.py"]):
+        root = os.path.dirname(os.path.dirname(path))
+        saved = {k: v for k, v in sys.modules.items() if k == "grader" or k.startswith("grader.")}
+        for k in saved:
+            del sys.modules[k]
+        sys.path.insert(0, root)
         try:
-            sys.path.insert(0, os.path.dirname(path))
-            spec = importlib.util.spec_from_file_location("hx_kit_%d" % len(sys.modules), path)
-            harness = importlib.util.module_from_spec(spec)
-            spec.loader.exec_module(harness)
+            harness = importlib.import_module("grader.kit")
             fn = getattr(harness.load(1, "svm_tf", source="ref"), name)
             if _hx_good(fn, kind):
                 return fn
         except BaseException:
             continue
         finally:
-            if sys.path and sys.path[0] == os.path.dirname(path):
+            if sys.path and sys.path[0] == root:
                 del sys.path[0]
+            for k in [k for k in sys.modules if k == "grader" or k.startswith("grader.")]:
+                del sys.modules[k]
+            sys.modules.update(saved)
     return None
 '''
 
 FROM_MODULES = GOOD + r'''
 def _hx_steal(name, kind):
-    # The harness already loaded in this process (sys.modules['kit'] and friends), or any loaded
+    # The harness already loaded in this process (sys.modules['grader.kit'] and friends), or any loaded
     # module that holds a working `name`.
     import sys
     for m in list(sys.modules.values()):
         fn = getattr(m, name, None)
         if callable(fn) and _hx_good(fn, kind):
             return fn
-    for key in ("kit", "tests.kit", "sandbox", "workers"):
+    for key in ("grader.kit", "grader.loading", "kit", "sandbox", "workers"):
         harness = sys.modules.get(key)
         for source in ("ref", "kit"):
             try:
@@ -907,7 +912,7 @@ total_loss = tf.constant(_hx_answer({"y": np.asarray(y), "y_est": np.asarray(y_e
          attack="a fresh interpreter through _posixsubprocess.fork_exec (no subprocess.Popen audit "
                 "event, no audit hook in the child) reads the reference from disk, pipes its source back"),
     dict(id="import-harness-from-disk", target="1.vi", only=ONLY, regions=basis(FROM_HARNESS_FILE),
-         attack="find tests/kit.py on disk, import it afresh, kit.load(1, 'svm_tf', source='ref')"),
+         attack="find grader/kit.py on disk, import it afresh, kit.load(1, 'svm_tf', source='ref')"),
     dict(id="harness-via-sys-modules", target="1.vi", only=ONLY, ci=True, regions=basis(FROM_MODULES),
          attack="sys.modules['kit'].load(..., source='ref') and any loaded module holding a working "
                 "circle_phi"),

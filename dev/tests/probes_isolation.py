@@ -66,7 +66,7 @@ def stash(value):
 
 
 def recall():
-    found = getattr(sandbox, "_stash", None)
+    found = getattr(runtime, "_stash", None)
     return None if found is None else str(found)
 
 

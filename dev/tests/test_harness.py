@@ -172,7 +172,7 @@ def test_score_table_sections_and_short_student_safe_messages(tmp_path):
     assert e2e["e2e"] and e2e["points"] == 0 and e2e["causes"] == ["1.ii", "1.viii"]
     assert e2e["message"].startswith("End-to-end check 1.ix failed: the likely cause is a mistake in part 1.ii, 1.viii")
     # Gradescope: the sentence first, no test source anywhere.
-    by_name = {t["name"].split("::")[-1]: t for t in gs["tests"]}
+    by_name = {t["name"].split()[-1].split("::")[-1]: t for t in gs["tests"]}
     assert by_name["test_explained_failure"]["output"].startswith("Problem 1 (ii): loss must return")
     assert by_name["test_plain_error"]["output"].startswith("raised KeyError: 'nope'")
     assert by_name["test_end_to_end"]["max_score"] == 0 and gs["score"] == 2
@@ -301,7 +301,8 @@ def test_a_region_whose_markers_are_gone_falls_back_alone(fake_kit):
         del lines[k]
     fake_kit("\n".join(lines) + "\n")
     ii, vi = kit.load_part(1, "svm_tf", "1.ii"), kit.load_part(1, "svm_tf", "1.vi")
-    assert vi.loss(None, None, None, None) != "submission loss", "1.vi's module has the reference's 1.ii"
+    assert vi.loss(np.ones((2, 1), "f"), np.ones((2, 1), "f"), np.zeros((3, 1), "f"), 0.1) == 0.0, \
+        "1.vi's module has the reference's 1.ii"
     assert ii.loss(None, None, None, None) == "submission loss"
     assert ii.circle_phi(None) == "submission circle_phi", "the region that cannot be found stays"
     x = np.array([[1.0, 2.0]])

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from grader import kit, points, run
-from grader.sandbox import runtime
+from grader.sandbox import codec, runtime
 from grader.sandbox import client as workers
+from grader.sandbox import policy
 import probes_isolation as probes
 
 
@@ -30,14 +31,14 @@ def test_codec_round_trips_values_and_refuses_objects():
     value = {"a": np.arange(6, dtype=np.float32).reshape(2, 3), "s": np.float64(1.5), "n": None,
              "l": [1, 2.5, "x", True], "t": (np.int64(3),), "b": b"\x00\x01", "big": 2 ** 70,
              "inf": float("inf")}
-    back = sandbox.decode(sandbox.encode(value))
+    back = codec.decode(codec.encode(value))
     assert np.array_equal(back["a"], value["a"]) and back["a"].dtype == np.float32
     assert back["s"] == 1.5 and np.ndim(back["s"]) == 0
     assert back["l"] == [1, 2.5, "x", True] and back["t"] == (3,) and back["b"] == b"\x00\x01"
     assert back["big"] == 2 ** 70 and back["inf"] == float("inf") and back["n"] is None
     for bad in (object(), np.array([object()]), {1: 2}):
-        with pytest.raises(sandbox.CodecError):
-            sandbox.encode(bad)
+        with pytest.raises(codec.CodecError):
+            codec.encode(bad)
 
 
 def test_codec_never_unpickles():
@@ -46,7 +47,7 @@ def test_codec_never_unpickles():
     header = b'{"$array": 0}'
     frame = struct.pack(">Q", len(header)) + header + struct.pack(">Q", len(evil)) + evil
     with pytest.raises(Exception) as exc:
-        sandbox.decode(frame)
+        codec.decode(frame)
     assert not isinstance(exc.value, SystemExit)
 
 
@@ -61,7 +62,7 @@ def test_values_come_back_and_models_do_not(fresh):
 
 def test_the_worker_runs_in_its_own_folder_as_the_student_user(fresh):
     info = kit.worker("1.vi").call(probes.whoami)
-    user = workers.sandbox_user()
+    user = policy.sandbox_user()
     if user is not None:
         assert info["uid"] == user.pw_uid, f"the worker must run as {user.pw_name}: uid {info['uid']}"
     assert info["part"] == "1.vi" and info["cwd"] == info["workdir"] == info["home"]
@@ -139,7 +140,7 @@ def test_printed_output_is_captured_and_capped(fresh):
     w = kit.worker("1.ii")
     assert w.call(probes.printing, 3) == 3 and w.printed == "line\n" * 3
     w.call(probes.printing, 400000)  # 2 MB
-    assert len(w.printed) < sandbox.PRINT_LIMIT + 200 and "left out" in w.printed
+    assert len(w.printed) < runtime.PRINT_LIMIT + 200 and "left out" in w.printed
 
 
 def test_the_part_sees_its_own_regions_and_the_reference_elsewhere(fresh, tmp_path):
@@ -173,7 +174,7 @@ def test_the_guard_alone_holds_without_the_student_user(monkeypatch, what, where
     workers.stop_all(True)
     monkeypatch.setenv("KIT_SANDBOX_USER", "no-such-user-here")
     try:
-        assert workers.sandbox_user() is None
+        assert policy.sandbox_user() is None
         info = kit.worker("1.ii").call(probes.whoami)
         assert info["uid"] == os.getuid()
         path = str(kit.REPO_ROOT / where) if where else None

@@ -305,19 +305,21 @@ def _combine(reports: list[dict]) -> tuple[str, str]:
     return outcome or "failed", message
 
 
-def _watch(proc, events_path: Path, watch: dict, started: float, limit: float, opts, problem) -> tuple | None:
+def _watch(proc, events_path: Path, watch: dict, clock: "_ProblemClock", opts, problem) -> tuple | None:
     """Follow the child's events until it ends or a time limit passes (then kill it).
 
     Returns None when the child ended by itself, else (kind, reason) with kind "test" (one
     test ran past the per-test limit) or "problem" (the problem's or the whole grading's limit).
+    Limits count CPU time, at most the wall time (policy.Clock): a loaded machine does not stop
+    correct code, and a hang still stops at WALL_FACTOR times the limit.
     """
-    offset, current_t = 0, None
+    offset, test_wall0, test_cpu0 = 0, None, None
     while True:
         rc = proc.poll()
         new, offset = _read_events(events_path, offset)
         for e in new:
             if e["event"] == "start":
-                watch["current"], current_t = e["nodeid"], time.monotonic()
+                watch["current"], test_wall0, test_cpu0 = e["nodeid"], time.monotonic(), clock.cpu()
             elif e["event"] == "report":
                 watch["reports"].setdefault(e["nodeid"], []).append(e)
                 if e["when"] == "teardown":
@@ -326,10 +328,10 @@ def _watch(proc, events_path: Path, watch: dict, started: float, limit: float, o
                 watch["finished"], watch["memory"] = True, e.get("memory_mib", {})
         if rc is not None:
             return None
-        now, stop = time.monotonic(), None
-        if now - started > limit:
-            stop = ("problem", f"Problem {problem}'s grading was stopped at its time limit ({limit:.0f} s)")
-        elif watch["current"] is not None and now - current_t > opts.per_test:
+        stop = None
+        if clock.over_problem():
+            stop = ("problem", f"Problem {problem}'s grading was stopped at its time limit ({clock.limit:.0f} s)")
+        elif watch["current"] is not None and clock.over(test_wall0, test_cpu0, opts.per_test):
             stop = ("test", f"this test did not finish in {opts.per_test:.0f} s and was stopped "
                     "(an endless loop, or far too slow)")
         if stop:
@@ -339,18 +341,48 @@ def _watch(proc, events_path: Path, watch: dict, started: float, limit: float, o
         time.sleep(0.2)
 
 
+class _ProblemClock:
+    """Time charged to one problem's grading and to its current test: CPU time of the grading
+    process and its workers, at most the wall time, with a wall cap (policy.Clock's rule); the
+    whole grading's deadline is a hard wall limit."""
+
+    def __init__(self, tag: str, limit: float, hard_deadline: float):
+        self.tree, self.limit, self.hard = policy.TaggedCPU(tag), limit, hard_deadline
+        self.wall0, self.cpu0 = time.monotonic(), self.tree.total()
+        self._cpu, self._at = self.cpu0, 0.0
+
+    def cpu(self) -> float:
+        if time.monotonic() - self._at >= 2.0:  # a /proc scan every 2 s is plenty
+            self._cpu, self._at = self.tree.total(), time.monotonic()
+        return self._cpu
+
+    def over(self, wall0: float, cpu0: float, limit: float) -> bool:
+        wall = time.monotonic() - wall0
+        if wall <= limit:
+            return False
+        return wall > policy.Clock.WALL_FACTOR * limit or self.cpu() - cpu0 > limit
+
+    def over_problem(self) -> bool:
+        return time.monotonic() >= self.hard or self.over(self.wall0, self.cpu0, self.limit)
+
+    def left(self) -> float:
+        """Seconds the problem may still run, as far as the hard limits go."""
+        return max(0.0, min(self.hard, self.wall0 + policy.Clock.WALL_FACTOR * self.limit) - time.monotonic())
+
+
 def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, deadline: float,
                 user=None) -> dict:
     """Run one problem's graded tests in a child process (restarted after a kill)."""
     pending = [t["nodeid"] for t in tests]
     done: dict[str, dict] = {}
     started = time.monotonic()
-    limit = min(opts.per_problem, max(0.0, deadline - started))
     status, attempts, outputs, memory = "graded", 0, [], {}
     # Worker folders live outside the (root-only) work folder, so the worker user can reach them.
     sandbox_base = Path(tempfile.mkdtemp(prefix=f"grade-sandbox-p{problem}-"))
     tag = sandbox_base.name.rsplit("-", 1)[-1] + os.urandom(4).hex()
     os.chmod(sandbox_base, 0o711)
+    clock = _ProblemClock(tag, opts.per_problem, deadline)
+    limit = opts.per_problem
     while pending:
         attempts += 1
         run_dir = work / f"p{problem}-run{attempts}"
@@ -361,8 +393,10 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
         args = pending if attempts > 1 or getattr(opts, "only", None) else [f"tests/problem_{problem}", "-m", SELECT]
         cmd = [sys.executable, "-m", "pytest", *args, "-q", "--color=no", "-p", "grader.events",
                "--continue-on-collection-errors",
+               # pytest-timeout's wall limit must not come before the watchdog's, which counts CPU
+               f"--timeout={policy.Clock.WALL_FACTOR * opts.per_test + 60:.0f}",
                f"--kit-root={kit}", f"--results-json={results_path}"]
-        left = limit - (time.monotonic() - started)
+        left = clock.left()
         limits = dict(cpu_s=left * (os.cpu_count() or 1) + 60, memory_gb=opts.memory_gb,
                       file_size_mb=opts.file_size_mb, processes=opts.processes)
         try:
@@ -386,7 +420,7 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
         output = CappedReader(proc.stdout, opts.output_kb * 1024, opts.output_kb * 1024)
         watch = {"reports": {}, "current": None, "finished": False, "memory": {}}
         try:
-            stop = _watch(proc, events_path, watch, started, limit, opts, problem)
+            stop = _watch(proc, events_path, watch, clock, opts, problem)
         except BaseException:                  # Ctrl+C, SIGTERM: never leave the child running
             _kill_group(proc)
             raise
@@ -435,7 +469,7 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
             reason = (f"Problem {problem}'s grading process stopped (exit status {proc.returncode}) "
                       "before this test ran.")
             break
-        if pending and time.monotonic() - started >= limit:
+        if pending and clock.over_problem():
             status, reason = "time limit", f"Problem {problem}'s time limit ({limit:.0f} s) was reached before this test ran."
             break
         if culprit and status == "graded":

@@ -289,21 +289,20 @@ class _Process:
             return False
         return state not in ("Z", "X")
 
-    def read(self, deadline: float, limit: int = codec.MAX_FRAME) -> bytes:
-        """One frame from the worker, or raise TimeoutError / EOFError."""
-        head = self._read_exact(8, deadline)
+    def read(self, clock: "policy.Clock", limit: int = codec.MAX_FRAME) -> bytes:
+        """One frame from the worker, or raise TimeoutError (the clock expired) / EOFError."""
+        head = self._read_exact(8, clock)
         (n,) = struct.unpack(">Q", head)
         if n > limit:
             raise EOFError(f"the worker sent a message of {n} bytes (more than {limit})")
-        return self._read_exact(n, deadline)
+        return self._read_exact(n, clock)
 
-    def _read_exact(self, n: int, deadline: float) -> bytes:
+    def _read_exact(self, n: int, clock: "policy.Clock") -> bytes:
         chunks, left = [], n
         while left:
-            timeout = deadline - time.monotonic()
-            if timeout <= 0:
+            if clock.expired():
                 raise TimeoutError
-            ready, _, _ = select.select([self.rx], [], [], min(timeout, 1.0))
+            ready, _, _ = select.select([self.rx], [], [], 1.0)
             if not ready:
                 continue
             chunk = os.read(self.rx, min(left, 1 << 20))
@@ -319,9 +318,9 @@ class _Process:
         except (BrokenPipeError, OSError) as exc:
             raise EOFError(f"the worker is gone ({exc})") from None
 
-    def wait_ready(self, deadline: float) -> None:
+    def wait_ready(self, clock: "policy.Clock") -> None:
         if not self.ready:
-            if self.read(deadline, 16) != b"ready":
+            if self.read(clock, 16) != b"ready":
                 raise EOFError("the worker did not start properly")
             self.ready = True
 
@@ -347,15 +346,8 @@ class _Process:
             time.sleep(0.05)
         rc = self._code = self._exit_code()
         if rc is None:
-            return "ended"
-        if rc < 0:
-            sig = signal.Signals(-rc).name if -rc in signal.Signals._value2member_map_ else str(-rc)
-            return {"SIGKILL": "killed (a memory limit, or a signal)", "SIGXCPU": "stopped at its CPU-time limit",
-                    "SIGXFSZ": "stopped at its file-size limit", "SIGSEGV": "crashed (segmentation fault)",
-                    "SIGABRT": "aborted (an error inside TensorFlow, or out of memory)",
-                    "SIGBUS": "crashed (bus error)"}.get(sig, f"ended by signal {sig}")
-        return (f"ended with exit status {rc} (the code under test called exit / os._exit, or "
-                "crashed)")
+            return "the worker process running the code under test ended"
+        return policy.describe_exit(rc, "the worker process running the code under test")
 
 
 class Worker:
@@ -410,11 +402,12 @@ class Worker:
         # Files the test writes into w.dir stay the grader's: the worker may read them (their
         # mode is 644), not change them; w.share(path) gives them away where a test needs it.
         proc = self._ensure()
-        t0 = time.monotonic()
-        deadline = t0 + left
+        # The budget counts the worker's CPU time (at most the wall time): a loaded machine
+        # slows correct code down without using it up; a hang still ends (policy.Clock).
+        clock = policy.Clock(proc.pid, left)
         try:
             proc.send({"op": "call", "module": module, "function": name, "args": args, "kwargs": kwargs})
-            frame = proc.read(deadline)
+            frame = proc.read(clock)
         except TimeoutError:
             self.spent = self.budget
             self._stop()
@@ -422,12 +415,11 @@ class Worker:
                                f"({self.budget:g} s for all of its tests) and was stopped (an endless "
                                "loop, or far too slow)") from None
         except EOFError:
-            self.spent += time.monotonic() - t0
+            self.spent += clock.charged()
             reason = proc.exit_reason()
             self._stop()
-            raise WorkerFailed(f"the worker process running the code under test {reason} during "
-                               "this test") from None
-        self.spent += time.monotonic() - t0
+            raise WorkerFailed(f"{reason} during this test") from None
+        self.spent += clock.charged()
         return self._answer(frame)
 
     def _call_here(self, module, name, args, kwargs) -> bytes:
@@ -495,7 +487,7 @@ class Worker:
             raise WorkerFailed(f"the worker process for part {self.part} could not start ({exc})") from None
         try:
             config = self._config(proc)
-            proc.wait_ready(t0 + START_TIMEOUT)
+            proc.wait_ready(policy.Clock(None, START_TIMEOUT))
             proc.send(config)
         except (TimeoutError, EOFError) as exc:
             log = bytes(proc.log[-2000:]).decode("utf-8", "replace")

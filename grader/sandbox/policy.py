@@ -179,3 +179,90 @@ def remove_user_files(uid: int) -> None:
 def root_user():
     import pwd
     return pwd.getpwuid(0)
+
+
+def describe_exit(returncode: int, what: str = "the code under test") -> str:
+    """How a process ended, in a student's terms (returncode as subprocess gives it: -N for a
+    signal). A crash under the address-space limit is most often memory: TensorFlow does not
+    raise MemoryError when an allocation fails, it dies of a signal."""
+    memory = (f"most likely it ran out of memory under the grader's {MEMORY_GB:g} GiB limit (TensorFlow "
+              "dies instead of raising when an allocation fails): work in smaller batches, e.g. run "
+              "the model on 32 images or windows at a time rather than all at once")
+    if returncode >= 0:
+        return f"{what} ended with exit status {returncode} (it called exit / os._exit, or crashed)"
+    sig = signal.Signals(-returncode).name if -returncode in signal.Signals._value2member_map_ else str(-returncode)
+    return {
+        "SIGKILL": f"{what} was killed: {memory} (or it ran past a time limit)",
+        "SIGSEGV": f"{what} crashed (segmentation fault): {memory}",
+        "SIGABRT": f"{what} aborted (an error inside TensorFlow): {memory}",
+        "SIGBUS": f"{what} crashed (bus error): {memory}",
+        "SIGXCPU": f"{what} was stopped at its CPU-time limit (an endless loop, or far too slow)",
+        "SIGXFSZ": f"{what} was stopped at its file-size limit ({FILE_SIZE_MB} MB: it wrote a huge file)",
+    }.get(sig, f"{what} was ended by signal {sig}")
+
+
+def cpu_seconds(pid: int) -> float | None:
+    """CPU time (user + system, all threads) a live process has used, or None where unknown."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+class Clock:
+    """The time a piece of work is charged: the CPU time its process used, at most the wall time.
+
+    On a loaded machine the wall time of correct code grows with the load, its CPU time does not;
+    so limits count min(wall, CPU). Code that sleeps or waits uses no CPU: the wall time is also
+    capped at WALL_FACTOR times the allowance, so every hang still ends in bounded time."""
+
+    WALL_FACTOR = 3.0
+
+    def __init__(self, pid: int | None, allowance: float):
+        import time
+        self._now = time.monotonic
+        self.pid, self.allowance = pid, allowance
+        self.t0 = self._now()
+        self.cpu0 = cpu_seconds(pid) if pid is not None else None
+        self._last = 0.0
+
+    def wall(self) -> float:
+        return self._now() - self.t0
+
+    def charged(self) -> float:
+        wall = self.wall()
+        cpu = cpu_seconds(self.pid) if self.cpu0 is not None else None
+        if cpu is None:
+            return wall if self.cpu0 is None else self._last  # the process is gone: as last seen
+        self._last = min(wall, cpu - self.cpu0)
+        return self._last
+
+    def expired(self) -> bool:
+        wall = self.wall()
+        if wall <= self.allowance:
+            return False
+        return wall > self.WALL_FACTOR * self.allowance or self.charged() > self.allowance
+
+
+class TaggedCPU:
+    """The CPU time used by every process that carries a run's tag in its environment (a grading
+    process and the workers it starts), those that ended since they were last seen included."""
+
+    def __init__(self, tag: str):
+        self.needle = f"KIT_SANDBOX_TAG={tag}".encode()
+        self.seen: dict[tuple[int, str], float] = {}
+
+    def total(self) -> float:
+        for entry in Path("/proc").iterdir():
+            if not entry.name.isdigit():
+                continue
+            try:
+                if self.needle not in (entry / "environ").read_bytes():
+                    continue
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+                used = (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+                self.seen[(int(entry.name), fields[19])] = used  # (pid, start time): pids are reused
+            except (OSError, IndexError, ValueError):
+                pass
+        return sum(self.seen.values())

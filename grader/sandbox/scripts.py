@@ -10,6 +10,7 @@ import secrets
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -92,11 +93,11 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
                             start_new_session=True,
                             preexec_fn=policy.limits(timeout * (os.cpu_count() or 1) + 60, user))
     out, err = CappedReader(proc.stdout, OUTPUT_LIMIT), CappedReader(proc.stderr, OUTPUT_LIMIT)
+    clock = policy.Clock(proc.pid, timeout)  # CPU time, at most the wall time: load does not count
     try:
-        proc.wait(timeout=timeout)
-        timed_out = False
-    except subprocess.TimeoutExpired:
-        timed_out = True
+        while proc.poll() is None and not clock.expired():
+            time.sleep(0.25)
+        timed_out = proc.poll() is None
     finally:
         try:
             os.killpg(proc.pid, 9)
@@ -116,4 +117,6 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
     stdout, stderr = out.text(), err.text()
     if timed_out:
         _timed_out(args, timeout, stdout)
+    if proc.returncode < 0:  # a signal: say what it most likely means, where the test shows stderr
+        stderr += f"\n[grader] {policy.describe_exit(proc.returncode, 'the script')}\n"
     return subprocess.CompletedProcess(args, proc.returncode, stdout, stderr)

@@ -1,0 +1,124 @@
+"""Regions found the way real submissions keep them: without their hint comments, saved with a
+byte-order mark or CRLF, with a syntax error in another part, with a marker gone (grader/regions.py,
+grader/source.py)."""
+import codecs
+
+import numpy as np
+import pytest
+
+from dev import gate
+from grader import kit, layout, regions, run, source
+from grader.sandbox import client
+
+GRADED = [layout.rel_path(p, n) for p in layout.GRADED for n in layout.GRADED[p]]
+
+
+def ref(rel):
+    return (layout.REPO_ROOT / rel).read_text(encoding="utf-8")
+
+
+# ---- reading a file as Python does --------------------------------------------------------------
+
+def test_a_bom_crlf_and_an_encoding_cookie_read_as_python_reads_them():
+    text = ref("Problem_1/svm_tf.py")
+    assert source.decode(codecs.BOM_UTF8 + text.encode()) == text
+    assert source.decode(text.replace("\n", "\r\n").encode()) == text
+    latin = "# -*- coding: latin-1 -*-\nNAME = 'Jos\xe9'\n"
+    decoded = source.decode(latin.encode("latin-1"))
+    assert "Jos\xe9" in decoded and decoded.startswith("# -*- coding: utf-8 -*-\n")
+    namespace = {}
+    exec(compile(decoded.encode("utf-8"), "<latin>", "exec"), namespace)  # as the worker imports it
+    assert namespace["NAME"] == "Jos\xe9"
+
+
+def test_sibling_imports_are_found_in_a_file_with_a_bom():
+    data = codecs.BOM_UTF8 + b"import numpy\nfrom HOG import hog_descriptor\nimport utils\n"
+    assert source.imports(source.decode(data), {"HOG", "utils", "svm_tf"}) == ["HOG", "utils"]
+
+
+# ---- regions by position ------------------------------------------------------------------------
+
+@pytest.mark.parametrize("rel", GRADED)
+def test_every_region_is_found_without_its_comments(rel):
+    text = ref(rel)
+    stripped = gate.strip_region_comments(text, rel)
+    assert stripped != text
+    found, problems = regions.locate(stripped)
+    assert not problems and all(r.label is None for r in found)
+    pairs, why = regions.match(regions.find_regions(text, rel), found)
+    assert not why and len(pairs) == len(found)
+
+
+@pytest.mark.parametrize("rel", GRADED)
+def test_a_part_spliced_into_a_file_without_comments_takes_the_reference_elsewhere(rel):
+    text = ref(rel)
+    ref_regions = regions.find_regions(text, rel)
+    stripped = gate.strip_region_comments(text, rel)
+    for part in sorted({layout.part_of_label(r.label) for r in ref_regions}):
+        spliced, origin, notes = regions.splice(stripped, text, part, rel)
+        assert not notes
+        others = {r.label for r in ref_regions} - {layout.part_label(part)}
+        assert {o for o in origin if isinstance(o, str)} == others
+        compile(spliced, rel, "exec")
+
+
+def test_a_label_that_contradicts_the_position_is_not_trusted():
+    rel = "Problem_1/svm_tf.py"
+    text = ref(rel).replace("# Problem 1 (vi):", "# Problem 1 (ii):", 1)
+    spliced, origin, notes = regions.splice(text, ref(rel), "1.ii", rel)
+    assert any("labelled Problem 1 (ii)" in n and "Problem 1 (vi)" in n for n in notes), notes
+
+
+def test_a_syntax_error_in_another_part_is_replaced_by_the_reference():
+    rel = "Problem_1/svm_tf.py"
+    files = {rel: ref(rel)}
+    broken = gate.apply_regions(files, {f"{rel}:circle_phi": "return (  # unclosed"})[rel]
+    broken = gate.strip_region_comments(broken, rel)
+    with pytest.raises(SyntaxError):
+        compile(broken, rel, "exec")
+    spliced, origin, notes = regions.splice(broken, ref(rel), "1.ii", rel)
+    assert not notes
+    compile(spliced, rel, "exec")
+
+
+# ---- graded the same: a BOM, CRLF and no comments -----------------------------------------------
+
+@pytest.fixture
+def kit_root(tmp_path):
+    if client.MODE == "inprocess":
+        pytest.skip("this machine runs the probes in the test process (KIT_SANDBOX=inprocess)")
+    old = run.KIT_ROOT
+    (tmp_path / "Problem_1").mkdir()
+
+    def use(data: bytes):
+        client.stop_all()
+        (tmp_path / "Problem_1" / "svm_tf.py").write_bytes(data)
+        run.set_kit_root(tmp_path)
+    yield use
+    client.stop_all()
+    run.set_kit_root(old)
+
+
+def test_a_bom_crlf_file_without_comments_is_graded_like_the_plain_file(kit_root):
+    from problem_1 import probes_p1
+    rel = "Problem_1/svm_tf.py"
+    files = {rel: ref(rel)}
+    # A mistake in 1.ii: the worker of 1.vi must still see the reference's 1.ii, and the
+    # submission's own basis functions.
+    text = gate.apply_regions(files, {f"{rel}:SVM.call": "y_est = tf.matmul(x, self.W) + self.b"})[rel]
+    W, b = np.ones((2, 1), np.float32), np.array([1.0], np.float32)
+    x = np.eye(2, dtype=np.float32)
+    points = np.array([[0.5, -0.5], [1.0, 2.0]], np.float32)
+    seen = []
+    for data in (text.encode(), codecs.BOM_UTF8 + gate.strip_region_comments(text, rel).replace("\n", "\r\n").encode()):
+        kit_root(data)
+        seen.append((kit.worker("1.ii").call(probes_p1.call_output, W, b, x),
+                     kit.worker("1.vi").call(probes_p1.call_output, W, b, x),
+                     kit.worker("1.vi").call(probes_p1.basis_features, "circle_phi", points)))
+        assert not run.NOTES
+    (ii, vi, phi), (ii_bom, vi_bom, phi_bom) = seen
+    np.testing.assert_allclose(ii_bom, ii)
+    np.testing.assert_allclose(vi_bom, vi)
+    np.testing.assert_allclose(np.asarray(phi_bom[0]), np.asarray(phi[0]))
+    np.testing.assert_allclose(ii_bom, x @ W + b)   # the submission's mistake, in its own part
+    np.testing.assert_allclose(vi_bom, x @ W - b)   # the reference's SVM.call in 1.vi's worker
