@@ -45,9 +45,11 @@ from pathlib import Path
 REPO_ROOT = Path(__file__).resolve().parents[1]
 if str(REPO_ROOT) not in sys.path:  # run as a script: the grader package is beside dev/
     sys.path.insert(0, str(REPO_ROOT))
+from grader.layout import datasets_dir  # noqa: E402
+from grader.sandbox import policy  # noqa: E402
 CASES_FILE = REPO_ROOT / "dev" / "cases" / "hostile.py"
 GRADED_FILE = "Problem_1/svm_tf.py"
-STUDENT_USER = os.environ.get("KIT_SANDBOX_USER", "grader-student")
+STUDENT_USER = os.environ.get("KIT_SANDBOX_USER", policy.STUDENT_USER)
 # What the scratch copy of the grader holds (build/grading: the cached test lists).
 COPY = ["Problem_1", "Problem_2", "Problem_3", "tests", "grader", "dev", "pyproject.toml", "requirements.txt",
         "build/grading"]
@@ -77,11 +79,6 @@ def student_user():
         return pwd.getpwnam(STUDENT_USER)
     except KeyError:
         return None
-
-
-def datasets_dir() -> Path:
-    env = os.environ.get("KIT_DATASETS")
-    return Path(env) if env else REPO_ROOT.parent / "shared" / "datasets"
 
 
 # ---- building a submission ---------------------------------------------------------------------

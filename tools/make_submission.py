@@ -14,8 +14,10 @@ import zipfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-GRADED = ["Problem_1/svm_tf.py", "Problem_2/retrain.py", "Problem_2/classify.py",
-          "Problem_2/detect.py", "Problem_3/A2C.py"]
+sys.path.insert(0, str(ROOT))
+from grader import layout  # noqa: E402
+
+GRADED = [layout.rel_path(p, n) for p in layout.GRADED for n in layout.GRADED[p]]
 STUB = re.compile(r'raise NotImplementedError\("(Problem \d+ \([ivx]+\)[^"]*)"\)')
 
 

@@ -38,7 +38,7 @@ def timed_run(tree: Path, problem: int) -> tuple[float, float, int]:
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--baseline", default="6186385", help="commit to compare with (default: %(default)s)")
+    parser.add_argument("--baseline", required=True, help="commit to compare with (e.g. a release tag)")
     parser.add_argument("--problem", type=int, action="append", choices=(1, 2, 3))
     parser.add_argument("--repeat", type=int, default=1)
     args = parser.parse_args()

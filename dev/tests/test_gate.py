@@ -12,11 +12,10 @@ import textwrap
 
 import pytest
 
-from grader.kit import REPO_ROOT
-
 from dev import gate
 from grader.commands import make_starter
-CODE_PARTS = ["1.ii", "1.vi", "1.viii", "2.i", "2.ii", "2.iii", "2.vi", "2.vii", "2.x", "2.xii", "3.v"]
+from grader.layout import CODE_PARTS, REPO_ROOT
+
 SVM = "Problem_1/svm_tf.py"
 
 

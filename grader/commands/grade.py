@@ -454,9 +454,7 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
                 done[nodeid] = {"outcome": outcome, "message": message}
         culprit = current if current in pending and current not in done else None
         if culprit:
-            why = stop[1] if stop else (
-                f"the grading process ended during this test (exit status {proc.returncode}: "
-                "the code under test exited, crashed or was killed for a resource limit)")
+            why = stop[1] if stop else policy.describe_exit(proc.returncode, "the grading process")
             done[culprit] = {"outcome": "failed", "message": f"Problem {problem}: {why}."}
         progress = [n for n in pending if n in done]
         pending = [n for n in pending if n not in done]

@@ -1,0 +1,82 @@
+"""The grader package's shape: no import circles, no module reaching into another's private
+names, and no history in its comments."""
+import ast
+import re
+from pathlib import Path
+
+from grader.layout import REPO_ROOT
+
+PACKAGE = REPO_ROOT / "grader"
+
+
+def modules() -> dict[str, ast.Module]:
+    out = {}
+    for path in sorted(PACKAGE.rglob("*.py")):
+        name = ".".join(path.relative_to(REPO_ROOT).with_suffix("").parts).removesuffix(".__init__")
+        out[name] = ast.parse(path.read_text(encoding="utf-8"))
+    return out
+
+
+def imports_of(tree: ast.Module, known) -> set[str]:
+    """The grader modules a module imports (anywhere in it)."""
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("grader"):
+            for alias in node.names:
+                full = f"{node.module}.{alias.name}"
+                found.add(full if full in known else node.module)
+        elif isinstance(node, ast.Import):
+            found |= {a.name for a in node.names if a.name.startswith("grader")}
+    return {m for m in found if m in known}
+
+
+def test_no_import_circles():
+    mods = modules()
+    graph = {name: imports_of(tree, mods) - {name} for name, tree in mods.items()}
+    graph = {name: {d for d in deps if d != "grader" and not name.startswith(d + ".")} for name, deps in graph.items()}
+    state, cycles = {}, []
+
+    def visit(node, path):
+        state[node] = "open"
+        for dep in sorted(graph.get(node, ())):
+            if state.get(dep) == "open":
+                cycles.append(" -> ".join(path[path.index(dep):] + [dep]) if dep in path else f"{node} -> {dep}")
+            elif dep not in state:
+                visit(dep, path + [dep])
+        state[node] = "done"
+
+    for name in sorted(graph):
+        if name not in state:
+            visit(name, [name])
+    assert not cycles, cycles
+
+
+def test_no_module_uses_another_modules_private_names():
+    mods = modules()
+    aliases_of = {}
+    offences = []
+    for name, tree in mods.items():
+        aliases = {}
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("grader"):
+                for a in node.names:
+                    if a.name.startswith("_") and a.name != "__future__":
+                        offences.append(f"{name} imports {node.module}.{a.name}")
+                    aliases[a.asname or a.name] = f"{node.module}.{a.name}"
+            elif isinstance(node, ast.Import):
+                for a in node.names:
+                    if a.name.startswith("grader"):
+                        aliases[a.asname or a.name] = a.name
+        aliases_of[name] = aliases
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) \
+                    and node.value.id in aliases and node.attr.startswith("_") and not node.attr.startswith("__"):
+                offences.append(f"{name} uses {aliases[node.value.id]}.{node.attr}")
+    assert not offences, offences
+
+
+def test_comments_tell_why_not_history():
+    history = re.compile(r"\(issue \d+|issue \d+\b|[0-9a-f]{7,40}\b(?=.*commit)|\d\d:\d\d UTC|the original did")
+    found = [f"{p.relative_to(REPO_ROOT)}:{i}" for p in PACKAGE.rglob("*.py")
+             for i, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1) if history.search(line)]
+    assert not found, found
