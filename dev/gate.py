@@ -3,7 +3,8 @@
     python dev/gate.py                       # every case of every problem
     python dev/gate.py --problem 1           # Problem 1's cases
     python dev/gate.py --case p1-loss-no-lam --case p1-call-tf-sign
-    python dev/gate.py --ci                  # the CI subset: per part, its first variant and mutant
+    python dev/gate.py --ci                  # the CI subset: per part its first variant and mutant,
+                                             # and the cases marked ci=True
     python dev/gate.py --cases-file my_cases.py --problem 1   # cases from another file
 
 The cases live in dev/cases/gate_p1.py, gate_p2.py, gate_p3.py (``CASES = [dict(id=, kind=,
@@ -156,10 +157,11 @@ def write_kit(case: dict, root: Path) -> None:
 
 
 def ci_subset(cases: list[dict]) -> list[dict]:
-    """Per part, the first variant and the first mutant of the list (list order is fixed)."""
+    """Per part, the first variant and the first mutant of the list (list order is fixed), and
+    the cases marked ci=True (a mechanism of its own, such as regions without comments)."""
     chosen, seen = [], set()
     for c in cases:
-        if (c["part"], c["kind"]) not in seen:
+        if (c["part"], c["kind"]) not in seen or c.get("ci"):
             seen.add((c["part"], c["kind"]))
             chosen.append(c)
     return chosen

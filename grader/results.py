@@ -46,9 +46,7 @@ def merge(manifest_tests: list[dict], runs: dict, scrub=lambda text: text) -> di
         problem = problem_of(t)
         r = runs.get(problem, {}).get("results", {}).get(t["nodeid"]) or {
             "outcome": "failed", "message": f"Problem {problem} was not graded."}
-        points = t["points"]
-        if points is None or (t["e2e"] and r.get("harness_points") is not None):
-            points = float(r.get("harness_points") or 0.0)
+        points = float(t["points"] or 0.0)  # the test list's: the same whatever ran
         outcome = r["outcome"]
         message = scrub(r.get("message") or "")
         if outcome == "skipped":                # in grading mode a skip is not a pass

@@ -205,14 +205,14 @@ x_pred, y_true = np.asarray(hog_descriptor(images("eval"))), labels("test")
 # get the same verdicts (regions are found by position, not by their comments).
 def _without_comments(case_id: str) -> dict:
     case = next(c for c in CASES if c["id"] == case_id)
-    return dict(case, id=case_id + "-no-comments", comments="none",
+    return dict(case, id=case_id + "-no-comments", comments="none", ci=False,
                 why=case["why"] + " (every region's comments deleted)")
 
 
 CASES += [
-    dict(id="p1-reference-no-comments", kind="variant", part="1.ii", regions={}, comments="none",
+    dict(id="p1-reference-no-comments", kind="variant", ci=True, part="1.ii", regions={}, comments="none",
          why="the reference with every region's comments deleted"),
-    _without_comments("p1-loss-no-lam"),
+    dict(_without_comments("p1-loss-no-lam"), ci=True),
     _without_comments("p1-circle-identity"),
     _without_comments("p1-hog-labels-01"),
 ]

@@ -279,14 +279,14 @@ M = tf.reduce_max(tf.abs(w_ijc), axis=-1)[0]
 # get the same verdicts (regions are found by position, not by their comments).
 def _without_comments(case_id: str) -> dict:
     case = next(c for c in CASES if c["id"] == case_id)
-    return dict(case, id=case_id + "-no-comments", comments="none",
+    return dict(case, id=case_id + "-no-comments", comments="none", ci=False,
                 why=case["why"] + " (every region's comments deleted)")
 
 
 CASES += [
-    dict(id="p2-reference-no-comments", kind="variant", part="2.ii", regions={}, comments="none",
+    dict(id="p2-reference-no-comments", kind="variant", ci=True, part="2.ii", regions={}, comments="none",
          why="the reference with every region's comments deleted"),
     _without_comments("p2-ii-binary-crossentropy"),
-    _without_comments("p2-vii-transposed"),
+    dict(_without_comments("p2-vii-transposed"), ci=True),
     _without_comments("p2-xii-no-abs"),
 ]

@@ -157,12 +157,12 @@ loss = tf.square(tf.reduce_mean(td_error))
 # get the same verdicts (regions are found by position, not by their comments).
 def _without_comments(case_id: str) -> dict:
     case = next(c for c in CASES if c["id"] == case_id)
-    return dict(case, id=case_id + "-no-comments", comments="none",
+    return dict(case, id=case_id + "-no-comments", comments="none", ci=False,
                 why=case["why"] + " (every region's comments deleted)")
 
 
 CASES += [
-    dict(id="p3-reference-no-comments", kind="variant", part="3.v", regions={}, comments="none",
+    dict(id="p3-reference-no-comments", kind="variant", ci=True, part="3.v", regions={}, comments="none",
          why="the reference with every region's comments deleted"),
     _without_comments("p3-v-wrong-sign"),
 ]

@@ -22,6 +22,8 @@ from grader.commands import grade
 from grader.commands import make_autograder
 from grader.commands import make_starter
 from dev import gate
+from grader.pipes import CappedReader
+from grader.sandbox import policy
 
 REPO = kit.REPO_ROOT
 # Two parts of Problem 1: 1.ii (SVM.call) and 1.vi (both basis functions), fast tests only.
@@ -144,10 +146,9 @@ def test_merge_takes_the_maximum_from_the_test_list_and_scores_skips_as_zero():
         "tests/problem_1/test_a.py::t1": {"outcome": "passed", "message": ""},
         "tests/problem_1/test_a_grading.py::t2": {"outcome": "skipped", "message": "data not found"},
         # t3 never ran (its process was killed): it must still count, as failed
-        "tests/problem_1/test_b.py::e": {"outcome": "failed", "message": "End-to-end check failed.\n\nx",
-                                          "harness_points": 0.0},
+        "tests/problem_1/test_b.py::e": {"outcome": "failed", "message": "End-to-end check failed.\n\nx"},
     }}}
-    merged = grade.merge(_manifest(), runs, None)
+    merged = grade.merge(_manifest(), runs)
     assert merged["max_score"] == 6.0, f"maximum {merged['max_score']} should be 2+3+1 = 6 (from the test list)"
     assert merged["score"] == 2.0, f"score {merged['score']} should be 2 (only t1 passed)"
     assert merged["parts"]["1.ii"] == {"score": 2.0, "max_score": 5.0, "passed": 1, "tests": 2}
@@ -165,7 +166,7 @@ def test_gradescope_results_follow_the_schema_and_hide_grader_only_details():
             "outcome": "failed", "sentence": "Problem 1 (ii): loss must be the mean hinge loss.",
             "message": f"expected = np.mean(np.maximum(0, 1 - y * y_est)) at {REPO}/tests/x.py"},
     }}}
-    results = grade.merge(_manifest(), runs, None)
+    results = grade.merge(_manifest(), runs)
     results.update(notes=[], execution_time=3.2)
     gs = grade.to_gradescope(results)
     jsonschema.validate(gs, GRADESCOPE_SCHEMA)
@@ -181,20 +182,19 @@ def test_gradescope_results_follow_the_schema_and_hide_grader_only_details():
 def test_output_is_capped_and_limits_apply_to_the_child():
     proc = subprocess.Popen([sys.executable, "-c", "import sys\nfor i in range(200000): print('x' * 40)"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    text = grade._Capped(proc.stdout, 4096).text()
+    text = CappedReader(proc.stdout, 4096, 4096).text()
     proc.wait()
     assert len(text) < 3 * 4096 and "bytes of output left out" in text, \
         f"8 MB of output must be cut to its head and tail, kept {len(text)} characters"
     probe = ("import resource; print(resource.getrlimit(resource.RLIMIT_AS)[0], "
              "resource.getrlimit(resource.RLIMIT_FSIZE)[0], resource.getrlimit(resource.RLIMIT_CPU)[0])")
-    limits = dict(cpu_s=77, memory_gb=6, file_size_mb=5, processes=100)
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
-                         preexec_fn=grade._limits_and_user(limits, None)).stdout.split()
+                         preexec_fn=policy.limits(77, None, memory_gb=6, file_size_mb=5, processes=100)).stdout.split()
     assert out == [str(6 * 2**30), str(5 * 2**20), "77"], f"limits seen by the child: {out}"
 
 
 def test_the_setup_check_accepts_the_student_user_when_root():
-    """As root, grade.py checks that the workers' user can run this Python and TensorFlow (the
+    """As root, `grade` checks that the workers' user can run this Python and TensorFlow (the
     workers themselves are tested in dev/tests/test_isolation.py)."""
     user, warning = grade._student_user(None)
     if user is None:

@@ -1,7 +1,8 @@
 """Tests of dev/gate.py, the mutation / variant gate, and its CI run.
 
-CI grades the whole list of dev/cases/gate_p*.py; `gate.py --ci` grades a fixed
-representative subset (per handout part, the first variant and the first mutant of the list). The gate itself is
+CI grades a fixed representative subset (`gate.py --ci`: per handout part the first variant and
+the first mutant of the list, and the cases marked ci=True); `python dev/gate.py` grades the
+whole list of dev/cases/gate_p*.py. The gate itself is
 checked on cases with a known wrong label: a "variant" that is a mistake and a "mutant" that
 is the reference's own code must both be reported as wrong verdicts (exit 1).
 """
@@ -72,6 +73,23 @@ def test_ci_subset_has_a_variant_and_a_mutant_of_every_code_part():
     assert not missing, f"dev/cases/gate_p*.py lack cases for: {', '.join(missing)}"
     every = gate.all_cases(gate.PROBLEMS)
     assert len(every) >= 40, f"the gate needs at least 40 cases, the lists hold {len(every)}"
+    # Regions without their comments: a correct file and a mistake, in every problem (whole list),
+    # a correct file of every problem in the subset.
+    for problem in gate.PROBLEMS:
+        kinds = {c["kind"] for c in every if c["problem"] == problem and c.get("comments") == "none"}
+        assert kinds == {"variant", "mutant"}, (problem, kinds)
+        assert any(c["problem"] == problem and c.get("comments") == "none" for c in chosen), problem
+
+
+def test_a_case_without_comments_has_no_comment_left_in_any_region():
+    case = next(c for c in gate.all_cases([1]) if c["id"] == "p1-reference-no-comments")
+    text = gate.strip_region_comments((REPO_ROOT / SVM).read_text(), SVM)
+    found, _ = gate.regions.locate(text)
+    lines = text.splitlines()
+    assert found and case["regions"] == {}
+    for r in found:
+        body = lines[r.start + 1:r.end]
+        assert body and not any(ln.strip().startswith("#") or not ln.strip() for ln in body)
 
 
 WRONG_LABELS = textwrap.dedent('''
@@ -109,9 +127,11 @@ def test_the_gate_reports_wrong_labels_and_its_test_selection_changes_nothing(tm
         assert any(part in ("1.vi", None) for _, _, part in reaches), (nodeid, reaches)
 
 
-@pytest.mark.timeout(1500)  # the gate's own run takes 190-230 s on 2 cores: past pyproject's 300 s under load
-def test_full_gate_passes():
-    """The whole list of variants and mistakes (83 cases: 190 s on 2 quiet cores).
-    `python dev/gate.py --ci` runs the representative subset, for a quick look."""
-    proc = run_gate(timeout=1500)
+@pytest.mark.timeout(1500)  # the subset's own run takes several minutes on 2 loaded cores
+def test_gate_ci_subset_passes():
+    """The representative subset: per handout part its first variant and first mutant, and the
+    cases marked ci=True (regions without their comments). `python dev/gate.py` runs the whole
+    list (every variant and mistake), as instructors do after changing a graded test."""
+    proc = run_gate("--ci", timeout=1500)
     assert proc.returncode == 0, proc.stdout[-6000:] + proc.stderr[-3000:]
+    assert "wrong verdicts" in proc.stdout and " 0 wrong verdicts" in proc.stdout

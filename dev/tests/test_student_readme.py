@@ -35,7 +35,7 @@ def shipped_part_counts(root):
 def test_readme_is_for_students(starter):
     root, _ = starter
     text = (root / "README.md").read_text(encoding="utf-8")
-    for instructor_only in ("make_starter", "tests/tools", ".ci/", "tools/bench", "../shared"):
+    for instructor_only in ("make_starter", "make-starter", "dev/", ".ci/", "../shared"):
         assert instructor_only not in text, f"the student README mentions {instructor_only!r}"
     for needed in ("pip install -r requirements.txt", "Problem_1/pedestrian_dataset.npz",
                    "P4_cats_and_dogs.zip", "Problem_2/datasets", "python tools/make_submission.py",
