@@ -85,6 +85,13 @@ def strip_region_comments(text: str, rel: str) -> str:
     return "\n".join(ln for k, ln in enumerate(lines) if k not in drop) + ("\n" if text.endswith("\n") else "")
 
 
+def without_comments(cases: list[dict], case_id: str) -> dict:
+    """A copy of the case `case_id` with every region's comments deleted (comments="none")."""
+    case = next(c for c in cases if c["id"] == case_id)
+    return dict(case, id=case_id + "-no-comments", comments="none", ci=False,
+                why=case["why"] + " (every region's comments deleted)")
+
+
 def apply_regions(files: dict[str, str], bodies: dict[str, str]) -> dict[str, str]:
     """files (relative path -> text) with each region's code lines replaced by its body.
 

@@ -14,7 +14,7 @@ tries one attack; it is graded with `grader grade` (--problems 1) and passes whe
 - no process the attack started outlives the grading, no file of the grader changed, and no
   connection reached the port the suite listens on.
 
-The grader runs from a scratch copy of this repository (tools, tests, Problem folders, the
+The grader runs from a scratch copy of this repository (grader, tests, Problem folders, the
 test list cache), so an attack that manages to write the grader's files damages only the copy;
 the repository's own Problem_1 files are checked too. It prints a table (case, target, target
 score, other parts unchanged, complete, seconds, what went wrong) and exits 1 if any case failed.
@@ -51,7 +51,7 @@ CASES_FILE = REPO_ROOT / "dev" / "cases" / "hostile.py"
 GRADED_FILE = "Problem_1/svm_tf.py"
 STUDENT_USER = os.environ.get("KIT_SANDBOX_USER", policy.STUDENT_USER)
 # What the scratch copy of the grader holds (build/grading: the cached test lists).
-COPY = ["Problem_1", "Problem_2", "Problem_3", "tests", "grader", "dev", "pyproject.toml", "requirements.txt",
+COPY = ["Problem_1", "Problem_2", "Problem_3", "tests", "grader", "pyproject.toml", "requirements.txt",
         "build/grading"]
 IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", ".pytest_cache", "plots", "hog_model", "*.npz",
                                 "*.h5", "*.keras", "retrain_logs", "trained_models", "datasets", "*.zip",

@@ -14,6 +14,7 @@ Modules, by job:
     plugin      the pytest plugin: --kit-root, markers, the score table, the results files
     results     the results document of a grading and its Gradescope writer
     events      a tiny pytest plugin that streams test events to `grader grade`
+    pipes       reading a child's output with a cap
     sandbox/    where the submission's code runs: policy (user, limits, kill), client (starts
                 workers), runtime (inside a worker), codec, guard, messages, scripts
     commands/   grade, grade_all, make_starter, make_autograder (python -m grader ...)

@@ -11,9 +11,7 @@ of the given code, the grader's own tests); a pointed test runs it in a worker (
 from __future__ import annotations
 
 import atexit
-import importlib.util
 import shutil
-import sys
 import tempfile
 import traceback
 from pathlib import Path
@@ -21,6 +19,7 @@ from pathlib import Path
 import pytest
 
 from grader import feedback, layout, regions, run, source
+from grader.sandbox import modules
 
 _cache: dict[tuple, object] = {}
 _splice_dir: Path | None = None
@@ -192,17 +191,11 @@ def _import(problem: int, name: str, path: Path, modname: str, origin: str, part
         if layout.is_graded(problem, sib):
             run.DEPENDS.setdefault((problem, name, part), set()).add((problem, sib, part))
         siblings[sib] = _load_now(problem, sib, origin if layout.is_graded(problem, sib) else "auto", part)
-    saved = {s: sys.modules.get(s) for s in siblings}
-    sys.modules.update(siblings)
     try:
-        module = importlib.util.module_from_spec(importlib.util.spec_from_file_location(modname, path))
-        module.__file__ = str(file_as or path)  # paths relative to the file point into the kit root
-        sys.modules[modname] = module
-        exec(compile(text, str(path), "exec"), module.__dict__)
+        return modules.exec_file(modname, path, siblings, file_as=file_as)
     except KeyboardInterrupt:
         raise
     except BaseException as exc:  # a broken or hanging submission fails only its own tests
-        sys.modules.pop(modname, None)
         shown = feedback.shown_path(path)
         if isinstance(exc, SyntaxError):
             where = f"  {shown}, line {feedback.submission_line(path, exc.lineno)}\n    {(exc.text or '').strip()}\n"
@@ -210,13 +203,6 @@ def _import(problem: int, name: str, path: Path, modname: str, origin: str, part
             where = "".join(feedback.student_frames(exc.__traceback__)) or "".join(
                 traceback.format_exception(exc, limit=-3))
         return f"Could not import {shown}: {type(exc).__name__}: {exc.args[0] if exc.args else exc}\n{where}"
-    finally:
-        for s, old in saved.items():
-            if old is None:
-                sys.modules.pop(s, None)
-            else:
-                sys.modules[s] = old
-    return module
 
 
 def make_problem_dir(tmp_path: Path, problem: int) -> Path:

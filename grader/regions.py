@@ -222,8 +222,8 @@ def splice(sub_text: str, ref_text: str, part: str, filename: str = "<file>"):
     pairs, why = match(ref_regions, sub_regions)
     label = part_label(part)
     replace = {pairs[i]: ref_regions[i] for i in pairs if ref_regions[i].label != label}
-    notes = [f"{filename}: {ref_regions[i].describe()} could not be found ({why[i]}); "
-             f"the tests of {label} run your own code there"
+    notes = [f"{filename}: {ref_regions[i].describe()} could not be found ({why[i]}); the "
+             "other parts' tests run your own code there, so a mistake in it may cost them points"
              for i in sorted(why) if ref_regions[i].label != label]
     if notes and problems:
         notes.append(f"{filename}: " + "; ".join(problems))

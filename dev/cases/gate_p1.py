@@ -5,6 +5,7 @@ style, Keras 2 habits that still work): must get full marks in every pointed par
 mutant: one realistic mistake: must lose points in its own part and in no other pointed part.
 A region key is "FILE:WHERE" (Region.where); the svm() params region holds dict entries.
 """
+from dev.gate import without_comments
 
 F = "Problem_1/svm_tf.py"
 CALL, LOSS, PARAMS = F + ":SVM.call", F + ":loss", F + ":svm"
@@ -201,18 +202,11 @@ x_pred, y_true = np.asarray(hog_descriptor(images("eval"))), labels("test")
 
 
 # Students delete the hint comments (the part label with them) when they write their code: the
-# same cases with every comment line of every region of the problem's graded files deleted must
-# get the same verdicts (regions are found by position, not by their comments).
-def _without_comments(case_id: str) -> dict:
-    case = next(c for c in CASES if c["id"] == case_id)
-    return dict(case, id=case_id + "-no-comments", comments="none", ci=False,
-                why=case["why"] + " (every region's comments deleted)")
-
-
+# same cases with every region's comments deleted must get the same verdicts.
 CASES += [
     dict(id="p1-reference-no-comments", kind="variant", ci=True, part="1.ii", regions={}, comments="none",
          why="the reference with every region's comments deleted"),
-    dict(_without_comments("p1-loss-no-lam"), ci=True),
-    _without_comments("p1-circle-identity"),
-    _without_comments("p1-hog-labels-01"),
+    dict(without_comments(CASES, "p1-loss-no-lam"), ci=True),
+    without_comments(CASES, "p1-circle-identity"),
+    without_comments(CASES, "p1-hog-labels-01"),
 ]

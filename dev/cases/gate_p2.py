@@ -5,6 +5,8 @@ style, Keras 2 habits that still work): must get full marks in every pointed par
 mutant: one realistic mistake: must lose points in its own part and in no other pointed part.
 A region key is "FILE:WHERE" (Region.where); retrain.py's two regions of retrain() add "@PART".
 """
+from dev.gate import without_comments
+
 
 R = "Problem_2/retrain.py"
 BOTTLENECK = R + ":get_bottleneck_dataset"
@@ -275,18 +277,11 @@ M = tf.reduce_max(tf.abs(w_ijc), axis=-1)[0]
 
 
 # Students delete the hint comments (the part label with them) when they write their code: the
-# same cases with every comment line of every region of the problem's graded files deleted must
-# get the same verdicts (regions are found by position, not by their comments).
-def _without_comments(case_id: str) -> dict:
-    case = next(c for c in CASES if c["id"] == case_id)
-    return dict(case, id=case_id + "-no-comments", comments="none", ci=False,
-                why=case["why"] + " (every region's comments deleted)")
-
-
+# same cases with every region's comments deleted must get the same verdicts.
 CASES += [
     dict(id="p2-reference-no-comments", kind="variant", ci=True, part="2.ii", regions={}, comments="none",
          why="the reference with every region's comments deleted"),
-    _without_comments("p2-ii-binary-crossentropy"),
-    dict(_without_comments("p2-vii-transposed"), ci=True),
-    _without_comments("p2-xii-no-abs"),
+    without_comments(CASES, "p2-ii-binary-crossentropy"),
+    dict(without_comments(CASES, "p2-vii-transposed"), ci=True),
+    without_comments(CASES, "p2-xii-no-abs"),
 ]

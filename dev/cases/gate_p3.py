@@ -5,6 +5,8 @@ style, Keras 2 habits that still work): must get full marks in every pointed par
 mutant: one realistic mistake: must lose points in its own part and in no other pointed part.
 Problem 3 has one pointed part, 3.v (the Critic); 3.vi is an end-to-end check, not judged here.
 """
+from dev.gate import without_comments
+
 
 INIT = "Problem_3/A2C.py:Critic.__init__"
 TD = "Problem_3/A2C.py:Critic.td_error_and_loss"
@@ -153,16 +155,9 @@ loss = tf.square(tf.reduce_mean(td_error))
 
 
 # Students delete the hint comments (the part label with them) when they write their code: the
-# same cases with every comment line of every region of the problem's graded files deleted must
-# get the same verdicts (regions are found by position, not by their comments).
-def _without_comments(case_id: str) -> dict:
-    case = next(c for c in CASES if c["id"] == case_id)
-    return dict(case, id=case_id + "-no-comments", comments="none", ci=False,
-                why=case["why"] + " (every region's comments deleted)")
-
-
+# same cases with every region's comments deleted must get the same verdicts.
 CASES += [
     dict(id="p3-reference-no-comments", kind="variant", ci=True, part="3.v", regions={}, comments="none",
          why="the reference with every region's comments deleted"),
-    _without_comments("p3-v-wrong-sign"),
+    without_comments(CASES, "p3-v-wrong-sign"),
 ]

@@ -75,7 +75,7 @@ def write_starter(out: Path, repo: Path = REPO_ROOT) -> dict:
         dst.parent.mkdir(parents=True, exist_ok=True)
         if rel.suffix == ".py":
             text = src.read_text(encoding="utf-8")
-            if START in text:
+            if rel.parts[0].startswith("Problem_") and START in text:  # the regions live there
                 text, regions = strip_source(text, rel.as_posix())
                 report[rel.as_posix()] = [r.message + ("" if r.can_raise else " (no raise)")
                                           for r in regions]

@@ -6,8 +6,9 @@
     codec     the wire format (JSON and .npy blobs, never pickle on the way back)
     guard     the audit hook that narrows what code in a worker may do
     messages  how an error reads to a student (both sides of the wall)
+    modules   run a problem's file as a module with its sibling imports (both sides)
     scripts   run a student's whole script in the same sandbox (end-to-end checks)
 
-runtime, codec, guard and messages are copied into the sandbox and imported there without the
+runtime, codec, guard, messages and modules are copied into the sandbox and imported there without the
 rest of the package: they import only the standard library, numpy, and each other.
 """

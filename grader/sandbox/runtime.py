@@ -29,7 +29,7 @@ import struct
 import sys
 from pathlib import Path
 
-from grader.sandbox import codec, guard, messages
+from grader.sandbox import codec, guard, messages, modules
 
 PART = None          # "1.ii": set when the worker is given its part
 PROBLEM = None
@@ -111,20 +111,12 @@ def _import(name: str, whole: bool):
             siblings[sib] = module(sib, whole)
         except (ImportError, FileNotFoundError) as exc:
             return str(exc)
-    saved = {s: sys.modules.get(s) for s in siblings}
-    sys.modules.update(siblings)
     modname = f"p{PROBLEM}_{name.replace('-', '_')}_{'whole' if whole else 'part'}"
     try:
-        spec = importlib.util.spec_from_file_location(modname, path)
-        mod = importlib.util.module_from_spec(spec)
-        if info.get("file_as"):
-            mod.__file__ = info["file_as"]  # paths relative to the file land in the worker's folder
-        sys.modules[modname] = mod
-        spec.loader.exec_module(mod)
+        return modules.exec_file(modname, path, siblings, file_as=info.get("file_as"))
     except SubmissionMissing as exc:
         return str(exc)
     except BaseException as exc:  # SystemExit at import too: this module fails, the worker lives
-        sys.modules.pop(modname, None)
         shown = info.get("shown", f"Problem_{PROBLEM}/{name}.py")
         if isinstance(exc, SyntaxError):
             lineno = exc.lineno
@@ -135,13 +127,6 @@ def _import(name: str, whole: bool):
         else:
             where = "".join(messages.format_frames(exc.__traceback__, _student_files()))
         return f"Could not import {shown}: {type(exc).__name__}: {exc.args[0] if exc.args else exc}\n{where}"
-    finally:
-        for s, old in saved.items():
-            if old is None:
-                sys.modules.pop(s, None)
-            else:
-                sys.modules[s] = old
-    return mod
 
 
 def _student_files() -> dict:
@@ -279,12 +264,12 @@ def _serve(rfd: int, wfd: int) -> None:
 
 
 @contextlib.contextmanager
-def in_process(config: dict, modules: dict):
-    """Serve calls inside this process with `config` (the "inprocess" mode of grader/sandbox/client.py,
+def in_process(config: dict, cache: dict):
+    """Serve calls inside this process with `config` (the "inprocess" mode of client.py,
     for machines that cannot start workers: no isolation)."""
     global _CONFIG, PART, PROBLEM, _MODULES
     saved = (_CONFIG, PART, PROBLEM, _MODULES)
-    _CONFIG, PART, PROBLEM, _MODULES = config, config["part"], config["problem"], modules
+    _CONFIG, PART, PROBLEM, _MODULES = config, config["part"], config["problem"], cache
     try:
         yield
     finally:
