@@ -47,6 +47,7 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 if str(REPO_ROOT) not in sys.path:  # run as a script: the grader package is beside dev/
     sys.path.insert(0, str(REPO_ROOT))
 from grader import layout, regions  # noqa: E402
+from grader.sandbox import policy  # noqa: E402
 from grader.layout import part_of_label  # noqa: E402
 
 CASES_DIR = REPO_ROOT / "dev" / "cases"
@@ -327,7 +328,8 @@ def grade_problem(problem: int, cases: list[dict], work: Path, timeout: int, rer
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO_ROOT), os.environ.get("PYTHONPATH", "")]))
     cmd = [sys.executable, "-m", "pytest", f"tests/problem_{problem}", "-m", "part and not slow and not e2e",
            "-p", "dev.gate", f"--gate-plan={plan_path}", f"--gate-out={out_path}", "-qq", "--no-header",
-           f"--timeout={timeout}", "-p", "no:randomly"]
+           # a wall-time net for the trusted process; the code under test has its CPU-time limits
+           f"--timeout={policy.Clock.WALL_FACTOR * timeout:.0f}", "-p", "no:randomly"]
     proc = subprocess.run(cmd, cwd=REPO_ROOT, env=env, capture_output=True, text=True)
     if not out_path.is_file():
         raise SystemExit(f"gate: grading Problem {problem} did not finish (exit {proc.returncode}):\n"
@@ -370,7 +372,8 @@ def main(argv=None) -> int:
     parser.add_argument("--ci", action="store_true", help="the CI subset: per part its first variant and mutant")
     parser.add_argument("--all", action="store_true", help="every case (the default)")
     parser.add_argument("--cases-file", help="read CASES from this file instead of dev/cases/gate_pN.py")
-    parser.add_argument("--timeout", type=int, default=120, help="seconds per test (default: %(default)s)")
+    parser.add_argument("--timeout", type=int, default=120,
+                        help="seconds per test (default: %(default)s; wall cap 3x, as the grader's limits)")
     parser.add_argument("--json", help="also write the table as JSON to this file")
     parser.add_argument("--keep", help="write the case kit roots here and keep them (for debugging)")
     parser.add_argument("--rerun-all", action="store_true",

@@ -154,6 +154,7 @@ def test_shipped_tests_need_no_reference(starter):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)  # the whole suite in a fresh process: past pyproject's 300 s on 2 loaded cores
 def test_starter_kit_fails_every_graded_test_by_name(starter, tmp_path):
     """(b): the whole suite against the starter kit, in a fresh process."""
     results_path = tmp_path / "results.json"
