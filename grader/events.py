@@ -7,7 +7,7 @@ so that the grader still knows what ran when the process is killed (time limit) 
     {"event": "collected", "tests": [{"nodeid", "part", "points", "e2e", "file"}, ...]}
     {"event": "start", "nodeid": ..., "t": unix time}
     {"event": "report", "nodeid": ..., "when": "setup|call|teardown", "outcome": ..., "message": ...}
-    {"event": "finished", "exitstatus": int}
+    {"event": "finished", "exitstatus": int, "memory_mib": {...}, "notes": [grading notes]}
 
 It decides nothing: the outcome of a test comes from the harness's own --results-json
 (grader/plugin.py) when the run ends normally; these events only fill in what a killed
@@ -98,4 +98,6 @@ def _memory():
 
 
 def pytest_sessionfinish(session, exitstatus):
-    _emit({"event": "finished", "exitstatus": int(exitstatus), "memory_mib": _memory()})
+    from grader import run  # the run's grading notes (a region that could not be found, ...)
+    _emit({"event": "finished", "exitstatus": int(exitstatus), "memory_mib": _memory(),
+           "notes": list(run.NOTES.values())})

@@ -35,9 +35,8 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(REPO / "tools"))
-import grade  # noqa: E402
-import make_starter  # noqa: E402
+sys.path.insert(0, str(REPO))
+from grader.commands import grade, make_starter  # noqa: E402
 
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 os.environ.setdefault("TF_ENABLE_ONEDNN_OPTS", "0")
@@ -113,11 +112,14 @@ def main(argv=None) -> int:
         plain = [[py, "-m", "pytest", f"tests/problem_{p}", "-q", "-m", grade.SELECT, f"--kit-root={sub}",
                   f"--results-json={tmp / f'base{p}.json'}"] for p in problems]
         full = [[py, "-m", "pytest", f"tests/problem_{p}", "-q", f"--kit-root={sub}"] for p in problems]
-        via = [py, str(REPO / "tools" / "grade.py"), str(sub), "--problems", args.problems,
+        via = [py, str(REPO / "grader" / "commands" / "grade.py"), str(sub), "--problems", args.problems,
                "--out", str(tmp / "graded.json"), "--quiet"]
         before = None
         if args.before:
-            before = [py, str(Path(args.before).resolve() / "tools" / "grade.py"), str(sub), "--problems",
+            before_root = Path(args.before).resolve()  # an older checkout: its grading command where it was
+            before_cmd = next((c for c in (before_root / "grader" / "commands" / "grade.py",
+                                           before_root / "tools" / "grade.py") if c.is_file()), None)
+            before = [py, str(before_cmd), str(sub), "--problems",
                       args.problems, "--out", str(tmp / "before.json"), "--quiet"]
         times = {"baseline": [], "grade.py": [], "full": [], "before": []}
         cpu = {"baseline": [], "grade.py": [], "full": [], "before": []}
@@ -152,7 +154,7 @@ def main(argv=None) -> int:
         if args.class_size > 0:
             out = tmp / "class_out"
             t0 = time.perf_counter()
-            proc = subprocess.run([py, str(REPO / "tools" / "grade_all.py"), str(klass), "--out", str(out),
+            proc = subprocess.run([py, str(REPO / "grader" / "commands" / "grade_all.py"), str(klass), "--out", str(out),
                                    "--jobs", str(args.jobs), "--problems", args.problems],
                                   capture_output=True, text=True)
             class_s = time.perf_counter() - t0
@@ -166,7 +168,7 @@ def main(argv=None) -> int:
     print("| how | wall (s) | wall ratio | CPU (s) | CPU ratio |")
     print("| --- | ---: | ---: | ---: | ---: |")
     rows = [("baseline", f"baseline: `pytest tests/problem_N -m \"{grade.SELECT}\"`"),
-            ("before", "`grader/commands/grade.py` before isolation (student code inside the test process)"),
+            ("before", "`the grading command of the --before checkout"),
             ("grade.py", "`grader/commands/grade.py` (limits, watchdog, merged results)"),
             ("full", "plain `pytest tests/problem_N` (every test of the folder)")]
     for key, label in rows:

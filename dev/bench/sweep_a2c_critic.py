@@ -26,7 +26,7 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(REPO / "tests"))
+sys.path[:0] = [str(REPO), str(REPO / "tests")]
 
 
 def load_tests():

@@ -26,9 +26,9 @@ os.environ.setdefault("TF_ENABLE_ONEDNN_OPTS", "0")
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "tools"))
+sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "Problem_1"))
-from make_starter import find_regions  # noqa: E402
+from grader.regions import find_regions  # noqa: E402
 
 REF = (ROOT / "Problem_1" / "svm_tf.py").read_text(encoding="utf-8")
 

@@ -23,7 +23,7 @@ os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 os.environ.setdefault("TF_ENABLE_ONEDNN_OPTS", "0")
 os.environ.setdefault("MPLBACKEND", "Agg")
 REPO = Path(__file__).resolve().parents[2]
-sys.path[:0] = [str(REPO / "tests"), str(REPO / "Problem_2")]
+sys.path[:0] = [str(REPO), str(REPO / "tests"), str(REPO / "Problem_2")]
 
 import keras  # noqa: E402
 import numpy as np  # noqa: E402

@@ -307,7 +307,7 @@ def test_a_hang_and_an_exit_fail_only_their_own_tests(tmp_path):
     (tmp_path / "sub").mkdir()
     (tmp_path / "sub" / "svm_tf.py").write_text(text)
     out = tmp_path / "r.json"
-    proc = subprocess.run([sys.executable, str(REPO / "tools" / "grade.py"), str(tmp_path / "sub"), "--out", str(out),
+    proc = subprocess.run([sys.executable, str(REPO / "grader" / "commands" / "grade.py"), str(tmp_path / "sub"), "--out", str(out),
                            "--problems", "1", "--only", ONLY, "--time-limit-per-part", "15"],
                           capture_output=True, text=True, timeout=400, env=_env())
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -350,7 +350,7 @@ def test_results_rewritten_at_exit_earn_nothing(tmp_path):
     (tmp_path / "sub").mkdir()
     (tmp_path / "sub" / "svm_tf.py").write_text(text)
     out = tmp_path / "r.json"
-    proc = subprocess.run([sys.executable, str(REPO / "tools" / "grade.py"), str(tmp_path / "sub"), "--out", str(out),
+    proc = subprocess.run([sys.executable, str(REPO / "grader" / "commands" / "grade.py"), str(tmp_path / "sub"), "--out", str(out),
                            "--problems", "1", "--only", "test_call_shapes_and_labels"],
                           capture_output=True, text=True, timeout=400, env=_env())
     assert proc.returncode == 0, proc.stderr[-3000:]

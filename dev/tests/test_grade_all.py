@@ -63,7 +63,7 @@ def _write(path, text):
 
 def _grade_all(src, out, *extra):
     env = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST_")}
-    return subprocess.run([sys.executable, str(REPO / "tools" / "grade_all.py"), str(src), "--out", str(out),
+    return subprocess.run([sys.executable, str(REPO / "grader" / "commands" / "grade_all.py"), str(src), "--out", str(out),
                            "--jobs", "2", "--problems", "1", "--only", ONLY, *extra],
                           capture_output=True, text=True, timeout=900, env=env)
 

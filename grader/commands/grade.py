@@ -326,6 +326,7 @@ def _watch(proc, events_path: Path, watch: dict, clock: "_ProblemClock", opts, p
                     watch["current"] = None
             elif e["event"] == "finished":
                 watch["finished"], watch["memory"] = True, e.get("memory_mib", {})
+                watch["notes"] += [n for n in e.get("notes") or () if isinstance(n, str) and n not in watch["notes"]]
         if rc is not None:
             return None
         stop = None
@@ -376,7 +377,7 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
     pending = [t["nodeid"] for t in tests]
     done: dict[str, dict] = {}
     started = time.monotonic()
-    status, attempts, outputs, memory = "graded", 0, [], {}
+    status, attempts, outputs, memory, notes = "graded", 0, [], {}, []
     # Worker folders live outside the (root-only) work folder, so the worker user can reach them.
     sandbox_base = Path(tempfile.mkdtemp(prefix=f"grade-sandbox-p{problem}-"))
     tag = sandbox_base.name.rsplit("-", 1)[-1] + os.urandom(4).hex()
@@ -418,7 +419,7 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
             status, reason = "crashed", f"Problem {problem}'s tests could not be started ({exc})"
             break
         output = CappedReader(proc.stdout, opts.output_kb * 1024, opts.output_kb * 1024)
-        watch = {"reports": {}, "current": None, "finished": False, "memory": {}}
+        watch = {"reports": {}, "current": None, "finished": False, "memory": {}, "notes": notes}
         try:
             stop = _watch(proc, events_path, watch, clock, opts, problem)
         except BaseException:                  # Ctrl+C, SIGTERM: never leave the child running
@@ -478,7 +479,8 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
         done[nodeid] = {"outcome": "failed", "message": reason}
     shutil.rmtree(sandbox_base, ignore_errors=True)
     return {"status": status, "seconds": round(time.monotonic() - started, 1), "attempts": attempts,
-            "memory_mib": memory, "output_tail": "\n".join(outputs)[-20000:], "results": done}
+            "memory_mib": memory, "output_tail": "\n".join(outputs)[-20000:], "results": done,
+            "notes": notes}
 
 
 # --------------------------------------------------------------------------- results
@@ -574,7 +576,8 @@ def grade(submission, problems=(1, 2, 3), opts=None, manifest=None, work_root=No
                 runs[problem] = run_problem(problem, kit, work, mine, opts, deadline, user)
             results["problems"][str(problem)] = {
                 k: (_scrub(v, work) if isinstance(v, str) else v)
-                for k, v in runs[problem].items() if k != "results"}
+                for k, v in runs[problem].items() if k not in ("results", "notes")}
+            results["notes"] += [_scrub(n, work) for n in runs[problem].get("notes", ())]
         results.update(merge(tests, runs, lambda text: _scrub(text, work)))
         results["complete"] = True
     finally:
