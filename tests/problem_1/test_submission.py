@@ -5,9 +5,18 @@ import pytest
 
 from grader.kit import REPO_ROOT
 
-_spec = importlib.util.spec_from_file_location("make_submission", REPO_ROOT / "tools" / "make_submission.py")
-make_submission = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(make_submission)
+TOOL = REPO_ROOT / "tools" / "make_submission.py"
+
+
+@pytest.fixture(scope="module")
+def make_submission():
+    """The students' packing tool (graders' copies of the kit do not ship it)."""
+    if not TOOL.is_file():
+        pytest.skip(f"{TOOL.relative_to(REPO_ROOT)} is not in this copy of the kit")
+    spec = importlib.util.spec_from_file_location("make_submission", TOOL)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 # The region markers, spelled so that the starter cutter does not take this file for a region.
 START, END = "#" * 9 + " Your code starts here " + "#" * 9, "#" * 9 + " Your code ends here " + "#" * 9
@@ -29,7 +38,7 @@ def svm(data):
     ('        "lr": 0.1,', "does not set 'lam'"),
     ('        "lr": 0.1,\n        "lam": 1e-3,', None),
 ])
-def test_an_empty_params_dict_is_noticed(entries, expected):
+def test_an_empty_params_dict_is_noticed(make_submission, entries, expected):
     notes = make_submission.svm_params_notes("Problem_1/svm_tf.py", PARAMS % entries)
     if expected is None:
         assert notes == []
@@ -37,7 +46,7 @@ def test_an_empty_params_dict_is_noticed(entries, expected):
         assert len(notes) == 1 and expected in notes[0] and "Problem 1 (ii)" in notes[0], notes
 
 
-def test_stubs_and_empty_params_are_both_reported(tmp_path):
+def test_stubs_and_empty_params_are_both_reported(make_submission, tmp_path):
     (tmp_path / "Problem_1").mkdir()
     stubbed = PARAMS % "" + '\ndef loss():\n    raise NotImplementedError("Problem 1 (ii): implement loss")\n'
     (tmp_path / "Problem_1" / "svm_tf.py").write_text(stubbed)
