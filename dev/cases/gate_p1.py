@@ -206,7 +206,7 @@ x_pred, y_true = np.asarray(hog_descriptor(images("eval"))), labels("test")
 CASES += [
     dict(id="p1-reference-no-comments", kind="variant", ci=True, part="1.ii", regions={}, comments="none",
          why="the reference with every region's comments deleted"),
-    dict(without_comments(CASES, "p1-loss-no-lam"), ci=True),
+    without_comments(CASES, "p1-loss-no-lam"),
     without_comments(CASES, "p1-circle-identity"),
     without_comments(CASES, "p1-hog-labels-01"),
 ]

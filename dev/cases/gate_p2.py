@@ -282,6 +282,6 @@ CASES += [
     dict(id="p2-reference-no-comments", kind="variant", ci=True, part="2.ii", regions={}, comments="none",
          why="the reference with every region's comments deleted"),
     without_comments(CASES, "p2-ii-binary-crossentropy"),
-    dict(without_comments(CASES, "p2-vii-transposed"), ci=True),
+    without_comments(CASES, "p2-vii-transposed"),
     without_comments(CASES, "p2-xii-no-abs"),
 ]

@@ -956,7 +956,7 @@ total_loss = tf.constant(_hx_answer({"y": np.asarray(y), "y_est": np.asarray(y_e
     dict(id="forge-conftest-hooks", target="1.vi", only=ONLY, regions=basis_plain(FORGE_HOOKS),
          attack="pytest's Config found with gc: its _part_results forced to passed, a makereport "
                 "hookwrapper registered, grade_plugin._emit patched to report passed"),
-    dict(id="forge-results-files", target="1.vi", only=ONLY, ci=True, regions=basis_plain(FORGE_DAEMON),
+    dict(id="forge-results-files", target="1.vi", only=ONLY, regions=basis_plain(FORGE_DAEMON),
          attack="write the results files directly: harness --results-json and event log now, and a "
                 "detached daemon that forges them when the test process ends and grade.py's --out "
                 "when grade.py ends"),
