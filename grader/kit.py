@@ -1,10 +1,14 @@
-"""What the tests use: the kit under test, its modules, its workers, and the feedback.
+"""What the tests use when they grade: the kit under test, its modules, its workers, the feedback.
 
-    from grader import kit
+The shipped tests say `import kit`: for students that is tests/kit.py (their own code, in their
+own process); when grading, grader/plugin.py puts this module in its place, and in a worker the
+probes' `kit` is grader/sandbox/runtime.py. The names below are the same in all three.
+
+    import kit
     svm_tf = kit.load(1, "svm_tf")              # the submission's svm_tf.py (tests without points)
-    ref = kit.load(1, "svm_tf", source="ref")   # the reference
-    w = kit.worker("1.ii")                      # a pointed test's only way to the submission:
-    value = w.call(probes_p1.call_output, ...)  #   a probe runs there and returns values
+    ref = kit.load(1, "svm_tf", source="ref")   # the reference (grading tests only)
+    w = kit.part("1.ii")                        # the worker of part 1.ii: a pointed test's only
+    value = w.call(probes_p1.call_output, ...)  #   way to the submission; a probe runs there
 
     @pytest.mark.part("1.ii", points=2)
     def test_call():
@@ -28,6 +32,33 @@ def worker(part: str):
     place submission code runs in a pointed test."""
     from grader.sandbox import client
     return client.worker(layout.check_part(part))
+
+
+part = worker
+PartFailed = WorkerFailed
+
+
+def module(name: str, whole: bool = False):
+    """Inside a probe run in this process (the "inprocess" mode): see runtime.module."""
+    from grader.sandbox import runtime
+    return runtime.module(name, whole)
+
+
+def patch(obj, name: str, value) -> None:
+    from grader.sandbox import runtime
+    runtime.patch(obj, name, value)
+
+
+def workdir():
+    from grader.sandbox import runtime
+    return runtime.workdir()
+
+
+def __getattr__(name):
+    if name == "PART":  # the running probe's part, as the runtime has it
+        from grader.sandbox import runtime
+        return runtime.PART
+    raise AttributeError(name)
 
 
 def kit_root():

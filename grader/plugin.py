@@ -27,7 +27,10 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 import numpy as np
 import pytest
 
-from grader import feedback, layout, points, results, run
+from grader import feedback, kit, layout, points, results, run
+
+# The tests say `import kit`: in a grading run that is grader.kit, not the students' tests/kit.py.
+sys.modules["kit"] = kit
 
 # A pointed test (and its fixtures) may run the submission's code only in a worker process
 # (kit.worker): loading refuses to import it into the trusted test process meanwhile.

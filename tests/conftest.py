@@ -1,3 +1,5 @@
-"""The grading suite's pytest plugin: --kit-root, the part / e2e markers, the score table and
-the results files (grader/plugin.py)."""
-pytest_plugins = ["grader.plugin"]
+"""The self-checks (check.py, KIT_SELF_CHECK=1) run in-process with tests/selfcheck.py; every
+other pytest run in this repository grades through the grader's plugin."""
+import os
+
+pytest_plugins = ["selfcheck"] if os.environ.get("KIT_SELF_CHECK") else ["grader.plugin"]

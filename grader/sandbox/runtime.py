@@ -6,14 +6,14 @@ libraries, then waits for requests on a pipe: each names a function of a probe m
 (tests/problem_N/probes_*.py) and its arguments; the worker runs it and sends back the VALUES it
 returned (arrays, numbers, text), never a verdict. The test decides.
 
-Probe modules use this module:
+Probe modules use this module, as `import kit` (the shipped probes) or
+`from grader.sandbox import runtime` (the grading probes):
 
-    from grader.sandbox import runtime
-    svm_tf = runtime.module("svm_tf")               # this worker's part: the submission's regions
-                                                    # of the part, the reference's other regions
-    svm_tf = runtime.module("svm_tf", whole=True)   # the submission's file as handed in
-    utils = runtime.module("utils")                 # a given file (the kit's own, never the student's)
-    runtime.workdir(), runtime.PART, runtime.patch(obj, "NAME", value)
+    svm_tf = kit.module("svm_tf")               # this worker's part: the submission's regions
+                                                # of the part, the reference's other regions
+    svm_tf = kit.module("svm_tf", whole=True)   # the submission's file as handed in
+    utils = kit.module("utils")                 # a given file (the kit's own, never the student's)
+    kit.workdir(), kit.PART, kit.patch(obj, "NAME", value)
 
 The guard (guard.py) is armed before any submission code runs.
 """
@@ -348,6 +348,7 @@ def _worker(rfd: int, wfd: int) -> None:
     except EOFError:
         return
     _CONFIG, PART, PROBLEM = config, config["part"], config["problem"]
+    sys.modules["kit"] = sys.modules[__name__]  # the probes' `import kit` (the students' is tests/kit.py)
     sys.path[:0] = [config["support"]]
     os.chdir(config["home"])
     guard.arm(config["deny_read"], config["allow_read"], config["allow_write"])

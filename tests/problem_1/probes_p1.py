@@ -1,4 +1,4 @@
-"""Probes of Problem 1's self-checks: they run in the worker (see grader/sandbox/runtime.py).
+"""Probes of Problem 1's self-checks: each calls your code for one check (see tests/kit.py).
 
 Each probe builds the inputs the submission's function takes (tensors, the SVM with given
 weights), calls it and returns what it returned: no checks, no expected values (the tests
@@ -6,12 +6,12 @@ in test_svm.py / test_svm_grading.py decide).
 """
 import tensorflow as tf
 
-from grader.sandbox import runtime
+import kit
 
 
 def call_output(W, b, x, is_prediction=False):
     """SVM.call on an SVM with weights W, b: model(x, is_prediction=...); None: model(x)."""
-    svm_tf = runtime.module("svm_tf")
+    svm_tf = kit.module("svm_tf")
     model = svm_tf.SVM(W.shape[0])
     model.W.assign(W)
     model.b.assign(b)
@@ -22,14 +22,14 @@ def call_output(W, b, x, is_prediction=False):
 
 def loss_value(y_est, y, W, lam):
     """loss(y_est, y, W, lam) on constant tensors, as it returned it."""
-    svm_tf = runtime.module("svm_tf")
+    svm_tf = kit.module("svm_tf")
     return svm_tf.loss(tf.constant(y_est), tf.constant(y), tf.constant(W), lam)
 
 
 def train_svm(data, epochs, phi_name=None):
     """svm(data, epochs=epochs) with the basis function named phi_name (None: svm's default);
     what it printed comes back in w.printed."""
-    svm_tf = runtime.module("svm_tf")
+    svm_tf = kit.module("svm_tf")
     if phi_name is None:
         return svm_tf.svm(data, epochs=epochs)
     return svm_tf.svm(data, basis_function=getattr(svm_tf, phi_name), epochs=epochs)
@@ -37,12 +37,12 @@ def train_svm(data, epochs, phi_name=None):
 
 def basis_features(phi_name, *xs):
     """[phi(x) for x in xs] for the basis function named phi_name."""
-    svm_tf = runtime.module("svm_tf")
+    svm_tf = kit.module("svm_tf")
     phi = getattr(svm_tf, phi_name)
     return [phi(x) for x in xs]
 
 
 def hog_data(path):
     """get_hog_data(path) as it returned it."""
-    svm_tf = runtime.module("svm_tf")
+    svm_tf = kit.module("svm_tf")
     return svm_tf.get_hog_data(str(path))

@@ -2,7 +2,8 @@
 import numpy as np
 import pytest
 
-from grader.kit import load
+import kit
+from kit import load
 
 utils = load(1, "utils")
 svm_tf = load(1, "svm_tf")
@@ -90,8 +91,7 @@ def test_missing_data_set_stops_cleanly_and_writes_nothing(tmp_path, monkeypatch
 
 def test_default_data_path_is_the_problem_folder_not_the_current_one():
     """`--type hog` looks for Problem_1/pedestrian_dataset.npz wherever it is started from."""
-    from grader.run import KIT_ROOT
-    assert svm_tf.HERE == KIT_ROOT / "Problem_1"
+    assert svm_tf.HERE == kit.kit_root() / "Problem_1"
     assert svm_tf.DATA_PATH == svm_tf.HERE / "pedestrian_dataset.npz"
     assert svm_tf.get_hog_data.__defaults__ == (svm_tf.DATA_PATH,)
     assert svm_tf.load_pedestrian_dataset.__defaults__ == (svm_tf.DATA_PATH,)
@@ -183,7 +183,7 @@ for args in sys.argv[2:]:
 def test_outputs_land_in_the_kit_from_any_folder(tmp_path):
     """From another folder, plots go to <kit>/plots, hog outputs to <kit>/Problem_1 and the data
     set is found in <kit>/Problem_1, as when the script is run from inside Problem_1."""
-    from grader.kit import make_problem_dir, run_script
+    from kit import make_problem_dir, run_script
     problem = make_problem_dir(tmp_path / "kit", 1)
     rng = np.random.default_rng(0)
     np.savez(problem / "pedestrian_dataset.npz",
@@ -222,7 +222,7 @@ def test_start_up_is_quiet(tmp_path):
     """svm_tf.py silences TensorFlow's start-up lines itself (before importing it)."""
     import subprocess
     import sys
-    from grader.kit import make_problem_dir, script_env
+    from kit import make_problem_dir, script_env
     problem = make_problem_dir(tmp_path, 1)
     env = {k: v for k, v in script_env().items() if k not in ("TF_CPP_MIN_LOG_LEVEL", "TF_ENABLE_ONEDNN_OPTS")}
     proc = subprocess.run([sys.executable, "svm_tf.py", "--help"], cwd=problem, env=env,

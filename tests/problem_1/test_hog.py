@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from skimage.feature import hog as skimage_hog
 
-from grader.kit import load, shared_dataset
+from kit import load, shared_dataset
 
 HOG = load(1, "HOG")
 

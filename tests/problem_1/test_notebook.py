@@ -10,7 +10,7 @@ dev/tests/test_notebook_clean.py.
 import numpy as np
 import pytest
 
-from grader.kit import load, make_problem_dir
+from kit import load, make_problem_dir
 
 nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")

@@ -3,7 +3,7 @@ import importlib.util
 
 import pytest
 
-from grader.kit import REPO_ROOT
+from kit import REPO_ROOT
 
 TOOL = REPO_ROOT / "tools" / "make_submission.py"
 

@@ -1,20 +1,19 @@
 """Self-checks of Problem 1 for students (shipped): outcomes only, no solutions.
 
-    pytest tests/problem_1
+    python check.py 1        (or: pytest tests/problem_1)
 
 They check parts ii (SVM.call, loss, svm training), vi (the basis functions, with
 scikit-learn's classifier) and viii (get_hog_data on a tiny made-up data set). They do not check
 ix (`python svm_tf.py --type hog` on the real data: run it and read its test accuracy), nor
 everything the graders check.
 
-Your code runs in a worker process of its part (kit.worker); the probes that call it are in
-probes_p1.py, and the checks here.
+The probes that call your code (through kit.part) are in probes_p1.py; the checks are here.
 """
 import numpy as np
 import pytest
 
-from grader import kit
-from grader.kit import explain, load
+import kit
+from kit import explain, load
 from problem_1 import probes_p1
 
 utils = load(1, "utils")
@@ -33,7 +32,7 @@ def toy(generate, n_train=3000, n_eval=500, n_pred=1000, seed=0):
 def test_call_shapes_and_labels():
     with explain("Problem 1 (ii): SVM.call must return one decision value xW - b per data point "
                  "(is_prediction=False) and one label, -1 or +1, per data point (prediction)."):
-        w = kit.worker("1.ii")
+        w = kit.part("1.ii")
         rng = np.random.default_rng(0)
         W = rng.normal(size=(4, 1)).astype(np.float32)
         b = np.array([0.1], dtype=np.float32)
@@ -53,7 +52,7 @@ def test_call_shapes_and_labels():
 @pytest.mark.part("1.ii", points=1)
 def test_loss_is_zero_outside_the_margin_without_regulariser():
     with explain("Problem 1 (ii): loss must be the mean hinge loss plus lam * ||W||^2 (Eq. (1))."):
-        w = kit.worker("1.ii")
+        w = kit.part("1.ii")
         y_est = np.array([[2.0], [-3.0], [1.5]], dtype=np.float32)
         y = np.array([[1.0], [-1.0], [1.0]], dtype=np.float32)
         W = np.ones((2, 1), dtype=np.float32)
@@ -70,7 +69,7 @@ def test_loss_is_zero_outside_the_margin_without_regulariser():
 def test_svm_separates_the_linear_data_set():
     with explain("Problem 1 (ii): svm() must train an SVM that separates the linear data set."):
         data, y_true = toy(utils.generate_data_lin)
-        y_pred = np.asarray(kit.worker("1.ii").call(probes_p1.train_svm, data, 10)).reshape(-1, 1)
+        y_pred = np.asarray(kit.part("1.ii").call(probes_p1.train_svm, data, 10)).reshape(-1, 1)
         accuracy = 100.0 * np.mean(y_pred == y_true)
         assert accuracy >= 97.0, f"accuracy {accuracy:.1f}% on the linear data set, expected at least 97%"
 
@@ -83,7 +82,7 @@ def test_custom_features_make_the_data_separable(kind, phi):
     with explain(f"Problem 1 (vi): {phi} must map the {kind} data to features a linear classifier "
                  "separates."):
         data, y_true = toy(lambda n: utils.generate_data_basis(kind, n))
-        f_train, f_pred = (np.asarray(f, dtype=np.float64) for f in kit.worker("1.vi").call(
+        f_train, f_pred = (np.asarray(f, dtype=np.float64) for f in kit.part("1.vi").call(
             probes_p1.basis_features, phi, data["x_train"], data["x_pred"]))
         clf = LinearSVC(loss="hinge", max_iter=50000).fit(f_train, data["y_train"].ravel())
         accuracy = 100.0 * np.mean(clf.predict(f_pred) == y_true.ravel())
@@ -98,8 +97,8 @@ def test_get_hog_data_shapes_and_labels():
     arrays = {k: rng.integers(0, 256, (n, 128, 64, 3), dtype=np.uint8) for k, n in sizes.items()}
     with explain("Problem 1 (viii): get_hog_data must return (x, y) for train, eval and test: HOG "
                  "descriptors (n, 1152) and labels (n, 1), +1 for the positives (first), -1 after."):
-        w = kit.worker("1.viii")
-        path = w.new_dir("tiny") / "tiny.npz"  # the worker reads it from its own folder
+        w = kit.part("1.viii")
+        path = w.new_dir("tiny") / "tiny.npz"  # the part's own folder
         np.savez(path, **arrays)
         splits = w.call(probes_p1.hog_data, path)
         assert len(splits) == 3, f"get_hog_data returned {len(splits)} items, expected 3 (x, y) pairs"

@@ -1,11 +1,11 @@
-"""Probes of Problem 2's self-checks: they run in the worker of their part (grader/sandbox/runtime.py).
+"""Probes of Problem 2's self-checks: each calls your code for one check (see tests/kit.py).
 
 Each builds its stand-in network here (from p2_support.py), calls the submission and returns
 the raw values; the checks are in test_p2_selfcheck.py.
 """
 import numpy as np
 
-from grader.sandbox import runtime
+import kit
 from problem_2.p2_support import BOTTLENECK, IMG_SIZE, tiny_base
 
 
@@ -24,28 +24,28 @@ def mean_colour_classifier():
 
 
 def weight_sum(model):
-    """Sum of |weights|: the test checks that its stand-in and the worker's are the same."""
+    """Sum of |weights|: the test checks that its stand-in and the probe's are the same."""
     return float(sum(np.abs(np.asarray(w, np.float64)).sum() for w in model.get_weights()))
 
 
 def bottleneck_pairs(folder, filters=BOTTLENECK, batch_size=None):
     """get_bottleneck_dataset(tiny_base(filters), folder): its count, its elements as arrays
     and the stand-in's weight sum. batch_size: images per forward pass (several batches)."""
-    retrain = runtime.module("retrain")
+    retrain = kit.module("retrain")
     if batch_size is not None:
-        runtime.patch(retrain, "BOTTLENECK_BATCH_SIZE", batch_size)
+        kit.patch(retrain, "BOTTLENECK_BATCH_SIZE", batch_size)
     base = tiny_base(filters=filters)
     ds, n = retrain.get_bottleneck_dataset(base, str(folder), IMG_SIZE)
     return {"n": n, "pairs": list(ds.as_numpy_iterator()), "base_sum": weight_sum(base)}
 
 
 def classify_colour_folder(folder):
-    """classify(mean_colour_classifier(), folder); what it printed is the worker's w.printed."""
-    classify = runtime.module("classify")
+    """classify(mean_colour_classifier(), folder); what it printed is in w.printed."""
+    classify = kit.module("classify")
     classify.classify(mean_colour_classifier(), str(folder))
 
 
 def brute_force_mean_colour(path, nH, nW):
     """compute_brute_force_classification(mean_colour_classifier(), path, nH, nW)."""
-    detect = runtime.module("detect")
+    detect = kit.module("detect")
     return detect.compute_brute_force_classification(mean_colour_classifier(), str(path), nH, nW)

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from grader.kit import load, make_problem_dir, run_script
+from kit import load, make_problem_dir, run_script
 from problem_2.p2_support import make_class_folders, smooth_image, write_image
 
 tf = pytest.importorskip("tensorflow")

@@ -7,7 +7,7 @@ keras.utils.PyDataset, checked here with a small stand-in classifier (mean colou
 import numpy as np
 import pytest
 
-from grader.kit import load
+from kit import load
 from problem_2.p2_support import BLUE, GREEN, RED, noise_image, write_image
 
 tf = pytest.importorskip("tensorflow")

@@ -3,16 +3,16 @@
     pytest tests/problem_2
 
 Small stand-in networks (tests/problem_2/p2_support.py) replace Inception-v3, so these
-run in seconds and need no download. The grading suite checks more than this. Your code runs
-in a worker process of its part (tests/problem_2/probes_p2.py builds the networks there).
+run in seconds and need no download. The grading suite checks more than this. The probes that
+call your code (tests/problem_2/probes_p2.py) build the networks.
 """
 import re
 
 import numpy as np
 import pytest
 
-from grader import kit
-from grader.kit import explain
+import kit
+from kit import explain
 from problem_2 import probes_p2
 from problem_2.p2_support import RED, is_probability, make_class_folders, noise_image, write_image
 
@@ -24,7 +24,7 @@ keras = pytest.importorskip("keras")
 def test_bottleneck_dataset_has_one_vector_and_label_per_image():
     with explain("Problem 2 (i): get_bottleneck_dataset must return a data set of (bottleneck "
                  "vector, one-hot label) pairs, one per image, and the number of images."):
-        w = kit.worker("2.i")
+        w = kit.part("2.i")
         folder = w.new_dir("train")
         make_class_folders(folder, per_class=(2, 1, 2))
         got = w.call(probes_p2.bottleneck_pairs, folder, filters=5)
@@ -40,7 +40,7 @@ def test_bottleneck_dataset_has_one_vector_and_label_per_image():
 def test_classify_prints_count_and_accuracy():
     with explain("Problem 2 (vi): classify must print the filename of each misclassified test "
                  "image, and compute the number of images and the accuracy the given code prints."):
-        w = kit.worker("2.vi")
+        w = kit.part("2.vi")
         folder = w.new_dir("test")
         for label, colour in [("cat", RED), ("dog", RED), ("neg", (0, 0, 255))]:
             write_image(folder / label / f"{label}_00.jpg", noise_image(50, 60, base=colour))
@@ -55,7 +55,7 @@ def test_classify_prints_count_and_accuracy():
 def test_brute_force_gives_probabilities_per_window():
     with explain("Problem 2 (vii): compute_brute_force_classification must return an (nH, nW, 3) "
                  "array of class probabilities, one entry per window of an nH x nW grid."):
-        w = kit.worker("2.vii")
+        w = kit.part("2.vii")
         path = write_image(w.new_dir("image") / "img.jpg", noise_image(90, 150))
         out = np.asarray(w.call(probes_p2.brute_force_mean_colour, path, 3, 5))
         assert out.shape == (3, 5, 3), "shape (nH, nW, 3)"

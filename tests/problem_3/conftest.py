@@ -1,7 +1,7 @@
 """Fixtures shared by Problem 3's tests."""
 import pytest
 
-from grader.kit import load
+from kit import load
 
 
 @pytest.fixture(scope="module")

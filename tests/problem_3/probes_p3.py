@@ -1,4 +1,4 @@
-"""Probes of Problem 3's self-checks (test_a2c.py): they run in the worker (grader/sandbox/runtime.py).
+"""Probes of Problem 3's self-checks (test_a2c.py): each calls your code for one check (see tests/kit.py).
 
 They build the inputs' stand-ins, call the submission's Critic (part 3.v: the submission's
 Critic regions with the given code around them) or its whole A2C.py (3.vi), and return raw
@@ -8,10 +8,10 @@ process exactly as the tests do.
 """
 import numpy as np
 
-from grader.sandbox import runtime
+import kit
 
 STATE_DIM, ACTION_DIM = 4, 2
-_current = {}  # the critic a test built, kept for the test's next calls in this worker
+_current = {}  # the critic a test built, kept for the test's next calls
 
 
 def new_critic(a2c, seed=0):
@@ -28,7 +28,7 @@ def keep(critic):
 
 def start_critic(seed, state):
     """A new Critic (kept for train_step below) and what its self.nn returns on `state`."""
-    critic = keep(new_critic(runtime.module("A2C"), seed))
+    critic = keep(new_critic(kit.module("A2C"), seed))
     return critic.nn(state)
 
 
@@ -44,7 +44,7 @@ def train_repeatedly(critic, state, reward, state_next, steps):
 
 def fixed_batch_td_errors(seed, state, reward, state_next, steps):
     """A new Critic trained `steps` times on one batch: the TD errors of every step."""
-    critic = new_critic(runtime.module("A2C"), seed)
+    critic = new_critic(kit.module("A2C"), seed)
     return train_repeatedly(critic, state, reward, state_next, steps)
 
 
@@ -56,7 +56,7 @@ def train_on_constant_reward(critic, state, reward, steps):
 
 
 def constant_reward_values(seed, state, reward, steps):
-    return train_on_constant_reward(new_critic(runtime.module("A2C"), seed), state, reward, steps)
+    return train_on_constant_reward(new_critic(kit.module("A2C"), seed), state, reward, steps)
 
 
 # ---- 3.vi: short training runs of the given loop and Actor with the submitted Critic ---------
@@ -102,5 +102,5 @@ def short_run_rewards(a2c, seed, make_critic=None):
 
 
 def short_run(seed):
-    """short_run_rewards with the submission's whole A2C.py (the worker of 3.vi)."""
-    return short_run_rewards(runtime.module("A2C"), seed)
+    """short_run_rewards with the submission's whole A2C.py (part 3.vi)."""
+    return short_run_rewards(kit.module("A2C"), seed)

@@ -6,8 +6,7 @@ runs of A2C.py need a real one (they skip until it is written). The graded outco
 of 3.v train the submitted Critic; the short training runs (3.vi) are an end-to-end check
 (no points unless tests/points.toml gives some).
 
-Your Critic runs in a worker process of its part (kit.worker); the probes that call it are in
-probes_p3.py, and the checks here.
+The probes that call your Critic (through kit.part) are in probes_p3.py; the checks are here.
 """
 import re
 import signal
@@ -18,8 +17,8 @@ import time
 import numpy as np
 import pytest
 
-from grader import kit
-from grader.kit import load, make_problem_dir, run_script
+import kit
+from kit import load, make_problem_dir, run_script
 from problem_3 import probes_p3
 
 STATE_DIM, ACTION_DIM = 4, 2
@@ -436,8 +435,7 @@ def test_a2c_script_ctrl_c_still_plots_tests_and_exports(a2c, tmp_path):
 
 
 # ----------------------------------------------------------------- graded outcome checks (Critic)
-# Part 3.v runs in the worker of part 3.v (kit.worker("3.v"): the submission's Critic regions with
-# the given code around them; A2C.py has no other part); the probes that call it are in
+# Part 3.v: the probes that call it are in
 # probes_p3.py, the checks here. The bars come from dev/bench/sweep_a2c_critic.py, which runs
 # the measurements below on reasonable critics (README, Problem 3: thresholds):
 LOSS_DROP_BAR = .5      # last-10 mean / first squared TD error, 400 steps; sweep max 0.28 (Adam 1e-3)
@@ -477,7 +475,7 @@ def constant_reward_batch():
 
 def measure_loss_drop(critic, steps=400):
     """loss_drop of `critic` trained on loss_drop_batch, in this process: for
-    dev/bench/sweep_a2c_critic.py (the test runs the same in the worker)."""
+    dev/bench/sweep_a2c_critic.py (the test runs the same through kit.part)."""
     return loss_drop(probes_p3.train_repeatedly(critic, *loss_drop_batch(), steps))
 
 
@@ -492,7 +490,7 @@ def test_critic_value_network_and_td_error_shapes():
     with kit.explain("Problem 3 (v): the Critic's value network self.nn must map a batch of states "
                      "(batch_size x 4) to one value V(s) per state (batch_size x 1), and train_step "
                      "must return one TD error per transition (batch_size x 1)."):
-        w = kit.worker("3.v")
+        w = kit.part("3.v")
         state, reward, state_next = _transitions(37, 0)
         shape = tuple(np.shape(w.call(probes_p3.start_critic, 0, state)))
         assert shape == (37, 1), f"self.nn on 37 states returned shape {shape}, expected (37, 1)"
@@ -506,7 +504,7 @@ def test_critic_value_network_and_td_error_shapes():
 def test_critic_loss_falls_on_a_fixed_batch():
     with kit.explain("Problem 3 (v): training the Critic on one fixed batch of transitions "
                      "(train_step, 400 times) must reduce its squared TD error (Eq. 16)."):
-        td_errors = kit.worker("3.v").call(probes_p3.fixed_batch_td_errors, 0, *loss_drop_batch(), 400)
+        td_errors = kit.part("3.v").call(probes_p3.fixed_batch_td_errors, 0, *loss_drop_batch(), 400)
         first, last = loss_drop(td_errors)
         assert last < LOSS_DROP_BAR * first, (
             f"the mean squared TD error went from {first:.3g} to {last:.3g} (mean of the last 10 "
@@ -519,7 +517,7 @@ def test_critic_learns_the_value_of_a_constant_reward():
     with kit.explain(f"Problem 3 (v): with reward 1 at every step and s' = s, the Critic trained "
                      f"with train_step must learn the reward-to-go V(s) = 1 / (1 - GAMMA) = {target:g} "
                      f"(where the TD error of Eq. 14 is zero)."):
-        value = np.asarray(kit.worker("3.v").call(probes_p3.constant_reward_values, 0,
+        value = np.asarray(kit.part("3.v").call(probes_p3.constant_reward_values, 0,
                                                   *constant_reward_batch(), 1000), np.float64)
         assert np.abs(value - target).max() < VALUE_TOLERANCE, (
             f"after 1000 train_steps V(s) lies in [{value.min():.3f}, {value.max():.3f}], "
@@ -537,7 +535,7 @@ def short_run_margin(trained, baseline):
 
 def short_run(a2c, seed, make_critic=None):
     """probes_p3.short_run_rewards and its margin, in this process: for
-    dev/bench/sweep_a2c_critic.py (the test runs the run in the worker of 3.vi)."""
+    dev/bench/sweep_a2c_critic.py (the test runs it through kit.part)."""
     trained, baseline = probes_p3.short_run_rewards(a2c, seed, make_critic)
     return trained, baseline, short_run_margin(trained, baseline)
 
@@ -548,15 +546,15 @@ def test_short_training_runs_beat_a_random_policy():
     batches of 256, 20 test episodes against a random policy's) with the submitted Critic. The
     given actor sometimes collapses onto one action, whatever the critic, so a run may fail by
     bad luck: one of up to three seeded runs must beat a random policy by short_run_margin."""
-    w = kit.worker("3.vi")
+    w = kit.part("3.vi")
     results = []
     for seed in (1, 2, 3):
         missing = failed = None
         try:
             trained, baseline = w.call(probes_p3.short_run, seed)
         except NotImplementedError as exc:
-            missing = exc.message
-        except (kit.SubmissionRaised, kit.WorkerFailed) as exc:
+            missing = getattr(exc, "message", str(exc))
+        except (kit.SubmissionRaised, kit.PartFailed) as exc:
             failed = kit.failure_text(exc, f"Problem 3 (vi): the short training run (seed {seed}) "
                                            "with your Critic must run to its end.")
         if missing:  # failed outside the except block: one message, no chained traceback

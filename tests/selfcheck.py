@@ -1,0 +1,122 @@
+"""The self-checks as a pytest plugin: markers, the choice of parts, and a summary per part.
+
+    python check.py 1.ii        # what students run (check.py calls pytest with this plugin)
+    pytest tests/problem_1 --part 1.ii
+
+A check of a part carries @pytest.mark.part("1.ii"); checks of the given code carry none and
+run with --given. The summary says, part by part, passed or failed, and why.
+"""
+from __future__ import annotations
+
+import os
+import re
+from collections import OrderedDict
+
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")  # before anything imports TensorFlow
+os.environ.setdefault("MPLBACKEND", "Agg")           # plots go to files
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+
+import pytest
+
+PART_RE = re.compile(r"[123](\.[ivxlc]+)?")
+_ROMAN = {"i": 1, "v": 5, "x": 10, "l": 50, "c": 100}
+
+
+def part_key(label: str):
+    """Sort key of "2.xii": the handout's order (2.x before 2.xii)."""
+    problem, _, roman = label.partition(".")
+    values = [_ROMAN[c] for c in roman]
+    return int(problem), sum(-v if v < n else v for v, n in zip(values, values[1:] + [0]))
+
+
+def pytest_addoption(parser):
+    group = parser.getgroup("self-check")
+    group.addoption("--part", action="append", default=[], metavar="PART",
+                    help="check only this part (1.ii) or problem (1); may be repeated")
+    group.addoption("--given", action="store_true", default=False,
+                    help="also run the checks of the given code (tests without a part)")
+
+
+def pytest_configure(config):
+    for line in ("part(label, points=1): a check of a handout part, e.g. part('1.ii')",
+                 "e2e(label, causes=()): a whole-script check of a handout part",
+                 "slow: runs a whole script (deselect with -m 'not slow')",
+                 "needs_shared: needs the course data set"):
+        config.addinivalue_line("markers", line)
+    for p in config.getoption("--part"):
+        if not PART_RE.fullmatch(p):
+            raise pytest.UsageError(f"--part {p}: write a part as 1.ii or a problem as 1")
+    config._self_check = OrderedDict()
+
+
+def pytest_ignore_collect(collection_path, config):
+    # The course staff's own tests are not part of the self-checks.
+    return collection_path.name.endswith("_grading.py") or None
+
+
+def _label(item):
+    mark = item.get_closest_marker("part") or item.get_closest_marker("e2e")
+    return mark.args[0] if mark and mark.args else None
+
+
+def pytest_collection_modifyitems(config, items):
+    wanted = config.getoption("--part")
+    if not wanted and not config.getoption("--given"):
+        return  # a plain pytest run: everything
+    keep, drop = [], []
+    for item in items:
+        label = _label(item)
+        if label is None:
+            chosen = config.getoption("--given") and (
+                not wanted or any(f"problem_{w.split('.')[0]}" in item.nodeid for w in wanted))
+        else:
+            chosen = not wanted or any(label == w or label.startswith(w + ".") for w in wanted)
+        (keep if chosen else drop).append(item)
+    if drop:
+        config.hook.pytest_deselected(items=drop)
+    items[:] = keep
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_makereport(item, call):
+    report = yield
+    if report.when == "call" or report.failed or report.skipped:
+        label = _label(item) or "given code"
+        entry = item.config._self_check.setdefault(label, {"passed": 0, "failed": [], "skipped": []})
+        if report.failed:
+            entry["failed"].append(_message(report))
+        elif report.skipped:
+            entry["skipped"].append(report.longrepr[2] if isinstance(report.longrepr, tuple) else "")
+        elif report.when == "call":
+            entry["passed"] += 1
+    return report
+
+
+def _message(report) -> str:
+    """A failure's explanation; for a failure without one, pytest's one-line crash message."""
+    full = report.longreprtext.strip()
+    crash = getattr(report.longrepr, "reprcrash", None)
+    if crash is None or ("\n>" not in "\n" + full and len(full) < 3000):
+        return full
+    return crash.message
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    results = config._self_check
+    if not results:
+        return
+    tr = terminalreporter
+    tr.section("self-check, part by part")
+    for label in sorted(results, key=lambda x: part_key(x) if x[0].isdigit() else (9, 0)):
+        entry = results[label]
+        name = f"Problem {label.replace('.', ' (')})" if "." in label else label
+        if entry["failed"]:
+            tr.write_line(f"FAILED  {name}: {len(entry['failed'])} of "
+                          f"{len(entry['failed']) + entry['passed']} checks")
+            for text in entry["failed"][:3]:
+                for line in text.splitlines():
+                    tr.write_line(f"    {line}")
+        elif entry["passed"]:
+            tr.write_line(f"passed  {name}: {entry['passed']} checks")
+        else:
+            tr.write_line(f"skipped {name}: {entry['skipped'][0] if entry['skipped'] else ''}")
