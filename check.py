@@ -9,11 +9,16 @@ From inside a Problem folder, `python check.py ii` checks that problem's part (i
 run your code in this process and say, part by part, passed or failed and why. They are not
 your grade: the course staff's tests check more.
 """
+import importlib.util
 import os
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent
+# What the checks import (module name: package in requirements.txt).
+NEEDED = {"pytest": "pytest", "numpy": "numpy", "tensorflow": "tensorflow-cpu", "keras": "keras",
+          "matplotlib": "matplotlib", "gymnasium": "gymnasium", "sklearn": "scikit-learn",
+          "skimage": "scikit-image", "PIL": "pillow"}
 
 
 def main(argv=None, problem=None):
@@ -30,13 +35,18 @@ def main(argv=None, problem=None):
     if not all((ROOT / f).is_dir() for f in folders):
         print(f"check.py: no such problem in {' '.join(parts)} (parts look like 1.ii, problems like 1)")
         return 2
+    missing = [pkg for mod, pkg in NEEDED.items() if importlib.util.find_spec(mod) is None]
+    if missing:
+        print(f"check.py: {', '.join(missing)} not installed in this Python ({sys.executable}): "
+              "activate the kit's environment, or run `python -m pip install -r requirements.txt`")
+        return 2
     os.environ["KIT_SELF_CHECK"] = "1"
     os.chdir(ROOT)
     import pytest
     options = [f"--part={p}" for p in parts] + (["--given"] if given else [])
     if not parts and not given:
         options = [f"--part={n}" for n in (1, 2, 3)]
-    return pytest.main([*folders, "-q", "--no-header", "-rN", "-p", "no:cacheprovider", *options, *rest])
+    return pytest.main([*folders, "-q", "--no-header", "-rN", "--tb=no", "-p", "no:cacheprovider", *options, *rest])
 
 
 if __name__ == "__main__":

@@ -101,22 +101,52 @@ def _message(report) -> str:
     return crash.message
 
 
+def _code_parts(config) -> list:
+    """The parts your Problem files ask code for (their region labels), in the problems run."""
+    labels = set()
+    for path in config.rootpath.glob("Problem_[123]/*.py"):
+        text = path.read_text(encoding="utf-8", errors="replace")
+        for block in text.split("######### Your code starts here #########")[1:]:
+            m = re.search(r"#\s*Problem (\d) \(([ivxlc]+)\)", block[:400])
+            if m:
+                labels.add(f"{m.group(1)}.{m.group(2)}")
+    return sorted(labels, key=part_key)
+
+
+def _checks(n: int) -> str:
+    return f"{n} check{'s' if n != 1 else ''}"
+
+
+def _name(label: str) -> str:
+    return f"Problem {label.replace('.', ' (')})" if "." in label else label
+
+
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
     results = config._self_check
-    if not results:
-        return
     tr = terminalreporter
+    wanted = config.getoption("--part")
+    if not results:
+        if wanted:
+            tr.write_line(f"no self-check for {', '.join(wanted)}: the parts that ask for code are "
+                          f"{', '.join(_code_parts(config))}")
+        return
     tr.section("self-check, part by part")
     for label in sorted(results, key=lambda x: part_key(x) if x[0].isdigit() else (9, 0)):
         entry = results[label]
-        name = f"Problem {label.replace('.', ' (')})" if "." in label else label
         if entry["failed"]:
-            tr.write_line(f"FAILED  {name}: {len(entry['failed'])} of "
-                          f"{len(entry['failed']) + entry['passed']} checks")
-            for text in entry["failed"][:3]:
-                for line in text.splitlines():
-                    tr.write_line(f"    {line}")
+            tr.write_line(f"FAILED  {_name(label)}: {len(entry['failed'])} of "
+                          f"{_checks(len(entry['failed']) + entry['passed'])}")
+            for line in entry["failed"][0].splitlines():  # the first failure in full
+                tr.write_line(f"    {line}")
+            for text in entry["failed"][1:4]:              # the others: what they check
+                tr.write_line(f"    also: {text.splitlines()[0]}")
         elif entry["passed"]:
-            tr.write_line(f"passed  {name}: {entry['passed']} checks")
+            tr.write_line(f"passed  {_name(label)}: {_checks(entry['passed'])}")
         else:
-            tr.write_line(f"skipped {name}: {entry['skipped'][0] if entry['skipped'] else ''}")
+            tr.write_line(f"skipped {_name(label)}: {entry['skipped'][0] if entry['skipped'] else ''}")
+    problems = {label.split(".")[0] for label in results}
+    unchecked = [p for p in _code_parts(config) if p.split(".")[0] in problems and p not in results
+                 and (not wanted or any(p == w or p.startswith(w + ".") for w in wanted))]
+    if unchecked:
+        tr.write_line(f"no self-check for {', '.join(unchecked)}: run the part's script and compare with "
+                      "the handout (the course staff's tests check these)")

@@ -3,7 +3,7 @@
     python tools/make_submission.py            # writes submission.zip in the kit's root
 
 The zip holds the Problem folders' code and notebook (no data, no trained models, no
-plots), laid out as the kit is, so graders run `pytest --kit-root=<unzipped folder>`.
+plots), laid out as the kit is, as the graders' copy of the kit expects.
 """
 import argparse
 import ast
@@ -14,10 +14,9 @@ import zipfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-from grader import layout  # noqa: E402
-
-GRADED = [layout.rel_path(p, n) for p in layout.GRADED for n in layout.GRADED[p]]
+# The files you fill in (the course's grader reads the same list).
+GRADED = ["Problem_1/svm_tf.py", "Problem_2/retrain.py", "Problem_2/classify.py",
+          "Problem_2/detect.py", "Problem_3/A2C.py"]
 STUB = re.compile(r'raise NotImplementedError\("(Problem \d+ \([ivx]+\)[^"]*)"\)')
 
 

@@ -12,7 +12,10 @@ Where the region is a statement inside a function, it gets
 ``raise NotImplementedError("Problem N (part): implement <function>")`` so that running
 unfinished code says which part to do. A region that cannot hold a statement (inside a
 dict literal, say) is only emptied: the given code after it must check and raise.
-Grader-only tests (``tests/**/test_*_grading.py``), dev/ and the grading commands stay behind.
+What ships is the student's kit: the Problem folders, check.py and the self-checks (tests/
+without the graders' ``test_*_grading.py`` files and points), tools/make_submission.py, the
+students' README and a pyproject.toml of their own. The grader package and dev/ stay behind:
+the shipped tests run the student's code in-process (tests/kit.py, tests/selfcheck.py).
 """
 from __future__ import annotations
 
@@ -31,15 +34,38 @@ from grader import layout  # noqa: E402
 from grader.regions import (END, LABEL_RE, START, Region, RegionError, find_regions,  # noqa: E402,F401
                             region_comment, solution_lines, strip_source)
 
-# What a student gets: the Problem folders, the shipped tests and what they need of the grader,
-# and the submission tool.
-TOP_LEVEL = ["Problem_1", "Problem_2", "Problem_3", "tests", "tools", "grader", "README.md",
+# What a student gets: the Problem folders, the self-checks and the submission tool.
+TOP_LEVEL = ["Problem_1", "Problem_2", "Problem_3", "tests", "tools", "check.py", "README.md",
              "requirements.txt", "pyproject.toml", ".gitignore"]
-# The graders' side of the grader package: the commands (grading, batch grading, the starter
-# and the Gradescope autograder) and their templates.
-INSTRUCTOR_ONLY = ["grader/commands", "grader/autograder", "grader/events.py", "grader/starter_README.md"]
-# Students get their own README (setup, data, commands, self-checks, submission), not this repository's.
+# Graders' files inside those: the points table (students' checks give none).
+INSTRUCTOR_ONLY = ["tests/points.toml"]
+# Students get their own README (setup, data, commands, self-checks, submission), not this
+# repository's, and their own pytest set-up.
 STUDENT_README = REPO_ROOT / "grader" / "starter_README.md"
+STUDENT_FILES = {
+    "tests/conftest.py": '''"""The self-checks' pytest plugin (tests/selfcheck.py): `python check.py 1.ii`, or pytest."""
+pytest_plugins = ["selfcheck"]
+''',
+    "pyproject.toml": '''[project]
+name = "cs237b-hw1"
+version = "2026.1"
+description = "CS237B HW1: learning-based perception and control, on TensorFlow 2 / Keras 3 and Gymnasium."
+requires-python = "{requires}"
+# The packages are in requirements.txt (`pip install -r requirements.txt`).
+
+[tool.pytest.ini_options]
+testpaths = ["tests"]
+pythonpath = ["tests"]
+# importlib mode: test files of different problems may share a basename.
+addopts = "--import-mode=importlib -p no:cacheprovider"
+filterwarnings = [
+    "ignore::DeprecationWarning:keras.*",
+    "ignore::DeprecationWarning:tensorflow.*",
+    "ignore::DeprecationWarning:jupyter_client.*",
+    "ignore::DeprecationWarning:pygame.*",
+]
+''',
+}
 PART_MARK_RE = re.compile(r"""mark\.part\(\s*["'](\d+)\.([ivxlc]+)["']""")
 
 
@@ -82,6 +108,9 @@ def write_starter(out: Path, repo: Path = REPO_ROOT) -> dict:
             dst.write_text(text, encoding="utf-8")
         else:
             shutil.copy2(src, dst)
+    requires = re.search(r'requires-python = "([^"]+)"', (repo / "pyproject.toml").read_text()).group(1)
+    for rel, text in STUDENT_FILES.items():
+        (out / rel).write_text(text.replace("{requires}", requires), encoding="utf-8")
     (out / "README.md").write_text(student_readme(out, report), encoding="utf-8")
     return report
 

@@ -43,7 +43,7 @@ from grader.sandbox import codec, policy, runtime
 # What a worker imports of the grader: the runtime and the modules it needs, nothing else.
 RUNTIME_FILES = ["grader/__init__.py", "grader/sandbox/__init__.py", "grader/sandbox/runtime.py",
                  "grader/sandbox/codec.py", "grader/sandbox/guard.py", "grader/sandbox/messages.py",
-                 "grader/sandbox/modules.py"]
+                 "grader/sandbox/modules.py", "grader/sandbox/walls.py"]
 # Probe modules of the grader's own tests, put beside each worker's probes.
 EXTRA_PROBES = sorted((layout.REPO_ROOT / "dev" / "tests").glob("probes_*.py"))
 
@@ -122,8 +122,12 @@ def root() -> Path:
     global _ROOT
     if _ROOT is None:
         base = os.environ.get("KIT_SANDBOX_ROOT")
+        user = policy.sandbox_user()
+        if user is not None and not os.environ.get("KIT_SANDBOX_LOCKED"):
+            policy.user_lock(user)   # one grading per student user (grade.py holds it for its runs)
         _ROOT = Path(tempfile.mkdtemp(prefix="kit-sandbox-", dir=base))
-        os.chmod(_ROOT, 0o711)   # the worker user may pass through, not list
+        # This grading's worker user may pass through, not list; no other student user may pass.
+        policy.own_group(_ROOT, user)
         runtime = _ROOT / "runtime"
         runtime.mkdir()
         # The runtime's own modules, as a package of their own (the rest of grader/ stays out).
@@ -132,7 +136,7 @@ def root() -> Path:
             shutil.copy2(layout.REPO_ROOT / rel, runtime / rel)
         for p in [runtime, *runtime.rglob("*")]:
             os.chmod(p, 0o755 if p.is_dir() else 0o644)
-        if policy.sandbox_user() is not None:
+        if user is not None:
             policy.harden_repository()
         if not _ATEXIT:
             atexit.register(stop_all, True)
@@ -151,14 +155,15 @@ class _Zygote:
         self.folder = root() / f"zygote-{secrets.token_hex(8)}"
         self.folder.mkdir()
         os.chmod(self.folder, 0o700)
-        policy.own(self.folder, self.user)
+        # The zygote stays root's (it runs no submission code): a worker it forks switches to
+        # the student user itself, so kill_user (every process of that user) never hits it.
         self.ctl, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
         try:
             self.proc = subprocess.Popen(
                 runtime_command("--zygote", str(theirs.fileno())),
                 pass_fds=(theirs.fileno(),), cwd=self.folder, env=policy.env(self.folder),
                 stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                start_new_session=True, preexec_fn=policy.limits(0, self.user))
+                start_new_session=True, preexec_fn=policy.limits(0, None))
         finally:
             theirs.close()
         self.log = bytearray()
@@ -202,6 +207,9 @@ class _Zygote:
         import json
         import socket
         msg = {"op": "fork", "home": str(home), "env": policy.env(home), "cpu_s": int(cpu_s)}
+        if self.user is not None:
+            msg.update(uid=self.user.pw_uid, gid=self.user.pw_gid, nproc=PROCESSES,
+                       keep=policy.keep_paths(root()))
         socket.send_fds(self.ctl, [json.dumps(msg).encode()], list(fds))
         return int(json.loads(self._line())["pid"])
 
@@ -257,7 +265,7 @@ class _Process:
                     runtime_command(str(r1), str(w2), str(problem)),
                     pass_fds=(r1, w2), cwd=self.home, env=policy.env(self.home), stdin=subprocess.DEVNULL,
                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
-                    preexec_fn=policy.limits(cpu_s, self.user))
+                    preexec_fn=policy.limits(cpu_s, self.user, keep=policy.keep_paths(root())))
                 self.pid = self.popen.pid
             else:
                 self.zygote = _zygote()
@@ -337,7 +345,8 @@ class _Process:
             pass
         if self._code is None:
             self._code = self._exit_code()  # reaps it
-        if self.user is not None:
+        if self.user is not None:  # every process of the user, then every file it left
+            policy.kill_user(self.user.pw_uid)
             policy.remove_user_files(self.user.pw_uid)
         shutil.rmtree(self.folder, ignore_errors=True)
 
@@ -595,6 +604,7 @@ def stop_all(everything: bool = False) -> None:
         user = policy.sandbox_user()
         if user is not None:
             policy.kill_user(user.pw_uid)  # anything this run's workers left running
+            policy.remove_user_files(user.pw_uid)
         global _ROOT
         if _ROOT is not None:
             shutil.rmtree(_ROOT, ignore_errors=True)

@@ -45,24 +45,122 @@ def isolation_mode() -> str:
     return "worker processes as this user, with the guard"
 
 
+LOCK_DIR = Path(os.environ.get("KIT_SANDBOX_LOCK_DIR", "/run/kit-grader"))
+_HELD: dict = {}
+
+
+def _lock_dir() -> Path:
+    """A folder of root's only (0700) for the grader's locks and records."""
+    LOCK_DIR.mkdir(mode=0o700, parents=True, exist_ok=True)
+    info = LOCK_DIR.lstat()
+    if LOCK_DIR.is_symlink() or info.st_uid != os.geteuid():
+        raise OSError(f"{LOCK_DIR} is not the grader's own folder")
+    os.chmod(LOCK_DIR, 0o700)
+    return LOCK_DIR
+
+
+def user_lock(user, wait: bool = True):
+    """Hold the lock of the student user `user` for the rest of this process (one grading per
+    user at a time: between workers every process of the user is killed and its files removed,
+    which must not hit another grading). Returns the open file (keep it) or None where locks
+    cannot be taken (not root). Waits for another grading of the same user to end."""
+    import fcntl
+    if user is None or os.geteuid() != 0:
+        return None
+    if user.pw_uid in _HELD:
+        return _HELD[user.pw_uid]
+    path = _lock_dir() / f"user-{user.pw_uid}.lock"
+    fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o600)
+    f = os.fdopen(fd, "r+")
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        if not wait:
+            f.close()
+            raise
+        print(f"grader: waiting for another grading that runs as {user.pw_name} to end", file=sys.stderr)
+        fcntl.flock(f, fcntl.LOCK_EX)
+    _HELD[user.pw_uid] = f
+    return f
+
+
+_HARDENED: list = []
+
+
 def harden_repository() -> None:
     """As root, with a worker user: the reference, the tests and the tools become unreadable to
-    other users (the repository itself stays passable, for a virtual environment inside it)."""
-    keep = {Path(sys.prefix).resolve()}
+    other users (the repository itself stays passable, for a virtual environment inside it).
+    Undone when the last process that hardened this repository ends (restore_repository, at
+    exit): the first records the modes it found (in a root-only file), each holds a shared lock
+    while it grades, and the one that can take the lock alone puts the modes back."""
+    import fcntl
+    import hashlib
+    import json
     repo = layout.REPO_ROOT
-    for entry in repo.iterdir():
-        if any(entry.resolve() == k or k.is_relative_to(entry.resolve()) for k in keep):
+    record = lock = None
+    if not _HARDENED:
+        try:
+            key = hashlib.sha256(str(repo.resolve()).encode()).hexdigest()[:16]
+            record = _lock_dir() / f"harden-{key}.json"
+            lock = os.fdopen(os.open(_lock_dir() / f"harden-{key}.lock", os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o600), "r+")
+            fcntl.flock(lock, fcntl.LOCK_SH)
+        except OSError:
+            record = lock = None
+    modes = {}
+    keep = {Path(sys.prefix).resolve()}
+    for entry in [*repo.iterdir(), repo]:
+        if entry != repo and any(entry.resolve() == k or k.is_relative_to(entry.resolve()) for k in keep):
             continue
         try:
-            mode = entry.lstat().st_mode
             if not entry.is_symlink():
+                modes[str(entry)] = entry.lstat().st_mode & 0o7777
+        except OSError:
+            pass
+    if record is not None:
+        try:
+            if not record.exists():   # modes of another hardening still in force: keep the first's
+                record.write_text(json.dumps(modes))
+        except OSError:
+            pass
+        if not _HARDENED:
+            _HARDENED.append((lock, record))
+            import atexit
+            atexit.register(restore_repository)
+    for name, mode in modes.items():
+        entry = Path(name)
+        try:
+            if entry == repo:
+                os.chmod(repo, (mode & ~0o007) | 0o001)
+            else:
                 os.chmod(entry, mode & ~0o007)
         except OSError:
             pass
-    try:
-        os.chmod(repo, (repo.stat().st_mode & ~0o007) | 0o001)
-    except OSError:
-        pass
+
+
+def restore_repository() -> None:
+    """Put back the modes harden_repository found, where no other grading of this repository
+    is still running (it will, when it ends)."""
+    import fcntl
+    import json
+    while _HARDENED:
+        lock, record = _HARDENED.pop()
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            lock.close()   # another grading still holds it: the last one restores
+            continue
+        try:
+            for name, mode in json.loads(record.read_text()).items():
+                try:
+                    if not os.path.islink(name):
+                        os.chmod(name, mode)
+                except OSError:
+                    pass
+            record.unlink()
+        except (OSError, ValueError):
+            pass
+        finally:
+            lock.close()
 
 
 def deny_read() -> list[str]:
@@ -82,11 +180,22 @@ def allow_read() -> list[str]:
     return [p for p in allow if p]
 
 
+def keep_paths(*extra) -> list[str]:
+    """What a process with private temporary folders still needs of them (walls.private_temp):
+    the interpreter, the data, the repository (given data files), and `extra`."""
+    return [str(p) for p in (sys.prefix, sys.base_prefix, sys.exec_prefix, layout.datasets_dir(),
+                             layout.REPO_ROOT, *extra) if p]
+
+
 def limits(cpu_s: float, user, memory_gb: float | None = None, file_size_mb: float = FILE_SIZE_MB,
-           processes: int = PROCESSES):
-    """A preexec_fn for a child: resource limits, no core files, then the switch to `user`."""
+           processes: int = PROCESSES, keep=None):
+    """A preexec_fn for a child: resource limits, no core files, private temporary folders
+    (with `keep`, as root: walls.private_temp), then the switch to `user`."""
     import resource
+    from grader.sandbox import walls
     memory_gb = MEMORY_GB if memory_gb is None else memory_gb
+    if keep is not None:
+        walls.prepare()
 
     def apply():
         def setlimit(which, value):
@@ -99,6 +208,8 @@ def limits(cpu_s: float, user, memory_gb: float | None = None, file_size_mb: flo
         setlimit(resource.RLIMIT_AS, int(memory_gb * 2**30))
         setlimit(resource.RLIMIT_FSIZE, int(file_size_mb * 2**20))
         setlimit(resource.RLIMIT_CORE, 0)
+        if keep is not None and user is not None:
+            walls.private_temp(keep)
         if user is not None:
             # Counts every process and thread of that user: only meaningful for a user of its own.
             setlimit(resource.RLIMIT_NPROC, int(processes))
@@ -124,6 +235,16 @@ def own(path: Path, user) -> None:
         os.chown(path, user.pw_uid, user.pw_gid, follow_symlinks=False)
 
 
+def own_group(path: Path, user, mode: int = 0o710) -> None:
+    """A folder of the grader's that this grading's student user may pass (or, with mode 0o750,
+    list) and no other student user may: root's, in the user's group. Without a user: 0o711."""
+    if user is None:
+        os.chmod(path, 0o711 if mode == 0o710 else 0o755)
+        return
+    os.chown(path, 0, user.pw_gid, follow_symlinks=False)
+    os.chmod(path, mode)
+
+
 def own_tree(root: Path, user) -> None:
     """Give a folder and everything in it to the worker user, as root, safely: walked with
     directory descriptors and lchown, so a link the student's code planted there (to the
@@ -140,24 +261,169 @@ def own_tree(root: Path, user) -> None:
                 pass
 
 
-def kill_user(uid: int, tag: str | None = TAG) -> None:
-    """Kill the processes of `uid` that carry `tag` (every one of them with tag=None)."""
-    needle = f"KIT_SANDBOX_TAG={tag}".encode() if tag else None
+_KILLER = r"""
+import os, signal, sys, time
+uid, deadline = os.getuid(), time.monotonic() + 10
+def alive():
+    for pid in os.listdir("/proc"):
+        if pid.isdigit() and int(pid) != os.getpid():
+            try:
+                st = open("/proc/%s/status" % pid).read()
+            except OSError:
+                continue
+            fields = dict(l.split(":", 1) for l in st.splitlines() if ":" in l)
+            if int(fields.get("Uid", "-1 -1").split()[0]) == uid and fields.get("State", "").split()[:1] not in (["Z"], ["X"]):
+                return True
+    return False
+while time.monotonic() < deadline:
+    try:
+        os.kill(-1, signal.SIGKILL)   # every process of this user but this one
+    except ProcessLookupError:
+        break
+    except PermissionError:
+        break
+    if not alive():
+        break
+    time.sleep(0.02)
+"""
+
+
+def kill_user(uid: int, tag: str | None = None) -> None:
+    """Kill every process of the user `uid`, whatever its environment says (tag is ignored: a
+    process can clear its environment). As root: a helper that runs as that user calls
+    kill(-1, SIGKILL) until none is left (atomic for each round, so a fork loop cannot outrun
+    it). One grading per user at a time (user_lock), so no other grading's process is hit."""
+    if uid == 0 or os.geteuid() != 0:
+        return
+    import pwd
+    try:
+        gid = pwd.getpwuid(uid).pw_gid
+    except KeyError:
+        gid = uid
+    import subprocess
+    try:
+        subprocess.run([sys.executable, "-I", "-S", "-c", _KILLER], user=uid, group=gid, extra_groups=[],
+                       cwd="/", env={"PATH": "/usr/bin:/bin"}, stdin=subprocess.DEVNULL,
+                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=60)
+    except (OSError, subprocess.SubprocessError):
+        pass
+    # Belt and braces (and where the helper could not start): what /proc still shows.
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
             try:
-                if entry.stat().st_uid != uid or int(entry.name) == os.getpid():
-                    continue
-                if needle is not None and needle not in (entry / "environ").read_bytes():
-                    continue
-                os.kill(int(entry.name), signal.SIGKILL)
+                if entry.stat().st_uid == uid and int(entry.name) != os.getpid():
+                    os.kill(int(entry.name), signal.SIGKILL)
             except (OSError, ProcessLookupError):
                 pass
 
 
-def remove_user_files(uid: int) -> None:
-    """What the worker user left in the shared temporary folders (a stash for a later part)."""
-    for top in ("/tmp", "/var/tmp", "/dev/shm"):
+# Filesystems where no file can be left for a later process (or that are not files at all).
+_NOT_FILES = {"proc", "sysfs", "cgroup", "cgroup2", "devpts", "mqueue", "debugfs", "tracefs",
+              "securityfs", "pstore", "bpf", "fusectl", "configfs", "binfmt_misc", "autofs",
+              "hugetlbfs", "nsfs", "rpc_pipefs", "efivarfs", "selinuxfs", "devtmpfs"}
+_PLACES: dict = {}
+GRADER_FOLDERS = ("kit-sandbox-", "grade-sandbox-")   # client.root(), grade.py's sandbox base
+
+
+def _mounts() -> list[tuple[str, str]]:
+    import re
+    out = []
+    try:
+        lines = Path("/proc/self/mounts").read_text().splitlines()
+    except OSError:
+        return [("/", "")]
+    for line in lines:
+        f = line.split()
+        if len(f) >= 3:
+            out.append((re.sub(r"\\([0-7]{3})", lambda m: chr(int(m.group(1), 8)), f[1]), f[2]))
+    return out
+
+
+def writable_places(user, skip=()) -> list[str]:
+    """Every folder on every mounted filesystem that `user` may write in (world-writable, or
+    writable by its uid or groups), found by a walk (folders it cannot pass are not entered).
+    /proc, /sys and `skip` (the grader's own folders, cleaned elsewhere) are left out."""
+    import stat as st
+    uid, gids = user.pw_uid, {user.pw_gid}
+    skip = tuple(os.path.realpath(s) for s in skip if s) + ("/proc", "/sys")
+    found, seen = [], set()
+
+    def can(mode, owner, group, bit):   # bit: 2 write, 1 pass
+        if owner == uid:
+            return mode & (bit << 6)
+        if group in gids:
+            return mode & (bit << 3)
+        return mode & bit
+
+    for target, fstype in _mounts():
+        if fstype in _NOT_FILES or any(target == s or target.startswith(s.rstrip("/") + "/") for s in skip):
+            continue
+        try:
+            dev = os.lstat(target).st_dev
+        except OSError:
+            continue
+        stack = [target]
+        while stack:
+            d = stack.pop()
+            try:
+                info = os.lstat(d)
+            except OSError:
+                continue
+            if not st.S_ISDIR(info.st_mode) or info.st_dev != dev or (info.st_dev, info.st_ino) in seen:
+                continue
+            seen.add((info.st_dev, info.st_ino))
+            if can(info.st_mode, info.st_uid, info.st_gid, 2) and can(info.st_mode, info.st_uid, info.st_gid, 1):
+                found.append(d)
+            if not can(info.st_mode, info.st_uid, info.st_gid, 1):
+                continue   # the user cannot pass: nothing below is reachable
+            if info.st_uid == 0 and os.path.basename(d).startswith(GRADER_FOLDERS):
+                continue   # a grading's own sandbox folder (root's): removed with its grading
+            try:
+                with os.scandir(d) as it:
+                    for e in it:
+                        if e.is_dir(follow_symlinks=False):
+                            p = e.path
+                            if not any(p == s or p.startswith(s.rstrip("/") + "/") for s in skip):
+                                stack.append(p)
+            except OSError:
+                pass
+    return sorted(set(found))
+
+
+def sweep_places(user) -> list[str]:
+    """The folders remove_user_files clears, found once per grading: grade.py finds them and
+    hands them down ($KIT_SANDBOX_SWEEP); a process without them finds them on first use."""
+    if user.pw_uid not in _PLACES:
+        given = os.environ.get("KIT_SANDBOX_SWEEP")
+        if given:
+            import json
+            _PLACES[user.pw_uid] = json.loads(given)
+        else:
+            _PLACES[user.pw_uid] = writable_places(user, sweep_skip())
+    return _PLACES[user.pw_uid]
+
+
+def sweep_skip() -> list[str]:
+    """Folders the sweep leaves alone: the grader's own sandbox folders (removed as a whole)
+    and $KIT_SANDBOX_SWEEP_KEEP (the hostile suite's canary)."""
+    keep = [os.environ.get("KIT_SANDBOX_ROOT", "")]
+    keep += [p for p in os.environ.get("KIT_SANDBOX_SWEEP_KEEP", "").split(os.pathsep) if p]
+    return [k for k in keep if k]
+
+
+def remove_user_files(uid: int, places=None) -> None:
+    """Remove everything the worker user left where it could write (a stash for a later part):
+    every entry it owns in every folder of sweep_places (the kernel's own temp folders and
+    any other world-writable folder: /run/lock, /var/crash, ...). Its processes must be dead
+    (kill_user) first."""
+    import pwd
+    if places is None:
+        try:
+            places = sweep_places(pwd.getpwuid(uid))
+        except KeyError:
+            places = ["/tmp", "/var/tmp", "/dev/shm", "/run/lock"]
+    keep = tuple(sweep_skip())
+    for top in places:
         try:
             entries = list(os.scandir(top))
         except OSError:
@@ -166,14 +432,14 @@ def remove_user_files(uid: int) -> None:
             try:
                 if entry.stat(follow_symlinks=False).st_uid != uid:
                     continue
+                if any(entry.path == k or entry.path.startswith(k.rstrip("/") + "/") for k in keep):
+                    continue
                 if entry.is_dir(follow_symlinks=False):
                     shutil.rmtree(entry.path, ignore_errors=True)
                 else:
                     os.unlink(entry.path)
             except OSError:
                 pass
-
-
 
 
 def root_user():

@@ -287,7 +287,7 @@ def test_run_actor_prints_and_returns_episode_rewards(a2c, capsys):
 
 
 def test_half_size_frames_average_areas_and_keep_the_track(a2c):
-    """Halving a frame averages 2x2 blocks (the reference: Pillow's Image.reduce(2)), so the
+    """Halving a frame averages 2x2 blocks (as Pillow's Image.reduce(2) does), so the
     1-pixel track line of a real CartPole frame survives as a grey line."""
     from PIL import Image
     env = a2c.make_env(render_mode="rgb_array")
@@ -297,9 +297,9 @@ def test_half_size_frames_average_areas_and_keep_the_track(a2c):
     rows = track_rows(frame.mean(axis=2))
     assert len(rows) == 1, f"the test expects one track row in CartPole's frame, found {rows}"
     half = np.asarray(a2c.half_size(frame))
-    reference = np.asarray(Image.fromarray(frame).reduce(2))
-    assert half.shape == reference.shape and half.dtype == np.uint8
-    assert np.abs(half.astype(int) - reference).max() <= 1
+    expected = np.asarray(Image.fromarray(frame).reduce(2))
+    assert half.shape == expected.shape and half.dtype == np.uint8
+    assert np.abs(half.astype(int) - expected).max() <= 1
     assert list(track_rows(half.mean(axis=2))) == [rows[0] // 2], "the track line is lost"
 
 
