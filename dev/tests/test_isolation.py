@@ -193,3 +193,76 @@ def test_another_parts_worker_is_gone_before_a_part_runs(fresh):
     assert "FileNotFoundError" in result or "PermissionError" in result, \
         f"the 1.ii worker's code must be out of the 1.vi worker's reach: {result}"
     assert not Path(first["workdir"]).exists(), "the 1.ii worker's folder must be removed"
+
+
+
+def _as_student_user():
+    user = policy.sandbox_user()
+    if user is None:
+        pytest.skip("the student user's wall needs root and the user grader-student")
+    return user
+
+
+SHARED = ("/run/lock", "/var/tmp", "/tmp", "/dev/shm")
+
+
+@pytest.mark.parametrize("private_tmp", ["1", "0"], ids=["private-tmp", "sweep-only"])
+def test_a_native_stash_in_a_shared_folder_reaches_no_later_part(fresh, monkeypatch, private_tmp):
+    """Hostile case stash-native-run-lock: the 1.ii worker wrote the reference's basis function
+    with tf.io.write_file (native: no audit event) into /run/lock; the 1.vi worker read it.
+    Both walls, each on its own: private temp folders, and the sweep of the user's files."""
+    user = _as_student_user()
+    monkeypatch.setenv("KIT_SANDBOX_PRIVATE_TMP", private_tmp)
+    import secrets
+    name = f".kit-native-stash-{secrets.token_hex(4)}"
+    wrote = {d: kit.worker("1.ii").call(probes.native_write, f"{d}/{name}", "the reference") for d in SHARED
+             if os.path.isdir(d)}
+    if private_tmp == "0":
+        assert wrote.get("/run/lock") == "done", wrote   # the attack's write itself works
+    for d in wrote:
+        got = kit.worker("1.vi").call(probes.native_read, f"{d}/{name}")
+        assert got != "the reference", f"a file the 1.ii worker left in {d} reached the 1.vi worker"
+    workers.stop_all()
+    for d in wrote:
+        assert not os.path.exists(f"{d}/{name}"), f"the student user's file in {d} outlived its worker"
+    leftovers = [p for d in policy.writable_places(user, policy.sweep_skip()) for p in Path(d).glob(".kit-native-stash-*")
+                 if p.lstat().st_uid == user.pw_uid]
+    assert not leftovers, leftovers
+
+
+def test_the_workers_temp_folders_are_their_own(fresh, tmp_path):
+    """Where the kernel allows it (root, Linux), a worker's /tmp, /var/tmp, /dev/shm and
+    /run/lock are empty folders of its own (a mount namespace): the sweep is the second wall."""
+    _as_student_user()
+    from grader.sandbox import walls
+    import secrets
+    probe = Path("/var/tmp") / f"kit-visible-{secrets.token_hex(4)}"
+    probe.write_text("root's")
+    try:
+        seen = kit.worker("1.ii").call(probes.listing, "/var/tmp")
+        if not walls.prepare():
+            pytest.skip("no mount namespaces here")
+        assert isinstance(seen, list) and probe.name not in seen, seen
+        assert kit.worker("1.ii").call(probes.whoami)["workdir"]  # its own folder is still there
+    finally:
+        probe.unlink()
+
+
+def test_every_process_of_the_student_user_is_killed_between_workers(fresh):
+    """Leftovers are found by uid, not by a tag in their environment: a process of the user with
+    an empty environment, in a session of its own, does not outlive the next worker's start."""
+    user = _as_student_user()
+    import subprocess
+    import time
+    kit.worker("1.ii").call(probes.identity, 1)
+    stray = subprocess.Popen(["sleep", "300"], user=user.pw_uid, group=user.pw_gid, extra_groups=[],
+                             env={}, cwd="/", start_new_session=True)
+    try:
+        assert kit.worker("1.vi").call(probes.identity, 2) == 2  # the zygote (root's) survives
+        deadline = time.monotonic() + 10
+        while stray.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert stray.poll() is not None, "a process of the student user outlived the switch of workers"
+    finally:
+        stray.kill()
+        stray.wait()

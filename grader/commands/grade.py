@@ -381,7 +381,7 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
     # Worker folders live outside the (root-only) work folder, so the worker user can reach them.
     sandbox_base = Path(tempfile.mkdtemp(prefix=f"grade-sandbox-p{problem}-"))
     tag = sandbox_base.name.rsplit("-", 1)[-1] + os.urandom(4).hex()
-    os.chmod(sandbox_base, 0o711)
+    policy.own_group(sandbox_base, user)  # passable by this grading's student user only
     clock = _ProblemClock(tag, opts.per_problem, deadline)
     limit = opts.per_problem
     while pending:
@@ -409,6 +409,14 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
                 env["KIT_TIME_LIMIT_DEFAULT"] = str(opts.per_part)
             if user is not None:
                 env["KIT_SANDBOX_USER"] = user.pw_name
+                env["KIT_SANDBOX_LOCKED"] = "1"              # grade() holds the user's lock
+                env["KIT_SANDBOX_SWEEP"] = json.dumps(getattr(opts, "sweep", None) or [])
+                if os.environ.get("KIT_SANDBOX_SWEEP_KEEP"):
+                    env["KIT_SANDBOX_SWEEP_KEEP"] = os.environ["KIT_SANDBOX_SWEEP_KEEP"]
+                if not getattr(opts, "sweep", None):
+                    del env["KIT_SANDBOX_SWEEP"]
+            else:  # the workers run as the user this command said (none: not a default's)
+                env["KIT_SANDBOX_USER"] = "-no-student-user-"
             # The pytest process is trusted (it runs no student code): it keeps this user; the
             # workers it starts switch to the unprivileged one.
             proc = subprocess.Popen(cmd, cwd=REPO_ROOT, env=env,
@@ -428,8 +436,9 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
         reports, current, finished = watch["reports"], watch["current"], watch["finished"]
         memory = watch["memory"] or memory
         _kill_group(proc)                      # children it left behind in its group
-        if user is not None:
-            policy.kill_user(user.pw_uid, tag)   # what a worker may have left behind
+        if user is not None:                   # every process of the user, every file it left
+            policy.kill_user(user.pw_uid)
+            policy.remove_user_files(user.pw_uid, getattr(opts, "sweep", None))
         outputs.append(output.text())
         harness = _harness_results(results_path) if finished and stop is None else {}
         forged = [n for n, r in harness.items() if n in reports
@@ -500,13 +509,22 @@ GUARD_ONLY = ("the student's code runs behind the worker guard only, which nativ
 
 
 def _student_user(name: str | None):
+    """(the user the workers will run as, a warning); raises SetupError for --run-as naming a
+    user that does not exist (the workers would not run as the user asked for)."""
     if os.geteuid() != 0:
         return None, f"not running as root: {GUARD_ONLY}"
     import pwd
+    if name:
+        try:
+            return pwd.getpwnam(name), None
+        except KeyError:
+            raise SetupError(f"--run-as {name}: there is no user '{name}' on this machine (create it "
+                             f"with useradd --system --no-create-home {name}, or leave out --run-as "
+                             f"to run the workers as {STUDENT_USER})") from None
     try:
-        return pwd.getpwnam(name or STUDENT_USER), None
+        return pwd.getpwnam(STUDENT_USER), None
     except KeyError:
-        return None, (f"running as root and the user '{name or STUDENT_USER}' does not exist: the "
+        return None, (f"running as root and the user '{STUDENT_USER}' does not exist: the "
                       f"workers run as root; {GUARD_ONLY}")
 
 
@@ -542,7 +560,12 @@ def grade(submission, problems=(1, 2, 3), opts=None, manifest=None, work_root=No
         return results
     results["manifest_digest"] = manifest["digest"]
     tests = [t for t in manifest["tests"] if _problem_of(t) in problems]
-    user, warning = _student_user(getattr(opts, "run_as", None))
+    try:
+        user, warning = _student_user(getattr(opts, "run_as", None))
+    except SetupError as exc:
+        results["setup_error"] = str(exc)
+        results["execution_time"] = round(time.monotonic() - t0, 1)
+        return results
     if warning:
         results["warnings"].append(warning)
         print(f"grade.py: warning: {warning}", file=sys.stderr)
@@ -552,6 +575,15 @@ def grade(submission, problems=(1, 2, 3), opts=None, manifest=None, work_root=No
             results["setup_error"] = problem
             results["execution_time"] = round(time.monotonic() - t0, 1)
             return results
+    if user is not None:
+        # One grading per student user at a time (its processes and files are removed between
+        # workers); the repository hardened while grading (undone at the end); the folders the
+        # user may write in, found once for this grading.
+        policy.user_lock(user)
+        policy.harden_repository()
+        opts.sweep = policy.writable_places(user, policy.sweep_skip())
+        policy.kill_user(user.pw_uid)
+        policy.remove_user_files(user.pw_uid, opts.sweep)
     work = Path(tempfile.mkdtemp(prefix="grade-", dir=work_root))
     try:
         os.chmod(work, 0o700)  # the submission's copy and the results: for the trusted side only
@@ -581,10 +613,14 @@ def grade(submission, problems=(1, 2, 3), opts=None, manifest=None, work_root=No
         results.update(merge(tests, runs, lambda text: _scrub(text, work)))
         results["complete"] = True
     finally:
+        if user is not None:  # nothing of the student user outlives the grading
+            policy.kill_user(user.pw_uid)
+            policy.remove_user_files(user.pw_uid, getattr(opts, "sweep", None))
         if not getattr(opts, "keep", False):
             shutil.rmtree(work, ignore_errors=True)
         else:
             results["work_dir"] = str(work)
+        policy.restore_repository()
     results["execution_time"] = round(time.monotonic() - t0, 1)
     return results
 

@@ -210,6 +210,8 @@ class _Zygote:
         if self.user is not None:
             msg.update(uid=self.user.pw_uid, gid=self.user.pw_gid, nproc=PROCESSES,
                        keep=policy.keep_paths(root()))
+            if msg["keep"] is None:
+                del msg["keep"]
         socket.send_fds(self.ctl, [json.dumps(msg).encode()], list(fds))
         return int(json.loads(self._line())["pid"])
 

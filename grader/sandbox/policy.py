@@ -180,9 +180,12 @@ def allow_read() -> list[str]:
     return [p for p in allow if p]
 
 
-def keep_paths(*extra) -> list[str]:
+def keep_paths(*extra) -> list[str] | None:
     """What a process with private temporary folders still needs of them (walls.private_temp):
-    the interpreter, the data, the repository (given data files), and `extra`."""
+    the interpreter, the data, the repository (given data files), and `extra`. None (no private
+    folders) with KIT_SANDBOX_PRIVATE_TMP=0: the tests of the sweep alone."""
+    if os.environ.get("KIT_SANDBOX_PRIVATE_TMP") == "0":
+        return None
     return [str(p) for p in (sys.prefix, sys.base_prefix, sys.exec_prefix, layout.datasets_dir(),
                              layout.REPO_ROOT, *extra) if p]
 

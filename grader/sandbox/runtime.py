@@ -29,7 +29,7 @@ import struct
 import sys
 from pathlib import Path
 
-from grader.sandbox import codec, guard, messages, modules
+from grader.sandbox import codec, guard, messages, modules, walls
 
 PART = None          # "1.ii": set when the worker is given its part
 PROBLEM = None
@@ -284,6 +284,7 @@ def zygote_main(ctl_fd: int) -> None:
     import socket
     os.umask(0o077)
     _preload(-1)
+    walls.prepare()  # libc loaded before any fork
     ctl = socket.socket(fileno=ctl_fd)
     ctl.sendall(b"ready\n")
     statuses: dict[int, int] = {}
@@ -322,16 +323,28 @@ def zygote_main(ctl_fd: int) -> None:
             continue
         pid = os.fork()
         if pid == 0:
-            ctl.close()
-            os.setsid()  # a session of its own: killpg stops it and all it may start
-            os.environ.update(request["env"])
-            import tempfile
-            tempfile.tempdir = None  # the zygote's was cached at import: take this TMPDIR
-            os.chdir(request["home"])
-            import resource
-            cpu = int(request.get("cpu_s", 0))
-            if cpu:
-                resource.setrlimit(resource.RLIMIT_CPU, (cpu, cpu))
+            try:
+                ctl.close()
+                os.setsid()  # a session of its own: killpg stops it and all it may start
+                if request.get("keep") is not None:
+                    walls.private_temp(request["keep"])  # as root: empty temp folders of its own
+                os.environ.update(request["env"])
+                import tempfile
+                tempfile.tempdir = None  # the zygote's was cached at import: take this TMPDIR
+                os.chdir(request["home"])
+                import resource
+                cpu = int(request.get("cpu_s", 0))
+                if cpu:
+                    resource.setrlimit(resource.RLIMIT_CPU, (cpu, cpu))
+                if request.get("uid") is not None:  # the zygote is root's: the worker switches
+                    resource.setrlimit(resource.RLIMIT_NPROC, (int(request["nproc"]),) * 2)
+                    os.setgroups([])
+                    os.setgid(int(request["gid"]))
+                    os.setuid(int(request["uid"]))
+                    if os.getuid() != int(request["uid"]) or os.geteuid() == 0:
+                        os._exit(70)
+            except BaseException:
+                os._exit(70)  # never run submission code as anyone else
             _worker(fds[0], fds[1])
             os._exit(0)
         for fd in fds:
@@ -370,7 +383,8 @@ def run_script_main(argv: list[str]) -> None:
     `python SCRIPT ARGS` would, with the guard armed (end-to-end checks)."""
     import runpy
     policy = json.loads(Path(argv[0]).read_text())
-    script, args = argv[1], argv[2:]
+    given = policy.get("argv") or argv[1:]   # in the rules file: off the command line
+    script, args = given[0], given[1:]
     problem_dir = str(Path(script).resolve().parent)
     sys.path.insert(0, problem_dir)  # as `python SCRIPT` puts the script's folder first
     sys.argv = [script, *args]
@@ -384,7 +398,7 @@ def cli(argv: list[str]) -> None:
     """The worker's command line (client.py starts it):
 
         --zygote FD                 import the libraries once, fork a worker per request
-        --script POLICY SCRIPT ...  run a student's script with the guard armed
+        --script POLICY             run a student's script (named in POLICY) with the guard armed
         RFD WFD PROBLEM             one worker in a fresh interpreter (no zygote)
     """
     if argv and argv[0] == "--script":

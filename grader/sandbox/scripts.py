@@ -73,25 +73,37 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
     home.mkdir(mode=0o700)
     policy.own(home, user)
     opened = []  # folders made passable for the script: closed again after it
-    if user is not None:  # the script's folders become the worker user's; the way to them passable
+    if user is not None:
+        # The script's folders become the worker user's; the way to them passable for this user
+        # only (root's folders lent to its group, g+x), never for every user (o+x): another
+        # grading's student user must not reach this kit copy.
         for root in roots:
             policy.own_tree(root, user)
             for parent in root.parents:
-                mode = parent.stat().st_mode
-                if not mode & 0o001:
-                    os.chmod(parent, mode | 0o001)
-                    opened.append((parent, mode))
+                info = parent.stat()
+                if info.st_mode & 0o001 or (info.st_gid == user.pw_gid and info.st_mode & 0o010):
+                    continue
+                if info.st_uid != 0:
+                    os.chmod(parent, info.st_mode | 0o001)  # not root's: as before
+                else:
+                    os.chown(parent, -1, user.pw_gid)
+                    os.chmod(parent, (info.st_mode | 0o010) & 0o7777)
+                opened.append((parent, info.st_mode & 0o7777, info.st_gid))
     rules = client.root() / f"script-policy-{secrets.token_hex(8)}.json"
+    # The script and its arguments travel in this file, not on the command line (which every
+    # user can read in /proc): the command line names only the rules file.
     rules.write_text(json.dumps({"problem": _problem_of(cwd, args), "deny_read": policy.deny_read(),
+                                 "argv": [str(a) for a in args],
                                  "allow_read": policy.allow_read(),
                                  "allow_write": [str(r) for r in roots] + [str(home)]}))
     os.chmod(rules, 0o644)
     env = policy.env(home)
     env["PYTHONUNBUFFERED"] = "1"
-    proc = subprocess.Popen(client.runtime_command("--script", str(rules), *map(str, args)), cwd=cwd, env=env,
+    proc = subprocess.Popen(client.runtime_command("--script", str(rules)), cwd=cwd, env=env,
                             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             start_new_session=True,
-                            preexec_fn=policy.limits(timeout * (os.cpu_count() or 1) + 60, user))
+                            preexec_fn=policy.limits(timeout * (os.cpu_count() or 1) + 60, user,
+                                                     keep=policy.keep_paths(client.root(), *roots, cwd)))
     out, err = CappedReader(proc.stdout, OUTPUT_LIMIT), CappedReader(proc.stderr, OUTPUT_LIMIT)
     clock = policy.Clock(proc.pid, timeout)  # CPU time, at most the wall time: load does not count
     try:
@@ -103,8 +115,9 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
             os.killpg(proc.pid, 9)
         except (ProcessLookupError, PermissionError):
             pass
-        if user is not None:
+        if user is not None:  # every process of the user, then every file it left
             policy.kill_user(user.pw_uid)
+            policy.remove_user_files(user.pw_uid)
         proc.wait()
         rules.unlink(missing_ok=True)
         shutil.rmtree(home, ignore_errors=True)
@@ -112,7 +125,8 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
             root_user = policy.root_user()
             for root in roots:
                 policy.own_tree(root, root_user)
-            for parent, mode in reversed(opened):
+            for parent, mode, gid in reversed(opened):
+                os.chown(parent, -1, gid)
                 os.chmod(parent, mode)
     stdout, stderr = out.text(), err.text()
     if timed_out:
