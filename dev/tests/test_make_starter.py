@@ -96,9 +96,9 @@ def test_malformed_regions_are_rejected(body, problem):
 
 def test_grader_only_files_and_instructor_tools_stay_behind():
     files = {p.as_posix() for p in make_starter.kit_files()}
-    assert "Problem_1/svm_tf.py" in files and "tests/conftest.py" in files
-    assert not [f for f in files if f.endswith("_grading.py")]
-    assert not [f for f in files if f.startswith(("dev/", "grader/commands/", "grader/autograder/"))]
+    assert {"Problem_1/svm_tf.py", "tests/conftest.py", "tests/kit.py", "check.py"} <= files
+    assert not [f for f in files if f.endswith("_grading.py") or f == "tests/points.toml"]
+    assert not [f for f in files if f.startswith(("dev/", "grader/"))]
 
 
 @pytest.fixture(scope="module")
@@ -190,3 +190,30 @@ def test_starter_kit_collects_its_own_tests(starter):
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert "_grading.py" not in proc.stdout
+
+
+# Words of the grader's machinery: a student's kit needs none of them.
+INTERNALS = re.compile(r"splic|worker|sandbox|reference|grader[/.]|points\.toml|kit-root", re.I)
+
+
+def test_starter_ships_no_grader_internals(starter):
+    """The starter's files never mention the grader's machinery (it runs the student's own code)."""
+    found = []
+    for p in sorted(starter.rglob("*")):
+        if p.is_file() and p.suffix in {".py", ".md", ".txt", ".toml", ".ipynb", ""}:
+            for n, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1):
+                if INTERNALS.search(line):
+                    found.append(f"{p.relative_to(starter)}:{n}: {line.strip()[:120]}")
+    assert not found, "the starter mentions the grader's internals:\n" + "\n".join(found)
+    assert not (starter / "grader").exists()
+    assert "pytest_plugins = [\"selfcheck\"]" in (starter / "tests" / "conftest.py").read_text()
+
+
+def test_submission_tool_lists_the_graded_files():
+    """tools/make_submission.py ships without the grader: its list of graded files is its own."""
+    import importlib.util
+    from grader import layout
+    spec = importlib.util.spec_from_file_location("make_submission", REPO_ROOT / "tools" / "make_submission.py")
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    assert tool.GRADED == [layout.rel_path(p, n) for p in layout.GRADED for n in layout.GRADED[p]]

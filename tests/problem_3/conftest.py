@@ -6,7 +6,7 @@ from kit import load
 
 @pytest.fixture(scope="module")
 def a2c():
-    """The kit's A2C.py (the submission's, under --kit-root)."""
+    """The kit's Problem_3/A2C.py."""
     return load(3, "A2C")
 
 

@@ -2,9 +2,8 @@
 
 Tests without a part marker check the given code (Actor, replay buffer, training loop,
 rendering, export, command lines) with stand-ins for the Critic; only the two end-to-end
-runs of A2C.py need a real one (they skip until it is written). The graded outcome checks
-of 3.v train the submitted Critic; the short training runs (3.vi) are an end-to-end check
-(no points unless tests/points.toml gives some).
+runs of A2C.py need a real one (they skip until it is written). The checks of 3.v train
+your Critic; the short training runs (3.vi) run it with the given Actor and training loop.
 
 The probes that call your Critic (through kit.part) are in probes_p3.py; the checks are here.
 """

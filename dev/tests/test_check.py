@@ -1,0 +1,78 @@
+"""check.py, the students' self-check: per part, in-process, from the kit root and from each
+Problem folder; every part fails naming itself on the starter and passes on the reference."""
+import re
+import subprocess
+import sys
+
+import pytest
+
+from grader import layout
+from grader.commands import make_starter
+from grader.kit import REPO_ROOT
+
+# The parts whose self-checks ship (tests/problem_N/test_*.py carry their part markers).
+CHECKED = sorted({m for p in (REPO_ROOT / "tests").glob("problem_*/test_*.py") if not p.name.endswith("_grading.py")
+                  for m in re.findall(r"""mark\.(?:part|e2e)\(\s*["'](\d\.[ivxlc]+)["']""", p.read_text())},
+                 key=layout.part_key)
+
+
+def check(cwd, *args, timeout=900):
+    proc = subprocess.run([sys.executable, "check.py", *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=timeout)
+    return proc.returncode, proc.stdout + proc.stderr
+
+
+def verdicts(out: str) -> dict:
+    """{'1.ii': 'passed' | 'FAILED' | 'skipped'} from the summary's lines."""
+    return {f"{p}.{r}": v for v, p, r in re.findall(r"^(passed|FAILED|skipped) +Problem (\d) \(([ivxlc]+)\)",
+                                                     out, re.M)}
+
+
+@pytest.fixture(scope="module")
+def starter(tmp_path_factory):
+    out = tmp_path_factory.mktemp("starter") / "kit"
+    make_starter.write_starter(out)
+    return out
+
+
+def test_every_shipped_check_names_a_code_part():
+    assert CHECKED and set(CHECKED) <= set(layout.CODE_PARTS) | {"1.ix", "2.iv", "3.vi"}
+
+
+@pytest.mark.slow
+def test_reference_passes_every_part():
+    code, out = check(REPO_ROOT)
+    assert code == 0, out[-3000:]
+    assert verdicts(out) == {p: "passed" for p in CHECKED}, out[-3000:]
+    assert "points" not in out.lower()
+
+
+@pytest.mark.slow
+def test_starter_fails_every_part_naming_it_from_the_root(starter):
+    code, out = check(starter)
+    assert code == 1, out[-3000:]
+    assert verdicts(out) == {p: "FAILED" for p in CHECKED}, out[-3000:]
+    for p in CHECKED:
+        problem, roman = p.split(".")
+        block = out.split(f"FAILED  Problem {problem} ({roman})", 1)[1].split("\nFAILED", 1)[0]
+        assert re.search(rf"implement \w|Problem {problem} \({roman}\)", block), block[:1000]
+    assert "no self-check for" in out  # the parts without shipped checks are named
+
+
+@pytest.mark.parametrize("problem", [1, 2, 3])
+def test_starter_problem_folder_checks_one_part(starter, problem):
+    part = next(p for p in CHECKED if p.startswith(f"{problem}."))
+    code, out = check(starter / f"Problem_{problem}", part.split(".")[1])
+    assert code == 1 and verdicts(out) == {part: "FAILED"}, out[-3000:]
+    assert f"implement " in out and "Traceback" not in out
+
+
+def test_unknown_part_and_missing_packages_say_so(starter, tmp_path):
+    code, out = check(starter, "9")
+    assert code == 2 and "parts look like 1.ii" in out
+    code, out = check(starter, "1.iv")
+    assert "no self-check for 1.iv" in out
+    # A Python without the kit's packages (the system one, say): one line, not a traceback.
+    proc = subprocess.run([sys.executable, "-I", "-S", "check.py", "1.ii"], cwd=starter, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 2 and "pip install -r requirements.txt" in proc.stdout, proc.stdout + proc.stderr
