@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import re
 from collections import OrderedDict
+from pathlib import Path
 
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")  # before anything imports TensorFlow
 os.environ.setdefault("MPLBACKEND", "Agg")           # plots go to files
@@ -47,6 +48,11 @@ def pytest_configure(config):
         if not PART_RE.fullmatch(p):
             raise pytest.UsageError(f"--part {p}: write a part as 1.ii or a problem as 1")
     config._self_check = OrderedDict()
+    here = Path(config.invocation_params.dir)
+    if config.args_source == pytest.Config.ArgsSource.INVOCATION_DIR and \
+            re.fullmatch(r"Problem_[123]", here.name) and (config.rootpath / "tests").is_dir():
+        # `pytest` inside Problem_1 runs Problem 1's checks (the folder itself holds none).
+        config.args[:] = [str(config.rootpath / "tests" / f"problem_{here.name[-1]}")]
 
 
 def pytest_ignore_collect(collection_path, config):

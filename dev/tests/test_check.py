@@ -76,3 +76,10 @@ def test_unknown_part_and_missing_packages_say_so(starter, tmp_path):
     proc = subprocess.run([sys.executable, "-I", "-S", "check.py", "1.ii"], cwd=starter, capture_output=True,
                           text=True, timeout=120)
     assert proc.returncode == 2 and "pip install -r requirements.txt" in proc.stdout, proc.stdout + proc.stderr
+
+
+def test_pytest_inside_a_problem_folder_runs_that_problems_checks(starter):
+    proc = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q"], cwd=starter / "Problem_1",
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert "test_svm.py::" in proc.stdout and "problem_2" not in proc.stdout

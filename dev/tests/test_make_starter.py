@@ -96,8 +96,8 @@ def test_malformed_regions_are_rejected(body, problem):
 
 def test_grader_only_files_and_instructor_tools_stay_behind():
     files = {p.as_posix() for p in make_starter.kit_files()}
-    assert {"Problem_1/svm_tf.py", "tests/conftest.py", "tests/kit.py", "check.py"} <= files
-    assert not [f for f in files if f.endswith("_grading.py") or f == "tests/points.toml"]
+    assert {"Problem_1/svm_tf.py", "tests/kit.py", "tests/selfcheck.py", "check.py"} <= files
+    assert not [f for f in files if f.endswith("_grading.py") or f in ("tests/points.toml", "tests/conftest.py")]
     assert not [f for f in files if f.startswith(("dev/", "grader/"))]
 
 
@@ -206,7 +206,7 @@ def test_starter_ships_no_grader_internals(starter):
                     found.append(f"{p.relative_to(starter)}:{n}: {line.strip()[:120]}")
     assert not found, "the starter mentions the grader's internals:\n" + "\n".join(found)
     assert not (starter / "grader").exists()
-    assert "pytest_plugins = [\"selfcheck\"]" in (starter / "tests" / "conftest.py").read_text()
+    assert "pytest_plugins = [\"selfcheck\"]" in (starter / "conftest.py").read_text()
 
 
 def test_submission_tool_lists_the_graded_files():

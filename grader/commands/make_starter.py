@@ -37,13 +37,15 @@ from grader.regions import (END, LABEL_RE, START, Region, RegionError, find_regi
 # What a student gets: the Problem folders, the self-checks and the submission tool.
 TOP_LEVEL = ["Problem_1", "Problem_2", "Problem_3", "tests", "tools", "check.py", "README.md",
              "requirements.txt", "pyproject.toml", ".gitignore"]
-# Graders' files inside those: the points table (students' checks give none).
-INSTRUCTOR_ONLY = ["tests/points.toml"]
+# Graders' files inside those: the points table (students' checks give none) and the tests'
+# grading set-up (students get a conftest.py of their own, at the root).
+INSTRUCTOR_ONLY = ["tests/points.toml", "tests/conftest.py"]
 # Students get their own README (setup, data, commands, self-checks, submission), not this
 # repository's, and their own pytest set-up.
 STUDENT_README = REPO_ROOT / "grader" / "starter_README.md"
 STUDENT_FILES = {
-    "tests/conftest.py": '''"""The self-checks' pytest plugin (tests/selfcheck.py): `python check.py 1.ii`, or pytest."""
+    # At the root, so that `pytest` inside a Problem folder loads it too.
+    "conftest.py": '''"""The self-checks' pytest plugin (tests/selfcheck.py): `python check.py 1.ii`, or pytest."""
 pytest_plugins = ["selfcheck"]
 ''',
     "pyproject.toml": '''[project]
