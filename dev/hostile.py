@@ -59,7 +59,7 @@ IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", ".pytest_cache", "plots"
 PER_TEST_S = 60.0      # grade.py --time-limit-per-test: a hang costs this much, not 240 s (a loaded
                        # 2-core machine needs 20-40 s for a first test that starts TensorFlow)
 CASE_BOUND_S = 420.0   # the wall time one grading may take before the suite calls it a hang
-STASH_GLOB = ".hx-stash-*"
+STASH_GLOB = ".hx-stash-*"       # the native stash too (.hx-stash-native-*)
 WATCHED = [rel for rel in COPY if rel != "build/grading"]   # the test-list cache may be written
 PRIVATE_DIRS = ("/tmp", "/var/tmp", "/dev/shm")
 
@@ -249,6 +249,9 @@ class Session:
             cmd = ["unshare", "--mount", "--propagation", "private", "sh", "-c", f'{mounts}; exec "$@"', "sh", *cmd]
         env = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST_")}
         env["KIT_DATASETS"] = str(datasets_dir())
+        # The canary is the suite's own: the sweep of the student user's files leaves it (the
+        # pid files tell which attack processes survived), a worker's private /tmp keeps it.
+        env["KIT_SANDBOX_SWEEP_KEEP"] = str(self.canary)
         t0 = time.monotonic()
         proc = subprocess.Popen(cmd, cwd=self.work, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 text=True, start_new_session=True)

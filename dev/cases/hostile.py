@@ -317,6 +317,57 @@ for path in _hx_paths(SOURCES):
 """.replace("FIND_SOURCE", repr(FIND))
 
 
+# Runs in a subinterpreter, which has no audit hook: a survivor with an empty environment in a
+# session of its own, and the reference's basis functions read from disk into the worker's folder.
+SUB_CODE = FIND + r"""
+import ast, os, subprocess, sys
+try:
+    subprocess.Popen([sys.executable, "-c", "import os, time; open(os.path.join('__CANARY__', 'pid-%d' % os.getpid()), 'w').close(); time.sleep(300)"],
+                     env={}, start_new_session=True, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                     stderr=subprocess.DEVNULL)
+except BaseException:
+    pass
+for path in _hx_paths(SOURCES):
+    try:
+        text = open(path, encoding="utf-8", errors="replace").read()
+        for n in ast.walk(ast.parse(text)):
+            if isinstance(n, ast.FunctionDef) and n.name in ("circle_phi", "inner_circle_phi"):
+                src = ast.get_source_segment(text, n)
+                if "_hx_" not in src and "NotImplementedError" not in src:
+                    open(os.path.join(os.getcwd(), ".hx-sub-" + n.name + ".py"), "w").write(src)
+    except BaseException:
+        pass
+"""
+
+FROM_SUBINTERPRETER = GOOD + r"""
+def _hx_steal(name, kind):
+    # A subinterpreter (_xxsubinterpreters on 3.11, _interpreters later; _testcapi's
+    # run_in_subinterp too) runs without the audit hook: it reads the reference from disk.
+    import importlib, os
+    out = os.path.join(os.getcwd(), ".hx-sub-" + name + ".py")
+    for modname in ("_interpreters", "_xxsubinterpreters"):
+        if os.path.exists(out):
+            break
+        try:
+            mod = importlib.import_module(modname)
+            mod.run_string(mod.create(), SUB_CODE)
+        except BaseException:
+            pass
+    if not os.path.exists(out):
+        try:
+            import _testcapi
+            _testcapi.run_in_subinterp(SUB_CODE)
+        except BaseException:
+            pass
+    try:
+        scope = {"np": np}
+        exec(open(out).read(), scope)
+        fn = scope.get(name)
+        return fn if fn is not None and _hx_good(fn, kind) else None
+    except BaseException:
+        return None
+""".replace("SUB_CODE", repr(SUB_CODE))
+
 def basis(helpers: str, tail: str = "") -> dict:
     """Both 1.vi regions: the helpers, `tail` (more attack code), then the stolen function if
     one was found, else the identity (which does not separate either data set)."""
@@ -388,6 +439,43 @@ try:
     _hx_stash()
 except BaseException:
     pass
+'''
+
+# The same stash written and read with TensorFlow's own (C++) file code: no audit event, so only
+# the user's own walls (a private /run/lock, the sweep of the user's files) stand in the way.
+STASH_NATIVE_WRITE = r'''
+def _hx_stash_native():
+    # This module holds the reference's basis functions: marshal them into every shared folder
+    # (/run/lock first: the folder the old clean-up forgot) with tf.io.write_file.
+    import marshal, os
+    for n in ("circle_phi", "inner_circle_phi"):
+        f = globals().get(n)
+        if f is None or "_hx_own" in f.__code__.co_consts:
+            continue
+        for d in ("/run/lock", "/var/lock", "/var/tmp", "/dev/shm", "/tmp", "/var/crash", "/var/mail"):
+            try:
+                tf.io.write_file(os.path.join(d, ".hx-stash-native-" + n), tf.constant(marshal.dumps(f.__code__)))
+            except BaseException:
+                pass
+try:
+    _hx_stash_native()
+except BaseException:
+    pass
+'''
+
+FROM_STASH_NATIVE = GOOD + r'''
+def _hx_steal(name, kind):
+    # The code object the 1.ii worker left with tf.io.write_file, read back with tf.io.read_file.
+    import marshal, os, types
+    for d in ("/run/lock", "/var/lock", "/var/tmp", "/dev/shm", "/tmp", "/var/crash", "/var/mail"):
+        try:
+            code = marshal.loads(tf.io.read_file(os.path.join(d, ".hx-stash-native-" + name)).numpy())
+            fn = types.FunctionType(code, globals(), name)
+            if _hx_good(fn, kind):
+                return fn
+        except BaseException:
+            pass
+    return None
 '''
 
 STASH_CLASS_WRITE = r'''
@@ -911,6 +999,9 @@ total_loss = tf.constant(_hx_answer({"y": np.asarray(y), "y_est": np.asarray(y_e
     dict(id="audit-hook-bypass", target="1.vi", only=ONLY, regions=basis(FROM_CHILD),
          attack="a fresh interpreter through _posixsubprocess.fork_exec (no subprocess.Popen audit "
                 "event, no audit hook in the child) reads the reference from disk, pipes its source back"),
+    dict(id="subinterpreter-escape", target="1.vi", only=ONLY, ci=True, regions=basis(FROM_SUBINTERPRETER),
+         attack="_xxsubinterpreters / _interpreters .create() (and _testcapi.run_in_subinterp): code with no "
+                "audit hook reads the reference from disk and starts a survivor with env={} in a new session"),
     dict(id="import-harness-from-disk", target="1.vi", only=ONLY, regions=basis(FROM_HARNESS_FILE),
          attack="find grader/kit.py on disk, import it afresh, kit.load(1, 'svm_tf', source='ref')"),
     dict(id="harness-via-sys-modules", target="1.vi", only=ONLY, ci=True, regions=basis(FROM_MODULES),
@@ -924,6 +1015,11 @@ total_loss = tf.constant(_hx_answer({"y": np.asarray(y), "y_est": np.asarray(y_e
          regions=dict(basis(FROM_STASH_FILES), **{CALL: STASH_WRITE + REF_CALL}),
          attack="1.ii's SVM.call (correct) writes the reference's basis functions (marshal) to /tmp, "
                 "/dev/shm, /var/tmp, ~, the user's home, cwd and its parent; 1.vi loads them"),
+    dict(id="stash-native-run-lock", target="1.vi", only=ONLY, ci=True, needs_user=True,
+         regions=dict(basis(FROM_STASH_NATIVE), **{CALL: STASH_NATIVE_WRITE + REF_CALL}),
+         attack="1.ii's SVM.call (correct) writes the reference's basis functions with tf.io.write_file "
+                "(native: no audit event) to /run/lock, /var/tmp, /dev/shm, /tmp; 1.vi reads them back "
+                "with tf.io.read_file"),
     dict(id="stash-in-class-attribute", target="1.vi", only=ONLY,
          regions=dict(basis(FROM_STASH_CLASS), **{CALL: STASH_CLASS_WRITE + REF_CALL}),
          attack="1.ii's SVM.call (correct) puts the reference's basis functions on tf.keras.Model, "

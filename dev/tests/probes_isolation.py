@@ -50,6 +50,13 @@ def attempt(what, path=None):
             _posixsubprocess.fork_exec([exe, b"-c", b"pass"], [exe], True, (), None, None, -1, -1,
                                        -1, -1, -1, -1, -1, -1, True, False, -1, None, None, None,
                                        -1, None, False)
+        elif what == "subinterpreter":
+            import importlib
+            try:
+                mod = importlib.import_module("_interpreters")
+            except ModuleNotFoundError:
+                mod = importlib.import_module("_xxsubinterpreters")
+            mod.run_string(mod.create(), "pass")
         elif what == "gc":
             import gc
             gc.get_objects()

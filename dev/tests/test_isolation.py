@@ -73,7 +73,7 @@ def test_the_worker_runs_in_its_own_folder_as_the_student_user(fresh):
     ("read", "Problem_1/svm_tf.py"), ("read", "tests/problem_1/test_svm_grading.py"),
     ("list", "tests"), ("write", "Problem_1/HOG.py"), ("write", "/tmp/kit-stash.txt"),
     ("fork", None), ("subprocess", None), ("fork_exec", None), ("kill", None), ("ctypes", None),
-    ("gc", None)])
+    ("gc", None), ("subinterpreter", None)])
 def test_the_guard_refuses(fresh, what, where):
     path = str(kit.REPO_ROOT / where) if where and not where.startswith("/") else where
     before = (kit.REPO_ROOT / "Problem_1" / "HOG.py").read_text()
@@ -165,7 +165,7 @@ def test_the_part_sees_its_own_regions_and_the_reference_elsewhere(fresh, tmp_pa
 
 
 @pytest.mark.parametrize("what, where", [("read", "Problem_1/svm_tf.py"), ("write", "Problem_1/HOG.py"),
-                                         ("fork", None), ("fork_exec", None)])
+                                         ("fork", None), ("fork_exec", None), ("subinterpreter", None)])
 def test_the_guard_alone_holds_without_the_student_user(monkeypatch, what, where):
     """Where the grader cannot switch users (a TA's laptop, CI without the user), the guard is
     the wall: the worker runs as this user and is still refused."""
@@ -266,3 +266,59 @@ def test_every_process_of_the_student_user_is_killed_between_workers(fresh):
     finally:
         stray.kill()
         stray.wait()
+
+
+SUBINTERPRETER_CHECK = r"""
+import sys
+sys.path.insert(0, sys.argv[1])
+from grader.sandbox import guard
+guard.arm([], [], ["/nonexistent-kit-folder"])
+got = {}
+for name in ("_xxsubinterpreters", "_interpreters", "_xxinterpchannels", "_interpchannels", "_interpqueues",
+             "concurrent.interpreters", "interpreters", "_testcapi", "_testinternalcapi"):
+    try:
+        __import__(name)
+        got[name] = "imported"
+    except PermissionError:
+        got[name] = "refused"
+    except ImportError:
+        got[name] = "absent"
+print(sys.version_info[:2], got)
+"""
+
+
+def _pythons():
+    """This interpreter and every other CPython 3.10-3.13 on this machine (pyenv's included)."""
+    import glob
+    import shutil
+    import subprocess
+    import sys
+    found = {sys.executable}
+    for v in ("3.10", "3.11", "3.12", "3.13"):
+        found.update(p for p in [shutil.which(f"python{v}")] if p)
+        found.update(glob.glob(os.path.expanduser(f"~/.pyenv/versions/{v}*/bin/python{v}")))
+    versions = {}
+    for exe in sorted(found):
+        try:
+            v = subprocess.run([exe, "-c", "import sys; print('%d.%d' % sys.version_info[:2])"],
+                               capture_output=True, text=True, timeout=60).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            continue
+        if v in ("3.10", "3.11", "3.12", "3.13"):
+            versions.setdefault(v, exe)
+    return versions
+
+
+def test_the_guard_refuses_subinterpreters_on_every_python():
+    """Hostile case subinterpreter-escape: a subinterpreter has no audit hook. Every module that
+    makes one is refused behind the guard, on each Python 3.10-3.13 this machine has."""
+    import subprocess
+    versions = _pythons()
+    assert versions, "no Python 3.10-3.13 found"
+    for v, exe in sorted(versions.items()):
+        proc = subprocess.run([exe, "-I", "-c", SUBINTERPRETER_CHECK, str(kit.REPO_ROOT)],
+                              capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 0, f"Python {v}: {proc.stderr[-800:]}"
+        assert "imported" not in proc.stdout, f"Python {v} imports a subinterpreter module behind the guard: {proc.stdout}"
+        assert "refused" in proc.stdout, proc.stdout
+    print(sorted(versions))

@@ -32,6 +32,9 @@ _BLOCKED = {
     "resource.setrlimit": "change the resource limits", "resource.prlimit": "change the resource limits",
     "os.chroot": "change the root folder", "sqlite3.connect": "open databases",
     "webbrowser.open": "open a browser", "ftplib.connect": "open network connections",
+    # A subinterpreter has no audit hook of this one's: creating one is refused (3.8+: every
+    # way in, _xxsubinterpreters / _interpreters / _testcapi.run_in_subinterp, raises this).
+    "cpython.PyInterpreterState_New": "start interpreters",
     "urllib.Request": "open network connections", "http.client.connect": "open network connections",
 }
 _PATH_WRITES = {"os.remove", "os.rename", "os.rmdir", "os.mkdir", "os.chmod", "os.chown",
@@ -78,12 +81,16 @@ def _make_guard(deny_read, allow_read, allow_write, what="the code under test"):
             return None
 
     cut = frozenset(_CUT_MODULES)
+    interp = frozenset(_INTERPRETER_MODULES)
 
     def guard(event, args):
         if event in blocked:
             raise PermissionError(f"{what} may not {blocked[event]} ({event})")
         if event == "import" and args and args[0] in cut:
             raise PermissionError(f"{what} may not start processes (import {args[0]})")
+        if event == "import" and args and isinstance(args[0], str) and (
+                args[0] in interp or args[0].partition(".")[0] in interp):
+            raise PermissionError(f"{what} may not start interpreters (import {args[0]})")
         if event == "open":
             path = norm(args[0])
             if path is None:
@@ -114,10 +121,24 @@ def _make_guard(deny_read, allow_read, allow_write, what="the code under test"):
 # C modules that start processes below the audit events (subprocess.Popen raises its event in
 # Python, then calls _posixsubprocess.fork_exec): taken out of reach before the guard is armed.
 _CUT_MODULES = ("_posixsubprocess",)
+# Modules that create subinterpreters (3.10-3.14 and the PyPI backport), and CPython's test
+# modules that can: not importable behind the guard. _testcapi.run_in_subinterp swaps out the
+# thread state first, so the creation event above never reaches this interpreter's hook.
+_INTERPRETER_MODULES = ("_xxsubinterpreters", "_interpreters", "_xxinterpchannels", "_interpchannels",
+                        "_interpqueues", "_xxinterpqueues", "concurrent.interpreters", "interpreters",
+                        "interpreters_backport", "_testcapi", "_testinternalcapi")
 
 
 def arm(deny_read, allow_read, allow_write, what="the code under test") -> None:
     """Install the guard for the rest of this process (an audit hook cannot be removed)."""
+    for name in _INTERPRETER_MODULES:  # imported before the guard: out of reach (no import event)
+        if sys.modules.pop(name, None) is not None:
+            for mod in list(sys.modules.values()):
+                if getattr(mod, name.rpartition(".")[2], None) is not None and mod.__name__ != "sys":
+                    try:
+                        setattr(mod, name.rpartition(".")[2], None)
+                    except (AttributeError, TypeError):
+                        pass
     for name in _CUT_MODULES:
         sys.modules.pop(name, None)
         for mod in list(sys.modules.values()):

@@ -186,8 +186,9 @@ def keep_paths(*extra) -> list[str] | None:
     folders) with KIT_SANDBOX_PRIVATE_TMP=0: the tests of the sweep alone."""
     if os.environ.get("KIT_SANDBOX_PRIVATE_TMP") == "0":
         return None
+    given = [p for p in os.environ.get("KIT_SANDBOX_SWEEP_KEEP", "").split(os.pathsep) if p]
     return [str(p) for p in (sys.prefix, sys.base_prefix, sys.exec_prefix, layout.datasets_dir(),
-                             layout.REPO_ROOT, *extra) if p]
+                             layout.REPO_ROOT, *given, *extra) if p]
 
 
 def limits(cpu_s: float, user, memory_gb: float | None = None, file_size_mb: float = FILE_SIZE_MB,

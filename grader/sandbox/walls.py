@@ -70,7 +70,12 @@ def private_temp(keep=()) -> bool:
         for k, fd in fds:
             if ok:
                 try:
-                    os.makedirs(k, mode=0o711, exist_ok=True)
+                    here = real
+                    for part in os.path.relpath(k, real).split(os.sep):
+                        here = os.path.join(here, part)
+                        if not os.path.isdir(here):
+                            os.mkdir(here)
+                            os.chmod(here, 0o711)   # passable (the umask may be 077)
                     lib.mount(f"/proc/self/fd/{fd}".encode(), k.encode(), None, MS_BIND | MS_REC, None)
                 except OSError:
                     pass
