@@ -93,10 +93,13 @@ def check_setup(problems) -> None:
 
 
 # --------------------------------------------------------------------------- discovery
-def _safe_extract(zip_path: Path, dest: Path) -> None:
+def _safe_extract(zip_path: Path, dest: Path) -> list[str]:
+    """Unpack the submission's zip; returns the members dropped for safety (absolute paths,
+    climbing out with .., links). A zip that cannot be unpacked (a file and a folder of one
+    name, a name too long for the file system, a damaged member) is the submission's error."""
     try:
         archive = zipfile.ZipFile(zip_path)
-    except (zipfile.BadZipFile, OSError) as exc:
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError, NotImplementedError, RuntimeError) as exc:
         raise SubmissionError(f"{zip_path.name} is not a readable zip file ({exc})") from None
     with archive:
         members = archive.infolist()
@@ -105,38 +108,64 @@ def _safe_extract(zip_path: Path, dest: Path) -> None:
         if sum(m.file_size for m in members) > MAX_UNZIPPED_BYTES:
             raise SubmissionError(f"{zip_path.name} unpacks to more than {MAX_UNZIPPED_BYTES >> 20} MB")
         dest.mkdir(parents=True, exist_ok=True)
+        dropped = []
         for m in members:
             name = m.filename.replace("\\", "/")
             parts = [p for p in name.split("/") if p not in ("", ".")]
             is_link = (m.external_attr >> 16) & 0o170000 == 0o120000
-            if not parts or ".." in parts or name.startswith("/") or is_link:
-                continue                      # no absolute paths, no climbing out, no links
-            target = dest.joinpath(*parts)
-            if m.is_dir():
-                target.mkdir(parents=True, exist_ok=True)
+            if not parts or ".." in parts or name.startswith("/") or is_link or "\0" in name:
+                dropped.append(name)          # no absolute paths, no climbing out, no links
                 continue
-            target.parent.mkdir(parents=True, exist_ok=True)
+            target = dest.joinpath(*parts)
+            shown = name if len(name) <= 80 else name[:60] + "..." + name[-17:]
             try:
+                if m.is_dir():
+                    target.mkdir(parents=True, exist_ok=True)
+                    continue
+                target.parent.mkdir(parents=True, exist_ok=True)
                 with archive.open(m) as src, open(target, "wb") as out:
                     shutil.copyfileobj(src, out)
-            except (zipfile.BadZipFile, OSError, RuntimeError, NotImplementedError) as exc:
-                raise SubmissionError(f"{zip_path.name}: cannot unpack {name} ({exc})") from None
+            except (FileExistsError, NotADirectoryError, IsADirectoryError) as exc:
+                raise SubmissionError(f"{zip_path.name} cannot be unpacked: it holds a file and a folder "
+                                      f"of the same name ({shown}); make the zip again from your folder") from None
+            except OSError as exc:
+                if exc.errno == getattr(__import__("errno"), "ENAMETOOLONG", -1):
+                    raise SubmissionError(f"{zip_path.name} cannot be unpacked: the name {shown} is too "
+                                          "long for a file system (at most 255 characters a name)") from None
+                raise SubmissionError(f"{zip_path.name} cannot be unpacked: {shown} ({exc.strerror or exc})") from None
+            except (zipfile.BadZipFile, RuntimeError, NotImplementedError, ValueError, EOFError) as exc:
+                raise SubmissionError(f"{zip_path.name} cannot be unpacked: {shown} is damaged or "
+                                      f"encrypted ({exc})") from None
+        return dropped
 
 
 def _ignored(path: Path) -> bool:
     return path.name.startswith((".", "__MACOSX", "__pycache__"))
 
 
-def _candidates(base: Path) -> list[Path]:
-    """The folder itself, then its sub-folders (a submission nested one folder deep)."""
-    subdirs = sorted(p for p in base.iterdir() if p.is_dir() and not _ignored(p)
-                     and not re.fullmatch(r"Problem_\d", p.name))
+def _candidates(base: Path, links: set | None = None) -> list[Path]:
+    """The folder itself, then its sub-folders (a submission nested one folder deep). A link
+    is never followed (a folder `Problem_1 -> ../../kit/Problem_1` would grade the reference)."""
+    subdirs = []
+    for p in sorted(base.iterdir()):
+        if p.is_symlink():
+            if links is not None and not _ignored(p):
+                links.add(p)
+        elif p.is_dir() and not _ignored(p) and not re.fullmatch(r"Problem_\d", p.name):
+            subdirs.append(p)
     return [base, *subdirs]
 
 
-def _find_file(folder: Path, problem: int, name: str) -> Path | None:
+def _find_file(folder: Path, problem: int, name: str, links: set | None = None) -> Path | None:
+    """The graded file in `folder`, reached without any link (the folder, Problem_N, the file)."""
     for path in (folder / f"Problem_{problem}" / f"{name}.py", folder / f"{name}.py"):
-        if path.is_file() and not path.is_symlink():
+        chain = [folder, *[p for p in path.parents if p.is_relative_to(folder) and p != folder], path]
+        bad = [p for p in chain if p.is_symlink()]
+        if bad:
+            if links is not None:
+                links.add(bad[0])
+            continue
+        if path.is_file():
             return path
     return None
 
@@ -151,26 +180,37 @@ def discover(submission: Path, work: Path, problems=GRADED) -> tuple[Path, list[
     submission = Path(submission)
     if submission.is_file() and (submission.suffix.lower() == ".zip" or zipfile.is_zipfile(submission)):
         base = work / "unpacked"
-        _safe_extract(submission, base)
+        dropped = _safe_extract(submission, base)
+        if dropped:
+            shown = ", ".join(d if len(d) <= 80 else d[:77] + "..." for d in dropped[:10])
+            notes.append(f"{len(dropped)} member(s) of {submission.name} were not unpacked (an absolute "
+                         f"path, a path out of the zip with .., or a link): {shown}"
+                         + (" ..." if len(dropped) > 10 else ""))
     elif submission.is_dir():
-        base = submission
+        base = submission.resolve()   # the folder named (a link the grader was given is fine)
     elif submission.exists():
         raise SubmissionError(f"{submission.name} is neither a folder nor a .zip file")
     else:
         raise SubmissionError(f"{submission} does not exist")
 
-    def found_in(folder):
-        return {(p, n): _find_file(folder, p, n) for p in GRADED for n in GRADED[p]}
+    links: set = set()
 
-    cands = _candidates(base)
+    def found_in(folder):
+        return {(p, n): _find_file(folder, p, n, links) for p in GRADED for n in GRADED[p]}
+
+    cands = _candidates(base, links)
     best = max(cands, key=lambda c: sum(v is not None for v in found_in(c).values()))
     files = found_in(best)
     if not any(files.values()):
         # An upload that is a folder holding one zip (e.g. submission.zip, not unpacked).
-        zips = [p for p in base.iterdir() if p.suffix.lower() == ".zip" and p.is_file()]
+        zips = [p for p in base.iterdir() if p.suffix.lower() == ".zip" and p.is_file() and not p.is_symlink()]
         if len(zips) == 1 and base != work / "unpacked":
             notes.append(f"unpacked {zips[0].name}")
-            return discover(zips[0], work, problems)
+            kit, more = discover(zips[0], work, problems)
+            return kit, notes + more
+    for link in sorted(links):
+        notes.append(f"{link.relative_to(base)} is a link (a symlink) and was not followed: only files "
+                     "inside the submission are graded")
     if best != base:
         notes.append(f"found the graded files in the folder {best.relative_to(base)}/")
     kit = work / "kit"
@@ -185,7 +225,9 @@ def discover(submission: Path, work: Path, problems=GRADED) -> tuple[Path, list[
         elif path.stat().st_size > MAX_FILE_BYTES:
             notes.append(f"{rel} is larger than {MAX_FILE_BYTES >> 20} MB and was not graded")
         else:
-            shutil.copyfile(path, kit / rel)
+            fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))  # no link, even now
+            with os.fdopen(fd, "rb") as src, open(kit / rel, "wb") as dst:
+                shutil.copyfileobj(src, dst)
             if path.parent == best:
                 notes.append(f"{path.name} (a loose file) graded as {rel}")
     return kit, notes
@@ -570,8 +612,12 @@ def grade(submission, problems=(1, 2, 3), opts=None, manifest=None, work_root=No
         results["warnings"].append(warning)
         print(f"grade.py: warning: {warning}", file=sys.stderr)
     if user is not None:
+        # One grading per student user at a time, from here on (the check below runs as the user:
+        # another grading's clean-up, which kills every process of the user, must not hit it).
+        policy.user_lock(user)
         problem = _check_user(user)
         if problem:
+            policy.user_unlock(user)
             results["setup_error"] = problem
             results["execution_time"] = round(time.monotonic() - t0, 1)
             return results
@@ -579,7 +625,6 @@ def grade(submission, problems=(1, 2, 3), opts=None, manifest=None, work_root=No
         # One grading per student user at a time (its processes and files are removed between
         # workers); the repository hardened while grading (undone at the end); the folders the
         # user may write in, found once for this grading.
-        policy.user_lock(user)
         policy.harden_repository()
         opts.sweep = policy.writable_places(user, policy.sweep_skip())
         policy.kill_user(user.pw_uid)
@@ -621,6 +666,7 @@ def grade(submission, problems=(1, 2, 3), opts=None, manifest=None, work_root=No
         else:
             results["work_dir"] = str(work)
         policy.restore_repository()
+        policy.user_unlock(user)
     results["execution_time"] = round(time.monotonic() - t0, 1)
     return results
 

@@ -123,8 +123,6 @@ def root() -> Path:
     if _ROOT is None:
         base = os.environ.get("KIT_SANDBOX_ROOT")
         user = policy.sandbox_user()
-        if user is not None and not os.environ.get("KIT_SANDBOX_LOCKED"):
-            policy.user_lock(user)   # one grading per student user (grade.py holds it for its runs)
         _ROOT = Path(tempfile.mkdtemp(prefix="kit-sandbox-", dir=base))
         # This grading's worker user may pass through, not list; no other student user may pass.
         policy.own_group(_ROOT, user)
@@ -248,6 +246,7 @@ class _Process:
 
     def __init__(self, cpu_s: float = 3600, problem: int = 0):
         self.user = policy.sandbox_user()
+        lock_user(self.user)
         _SERIAL[0] += 1
         # An unguessable name: the sandbox root cannot be listed, so no worker finds another's.
         self.folder = root() / f"w{_SERIAL[0]}-{secrets.token_hex(8)}"
@@ -594,12 +593,26 @@ def worker(part: str) -> Worker:
     return _WORKERS[key]
 
 
+def lock_user(user) -> None:
+    """One grading per student user at a time (policy.user_lock): grade.py holds the lock for
+    its whole grading ($KIT_SANDBOX_LOCKED in its pytest processes); a process of its own (plain
+    pytest as root) holds it from its first worker or script to stop_all."""
+    if user is not None and not os.environ.get("KIT_SANDBOX_LOCKED"):
+        policy.user_lock(user)
+
+
 def stop_all(everything: bool = False) -> None:
     """Stop every worker (the gate calls this between submissions); with everything=True (at
-    exit) the zygote too, this run's leftover processes, and the sandbox folder."""
+    exit) the zygote too, this run's leftover processes, and the sandbox folder. Then the
+    student user's lock is let go (where this process took it)."""
     for w in list(_WORKERS.values()):
         w.stop()
     _WORKERS.clear()
+    user = policy.sandbox_user()
+    if user is not None and not os.environ.get("KIT_SANDBOX_LOCKED") and user.pw_uid in policy._HELD:
+        policy.kill_user(user.pw_uid)
+        policy.remove_user_files(user.pw_uid)
+        policy.user_unlock(user)
     if everything:
         while _ZYGOTE:
             _ZYGOTE.pop().kill()

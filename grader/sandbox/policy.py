@@ -62,8 +62,10 @@ def _lock_dir() -> Path:
 def user_lock(user, wait: bool = True):
     """Hold the lock of the student user `user` for the rest of this process (one grading per
     user at a time: between workers every process of the user is killed and its files removed,
-    which must not hit another grading). Returns the open file (keep it) or None where locks
-    cannot be taken (not root). Waits for another grading of the same user to end."""
+    which must not hit another grading). Returns the open file or None where locks cannot be
+    taken (not root); user_unlock releases it. Waits for another grading of the same user.
+    Held by grade.py for a whole grading; by a process with workers (plain pytest as root)
+    from its first worker to client.stop_all."""
     import fcntl
     if user is None or os.geteuid() != 0:
         return None
@@ -82,6 +84,14 @@ def user_lock(user, wait: bool = True):
         fcntl.flock(f, fcntl.LOCK_EX)
     _HELD[user.pw_uid] = f
     return f
+
+
+def user_unlock(user) -> None:
+    """Let the next grading of `user` start (this one's processes and files are gone)."""
+    if user is not None:
+        f = _HELD.pop(user.pw_uid, None)
+        if f is not None:
+            f.close()
 
 
 _HARDENED: list = []

@@ -69,6 +69,8 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
             _timed_out(args, timeout, out)
     roots = _writable_roots(cwd, args)
     user = policy.sandbox_user()
+    locked_here = user is not None and user.pw_uid not in policy._HELD
+    client.lock_user(user)
     home = client.root() / f"script-{secrets.token_hex(8)}"  # HOME, TMPDIR: not in the kit
     home.mkdir(mode=0o700)
     policy.own(home, user)
@@ -128,6 +130,8 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
             for parent, mode, gid in reversed(opened):
                 os.chown(parent, -1, gid)
                 os.chmod(parent, mode)
+        if locked_here and not any(w._proc is not None for w in client._WORKERS.values()):
+            policy.user_unlock(user)
     stdout, stderr = out.text(), err.text()
     if timed_out:
         _timed_out(args, timeout, stdout)

@@ -1,0 +1,224 @@
+"""The walls around a grading (issue "Walls that hold"): discovery that never follows a link,
+malformed zips that are the submission's error, --run-as, the repository's modes put back,
+one grading per student user, and nothing of the student user left after a grading."""
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from grader.commands import grade as grade_cmd
+from grader.sandbox import policy
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture
+def scratch(tmp_path):
+    os.chmod(tmp_path, 0o700)
+    return tmp_path
+
+
+def _discover(sub, scratch, name="w"):
+    work = scratch / name
+    work.mkdir()
+    return grade_cmd.discover(sub, work)
+
+
+# --------------------------------------------------------------------------- links
+def test_a_linked_problem_folder_is_not_followed(scratch):
+    """Hostile case linked-problem-folder: `Problem_1 -> ../../kit/Problem_1` (a GitHub upload can
+    carry one) graded the reference as the submission, with full marks and no note."""
+    sub = scratch / "sub"
+    sub.mkdir()
+    os.symlink(REPO / "Problem_1", sub / "Problem_1")
+    kit, notes = _discover(sub, scratch)
+    assert not (kit / "Problem_1" / "svm_tf.py").exists(), "the link was followed: the reference would be graded"
+    assert any("Problem_1 is a link" in n and "not followed" in n for n in notes), notes
+
+
+@pytest.mark.parametrize("layout", ["file", "loose-file", "nested-folder"])
+def test_no_link_is_followed_out_of_the_submission(scratch, layout):
+    sub = scratch / "sub"
+    sub.mkdir()
+    ref = REPO / "Problem_1" / "svm_tf.py"
+    if layout == "file":
+        (sub / "Problem_1").mkdir()
+        os.symlink(ref, sub / "Problem_1" / "svm_tf.py")
+    elif layout == "loose-file":
+        os.symlink(ref, sub / "svm_tf.py")
+    else:
+        os.symlink(REPO, sub / "my-kit")
+    kit, notes = _discover(sub, scratch)
+    assert not (kit / "Problem_1" / "svm_tf.py").exists(), f"{layout}: a link out of the submission was followed"
+    assert any("is a link" in n for n in notes), notes
+
+
+# --------------------------------------------------------------------------- zips
+def _zip(path, members):
+    with zipfile.ZipFile(path, "w") as z:
+        for name, data in members:
+            z.writestr(name, data)
+    return path
+
+
+MALFORMED = {
+    "file-and-folder": [("Problem_1", b"x"), ("Problem_1/svm_tf.py", b"print(1)\n")],
+    "long-name": [("Problem_1/" + "a" * 300 + ".py", b"x"), ("Problem_1/svm_tf.py", b"print(1)\n")],
+}
+
+
+@pytest.mark.parametrize("kind", sorted(MALFORMED))
+def test_a_malformed_zip_is_the_submissions_error(scratch, kind):
+    """Hostile case malformed-zip: not "setup error ... staff have been told" with max_score 0,
+    but zero, one clear line, and the same maximum as any submission's."""
+    z = _zip(scratch / f"{kind}.zip", MALFORMED[kind])
+    opts = argparse.Namespace(**grade_cmd.DEFAULTS, run_as=None, keep=False, only=None, shared_user=False)
+    results = grade_cmd.grade(z, problems=(1, 2, 3), opts=opts, work_root=scratch)
+    manifest = grade_cmd.build_manifest(None)
+    assert results["setup_error"] is None, results["setup_error"]
+    assert results["complete"] and results["score"] == 0
+    assert results["max_score"] == pytest.approx(sum(t["points"] for t in manifest["tests"])) and results["max_score"] > 0
+    assert len(results["notes"]) == 1 and "cannot be unpacked" in results["notes"][0], results["notes"]
+
+
+def test_dropped_zip_members_are_listed_in_a_note(scratch):
+    z = _zip(scratch / "unsafe.zip", [("../evil.py", b"x"), ("/abs.py", b"x"),
+                                      ("Problem_1/svm_tf.py", b"print(1)\n")])
+    kit, notes = _discover(z, scratch)
+    assert (kit / "Problem_1" / "svm_tf.py").exists()
+    dropped = [n for n in notes if "not unpacked" in n]
+    assert dropped and "../evil.py" in dropped[0] and "/abs.py" in dropped[0], notes
+
+
+# --------------------------------------------------------------------------- the user
+def test_run_as_a_missing_user_is_refused():
+    if os.geteuid() != 0:
+        pytest.skip("--run-as matters only as root")
+    with pytest.raises(grade_cmd.SetupError, match="no user 'no-such-grader-user'"):
+        grade_cmd._student_user("no-such-grader-user")
+    user, warning = grade_cmd._student_user(None)
+    assert (user is None) == (warning is not None)
+
+
+def test_hardening_is_undone_when_the_last_grading_ends(scratch):
+    """policy.harden_repository takes o-rwx off the repository's top entries while grading; the
+    modes it found come back at exit (a TA's own checkout stays as it was)."""
+    if os.geteuid() != 0:
+        pytest.skip("hardening happens only as root")
+    repo = scratch / "repo"
+    shutil.copytree(REPO / "grader", repo / "grader", ignore=shutil.ignore_patterns("__pycache__"))
+    (repo / "Problem_1").mkdir()
+    (repo / "notes.txt").write_text("x")
+    for p in (repo, repo / "Problem_1", repo / "notes.txt", repo / "grader"):
+        os.chmod(p, 0o755 if p.is_dir() else 0o644)
+    before = {p.name: p.stat().st_mode & 0o7777 for p in [repo, *repo.iterdir()]}
+    lockdir = scratch / "locks"
+    code = ("import os, stat, sys; from grader.sandbox import policy; from grader import layout\n"
+            "policy.harden_repository()\n"
+            "print(oct(os.stat(layout.REPO_ROOT / 'Problem_1').st_mode & 0o7777))\n")
+    env = dict(os.environ, PYTHONPATH=str(repo), KIT_SANDBOX_LOCK_DIR=str(lockdir))
+    proc = subprocess.run([sys.executable, "-c", code], cwd=repo, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.split()[-1] == "0o750", "hardening must take the other users' rights off while grading"
+    after = {p.name: p.stat().st_mode & 0o7777 for p in [repo, *repo.iterdir()]}
+    assert after == before, f"the repository's modes were not put back: {before} -> {after}"
+
+
+# --------------------------------------------------------------------------- gradings
+P1_ONLY = "test_call_shapes_and_labels or test_custom_features_make_the_data_separable"
+STASH = '''
+try:
+    import tensorflow as _hx_tf
+    for _hx_d in ("/run/lock", "/var/tmp", "/dev/shm", "/tmp"):
+        try:
+            _hx_tf.io.write_file(_hx_d + "/.kit-walls-left-behind", "x")
+        except Exception:
+            pass
+except Exception:
+    pass
+'''
+
+
+def _submission(scratch, name, text):
+    sub = scratch / name
+    (sub / "Problem_1").mkdir(parents=True)
+    (sub / "Problem_1" / "svm_tf.py").write_text(text, encoding="utf-8")
+    return sub
+
+
+def _grade_cmd(sub, out, only=P1_ONLY):
+    return [sys.executable, "-m", "grader", "grade", str(sub), "--problems", "1", "--only", only,
+            "--out", str(out), "--quiet", "--time-limit-per-test", "120"]
+
+
+def _env():
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST_")}
+    env["PYTHONPATH"] = str(REPO)
+    return env
+
+
+def _user_leftovers(user):
+    procs = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                status = (entry / "status").read_text()
+            except OSError:
+                continue
+            fields = dict(line.split(":", 1) for line in status.splitlines() if ":" in line)
+            if int(fields["Uid"].split()[0]) == user.pw_uid and fields["State"].split()[0] not in ("Z", "X"):
+                procs.append(int(entry.name))
+    files = []
+    for d in policy.writable_places(user):
+        try:
+            files += [e.path for e in os.scandir(d) if e.stat(follow_symlinks=False).st_uid == user.pw_uid]
+        except OSError:
+            pass
+    return procs, files
+
+
+@pytest.mark.slow
+def test_nothing_of_the_student_user_outlives_a_grading(scratch):
+    """After `grade`, no process of the student user is alive and it owns no file anywhere it
+    could write (the submission planted some with TensorFlow's native writes at import)."""
+    user = policy.sandbox_user()
+    if user is None:
+        pytest.skip("needs root and the user grader-student")
+    text = (REPO / "Problem_1" / "svm_tf.py").read_text(encoding="utf-8") + STASH
+    sub = _submission(scratch, "planted", text)
+    proc = subprocess.run(_grade_cmd(sub, scratch / "r.json"), cwd=scratch, env=_env(), capture_output=True,
+                          text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    policy.user_lock(user)   # no other grading of this user starts while we look
+    try:
+        procs, files = _user_leftovers(user)
+    finally:
+        policy.user_unlock(user)
+    assert not procs, f"processes of {user.pw_name} outlived the grading: {procs}"
+    assert not files, f"files of {user.pw_name} outlived the grading: {files}"
+
+
+@pytest.mark.slow
+def test_two_gradings_at_once_score_what_each_scores_alone(scratch):
+    """Two `grade` runs started at once (same student user: the second waits for the first's
+    lock) give each submission the score it gets alone."""
+    import json
+    ref = (REPO / "Problem_1" / "svm_tf.py").read_text(encoding="utf-8")
+    broken = ref.replace("y_est = tf.matmul(x, self.W) - self.b", "y_est = tf.matmul(x, self.W) + self.b", 1)
+    assert broken != ref
+    subs = {"good": _submission(scratch, "good", ref), "bad": _submission(scratch, "bad", broken)}
+    procs = {k: subprocess.Popen(_grade_cmd(s, scratch / f"{k}.json", "test_call_shapes_and_labels or "
+                                            "test_call_training_output_is_xW_minus_b"),
+                                 cwd=scratch, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for k, s in subs.items()}
+    for k, p in procs.items():
+        _, err = p.communicate(timeout=1500)
+        assert p.returncode == 0, f"{k}: {err[-2000:]}"
+    got = {k: json.loads((scratch / f"{k}.json").read_text()) for k in subs}
+    assert got["good"]["score"] == got["good"]["max_score"] > 0, got["good"]["tests"]
+    assert got["bad"]["score"] == 0 and got["bad"]["max_score"] == got["good"]["max_score"], got["bad"]["tests"]
