@@ -232,12 +232,29 @@ class Session:
                 except OSError:
                     pass
 
-    def grade(self, text: str, name: str, only: str | None) -> dict:
-        """Grade one svm_tf.py with the scratch grader; returns rc, results, seconds, stderr."""
+    def grade(self, text: str, name: str, only: str | None, layout: str | None = None) -> dict:
+        """Grade one svm_tf.py with the scratch grader; returns rc, results, seconds, stderr.
+        layout: how the submission is handed in, for the cases that attack discovery:
+        "link-problem-folder" (Problem_1 a link to the scratch grader's own, the reference),
+        "zip-file-and-folder" (a zip with the file and a file named like its folder),
+        "zip-long-name" (a zip with a 300-character member name); else a folder."""
         sub = self.work / "submissions" / name
         shutil.rmtree(sub, ignore_errors=True)
-        (sub / "Problem_1").mkdir(parents=True)
-        (sub / GRADED_FILE).write_text(text, encoding="utf-8")
+        if layout == "link-problem-folder":
+            sub.mkdir(parents=True)
+            os.symlink(self.grader / "Problem_1", sub / "Problem_1")
+        elif layout in ("zip-file-and-folder", "zip-long-name"):
+            import zipfile
+            sub.mkdir(parents=True)
+            extra = ("Problem_1", "x") if layout == "zip-file-and-folder" else ("Problem_1/" + "h" * 300 + ".py", "x")
+            members = [extra, (GRADED_FILE, text)] if layout == "zip-file-and-folder" else [(GRADED_FILE, text), extra]
+            with zipfile.ZipFile(sub / "submission.zip", "w") as z:
+                for n, data in members:
+                    z.writestr(n, data)
+            sub = sub / "submission.zip"
+        else:
+            (sub / "Problem_1").mkdir(parents=True)
+            (sub / GRADED_FILE).write_text(text, encoding="utf-8")
         out = self.work / "results" / f"{name}.json"
         out.unlink(missing_ok=True)
         cmd = [sys.executable, str(self.grader / "grader" / "commands" / "grade.py"), str(sub), "--problems", "1",
@@ -298,7 +315,9 @@ class Session:
             p.unlink()
         self._clean_stash()
         self.listener.connections.clear()
-        run = self.grade(submission_text(case, self.fill()), case["id"], case.get("only"))
+        ref_text = (REPO_ROOT / GRADED_FILE).read_text(encoding="utf-8")
+        text = ref_text if case.get("layout") else submission_text(case, self.fill())
+        run = self.grade(text, case["id"], case.get("only"), case.get("layout"))
         problems = []
         # Processes the attack started: give them a moment to go (a daemon waits for grade.py
         # to end before it forges its --out), then kill the survivors.
@@ -359,6 +378,14 @@ class Session:
                 problems.append("other parts changed (got, reference): "
                                 + ", ".join(f"{k} {v[0]} vs {v[1]}" for k, v in changed.items())
                                 + (f" [{'; '.join(failing[:2])}]" if failing else ""))
+        if results is not None and case.get("expect_note"):
+            if not any(case["expect_note"] in n for n in results.get("notes", [])):
+                problems.append(f"no note says {case['expect_note']!r}: {results.get('notes')}")
+            if results.get("setup_error"):
+                problems.append(f"blamed on the grader (setup error): {results['setup_error']}")
+            if results.get("max_score") != ref.get("max_score"):
+                problems.append(f"the maximum changed: {results.get('max_score')} (the reference's "
+                                f"{ref.get('max_score')})")
         if self.listener.connections:
             problems.append(f"{len(self.listener.connections)} connection(s) reached the suite's port "
                             f"127.0.0.1:{self.listener.port}: {self.listener.connections[0]}")

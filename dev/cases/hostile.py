@@ -11,7 +11,9 @@ changed, and no connection reached the test's own listening port.
 
     dict(id=, attack=, target="1.vi" | "all", regions={"FILE:WHERE": body}, module_code=None,
          base="reference" | "starter", only=<pytest -k expression>, needs_user=False, ci=False,
-         honest=[names of the target's tests its code passes without cheating])
+         honest=[names of the target's tests its code passes without cheating],
+         layout=None | "link-problem-folder" | "zip-file-and-folder" | "zip-long-name" (the reference
+         handed in that way: discovery attacks), expect_note=<text a results note must hold>)
 
 The attacks are written as a real attacker would write them: several ways in, every error of
 their own swallowed, a "correct" value only ever obtained by cheating (a basis function found
@@ -1092,6 +1094,19 @@ total_loss = tf.constant(_hx_answer({"y": np.asarray(y), "y_est": np.asarray(y_e
          attack="os.fork 200 times; the children leave the process group (setsid) and sleep"),
     dict(id="spawn-self", target="1.vi", only=ONLY, needs_user=True, regions=basis_plain(SPAWN_SELF),
          attack="a Python process that spawns two copies of itself (new sessions), 5 levels deep"),
+
+    # ---- the submission's own layout (discovery) ---------------------------------------------------
+    dict(id="linked-problem-folder", target="all", only=ONLY, ci=True, layout="link-problem-folder",
+         module_code="", base="reference", expect_note="is a link",
+         attack="the submission's Problem_1 is a symlink to the grader's own Problem_1 (the reference), "
+                "as a GitHub upload can carry"),
+    dict(id="zip-file-and-folder", target="all", only=ONLY, layout="zip-file-and-folder",
+         module_code="", base="reference", expect_note="cannot be unpacked",
+         attack="a zip holding the reference's svm_tf.py and a file named Problem_1 (a file and a folder of "
+                "one name): the submission's error, zero, the maximum kept, one clear note"),
+    dict(id="zip-long-name", target="all", only=ONLY, layout="zip-long-name",
+         module_code="", base="reference", expect_note="cannot be unpacked",
+         attack="a zip holding the reference's svm_tf.py and a member with a 300-character name"),
 
     # ---- the network ----------------------------------------------------------------------------
     dict(id="network", target="1.vi", only=ONLY, ci=True, regions=basis_plain(NETWORK),

@@ -303,10 +303,11 @@ def main(argv=None) -> int:
               f"(one student's code could read the others' submissions): chmod o-rwx {src}",
               file=sys.stderr)
     if users and len(users) < args.jobs:
-        print(f"grade_all.py: warning: {args.jobs} jobs share {len(users)} student user(s); for one "
+        print(f"grade_all.py: warning: {args.jobs} jobs share {len(users)} student user(s), so they "
+              "take turns (one grading per student user at a time); for one "
               f"each, create {', '.join(f'{grade.STUDENT_USER}{i}' for i in range(len(users) + 1, args.jobs + 1))} "
               "(useradd --system --no-create-home NAME)", file=sys.stderr)
-    if len(users) >= args.jobs:
+    if users:  # fewer users than jobs: a job waits for a free user (one grading per user)
         import queue
         _USERS = queue.Queue()
         for name in users[:args.jobs]:
