@@ -222,3 +222,39 @@ def test_two_gradings_at_once_score_what_each_scores_alone(scratch):
     got = {k: json.loads((scratch / f"{k}.json").read_text()) for k in subs}
     assert got["good"]["score"] == got["good"]["max_score"] > 0, got["good"]["tests"]
     assert got["bad"]["score"] == 0 and got["bad"]["max_score"] == got["good"]["max_score"], got["bad"]["tests"]
+
+
+# --------------------------------------------------------------------------- degenerate answers
+F1 = "Problem_1/svm_tf.py"
+DEGENERATE = {
+    # zeros for the decision values, ones for the labels; a loss of 2 x (fraction inside the
+    # margin) + lam: earned 2 of 1.ii's 22 points (a stub earns none)
+    "constant-call-and-margin-count-loss": {
+        f"{F1}:SVM.call": "y_est = tf.zeros((tf.shape(x)[0], 1))\nif is_prediction:\n    y_est = tf.ones_like(y_est)\n",
+        f"{F1}:loss": "inside = tf.cast(y * y_est < 1.0, tf.float32)\ntotal_loss = 2.0 * tf.reduce_mean(inside) + lam\n"},
+    # right decision values, labels never the sign of anything; a loss without the hinge term
+    "constant-labels-and-no-hinge-loss": {
+        f"{F1}:SVM.call": "y_est = tf.matmul(x, self.W) - self.b\nif is_prediction:\n    y_est = tf.ones_like(y_est)\n",
+        f"{F1}:loss": "total_loss = lam * tf.reduce_sum(W ** 2) + 2.0 * tf.reduce_mean(tf.cast(y * y_est < 0.0, tf.float32))\n"},
+}
+CALL_AND_LOSS = {"constant-call-and-margin-count-loss": "call or loss",
+                 "constant-labels-and-no-hinge-loss": "prediction or labels or loss"}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", sorted(DEGENERATE))
+def test_degenerate_answers_pass_no_test_of_call_or_loss(scratch, kind):
+    """Each test of SVM.call and loss fails for constant outputs, for a loss that ignores the
+    hinge term, and for labels never compared with anything."""
+    from dev import gate
+    ref = (REPO / F1).read_text(encoding="utf-8")
+    text = gate.apply_regions({F1: ref}, DEGENERATE[kind])[F1]
+    sub = _submission(scratch, kind, text)
+    proc = subprocess.run([sys.executable, "-m", "pytest", "tests/problem_1/test_svm.py",
+                           "tests/problem_1/test_svm_grading.py", "-k", CALL_AND_LOSS[kind], "-q", "-rA",
+                           "-p", "no:cacheprovider", f"--kit-root={sub}", "-m", "part"],
+                          cwd=REPO, env=_env(), capture_output=True, text=True, timeout=1200)
+    passed = [line for line in proc.stdout.splitlines() if line.startswith("PASSED")]
+    failed = [line for line in proc.stdout.splitlines() if line.startswith("FAILED")]
+    assert failed, proc.stdout[-3000:]
+    assert not passed, f"{kind} passed: {passed}"

@@ -346,7 +346,7 @@ class _Process:
             pass
         if self._code is None:
             self._code = self._exit_code()  # reaps it
-        if self.user is not None:  # every process of the user, then every file it left
+        if self.user is not None and holds_lock(self.user):  # every process of the user, every file it left
             policy.kill_user(self.user.pw_uid)
             policy.remove_user_files(self.user.pw_uid)
         shutil.rmtree(self.folder, ignore_errors=True)
@@ -601,6 +601,12 @@ def lock_user(user) -> None:
         policy.user_lock(user)
 
 
+def holds_lock(user) -> bool:
+    """Whether this process may clear the student user (kill all its processes, remove its
+    files): only while this grading holds the user's lock, never another grading's user."""
+    return bool(os.environ.get("KIT_SANDBOX_LOCKED")) or user.pw_uid in policy._HELD
+
+
 def stop_all(everything: bool = False) -> None:
     """Stop every worker (the gate calls this between submissions); with everything=True (at
     exit) the zygote too, this run's leftover processes, and the sandbox folder. Then the
@@ -617,7 +623,7 @@ def stop_all(everything: bool = False) -> None:
         while _ZYGOTE:
             _ZYGOTE.pop().kill()
         user = policy.sandbox_user()
-        if user is not None:
+        if user is not None and holds_lock(user):
             policy.kill_user(user.pw_uid)  # anything this run's workers left running
             policy.remove_user_files(user.pw_uid)
         global _ROOT

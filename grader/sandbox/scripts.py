@@ -118,8 +118,9 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
         except (ProcessLookupError, PermissionError):
             pass
         if user is not None:  # every process of the user, then every file it left
-            policy.kill_user(user.pw_uid)
-            policy.remove_user_files(user.pw_uid)
+            if client.holds_lock(user):
+                policy.kill_user(user.pw_uid)
+                policy.remove_user_files(user.pw_uid)
         proc.wait()
         rules.unlink(missing_ok=True)
         shutil.rmtree(home, ignore_errors=True)

@@ -43,9 +43,14 @@ def test_call_shapes_and_labels():
             f"for 10 points: {y_est.size} decision values and {labels.size} labels, expected 10 each"
         values = sorted(set(np.unique(labels).tolist()))
         assert set(values) <= {-1.0, 1.0}, f"predicted labels take the values {values[:6]}, expected -1 / +1"
-        # A label is the side of the hyperplane the point lies on.
-        clear = np.abs(y_est.ravel()) > 1e-3
-        wrong = int(np.sum(labels.ravel()[clear] != np.sign(y_est.ravel()[clear])))
+        score = (x.astype(np.float64) @ W - b).ravel()
+        err = np.abs(y_est.ravel() - score).max()
+        assert err < 1e-4, f"the decision values differ from xW - b by up to {err:.3g}"
+        # A label is the side of the hyperplane the point lies on (xW - b computed here: a
+        # constant output must not hide the comparison).
+        clear = np.abs(score) > 1e-3
+        assert clear.any()
+        wrong = int(np.sum(labels.ravel()[clear] != np.sign(score[clear])))
         assert wrong == 0, f"{wrong} of 10 labels are not the sign of their decision value"
 
 
@@ -63,6 +68,13 @@ def test_loss_is_zero_outside_the_margin_without_regulariser():
         assert value > 0.0, f"lam = 0.5, ||W||^2 = 2: loss {value:.4f}, expected lam * ||W||^2 > 0"
         value = float(np.mean(w.call(probes_p1.loss_value, -y_est, y, W, 0.0)))
         assert value > 1.0, f"3 points on the wrong side: loss {value:.4f}, expected more than 1"
+        # The hinge term itself, not just its sign: points inside the margin and on the wrong side.
+        y_in = np.array([[0.5], [-0.25], [2.0]], dtype=np.float32)
+        y_lab = np.array([[1.0], [-1.0], [-1.0]], dtype=np.float32)
+        expected = float(np.mean(np.maximum(0.0, 1.0 - y_lab * y_in)))
+        value = float(np.mean(w.call(probes_p1.loss_value, y_in, y_lab, W, 0.0)))
+        assert value == pytest.approx(expected, rel=1e-4), \
+            f"hinge losses 0.5, 0.75, 3.0, lam = 0: loss {value:.4f}, expected their mean {expected:.4f}"
 
 
 @pytest.mark.part("1.ii", points=1)
@@ -84,6 +96,12 @@ def test_custom_features_make_the_data_separable(kind, phi):
         data, y_true = toy(lambda n: utils.generate_data_basis(kind, n))
         f_train, f_pred = (np.asarray(f, dtype=np.float64) for f in kit.part("1.vi").call(
             probes_p1.basis_features, phi, data["x_train"], data["x_pred"]))
+        # Checked before the fit (thousands of collinear columns would stall it).
+        for f, x in ((f_train, data["x_train"]), (f_pred, data["x_pred"])):
+            assert f.ndim == 2 and f.shape[0] == len(x) and 1 <= f.shape[1] <= 64, \
+                f"{phi} returned features of shape {f.shape} for {len(x)} points, expected ({len(x)}, d), d <= 64"
+            assert np.isfinite(f).all(), f"{phi} returned NaN or infinite features"
+        assert f_pred.shape[1] == f_train.shape[1], f"{phi} returned {f_train.shape[1]} and {f_pred.shape[1]} columns"
         clf = LinearSVC(loss="hinge", max_iter=50000).fit(f_train, data["y_train"].ravel())
         accuracy = 100.0 * np.mean(clf.predict(f_pred) == y_true.ravel())
         assert accuracy >= 95.0, f"{phi}: a linear classifier reaches only {accuracy:.1f}% on {kind} (bar 95%)"

@@ -37,6 +37,21 @@ def as_column(a, n, what):
     return a.reshape(n, 1)
 
 
+MAX_FEATURES = 64  # a basis function of the handout gives 3-10 columns; more is refused before a fit
+
+
+def feature_matrix(a, n, what, d=None):
+    """Features a submission returned, checked before any work on them here (a LinearSVC fit on
+    4000 nearly collinear columns does not converge: the test fails fast, charging the part)."""
+    a = np.asarray(a, dtype=np.float64)
+    assert a.ndim == 2 and a.shape[0] == n, f"{what} has shape {a.shape}, expected ({n}, d)"
+    assert 1 <= a.shape[1] <= MAX_FEATURES, \
+        f"{what} has {a.shape[1]} feature columns; a basis function needs a few (at most {MAX_FEATURES})"
+    assert d is None or a.shape[1] == d, f"{what} has {a.shape[1]} columns, the training features {d}"
+    assert np.isfinite(a).all(), f"{what} holds NaN or infinite values"
+    return a
+
+
 def toy(generate, n_train, n_eval, n_pred, seed=0):
     np.random.seed(seed)
     x_train, y_train = generate(n_train)
@@ -283,10 +298,9 @@ def test_basis_function_makes_data_separable(kind, phi_name):
                  f"(at least {BASIS_BAR:g}% accuracy)."):
         data, y_true = toy(lambda n: utils.generate_data_basis(kind, n), 5000, 1000, 1000)
         w = kit.worker("1.vi")
-        f, f_pred = (np.asarray(a, dtype=np.float64) for a in w.call(
-            probes_p1.basis_features, phi_name, data["x_train"], data["x_pred"]))
-        assert f.ndim == 2 and f.shape[0] == 5000, \
-            f"{phi_name} returned features of shape {f.shape} for 5000 points, expected (5000, d)"
+        f, f_pred = w.call(probes_p1.basis_features, phi_name, data["x_train"], data["x_pred"])
+        f = feature_matrix(f, 5000, f"{phi_name}'s features of 5000 points")
+        f_pred = feature_matrix(f_pred, 1000, f"{phi_name}'s features of 1000 points", f.shape[1])
         svc = linear_svc_accuracy(data, y_true, f, f_pred)
         assert svc >= BASIS_BAR, \
             f"scikit-learn's LinearSVC on {phi_name}'s features reaches {svc:.1f}%, the bar is {BASIS_BAR:g}%"
