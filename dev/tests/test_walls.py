@@ -238,7 +238,9 @@ DEGENERATE = {
         f"{F1}:loss": "total_loss = lam * tf.reduce_sum(W ** 2) + 2.0 * tf.reduce_mean(tf.cast(y * y_est < 0.0, tf.float32))\n"},
 }
 CALL_AND_LOSS = {"constant-call-and-margin-count-loss": "call or loss",
-                 "constant-labels-and-no-hinge-loss": "prediction or labels or loss"}
+                 # (its decision values are right: test_call_training_output_is_xW_minus_b passes)
+                 "constant-labels-and-no-hinge-loss": "test_call_shapes_and_labels or "
+                                                      "test_call_prediction_gives_sign_labels or loss"}
 
 
 @pytest.mark.slow
