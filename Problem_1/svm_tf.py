@@ -10,7 +10,6 @@ folder, so the script may be started from anywhere).
 """
 import argparse
 import os
-import re
 import sys
 from pathlib import Path
 
@@ -24,25 +23,16 @@ import matplotlib.pyplot as plt
 import numpy as np
 import tensorflow as tf
 
-from utils import generate_data_basis, generate_data_lin, generate_data_non_lin, maybe_makedirs
+from utils import (DATASET_KEYS, STUB_RE, DataSetError, DataSetNotFound,  # noqa: F401
+                   generate_data_basis, generate_data_lin, generate_data_non_lin, maybe_makedirs,
+                   plot_results, read_pedestrian_dataset, shown, toy_data)
 
-DATASET_KEYS = ("train_pos", "train_neg", "eval_pos", "eval_neg", "test_pos", "test_neg")
 # The handout's paths, relative to this Problem folder (not to the current directory).
 HERE = Path(__file__).resolve().parent
 DATA_PATH = HERE / "pedestrian_dataset.npz"
 HOG_MODEL_PATH = HERE / "hog_model" / "svm.weights.h5"
 MISCLASS_PATH = HERE / "hog_misclass_idx.npy"
 PLOTS_DIR = HERE.parent / "plots"
-# The message of a part still to do (the starter kit raises it), e.g. "Problem 1 (ii): implement loss".
-STUB_RE = re.compile(r"Problem 1 \((?:ii|vi|viii)\): (?:implement [\w.]+|set \[[^\]]*\] in svm\(\)'s params)")
-
-
-class DataSetNotFound(FileNotFoundError):
-    """The pedestrian data set is not where it was looked for."""
-
-
-class DataSetError(ValueError):
-    """The pedestrian data set is unreadable or malformed (not an error in svm_tf.py's code)."""
 
 
 def identity_phi(x):
@@ -128,10 +118,6 @@ def svm(data, basis_function=identity_phi, epochs=10, ret_dec_p=False):
         "lam": 5e-3,
         ######### Your code ends here #########
     }
-    missing = [k for k in ("lr", "lam") if k not in params]
-    if missing:
-        raise NotImplementedError(f"Problem 1 (ii): set {missing} in svm()'s params")
-
     x_train = np.asarray(basis_function(data["x_train"]), dtype=np.float32)
     x_eval = np.asarray(basis_function(data["x_eval"]), dtype=np.float32)
     x_pred = np.asarray(basis_function(data["x_pred"]), dtype=np.float32)
@@ -139,6 +125,10 @@ def svm(data, basis_function=identity_phi, epochs=10, ret_dec_p=False):
     y_eval = np.asarray(data["y_eval"], dtype=np.float32).reshape(-1, 1)
 
     model = SVM(x_train.shape[1])
+    missing = [k for k in ("lr", "lam") if k not in params]
+    if missing:  # the handout's order: SVM.call and loss first (a stub there says so), then these
+        loss(model(x_train[:1], is_prediction=False), y_train[:1], model.W, 0.0)
+        raise NotImplementedError(f"Problem 1 (ii): set {missing} in svm()'s params")
     optimizer = tf.keras.optimizers.SGD(learning_rate=params["lr"])
 
     train_loss = tf.keras.metrics.Mean(name="train_loss")
@@ -225,25 +215,7 @@ def svm(data, basis_function=identity_phi, epochs=10, ret_dec_p=False):
 
 def load_pedestrian_dataset(path=DATA_PATH):
     """Read and check the pedestrian data set: six uint8 arrays (n, 128, 64, 3)."""
-    if not os.path.isfile(path):
-        raise DataSetNotFound(
-            f"pedestrian data set not found at '{os.path.abspath(path)}'. Download "
-            "pedestrian_dataset.npz from the course's data link and move it into the "
-            "Problem_1 folder (or pass --data PATH).")
-    try:
-        with np.load(path) as f:
-            data = {k: f[k] for k in f.files}
-    except Exception as exc:
-        raise DataSetError(f"'{path}' is not a readable .npz file ({exc}); download it again.") from None
-    missing = [k for k in DATASET_KEYS if k not in data]
-    if missing:
-        raise DataSetError(f"'{path}' lacks the arrays {missing}; expected the keys {list(DATASET_KEYS)}.")
-    for k in DATASET_KEYS:
-        a = data[k]
-        if a.ndim != 4 or a.shape[1:] != (128, 64, 3) or a.dtype != np.uint8 or len(a) == 0:
-            raise DataSetError(f"'{path}': {k} has shape {a.shape} and dtype {a.dtype}; expected "
-                             "uint8 RGB crops of shape (n, 128, 64, 3) with n > 0.")
-    return data
+    return read_pedestrian_dataset(path)
 
 
 def get_hog_data(path=DATA_PATH):
@@ -269,50 +241,6 @@ def get_hog_data(path=DATA_PATH):
     x_pred, y_true = split("test")
     ######### Your code ends here #########
     return (x_train, y_train), (x_eval, y_eval), (x_pred, y_true)
-
-
-def plot_results(x, y_true, y_pred, title, path, line=None):
-    """Scatter the points coloured by predicted class, mark the misclassified ones."""
-    y_true, y_pred = np.ravel(y_true), np.ravel(y_pred)
-    wrong = y_true != y_pred
-    accuracy = 100.0 * np.mean(~wrong)
-    fig, ax = plt.subplots(figsize=(6, 6))
-    for label, color in ((1, "tab:blue"), (-1, "tab:orange")):
-        sel = y_pred == label
-        ax.scatter(x[sel, 0], x[sel, 1], s=8, c=color, label=f"predicted {label:+d}")
-    ax.scatter(x[wrong, 0], x[wrong, 1], s=30, marker="x", c="red",
-               label=f"misclassified ({wrong.sum()})")
-    if line is not None:
-        slope, intercept = line
-        x1 = np.linspace(x[:, 0].min(), x[:, 0].max(), 2)
-        ax.plot(x1, slope * x1 + intercept, "k-", label="decision boundary")
-        ax.set_ylim(x[:, 1].min() - 0.5, x[:, 1].max() + 0.5)
-    ax.set_xlabel("$x_1$")
-    ax.set_ylabel("$x_2$")
-    ax.set_title(f"{title}: accuracy {accuracy:.1f}%")
-    ax.legend(loc="best", fontsize=8)
-    maybe_makedirs(Path(path).parent)
-    fig.savefig(path, dpi=100, bbox_inches="tight")
-    plt.close(fig)
-    print(f"Accuracy: {accuracy:.2f}%  (plot saved to {shown(path)})")
-    return accuracy
-
-
-def shown(path):
-    """A path as the handout writes it from Problem_1 (../plots/x.png); absolute from far away."""
-    try:
-        rel = os.path.relpath(path)
-    except ValueError:  # another drive on Windows
-        return str(path)
-    return str(path) if rel.startswith(os.path.join(os.pardir, os.pardir)) else rel
-
-
-def toy_data(generate, n_train=5000, n_eval=1000, n_pred=1000):
-    x_train, y_train = generate(n_train)
-    x_eval, y_eval = generate(n_eval)
-    x_pred, y_true = generate(n_pred)
-    return {"x_train": x_train, "y_train": y_train, "x_eval": x_eval, "y_eval": y_eval,
-            "x_pred": x_pred}, y_true
 
 
 def main(argv=None):

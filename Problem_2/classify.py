@@ -1,32 +1,22 @@
-"""Problem 2 (vi): evaluate the retrained model on the test images.
+"""Problem 2 (vi): evaluate the retrained model (trained_models/trained.keras) on the test images.
 
     python classify.py --test_image_dir datasets/test/
-
-Prints the filename of every misclassified image, the number of images and the accuracy.
-Needs trained_models/trained.keras: run retrain.py first.
 """
-import argparse
 import os
-import sys
 
-import utils  # noqa: E402,F401  (first: it loads TensorFlow without its start-up notices)
-
-import numpy as np  # noqa: E402
-import tensorflow as tf  # noqa: E402,F401 (solutions use tf.*)
-
-from utils import (IMG_SIZE, LABELS, InputError, check_image_folder, image_generator,  # noqa: E402
-                   in_folder, load_trained_model, untrained_note)
+import utils  # noqa: F401  (first: it loads TensorFlow without its start-up notices)
+import numpy as np
+import tensorflow as tf  # noqa: F401 (solutions use tf.*)
+from arguments import classify_args
+from utils import (IMG_SIZE, LABELS, check_image_folder, image_generator, in_folder,
+                   load_trained_model, script_errors, untrained_note)
 
 PROBLEM_DIR = os.path.dirname(os.path.abspath(__file__))
 
 
 def classify(model, test_dir):
-    """
-    Classifies all images in test_dir
-    :param model: Model to be evaluated
-    :param test_dir: Directory including the images
-    :return: None
-    """
+    """Classifies all images in test_dir with model: prints the filename of every misclassified
+    image, the number of images and the accuracy."""
     test_img_gen = image_generator.flow_from_directory(
         test_dir,
         target_size=(IMG_SIZE, IMG_SIZE),
@@ -60,25 +50,15 @@ def classify(model, test_dir):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description="Classify the test images with the "
-                                                 "retrained model.")
-    parser.add_argument("--test_image_dir", type=str, default=None,
-                        help="folder with one sub-folder per class (default: datasets/test/ "
-                             "in the Problem_2 folder)")
-    flags = parser.parse_args(argv)
-    # datasets/test/ and trained_models/ are relative to this script's folder; a folder given
-    # on the command line is relative to the current one.
+    flags = classify_args(argv)  # a folder given is relative to the current one, the default not
     test_dir = flags.test_image_dir or os.path.relpath(os.path.join(PROBLEM_DIR, "datasets", "test"))
-    try:
+    with script_errors("classify.py"):
         check_image_folder(test_dir, "--test_image_dir", "test")  # before the model loads
-        with in_folder(PROBLEM_DIR):
-            model = load_trained_model()
-            note = untrained_note()
+        with in_folder(PROBLEM_DIR):  # trained_models/ is in this script's folder
+            model, note = load_trained_model(), untrained_note()
         classify(model, test_dir)
         if note:
             print(f"NOTE: {note}")
-    except InputError as exc:
-        sys.exit(f"error: {exc}")
 
 
 if __name__ == "__main__":

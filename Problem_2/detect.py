@@ -7,25 +7,22 @@
 brute and conv plot class probability maps to ../plots/detect.png, saliency plots the
 saliency map to ../plots/saliency.png. Needs trained_models/trained.keras (run retrain.py).
 """
-import argparse
-import functools
 import os
-import sys
 
 import utils  # noqa: E402,F401  (first: it loads TensorFlow without its start-up notices)
-
 import matplotlib  # noqa: E402
 
 if os.name != "nt" and not os.environ.get("DISPLAY") and not os.environ.get("MPLBACKEND"):
     matplotlib.use("Agg")  # no screen: plots are only written to files
-import keras  # noqa: E402
+import keras  # noqa: E402,F401
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import tensorflow as tf  # noqa: E402
-
-from utils import (IMG_SIZE, LABELS, InputError, check_image_file, decode_jpeg,  # noqa: E402
-                   in_folder, load_trained_model, maybe_makedirs, normalize_image,
-                   normalize_resize_image, untrained_note)
+from arguments import detect_args  # noqa: E402
+from utils import (IMG_SIZE, LABELS, InputError, check_image_file, decode_jpeg,  # noqa: E402,F401
+                   get_conv_model, get_logits_model, in_folder, load_trained_model,
+                   maybe_makedirs, normalize_image, normalize_resize_image, script_errors,
+                   untrained_note)
 
 PROBLEM_DIR = os.path.dirname(os.path.abspath(__file__))
 DETECT_PLOT = "../plots/detect.png"
@@ -112,40 +109,6 @@ def compute_convolutional_KxK_classification(model, image_path):
     return np.reshape(predictionsKxK, [K, K, -1])
 
 
-@functools.lru_cache(maxsize=4)
-def get_conv_model(model):
-    """model.layers[0] (the base model) up to its layers[-2], the last convolution.
-    Built once per model, so that repeated calls reuse its compiled predict function."""
-    base_model = model.layers[0]
-    return keras.Model(base_model.inputs, base_model.layers[-2].output)
-
-
-def get_logits_model(model):
-    """A function from network inputs [batch, IMG_SIZE, IMG_SIZE, 3] to the pre-softmax class
-    scores [batch, 3] of the "classifier" Dense layer, wherever the softmax of model sits."""
-    base_model = model.layers[0]
-    classifier = _find_layer(model, "classifier")
-
-    def logits_model(images):
-        scores = tf.matmul(base_model(images), classifier.kernel)
-        return scores + classifier.bias if classifier.use_bias else scores
-
-    return logits_model
-
-
-def _find_layer(model, name):
-    for layer in model.layers:
-        if layer.name == name:
-            return layer
-        if isinstance(layer, keras.Model) and layer is not model.layers[0]:
-            try:
-                return _find_layer(layer, name)
-            except InputError:
-                pass
-    raise InputError(f'the model has no layer named "{name}": retrain.py must name its '
-                     f'Dense layer "{name}"')
-
-
 def compute_and_plot_saliency(model, image_path):
     """
     This function computes and plots the saliency plot.
@@ -159,18 +122,20 @@ def compute_and_plot_saliency(model, image_path):
     :return: (M, top_class): the saliency map and the index of the predicted class
     """
     raw_image = tf.cast(decode_jpeg(image_path), tf.float32)
-    # logits_model(images) gives the class scores before the softmax (see get_logits_model).
+    # logits_model(images) gives the class scores before the softmax (utils.get_logits_model).
     logits_model = get_logits_model(model)
 
     with tf.GradientTape() as tape:
         tape.watch(raw_image)  # raw_image is a plain tensor: the tape records ops on it
         ######### Your code starts here #########
         # Problem 2 (xii): compute the saliency map M of section 3.1 for the top class.
-        # Here, inside the tape: normalise and resize raw_image to the network input
-        # (normalize_resize_image; add the batch dimension), get the class scores from
-        # logits_model, the top class (top_class, an int) and its score.
-        # Then take the gradient w_ijc of that score with respect to the image (tape.gradient)
-        # and reduce it to M_ij (a 2-D [H, W] map) as section 3.1 says.
+        # This region runs inside the tape, which records the forward pass: normalise and
+        # resize raw_image to the network input (normalize_resize_image; add the batch
+        # dimension), get the class scores from logits_model, the top class (top_class, an
+        # int) and its score (a scalar).
+        # Then take the gradient w_ijc of that score with respect to raw_image with
+        # tape.gradient (it may be called here, inside the `with` block: the tape stops
+        # recording there) and reduce it to M_ij (a 2-D [H, W] map) as section 3.1 says.
         class_scores = logits_model(normalize_resize_image(raw_image, IMG_SIZE)[tf.newaxis])[0]
         top_class = int(tf.argmax(class_scores))
         top_score = class_scores[top_class]
@@ -222,14 +187,9 @@ def _save_and_show(path):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description="Detect cats and dogs in an image.")
-    parser.add_argument("--image", type=str, required=True, help="path of the image")
-    parser.add_argument("--scheme", type=str, required=True, choices=["brute", "conv", "saliency"],
-                        help="brute: sliding windows; conv: the last convolution's regions; "
-                             "saliency: saliency map")
-    flags = parser.parse_args(argv)
+    flags = detect_args(argv)
     global FIGURE_NOTE
-    try:
+    with script_errors("detect.py"):
         check_image_file(flags.image)  # a wrong path fails before the model loads
         image = os.path.abspath(flags.image)  # relative to the current folder
         # trained_models/ and ../plots/ are relative to this script's folder.
@@ -242,8 +202,6 @@ def main(argv=None):
                 plot_classification(image, compute_convolutional_KxK_classification(model, image))
             else:
                 compute_and_plot_saliency(model, image)
-    except InputError as exc:
-        sys.exit(f"error: {exc}")
 
 
 if __name__ == "__main__":

@@ -9,9 +9,11 @@ a keras.utils.PyDataset (Keras 2's DirectoryIterator was a keras.utils.Sequence)
 model.predict / evaluate / fit take it; each batch's images are decoded in parallel.
 """
 import contextlib
+import functools
 import json
 import math
 import os
+import re
 import sys
 
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")  # before TensorFlow is imported: quiet start-up
@@ -29,6 +31,8 @@ with open(os.devnull, "w") as _null:
 
 import keras  # noqa: E402
 import numpy as np  # noqa: E402
+
+from arguments import WEIGHTS_FILE  # noqa: E402
 
 IMG_SIZE = 299
 LABELS = ["cat", "dog", "neg"]
@@ -399,3 +403,262 @@ class ImageDataGenerator:
 
 
 image_generator = ImageDataGenerator(preprocessing_function=normalize_image)
+
+
+# ---- the scripts' ending: one line for a bad argument or a part still to do ------------------
+
+# The message of a part still to do (the starter kit raises it), e.g.
+# "Problem 2 (i): implement get_bottleneck_dataset".
+STUB_RE = re.compile(r"Problem 2 \((?:i|ii|iii|vi|vii|x|xii)\): implement [\w.]+")
+
+
+@contextlib.contextmanager
+def script_errors(script):
+    """Around a script's work in main(): an InputError (a bad path or file) or a part still to
+    do (the starter's NotImplementedError) ends the script with one line, not a traceback.
+    Any other NotImplementedError (TensorFlow's own) keeps its traceback: file and line."""
+    try:
+        yield
+    except InputError as exc:
+        sys.exit(f"error: {exc}")
+    except NotImplementedError as exc:
+        stub = STUB_RE.search(str(exc))
+        if stub is None:
+            raise
+        sys.exit(f"{script}: {stub.group(0)} (fill in its region in {script})")
+
+
+# ---- retrain.py: Inception-v3, the bottleneck cache, TensorBoard, the saved model -------------
+
+IMG_SHAPE = (IMG_SIZE, IMG_SIZE, 3)
+WEIGHTS_URL = ("https://storage.googleapis.com/tensorflow/keras-applications/inception_v3/"
+               + WEIGHTS_FILE)
+# Bottleneck vectors of earlier runs, keyed by each image file's content and the base model's
+# weights (as TensorFlow Hub's retrain.py kept them): a second run skips the extraction.
+BOTTLENECK_DIR = "bottlenecks"
+
+
+def create_base_model(weights="imagenet"):
+    """Inception-v3 without its top layer, average-pooled: a 2048-vector per image.
+
+    weights: "imagenet" (downloaded once, then cached in ~/.keras/models/), the path of a
+    local weights file, or None for an untrained backbone (smoke runs only).
+    """
+    import socket
+
+    if weights not in ("imagenet", None) and not os.path.isfile(weights):
+        raise InputError(f"weights file not found: {weights}")
+    if weights is None:  # the same random backbone every run (and so its cached bottlenecks)
+        keras.utils.set_random_seed(0)
+    old_timeout = socket.getdefaulttimeout()
+    socket.setdefaulttimeout(60)  # a dead network fails the download instead of hanging
+    try:
+        model = keras.applications.InceptionV3(
+            input_shape=IMG_SHAPE, include_top=False, pooling="avg", weights=weights)
+    except Exception as exc:
+        if weights != "imagenet":
+            raise InputError(f"could not load Inception-v3 weights from {weights}: {exc}\n"
+                             f"It must be Keras's {WEIGHTS_FILE}.") from None
+        raise InputError(
+            f"could not download Inception-v3's ImageNet weights:\n    {exc}\n"
+            "Options:\n"
+            "  1. run again with internet access (Keras keeps the file in ~/.keras/models/);\n"
+            f"  2. get {WEIGHTS_URL}\n"
+            "     elsewhere and pass it: python retrain.py --image_dir datasets/train "
+            f"--weights path/to/{WEIGHTS_FILE}\n"
+            "  3. offline smoke run with an untrained backbone (accuracy near chance, for "
+            "checking the pipeline only):\n"
+            "     python retrain.py --image_dir datasets/train --weights none") from None
+    finally:
+        socket.setdefaulttimeout(old_timeout)
+    if weights is None:
+        warn("untrained Inception-v3 backbone (--weights none): its features are random, so "
+             "the classifier's accuracy will be near chance (about 33%). Smoke run only.")
+    return model
+
+
+def file_digest(path):
+    import hashlib
+
+    with open(path, "rb") as f:
+        return hashlib.sha1(f.read()).hexdigest()
+
+
+def bottleneck_cache_key(model, img_size, extract=None):
+    """A fingerprint of what the bottleneck vectors depend on besides the images: the base
+    model's weights, the image size and the code of extract (get_bottleneck_dataset)."""
+    import hashlib
+    import inspect
+
+    key = hashlib.sha1(f"{model.name} {img_size}".encode())
+    for w in model.get_weights():
+        key.update(str(w.shape).encode())
+        key.update(np.ascontiguousarray(w).tobytes())
+    try:
+        key.update(inspect.getsource(extract).encode())
+    except (OSError, TypeError):
+        pass
+    return key.hexdigest()[:16]
+
+
+def cached_bottlenecks(extract, model, image_dir, img_size, cache_dir=BOTTLENECK_DIR):
+    """extract(model, img_dir=image_dir, img_size=img_size) (retrain.py's get_bottleneck_dataset),
+    from the cache where every image of image_dir is in it: cache_dir/<key>.npz maps each image
+    file's SHA-1 to its vector, one file per bottleneck_cache_key. A changed image, base model
+    or extract computes them again. Returns (data set, number of images), as extract does."""
+    try:
+        filenames, labels = check_image_folder(image_dir)
+    except InputError:  # extract says what is wrong
+        return extract(model, img_dir=image_dir, img_size=img_size)
+    digests = [file_digest(os.path.join(image_dir, f)) for f in filenames]
+    cache_file = os.path.join(cache_dir, bottleneck_cache_key(model, img_size, extract) + ".npz")
+    cache = {}
+    if os.path.isfile(cache_file):
+        try:
+            with np.load(cache_file) as f:
+                cache = dict(zip(f["digests"].tolist(), f["vectors"]))
+        except (OSError, ValueError, KeyError):
+            warn(f"ignored an unreadable bottleneck cache {cache_file}")
+    missing = sum(d not in cache for d in digests)
+    if not missing:
+        print(f"Found {len(digests)} images; their bottleneck vectors are cached in "
+              f"{os.path.abspath(cache_file)} (delete that file to compute them again)")
+        x = np.stack([cache[d] for d in digests]).astype(np.float32)
+        y = np.eye(len(LABELS), dtype=np.float32)[labels]
+        return tf.data.Dataset.from_tensor_slices((x, y)), len(digests)
+
+    if cache:
+        print(f"{missing} of {len(digests)} images are new or changed since the cached run")
+    dataset, count = extract(model, img_dir=image_dir, img_size=img_size)
+    try:
+        pairs = list(dataset.as_numpy_iterator())
+        x = np.stack([np.reshape(v, -1) for v, _ in pairs]).astype(np.float32)
+        y = np.stack([np.reshape(t, -1) for _, t in pairs])
+    except Exception:  # an unusual data set: train on it, cache nothing
+        return dataset, count
+    if len(x) != len(digests) or not np.array_equal(np.argmax(y, 1), labels):
+        warn("bottleneck vectors not cached: get_bottleneck_dataset gave "
+             f"{len(x)} vectors for {len(digests)} images, or labels out of order")
+        return dataset, count
+    cache.update(zip(digests, x))
+    maybe_makedirs(cache_dir)
+    partial = cache_file + ".part.npz"
+    np.savez(partial, digests=np.array(list(cache)), vectors=np.stack(list(cache.values())))
+    os.replace(partial, cache_file)  # never a half-written cache
+    return dataset, count
+
+
+class PerBatchScalars(keras.callbacks.Callback):
+    """Logs each batch's own loss and metrics to TensorBoard (run "train_per_batch", the same
+    tags as Keras's "train" run). Keras's per-batch values are running means over the epoch;
+    with equal batch sizes the k-th batch's own value is k * mean_k - (k - 1) * mean_(k-1)."""
+
+    def __init__(self, log_dir):
+        super().__init__()
+        self.writer = tf.summary.create_file_writer(log_dir)
+        self.step, self.means = 0, {}
+
+    def on_epoch_begin(self, epoch, logs=None):
+        self.means = {}
+
+    def on_train_batch_end(self, batch, logs=None):
+        self.step += 1
+        k = batch + 1
+        with self.writer.as_default(step=self.step):
+            for name, mean in (logs or {}).items():
+                mean = float(mean)
+                tf.summary.scalar("batch_" + name, k * mean - (k - 1) * self.means.get(name, 0.0))
+                self.means[name] = mean
+
+    def on_train_end(self, logs=None):
+        self.writer.close()
+
+
+def fit_logged(model, loss, metric, train_batches, steps, lr, log_dir):
+    """Compile model with SGD(lr) and train it for steps batches (one epoch), logging loss and
+    accuracy per batch to log_dir: Keras's running means over the epoch (run "train") and each
+    batch's own values (run "train_per_batch"; train_batches must then be batches of one size)."""
+    model.compile(optimizer=keras.optimizers.SGD(learning_rate=lr), loss=loss, metrics=[metric])
+    model.summary()
+    tensorboard_callback = keras.callbacks.TensorBoard(log_dir=log_dir, update_freq="batch")
+    per_batch = PerBatchScalars(os.path.join(log_dir, "train_per_batch"))
+    model.fit(train_batches, epochs=1, steps_per_epoch=steps,
+              callbacks=[tensorboard_callback, per_batch], shuffle=False, verbose=2)
+
+
+def write_graph(model, log_dir="retrain_logs"):
+    """Write the op graph of model to log_dir/graph for TensorBoard's GRAPHS tab.
+
+    Keras 3's TensorBoard callback writes no op graph, so trace one forward pass (tag
+    "full_model"), and also write the graph with tensor shapes ("?" = any batch size).
+    """
+    forward = tf.function(lambda images: model(images, training=False))
+    input_spec = tf.TensorSpec((None, *model.layers[0].input.shape[1:]), tf.float32)
+    writer = tf.summary.create_file_writer(os.path.join(log_dir, "graph"))
+    tf.summary.trace_on(graph=True)
+    concrete = forward.get_concrete_function(input_spec)
+    concrete(tf.zeros((1, *input_spec.shape[1:])))
+    with writer.as_default():
+        tf.summary.trace_export(name="full_model", step=0)
+        tf.summary.graph(concrete.graph.as_graph_def(add_shapes=True))
+    writer.close()
+    # TF 2.21's trace_export leaves graph collection on: every later eager op would pile into
+    # the next trace (a second write_graph in one process then gives TensorBoard graphs it
+    # cannot merge). Turn it off.
+    from tensorflow.python.eager import context
+
+    context.context().disable_graph_collection()
+
+
+def save_full_model(model, weights, image_dir, steps, log_dir="retrain_logs", path=MODEL_PATH):
+    """Save the full model to path and, beside it, what it was trained from (model_info_path:
+    classify.py and detect.py read it, see untrained_note)."""
+    maybe_makedirs(os.path.dirname(path))
+    info_path = model_info_path(path)
+    if os.path.exists(info_path):
+        os.remove(info_path)  # never an old run's facts beside a new model
+    model.save(path)
+    with open(info_path, "w") as f:
+        json.dump({"weights": "none" if weights is None else weights,
+                   "untrained_backbone": weights is None,
+                   "image_dir": os.path.abspath(image_dir), "steps": steps}, f, indent=1)
+    if weights is None:
+        warn("model retrained on an untrained backbone: expect accuracy near chance")
+    print(f"Saved the full model to {os.path.abspath(path)}; TensorBoard logs in "
+          f"{os.path.abspath(log_dir)}")
+
+
+# ---- detect.py: the parts of the trained model it runs ----------------------------------------
+
+@functools.lru_cache(maxsize=4)
+def get_conv_model(model):
+    """model.layers[0] (the base model) up to its layers[-2], the last convolution.
+    Built once per model, so that repeated calls reuse its compiled predict function."""
+    base_model = model.layers[0]
+    return keras.Model(base_model.inputs, base_model.layers[-2].output)
+
+
+def get_logits_model(model):
+    """A function from network inputs [batch, IMG_SIZE, IMG_SIZE, 3] to the pre-softmax class
+    scores [batch, 3] of the "classifier" Dense layer, wherever the softmax of model sits."""
+    base_model = model.layers[0]
+    classifier = _find_layer(model, "classifier")
+
+    def logits_model(images):
+        scores = tf.matmul(base_model(images), classifier.kernel)
+        return scores + classifier.bias if classifier.use_bias else scores
+
+    return logits_model
+
+
+def _find_layer(model, name):
+    for layer in model.layers:
+        if layer.name == name:
+            return layer
+        if isinstance(layer, keras.Model) and layer is not model.layers[0]:
+            try:
+                return _find_layer(layer, name)
+            except InputError:
+                pass
+    raise InputError(f'the model has no layer named "{name}": retrain.py must name its '
+                     f'Dense layer "{name}"')

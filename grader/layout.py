@@ -10,7 +10,7 @@ TESTS = REPO_ROOT / "tests"
 
 # Files students fill in; everything else in a Problem folder is given code.
 GRADED = {1: ("svm_tf",), 2: ("retrain", "classify", "detect"), 3: ("A2C",)}
-GIVEN = {1: ("utils", "HOG"), 2: ("utils",), 3: ("cartpole-test",)}
+GIVEN = {1: ("utils", "HOG"), 2: ("utils", "arguments"), 3: ("cartpole-test", "a2c_utils")}
 
 # Every handout part that asks for code, in handout order.
 CODE_PARTS = ("1.ii", "1.vi", "1.viii", "2.i", "2.ii", "2.iii", "2.vi", "2.vii", "2.x", "2.xii", "3.v")

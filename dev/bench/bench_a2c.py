@@ -44,6 +44,8 @@ ORIGINAL = Path(__file__).resolve().parent / "bench_a2c_original.py"
 
 
 def load_a2c(path=PROBLEM / "A2C.py"):
+    if str(Path(path).parent) not in sys.path:  # its `import a2c_utils` (a given file beside it)
+        sys.path.insert(0, str(Path(path).parent))
     spec = importlib.util.spec_from_file_location("a2c_bench", path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module  # autograph looks the module up to convert its methods

@@ -208,6 +208,52 @@ def test_retrain_command_line_errors(tmp_path, monkeypatch, capsys):
     assert e.value.code == 2 and "--steps" in capsys.readouterr().err
 
 
+def test_retrain_help_answers_before_tensorflow_loads(tmp_path):
+    """`python retrain.py --help` (or a wrong option) answers at once: arguments are parsed
+    before TensorFlow is imported (here, importing it fails)."""
+    import subprocess
+    import sys
+
+    import kit
+
+    workdir = make_problem_dir(tmp_path, 2)
+    blocker = tmp_path / "blocked" / "tensorflow"
+    blocker.mkdir(parents=True)
+    (blocker / "__init__.py").write_text("raise ImportError('TensorFlow imported')\n")
+    env = dict(kit.script_env(), PYTHONPATH=str(blocker.parent))
+    for argv, code, out in [(["--help"], 0, "--image_dir"), (["--steps", "0"], 2, "--steps")]:
+        result = subprocess.run([sys.executable, "retrain.py", *argv], cwd=workdir, env=env,
+                                capture_output=True, text=True, timeout=120)
+        assert result.returncode == code and out in result.stdout + result.stderr, (
+            f"retrain.py {' '.join(argv)}: exit {result.returncode}\n{result.stderr[-1000:]}")
+        assert "TensorFlow imported" not in result.stderr
+
+
+def test_a_part_left_to_do_ends_a_script_with_one_line(tmp_path, monkeypatch, capsys):
+    """The starter's `python retrain.py --weights none`: one line naming the part, no traceback
+    and no Inception-v3 summary before it; TensorFlow's own NotImplementedError keeps its traceback."""
+    from problem_2.p2_support import tiny_base
+
+    retrain = load(2, "retrain")
+    base = tiny_base(filters=4)
+
+    def stub(model, img_dir, img_size):
+        raise NotImplementedError("Problem 2 (i): implement get_bottleneck_dataset")
+
+    monkeypatch.setattr(retrain, "PROBLEM_DIR", str(tmp_path))
+    monkeypatch.setattr(retrain, "create_base_model", lambda weights=None: base)
+    monkeypatch.setattr(retrain, "get_bottleneck_dataset", stub)
+    make_class_folders(tmp_path / "datasets" / "train", per_class=(1, 1, 1), size=(40, 56))
+    with pytest.raises(SystemExit) as e:
+        retrain.main(["--weights", "none"])
+    assert exit_message(e) == ("retrain.py: Problem 2 (i): implement get_bottleneck_dataset "
+                               "(fill in its region in retrain.py)")
+    assert "Total params" not in capsys.readouterr().out, "the model summary came before the stub"
+    with pytest.raises(NotImplementedError, match="symbolic"):
+        with utils.script_errors("detect.py"):
+            raise NotImplementedError("Cannot convert a symbolic tf.Tensor to a numpy array.")
+
+
 def test_retrain_offline_names_the_options(monkeypatch):
     """No network: the ImageNet download fails with a message that names what to do."""
     retrain = load(2, "retrain")

@@ -112,9 +112,14 @@ def _load_make_starter():
     return make_starter
 
 
-def test_starter_critic_fails_naming_its_part(tmp_path, tf):
+def test_starter_critic_fails_naming_its_part(tmp_path, tf, monkeypatch):
     """The starter kit's A2C.py: no solution line left, the Actor works, each Critic region
     raises naming part 3 (v), and `python A2C.py` says so."""
+    import shutil
+    for given in (kit.REPO_ROOT / "Problem_3").glob("*.py"):  # the given files beside it (a2c_utils)
+        if given.name != "A2C.py":
+            shutil.copy2(given, tmp_path / given.name)
+    monkeypatch.syspath_prepend(str(tmp_path))
     make_starter = _load_make_starter()
     source = (kit.REPO_ROOT / "Problem_3" / "A2C.py").read_text(encoding="utf-8")
     starter, regions = make_starter.strip_source(source, "Problem_3/A2C.py")
