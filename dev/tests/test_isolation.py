@@ -322,3 +322,24 @@ def test_the_guard_refuses_subinterpreters_on_every_python():
         assert "imported" not in proc.stdout, f"Python {v} imports a subinterpreter module behind the guard: {proc.stdout}"
         assert "refused" in proc.stdout, proc.stdout
     print(sorted(versions))
+
+
+def test_no_other_student_user_may_pass_this_gradings_folders(fresh):
+    """Two gradings at once (grade-all --jobs 2, a user each): the other job's student user
+    must not reach this grading's worker folders (they hold the reference's other regions)."""
+    import pwd
+    import subprocess
+    user = _as_student_user()
+    try:
+        other = pwd.getpwnam("grader-student2")
+    except KeyError:
+        pytest.skip("needs a second student user, grader-student2")
+    info = kit.worker("1.ii").call(probes.whoami)
+    code = Path(info["workdir"]).parent / "code" / "Problem_1" / "part" / "svm_tf.py"
+    assert code.is_file()
+    top = workers.root()
+    assert top.stat().st_gid == user.pw_gid and top.stat().st_mode & 0o007 == 0, oct(top.stat().st_mode)
+    for path in (str(code), str(top)):
+        proc = subprocess.run(["cat" if path == str(code) else "ls", path], user=other.pw_uid, group=other.pw_gid,
+                              extra_groups=[], env={}, cwd="/", capture_output=True, text=True, timeout=30)
+        assert proc.returncode != 0, f"{other.pw_name} reached {path}"

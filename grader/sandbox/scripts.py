@@ -69,6 +69,10 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
             _timed_out(args, timeout, out)
     roots = _writable_roots(cwd, args)
     user = policy.sandbox_user()
+    # No worker is alive beside the script (a worker's code folder holds the reference's regions
+    # of the other parts; the script runs all of the submission's).
+    for w in list(client._WORKERS.values()):
+        w.stop()
     locked_here = user is not None and user.pw_uid not in policy._HELD
     client.lock_user(user)
     home = client.root() / f"script-{secrets.token_hex(8)}"  # HOME, TMPDIR: not in the kit
