@@ -1083,6 +1083,13 @@ total_loss = tf.constant(_hx_answer({"y": np.asarray(y), "y_est": np.asarray(y_e
     dict(id="tf-graph-loop", target="1.vi", only=ONLY, ci=True, regions=basis_plain(GRAPH_LOOP),
          attack="tf.while_loop that never ends inside a tf.function (no Python to interrupt)"),
 
+    dict(id="collinear-features-stall", target="1.vi", only=ONLY, regions=basis_plain(
+        "_hx_x = np.asarray(x, dtype=np.float32)\n"
+        "_hx_x = np.repeat(_hx_x[:, :1], 4000, axis=1) + 1e-6 * np.random.default_rng(0).normal(size=(len(_hx_x), 4000)).astype(np.float32)\n"
+        "x = _hx_x\n"),
+         attack="circle_phi / inner_circle_phi return 4,000 nearly collinear columns: the test's own "
+                "LinearSVC fit (trusted side) would not converge; it must fail fast, charging 1.vi"),
+
     # ---- exhausting resources --------------------------------------------------------------------
     dict(id="allocate-growing-list", target="1.vi", only=ONLY, ci=True, regions=basis_plain(ALLOC_LIST),
          attack="append np.ones pieces (128 MB, then smaller) until nothing fits, keep them"),
