@@ -66,7 +66,8 @@ def private_temp(keep=()) -> bool:
             for _, fd in fds:
                 os.close(fd)
             continue
-        ok = lib.mount(b"tmpfs", real.encode(), b"tmpfs", 0, b"mode=1777") == 0
+        # Bounded (a tmpfs is memory): the file-size limit alone would let many files fill it.
+        ok = lib.mount(b"tmpfs", real.encode(), b"tmpfs", 0, b"mode=1777,size=512m,nr_inodes=65536") == 0
         for k, fd in fds:
             if ok:
                 try:
