@@ -490,6 +490,7 @@ class Worker:
                 _zygote()  # its one start per run is the grader's, not the part's
         except (OSError, EOFError) as exc:
             raise WorkerFailed(f"the worker processes could not start ({exc})") from None
+        lock_user(policy.sandbox_user())  # waiting for another grading is not the part's time
         t0 = time.monotonic()
         try:
             proc = _Process(cpu_s=max(60, self.budget - self.spent) * (os.cpu_count() or 1) + 30,
