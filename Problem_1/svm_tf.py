@@ -25,7 +25,7 @@ import tensorflow as tf
 
 from utils import (DATASET_KEYS, STUB_RE, DataSetError, DataSetNotFound,  # noqa: F401
                    generate_data_basis, generate_data_lin, generate_data_non_lin, maybe_makedirs,
-                   plot_results, read_pedestrian_dataset, shown, toy_data)
+                   plot_results, read_pedestrian_dataset, shown, stub_error, toy_data)
 
 # The handout's paths, relative to this Problem folder (not to the current directory).
 HERE = Path(__file__).resolve().parent
@@ -127,7 +127,10 @@ def svm(data, basis_function=identity_phi, epochs=10, ret_dec_p=False):
     model = SVM(x_train.shape[1])
     missing = [k for k in ("lr", "lam") if k not in params]
     if missing:  # the handout's order: SVM.call and loss first (a stub there says so), then these
-        loss(model(x_train[:1], is_prediction=False), y_train[:1], model.W, 0.0)
+        try:
+            loss(model(x_train[:1], is_prediction=False), y_train[:1], model.W, 0.0)
+        except NotImplementedError as exc:  # Keras wraps a stub's message in a report: unwrap it
+            raise stub_error(exc) from None
         raise NotImplementedError(f"Problem 1 (ii): set {missing} in svm()'s params")
     optimizer = tf.keras.optimizers.SGD(learning_rate=params["lr"])
 

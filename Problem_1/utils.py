@@ -68,6 +68,15 @@ def maybe_makedirs(path_to_create):
 
 # The message of a part still to do (the starter kit raises it), e.g. "Problem 1 (ii): implement loss".
 STUB_RE = re.compile(r"Problem 1 \((?:ii|vi|viii)\): (?:implement [\w.]+|set \[[^\]]*\] in svm\(\)'s params)")
+
+
+def stub_error(exc):
+    """exc, or where it carries a starter stub's message inside TensorFlow's or Keras's report
+    of it, a NotImplementedError with the stub's own line alone."""
+    stub = STUB_RE.search(str(exc))
+    return NotImplementedError(stub.group(0)) if stub else exc
+
+
 DATASET_KEYS = ("train_pos", "train_neg", "eval_pos", "eval_neg", "test_pos", "test_neg")
 
 

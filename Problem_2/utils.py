@@ -7,6 +7,9 @@ Images are decoded to RGB uint8 tensors, resized to IMG_SIZE x IMG_SIZE and norm
 Keras 2 ImageDataGenerator that the original starter code used (Keras 3 removed it). It is
 a keras.utils.PyDataset (Keras 2's DirectoryIterator was a keras.utils.Sequence), so
 model.predict / evaluate / fit take it; each batch's images are decoded in parallel.
+
+The rest is the scripts' plumbing: their one-line endings (script_errors), retrain.py's
+Inception-v3, bottleneck cache, TensorBoard logs and saved model, detect.py's sub-models.
 """
 import contextlib
 import functools

@@ -213,7 +213,7 @@ def test_svm_reports_a_stub_traced_in_its_training_loop_in_one_line(monkeypatch)
     with pytest.raises(NotImplementedError) as exc:
         svm_tf.svm(data, epochs=1)
     message = str(exc.value)
-    # The starter stops earlier, at its empty params: one clean line as well.
+    # The starter stops earlier, at SVM.call (then loss, then its empty params): one line as well.
     assert svm_tf.STUB_RE.fullmatch(message), f"not one clean line: {message[:300]!r}"
 
 
