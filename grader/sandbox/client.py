@@ -602,10 +602,20 @@ def lock_user(user) -> None:
         policy.user_lock(user)
 
 
+def stop_workers() -> None:
+    """Stop every live worker (keeping the user's lock): before a script runs."""
+    for w in list(_WORKERS.values()):
+        w.stop()
+
+
+def workers_alive() -> bool:
+    return any(w._proc is not None for w in _WORKERS.values())
+
+
 def holds_lock(user) -> bool:
     """Whether this process may clear the student user (kill all its processes, remove its
     files): only while this grading holds the user's lock, never another grading's user."""
-    return bool(os.environ.get("KIT_SANDBOX_LOCKED")) or user.pw_uid in policy._HELD
+    return bool(os.environ.get("KIT_SANDBOX_LOCKED")) or policy.has_user_lock(user)
 
 
 def stop_all(everything: bool = False) -> None:
@@ -616,7 +626,7 @@ def stop_all(everything: bool = False) -> None:
         w.stop()
     _WORKERS.clear()
     user = policy.sandbox_user()
-    if user is not None and not os.environ.get("KIT_SANDBOX_LOCKED") and user.pw_uid in policy._HELD:
+    if user is not None and not os.environ.get("KIT_SANDBOX_LOCKED") and policy.has_user_lock(user):
         policy.kill_user(user.pw_uid)
         policy.remove_user_files(user.pw_uid)
         policy.user_unlock(user)

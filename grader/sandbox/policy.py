@@ -86,6 +86,11 @@ def user_lock(user, wait: bool = True):
     return f
 
 
+def has_user_lock(user) -> bool:
+    """Whether this process holds the lock of `user` (user_lock)."""
+    return user is not None and user.pw_uid in _HELD
+
+
 def user_unlock(user) -> None:
     """Let the next grading of `user` start (this one's processes and files are gone)."""
     if user is not None:

@@ -71,9 +71,8 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
     user = policy.sandbox_user()
     # No worker is alive beside the script (a worker's code folder holds the reference's regions
     # of the other parts; the script runs all of the submission's).
-    for w in list(client._WORKERS.values()):
-        w.stop()
-    locked_here = user is not None and user.pw_uid not in policy._HELD
+    client.stop_workers()
+    locked_here = user is not None and not policy.has_user_lock(user)
     client.lock_user(user)
     home = client.root() / f"script-{secrets.token_hex(8)}"  # HOME, TMPDIR: not in the kit
     home.mkdir(mode=0o700)
@@ -135,7 +134,7 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
             for parent, mode, gid in reversed(opened):
                 os.chown(parent, -1, gid)
                 os.chmod(parent, mode)
-        if locked_here and not any(w._proc is not None for w in client._WORKERS.values()):
+        if locked_here and not client.workers_alive():
             policy.user_unlock(user)
     stdout, stderr = out.text(), err.text()
     if timed_out:
