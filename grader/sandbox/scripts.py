@@ -123,7 +123,6 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
         if user is not None:  # every process of the user, then every file it left
             if client.holds_lock(user):
                 policy.kill_user(user.pw_uid)
-                policy.remove_user_files(user.pw_uid)
         proc.wait()
         rules.unlink(missing_ok=True)
         shutil.rmtree(home, ignore_errors=True)
@@ -134,6 +133,10 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
             for parent, mode, gid in reversed(opened):
                 os.chown(parent, -1, gid)
                 os.chmod(parent, mode)
+            # Then every file the user left elsewhere (the script's outputs in its folders are
+            # root's by now: the sweep takes only what the user owns).
+            if client.holds_lock(user):
+                policy.remove_user_files(user.pw_uid)
         if locked_here and not client.workers_alive():
             policy.user_unlock(user)
     stdout, stderr = out.text(), err.text()
