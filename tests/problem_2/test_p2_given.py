@@ -208,6 +208,11 @@ def test_retrain_command_line_errors(tmp_path, monkeypatch, capsys):
     assert e.value.code == 2 and "--steps" in capsys.readouterr().err
 
 
+def skip_unless_this_kits_retrain(retrain):
+    if not hasattr(retrain, "retrain_args"):  # an earlier kit's given code, in the submission
+        pytest.skip("retrain.py holds an earlier kit's given code (its own argument parsing)")
+
+
 def test_retrain_help_answers_before_tensorflow_loads(tmp_path):
     """`python retrain.py --help` (or a wrong option) answers at once: arguments are parsed
     before TensorFlow is imported (here, importing it fails)."""
@@ -216,6 +221,7 @@ def test_retrain_help_answers_before_tensorflow_loads(tmp_path):
 
     import kit
 
+    skip_unless_this_kits_retrain(load(2, "retrain"))
     workdir = make_problem_dir(tmp_path, 2)
     blocker = tmp_path / "blocked" / "tensorflow"
     blocker.mkdir(parents=True)
@@ -235,6 +241,7 @@ def test_a_part_left_to_do_ends_a_script_with_one_line(tmp_path, monkeypatch, ca
     from problem_2.p2_support import tiny_base
 
     retrain = load(2, "retrain")
+    skip_unless_this_kits_retrain(retrain)
     base = tiny_base(filters=4)
 
     def stub(model, img_dir, img_size):
