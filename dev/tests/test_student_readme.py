@@ -58,8 +58,12 @@ def test_every_command_names_a_shipped_script_and_its_options(starter):
         if m and folder:
             script = root / folder / m.group(1)
             assert script.is_file(), f"README runs {folder}/{m.group(1)}, which the kit lacks"
+            # The script's own text and the given files it imports (Problem_2/arguments.py).
+            own = script.read_text(encoding="utf-8")
+            texts = [own] + [sib.read_text(encoding="utf-8") for sib in script.parent.glob("*.py")
+                             if re.search(rf"^\s*(from|import) {re.escape(sib.stem)}\b", own, re.M)]
             for option in re.findall(r"(--[a-z_]+)", m.group(2)):
-                assert f'"{option}"' in script.read_text(encoding="utf-8"), \
+                assert any(f'"{option}"' in t for t in texts), \
                     f"README passes {option} to {m.group(1)}, which does not define it"
             commands += 1
     assert commands >= 10, f"only {commands} commands found in the README's run section"
