@@ -424,6 +424,9 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
     sandbox_base = Path(tempfile.mkdtemp(prefix=f"grade-sandbox-p{problem}-"))
     tag = sandbox_base.name.rsplit("-", 1)[-1] + os.urandom(4).hex()
     policy.own_group(sandbox_base, user)  # passable by this grading's student user only
+    # The test process's temporary folder (pytest's tmp_path: a script's kit copy) lies outside
+    # the work folder, so that lending its parents to a script's user never opens the work folder.
+    scratch = Path(tempfile.mkdtemp(prefix=f"grade-tmp-p{problem}-"))
     clock = _ProblemClock(tag, opts.per_problem, deadline)
     limit = opts.per_problem
     while pending:
@@ -444,7 +447,8 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
                       file_size_mb=opts.file_size_mb, processes=opts.processes)
         try:
             env = _child_env(run_dir, events_path, home)
-            env["KIT_SANDBOX_DENY"] = str(work)      # the workers may not read the grading folder
+            env["KIT_SANDBOX_DENY"] = os.pathsep.join([str(work), str(scratch)])  # nor may the workers read these
+            env["TMPDIR"] = str(scratch)
             env["KIT_SANDBOX_ROOT"] = str(sandbox_base)
             env["KIT_SANDBOX_TAG"] = tag
             if getattr(opts, "per_part", None):
@@ -529,6 +533,7 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
     for nodeid in pending:
         done[nodeid] = {"outcome": "failed", "message": reason}
     shutil.rmtree(sandbox_base, ignore_errors=True)
+    shutil.rmtree(scratch, ignore_errors=True)
     return {"status": status, "seconds": round(time.monotonic() - started, 1), "attempts": attempts,
             "memory_mib": memory, "output_tail": "\n".join(outputs)[-20000:], "results": done,
             "notes": notes}
