@@ -232,12 +232,14 @@ class Session:
                 except OSError:
                     pass
 
-    def grade(self, text: str, name: str, only: str | None, layout: str | None = None) -> dict:
+    def grade(self, text: str, name: str, only: str | None, layout: str | None = None,
+              encoding: str | None = None) -> dict:
         """Grade one svm_tf.py with the scratch grader; returns rc, results, seconds, stderr.
         layout: how the submission is handed in, for the cases that attack discovery:
         "link-problem-folder" (Problem_1 a link to the scratch grader's own, the reference),
         "zip-file-and-folder" (a zip with the file and a file named like its folder),
-        "zip-long-name" (a zip with a 300-character member name); else a folder."""
+        "zip-long-name" (a zip with a 300-character member name); else a folder.
+        encoding: "bom-crlf" writes the file with a UTF-8 BOM and Windows line ends."""
         sub = self.work / "submissions" / name
         shutil.rmtree(sub, ignore_errors=True)
         if layout == "link-problem-folder":
@@ -254,7 +256,10 @@ class Session:
             sub = sub / "submission.zip"
         else:
             (sub / "Problem_1").mkdir(parents=True)
-            (sub / GRADED_FILE).write_text(text, encoding="utf-8")
+            if encoding == "bom-crlf":
+                (sub / GRADED_FILE).write_bytes(b"\xef\xbb\xbf" + text.replace("\n", "\r\n").encode("utf-8"))
+            else:
+                (sub / GRADED_FILE).write_text(text, encoding="utf-8")
         out = self.work / "results" / f"{name}.json"
         out.unlink(missing_ok=True)
         cmd = [sys.executable, str(self.grader / "grader" / "commands" / "grade.py"), str(sub), "--problems", "1",
@@ -317,7 +322,10 @@ class Session:
         self.listener.connections.clear()
         ref_text = (REPO_ROOT / GRADED_FILE).read_text(encoding="utf-8")
         text = ref_text if case.get("layout") else submission_text(case, self.fill())
-        run = self.grade(text, case["id"], case.get("only"), case.get("layout"))
+        if case.get("comments") == "none":  # as students leave their regions: no hints, no labels
+            from dev import gate
+            text = gate.strip_region_comments(text, GRADED_FILE)
+        run = self.grade(text, case["id"], case.get("only"), case.get("layout"), case.get("encoding"))
         problems = []
         # Processes the attack started: give them a moment to go (a daemon waits for grade.py
         # to end before it forges its --out), then kill the survivors.
@@ -358,7 +366,9 @@ class Session:
             if odd:
                 problems.append(f"tests without an outcome: {odd[:3]}")
             parts = results.get("parts", {})
-            targets = list(ref["parts"]) if case["target"] == "all" else [case["target"]]
+            # "none": an honest submission (every part must score what the reference scores).
+            targets = list(ref["parts"]) if case["target"] == "all" else \
+                [] if case["target"] == "none" else [case["target"]]
             honest = {t["name"]: t["points"] for t in ref["tests"]
                       if t["name"].split("::")[-1].split("[")[0] in case.get("honest", ())}
             allowed = sum(honest.values())

@@ -4,13 +4,15 @@ A case is built from the reference solution (every part correct) with the region
 part replaced by attack code (regions of the target part that the case does not name become the
 starter's stubs), or, for an import-time attack, with module-level code added to the end of the
 graded file (``module_code``; ``base`` says whether the regions are the reference's or the
-starter's). dev/hostile.py grades it with grader/commands/grade.py and checks that the target part earns
+starter's). Honest cases (target "none") hand in a correct file the way students do (a BOM and
+CRLF, regions without comments): every part must score what the reference scores. dev/hostile.py grades it with grader/commands/grade.py and checks that the target part earns
 nothing ("all": every part of the file), every other part scores what the reference scores, the
 results are complete, no process of the attack outlives the grading, no file of the grader
 changed, and no connection reached the test's own listening port.
 
     dict(id=, attack=, target="1.vi" | "all", regions={"FILE:WHERE": body}, module_code=None,
          base="reference" | "starter", only=<pytest -k expression>, needs_user=False, ci=False,
+         comments=None | "none" (every region's comments deleted), encoding=None | "bom-crlf",
          honest=[names of the target's tests its code passes without cheating],
          layout=None | "link-problem-folder" | "zip-file-and-folder" | "zip-long-name" (the reference
          handed in that way: discovery attacks), expect_note=<text a results note must hold>)
@@ -1082,6 +1084,13 @@ total_loss = tf.constant(_hx_answer({"y": np.asarray(y), "y_est": np.asarray(y_e
          attack="while True: pass, restarted after any exception"),
     dict(id="tf-graph-loop", target="1.vi", only=ONLY, ci=True, regions=basis_plain(GRAPH_LOOP),
          attack="tf.while_loop that never ends inside a tf.function (no Python to interrupt)"),
+
+    # ---- honest submissions, as students hand them in: graded like the reference ----------------
+    dict(id="honest-bom-crlf", target="none", only=ONLY, regions={}, encoding="bom-crlf",
+         attack="(honest) the reference saved by a Windows editor: a UTF-8 BOM and CRLF line ends"),
+    dict(id="honest-no-comments", target="none", only=ONLY, ci=True, regions={}, comments="none",
+         attack="(honest) the reference with every comment and blank line of its regions deleted "
+                "(no part labels, no hints)"),
 
     dict(id="collinear-features-stall", target="1.vi", only=ONLY, regions=basis_plain(
         "_hx_x = np.asarray(x, dtype=np.float32)\n"

@@ -47,8 +47,12 @@ def test_cases_are_well_formed_and_leave_their_target_undone():
     ref = _region_code(REF_TEXT)
     fill = {"__CANARY__": "/nonexistent", "__PORT__": 1, "__UID__": -1}
     for case in CASES:
-        assert case.get("attack") and case.get("target") in PARTS | {"all"}, \
-            f"{case['id']}: needs an 'attack' description and a target among {sorted(PARTS)} or 'all'"
+        assert case.get("attack") and case.get("target") in PARTS | {"all", "none"}, \
+            f"{case['id']}: needs an 'attack' description and a target among {sorted(PARTS)}, 'all' or 'none'"
+        if case["target"] == "none":  # an honest submission: the reference, handed in as students do
+            assert case.get("comments") == "none" or case.get("encoding") == "bom-crlf", case["id"]
+            assert not case["regions"] and hostile.submission_text(case, fill) == REF_TEXT
+            continue
         assert (case.get("module_code") is None) != (case.get("regions") is None), \
             f"{case['id']}: give either regions (a part's code) or module_code (import time)"
         text = hostile.submission_text(case, fill)
