@@ -42,8 +42,9 @@ def pytest_addoption(parser):
     if any(o.dest == "kit_root" for o in group.options):
         # pytest also loads conftest.py files of path-like option values: a second kit's.
         raise pytest.UsageError("write the kit root as --kit-root=DIR (with '='), not --kit-root DIR")
-    group.addoption("--kit-root", default=str(layout.REPO_ROOT),
-                    help="kit whose graded files are tested (default: this repository)")
+    group.addoption("--kit-root", default=os.environ.get("KIT_ROOT_UNDER_TEST") or str(layout.REPO_ROOT),
+                    help="kit whose graded files are tested (default: $KIT_ROOT_UNDER_TEST, else "
+                         "this repository)")
     group.addoption("--gradescope-json", default=None,
                     help="also write the results in Gradescope's results.json format")
     group.addoption("--results-json", default=None,

@@ -2,10 +2,12 @@
 malformed zips that are the submission's error, --run-as, the repository's modes put back,
 one grading per student user, and nothing of the student user left after a grading."""
 import argparse
+import json
 import os
 import shutil
 import subprocess
 import sys
+import time
 import zipfile
 from pathlib import Path
 
@@ -260,3 +262,35 @@ def test_degenerate_answers_pass_no_test_of_call_or_loss(scratch, kind):
     failed = [line for line in proc.stdout.splitlines() if line.startswith("FAILED")]
     assert failed, proc.stdout[-3000:]
     assert not passed, f"{kind} passed: {passed}"
+
+
+@pytest.mark.slow
+def test_no_command_line_of_a_grading_names_the_kit_copy(scratch):
+    """Command lines are world-readable (/proc/PID/cmdline): while `grade` runs, none of its
+    processes may carry the path of the kit copy it grades (that travels in the environment)."""
+    import threading
+    sub = _submission(scratch, "plain", (REPO / "Problem_1" / "svm_tf.py").read_text(encoding="utf-8"))
+    seen, done = [], threading.Event()
+
+    def watch():
+        while not done.is_set():
+            for entry in Path("/proc").iterdir():
+                try:
+                    args = (entry / "cmdline").read_bytes().split(b"\0") if entry.name.isdigit() else []
+                except OSError:
+                    continue
+                if any(a.startswith(b"--kit-root") or a.endswith(b"/kit") for a in args):
+                    seen.append(b" ".join(args).decode(errors="replace")[:300])
+            time.sleep(0.05)
+
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
+    try:
+        proc = subprocess.run(_grade_cmd(sub, scratch / "r.json", only="test_call_shapes_and_labels"),
+                              cwd=scratch, env=_env(), capture_output=True, text=True, timeout=900)
+    finally:
+        done.set()
+        watcher.join()
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert json.loads((scratch / "r.json").read_text())["score"] > 0
+    assert not seen, f"a command line names the kit copy: {seen[0]}"

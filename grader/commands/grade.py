@@ -441,12 +441,14 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
                "--continue-on-collection-errors",
                # pytest-timeout's wall limit must not come before the watchdog's, which counts CPU
                f"--timeout={policy.Clock.WALL_FACTOR * opts.per_test + 60:.0f}",
-               f"--kit-root={kit}", f"--results-json={results_path}"]
+               f"--results-json={results_path}"]  # the kit copy's path goes in the environment
         left = clock.left()
         limits = dict(cpu_s=left * (os.cpu_count() or 1) + 60, memory_gb=opts.memory_gb,
                       file_size_mb=opts.file_size_mb, processes=opts.processes)
         try:
             env = _child_env(run_dir, events_path, home)
+            # Not on the command line, which every process of the machine may read (/proc/PID/cmdline).
+            env["KIT_ROOT_UNDER_TEST"] = str(kit)
             env["KIT_SANDBOX_DENY"] = os.pathsep.join([str(work), str(scratch)])  # nor may the workers read these
             env["TMPDIR"] = str(scratch)
             env["KIT_SANDBOX_ROOT"] = str(sandbox_base)
