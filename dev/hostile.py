@@ -266,6 +266,8 @@ class Session:
                "--out", str(out), "--quiet", "--time-limit-per-test", str(self.per_test)]
         if only and not self.all_tests:
             cmd += ["--only", only]
+        if self.user is not None:  # KIT_SANDBOX_USER=grader-student2: a second suite or CI beside this one
+            cmd += ["--run-as", self.user.pw_name]
         if self.private_tmp:
             mounts = "; ".join(f"mount -t tmpfs -o mode=1777 tmpfs {d}" for d in PRIVATE_DIRS)
             cmd = ["unshare", "--mount", "--propagation", "private", "sh", "-c", f'{mounts}; exec "$@"', "sh", *cmd]
