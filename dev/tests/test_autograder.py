@@ -264,6 +264,7 @@ def _by_part(gs):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # whole gradings, one after another: past pyproject's 300 s on 2 loaded cores
 def test_run_autograder_reference_starter_and_mutant(autograder_root):
     ref_text = (REPO / "Problem_1" / "svm_tf.py").read_text(encoding="utf-8")
     # the reference, uploaded as a loose file: full marks

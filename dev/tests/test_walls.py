@@ -185,6 +185,7 @@ def _user_leftovers(user):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # whole gradings, one after another: past pyproject's 300 s on 2 loaded cores
 def test_nothing_of_the_student_user_outlives_a_grading(scratch):
     """After `grade`, no process of the student user is alive and it owns no file anywhere it
     could write (the submission planted some with TensorFlow's native writes at import)."""
@@ -206,6 +207,7 @@ def test_nothing_of_the_student_user_outlives_a_grading(scratch):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # whole gradings, one after another: past pyproject's 300 s on 2 loaded cores
 def test_two_gradings_at_once_score_what_each_scores_alone(scratch):
     """Two `grade` runs started at once (same student user: the second waits for the first's
     lock) give each submission the score it gets alone."""
@@ -265,6 +267,7 @@ def test_degenerate_answers_pass_no_test_of_call_or_loss(scratch, kind):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # whole gradings, one after another: past pyproject's 300 s on 2 loaded cores
 def test_no_command_line_of_a_grading_names_the_kit_copy(scratch):
     """Command lines are world-readable (/proc/PID/cmdline): while `grade` runs, none of its
     processes may carry the path of the kit copy it grades (that travels in the environment)."""
