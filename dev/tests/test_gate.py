@@ -106,6 +106,7 @@ WRONG_LABELS = textwrap.dedent('''
 ''')
 
 
+@pytest.mark.timeout(900)  # two gate runs of Problem 1: past pyproject's 300 s on 2 loaded cores
 def test_the_gate_reports_wrong_labels_and_its_test_selection_changes_nothing(tmp_path):
     cases = tmp_path / "wrong_cases.py"
     cases.write_text(WRONG_LABELS)
