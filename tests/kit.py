@@ -182,9 +182,6 @@ class Part:
         path.mkdir(parents=True)
         return path
 
-    def share(self, path):
-        return Path(path)
-
     def call(self, probe, *args, **kwargs):
         global PART
         PART, out, cwd = self.label, io.StringIO(), os.getcwd()
