@@ -131,6 +131,75 @@ def test_hardening_is_undone_when_the_last_grading_ends(scratch):
     assert after == before, f"the repository's modes were not put back: {before} -> {after}"
 
 
+def _kit_copy(dest: Path) -> list[str]:
+    """The kit's tracked files (no venv, no data) copied to dest; returns their relative paths."""
+    listed = subprocess.run(["git", "ls-files"], cwd=REPO, capture_output=True, text=True, check=True).stdout.split()
+    files = [rel for rel in listed if (REPO / rel).is_file() and not rel.startswith(("dev/", "docs/"))]
+    for rel in files:
+        (dest / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(REPO / rel, dest / rel)
+    return files
+
+
+def test_a_student_user_that_owns_the_kit_is_refused_and_nothing_is_deleted(scratch):
+    """A checkout made by a host account whose uid `useradd --system` hands out again (999) is
+    owned by the student user: the sweep of that user's files removed the whole kit in CI. The
+    grader must refuse that user before anything runs (a setup error naming the user and the
+    path), and delete nothing."""
+    user = policy.sandbox_user()
+    if user is None:
+        pytest.skip("needs root and the student user (.ci/run creates it)")
+    kit = scratch / "kit"
+    files = _kit_copy(kit)
+    sub = scratch / "sub"
+    (sub / "Problem_1").mkdir(parents=True)
+    shutil.copy2(REPO / "Problem_1" / "svm_tf.py", sub / "Problem_1" / "svm_tf.py")
+    for p in [kit, *kit.rglob("*")]:
+        os.chown(p, user.pw_uid, user.pw_gid, follow_symlinks=False)
+    os.chmod(scratch, 0o755)   # as a checkout the user can reach
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST_")}
+    env.update(PYTHONPATH=str(kit), KIT_SANDBOX_LOCK_DIR=str(scratch / "locks"),
+               KIT_DATASETS=str(policy.layout.datasets_dir()))
+    try:
+        proc = subprocess.run([sys.executable, "-m", "grader", "grade", str(sub), "--problems", "1",
+                               "--out", str(scratch / "results.json"), "--quiet", "--run-as", user.pw_name],
+                              cwd=kit, env=env, capture_output=True, text=True, timeout=300)
+        check = subprocess.run([sys.executable, "-m", "grader", "grade", "--check-setup", "--run-as", user.pw_name],
+                               cwd=kit, env=env, capture_output=True, text=True, timeout=300)
+    finally:
+        os.chmod(scratch, 0o700)
+    missing = [rel for rel in files if not (kit / rel).is_file()]
+    assert not missing, f"{len(missing)} kit files were deleted, e.g. {missing[:3]}"
+    results = json.loads((scratch / "results.json").read_text())
+    assert proc.returncode == 3 and results["setup_error"], (proc.returncode, proc.stderr[-2000:])
+    assert f"'{user.pw_name}'" in results["setup_error"] and "owns" in results["setup_error"], results["setup_error"]
+    assert check.returncode == 3 and "owns" in check.stderr, (check.returncode, check.stderr[-2000:])
+
+
+def test_the_sweep_never_removes_the_kit_or_the_graders_own_files(scratch, monkeypatch):
+    """remove_user_files removes what the student user owns where it may write, except the
+    kit, its Python and the data (whoever owns them), and never for uid 0 or the grader's own uid."""
+    user = policy.sandbox_user()
+    if user is None:
+        pytest.skip("needs root and the student user (.ci/run creates it)")
+    kit, tmp = scratch / "kit", scratch / "tmp"
+    (kit / "grader").mkdir(parents=True)
+    tmp.mkdir()
+    for p in (kit / "grader" / "x.py", kit / "README.md", tmp / "stash.txt"):
+        p.write_text("x")
+    for p in (kit, kit / "grader", kit / "grader" / "x.py", kit / "README.md", tmp / "stash.txt"):
+        os.chown(p, user.pw_uid, user.pw_gid)
+    (tmp / "roots.txt").write_text("x")
+    monkeypatch.setattr(policy.layout, "REPO_ROOT", kit)
+    policy.remove_user_files(0, [str(tmp)])
+    policy.remove_user_files(os.geteuid(), [str(tmp)])
+    assert (tmp / "roots.txt").exists(), "the sweep removed the grader's own file"
+    policy.remove_user_files(user.pw_uid, [str(scratch), str(kit), str(kit / "grader"), str(tmp)])
+    assert (kit / "grader" / "x.py").exists() and (kit / "README.md").exists(), "the sweep removed the kit"
+    assert not (tmp / "stash.txt").exists(), "the sweep left the student user's stash"
+    assert (tmp / "roots.txt").exists()
+
+
 # --------------------------------------------------------------------------- gradings
 P1_ONLY = "test_call_shapes_and_labels or test_custom_features_make_the_data_separable"
 STASH = '''

@@ -578,7 +578,11 @@ def _student_user(name: str | None):
 
 
 def _check_user(user) -> str | None:
-    """None when the unprivileged user can run this Python (the workers' interpreter)."""
+    """None when the unprivileged user owns nothing of the kit and can run this Python (the
+    workers' interpreter)."""
+    owned = policy.owned_kit_path(user)
+    if owned:
+        return f"grader setup: {owned}"
     try:
         proc = subprocess.run([sys.executable, "-I", "-c", "import numpy, tensorflow"], cwd="/",
                               env={"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "HOME": "/",
@@ -741,6 +745,10 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     if args.check_setup:
         try:
+            user, _ = _student_user(args.run_as)
+            problem = user and _check_user(user)
+            if problem:
+                raise SetupError(problem)
             check_setup(GRADED)
             manifest = build_manifest(args.only)
         except SetupError as exc:

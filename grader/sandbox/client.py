@@ -150,6 +150,9 @@ class _Zygote:
     def __init__(self):
         import socket
         self.user = policy.sandbox_user()
+        owned = self.user and policy.owned_kit_path(self.user)
+        if owned:
+            raise EOFError(owned)
         self.folder = root() / f"zygote-{secrets.token_hex(8)}"
         self.folder.mkdir()
         os.chmod(self.folder, 0o700)

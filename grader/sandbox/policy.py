@@ -430,12 +430,66 @@ def sweep_skip() -> list[str]:
     return [k for k in keep if k]
 
 
+def _kit_places() -> list[Path]:
+    """What a student user must never own: the kit, the Python that grades and the data."""
+    tops = {Path(p).resolve() for p in (layout.REPO_ROOT, sys.prefix, sys.base_prefix, layout.datasets_dir())}
+    return sorted(tops)
+
+
+def owned_kit_path(user) -> str | None:
+    """Why `user` cannot be the student user, or None. A user that owns the kit, its Python or the
+    data (or whose group may write there, or read the kit) could change the grader and read the
+    reference, and clearing its files between parts would delete them. That happens when the
+    user's uid is the one a checkout's files carry (e.g. a clone made by a host account with
+    uid 999, and `useradd --system` handing out 999 again). Checked: each of those folders, what
+    lies directly in them, and the kit's own folders' contents (a whole-tree walk costs seconds)."""
+    uid, gids = user.pw_uid, {user.pw_gid, *os.getgrouplist(user.pw_name, user.pw_gid)}
+    repo = layout.REPO_ROOT.resolve()
+    paths = []
+    for top in _kit_places():
+        paths.append(top)
+        try:
+            paths += sorted(top.iterdir())
+        except OSError:
+            pass
+    for sub in ("grader", "tests", *(f"Problem_{n}" for n in layout.GRADED)):
+        try:
+            paths += sorted((repo / sub).rglob("*"))
+        except OSError:
+            pass
+    for path in paths:
+        try:
+            info = os.lstat(path)
+        except OSError:
+            continue
+        in_kit = path == repo or repo in path.parents
+        why = ("owns" if info.st_uid == uid else
+               "may write in" if info.st_gid in gids and info.st_mode & 0o020 else
+               "may read" if in_kit and info.st_gid in gids and info.st_mode & 0o040 else None)
+        if why:
+            return (f"the student user '{user.pw_name}' (uid {uid}) {why} {path}: its code could change "
+                    "the kit or read the reference, and clearing its files between parts would delete "
+                    "them. Grade with a user that owns nothing there (a uid and group of its own, e.g. "
+                    f"groupadd --system --gid 60999 {user.pw_name}; useradd --system --no-create-home "
+                    f"--uid 60999 --gid 60999 {user.pw_name}), or give the kit to root (chown -R root:root).")
+    return None
+
+
+def _protected(path: str) -> bool:
+    """The kit, its Python and the data: never swept, whoever owns them (owned_kit_path refuses
+    such a user before grading; this is the second wall)."""
+    p = Path(os.path.realpath(path))
+    return any(p == top or top in p.parents or p in top.parents for top in _kit_places())
+
+
 def remove_user_files(uid: int, places=None) -> None:
     """Remove everything the worker user left where it could write (a stash for a later part):
     every entry it owns in every folder of sweep_places (the kernel's own temp folders and
     any other world-writable folder: /run/lock, /var/crash, ...). Its processes must be dead
     (kill_user) first."""
     import pwd
+    if uid == 0 or uid == os.geteuid():
+        return   # never the grader's own files
     if places is None:
         try:
             places = sweep_places(pwd.getpwuid(uid))
@@ -452,6 +506,8 @@ def remove_user_files(uid: int, places=None) -> None:
                 if entry.stat(follow_symlinks=False).st_uid != uid:
                     continue
                 if any(entry.path == k or entry.path.startswith(k.rstrip("/") + "/") for k in keep):
+                    continue
+                if _protected(entry.path):
                     continue
                 if entry.is_dir(follow_symlinks=False):
                     shutil.rmtree(entry.path, ignore_errors=True)
