@@ -4,11 +4,15 @@
 """
 import os
 
-import utils  # noqa: F401  (first: it loads TensorFlow without its start-up notices)
-import numpy as np
-import tensorflow as tf  # noqa: F401 (solutions use tf.*)
 from arguments import classify_args
-from utils import (IMG_SIZE, LABELS, check_image_folder, image_generator, in_folder,
+
+if __name__ == "__main__":
+    classify_args()  # --help and a wrong option answer before TensorFlow loads (seconds)
+
+import utils  # noqa: E402,F401  (first: it loads TensorFlow without its start-up notices)
+import numpy as np  # noqa: E402
+import tensorflow as tf  # noqa: E402,F401 (solutions use tf.*)
+from utils import (IMG_SIZE, LABELS, check_image_folder, image_generator, in_folder,  # noqa: E402
                    load_trained_model, script_errors, untrained_note)
 
 PROBLEM_DIR = os.path.dirname(os.path.abspath(__file__))

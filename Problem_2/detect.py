@@ -9,6 +9,11 @@ saliency map to ../plots/saliency.png. Needs trained_models/trained.keras (run r
 """
 import os
 
+from arguments import detect_args
+
+if __name__ == "__main__":
+    detect_args()  # --help and a wrong option answer before TensorFlow loads (seconds)
+
 import utils  # noqa: E402,F401  (first: it loads TensorFlow without its start-up notices)
 import matplotlib  # noqa: E402
 
@@ -18,7 +23,6 @@ import keras  # noqa: E402,F401
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import tensorflow as tf  # noqa: E402
-from arguments import detect_args  # noqa: E402
 from utils import (IMG_SIZE, LABELS, InputError, check_image_file, decode_jpeg,  # noqa: E402,F401
                    get_conv_model, get_logits_model, in_folder, load_trained_model,
                    maybe_makedirs, normalize_image, normalize_resize_image, script_errors,

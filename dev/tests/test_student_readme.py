@@ -86,3 +86,18 @@ def test_self_check_table_matches_the_shipped_tests(starter):
         else:
             assert "not checked here" in row.group(1), \
                 f"{part}: the README says {row.group(1)!r}, but no shipped test checks it"
+
+
+@pytest.mark.parametrize("script", ["retrain", "classify", "detect"])
+def test_each_problem_2_script_parses_its_command_line_before_tensorflow(script):
+    """The reference's (so the starter's) scripts answer --help and a mistyped option in a
+    fraction of a second: `if __name__ == "__main__": <script>_args()` comes before `import utils`
+    (which loads TensorFlow). The shipped test of the same (test_help_answers_before_tensorflow_loads)
+    skips a submission's older copy; this one cannot skip."""
+    from grader.layout import REPO_ROOT
+    tree = ast.parse((REPO_ROOT / "Problem_2" / f"{script}.py").read_text(encoding="utf-8"))
+    first_utils = next(i for i, n in enumerate(tree.body) if isinstance(n, ast.Import)
+                       and any(a.name == "utils" for a in n.names))
+    early = [ast.unparse(n) for n in tree.body[:first_utils] if isinstance(n, ast.If)]
+    assert any("__name__ == '__main__'" in e and f"{script}_args()" in e for e in early), \
+        f"{script}.py must parse its arguments before `import utils` loads TensorFlow"

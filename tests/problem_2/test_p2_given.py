@@ -213,25 +213,29 @@ def skip_unless_this_kits_retrain(retrain):
         pytest.skip("retrain.py holds an earlier kit's given code (its own argument parsing)")
 
 
-def test_retrain_help_answers_before_tensorflow_loads(tmp_path):
-    """`python retrain.py --help` (or a wrong option) answers at once: arguments are parsed
-    before TensorFlow is imported (here, importing it fails)."""
+@pytest.mark.parametrize("script, bad", [("retrain", ["--steps", "0"]), ("classify", ["--nope"]),
+                                         ("detect", ["--scheme", "x", "--image", "a.jpg"])])
+def test_help_answers_before_tensorflow_loads(tmp_path, script, bad):
+    """`python retrain.py --help` (or a wrong option; the same for classify.py and detect.py)
+    answers at once: arguments are parsed before TensorFlow is imported (here, importing it fails)."""
     import subprocess
     import sys
 
     import kit
 
-    skip_unless_this_kits_retrain(load(2, "retrain"))
     workdir = make_problem_dir(tmp_path, 2)
+    text = (workdir / f"{script}.py").read_text(encoding="utf-8")
+    if f"{script}_args()" not in text.split("import utils")[0]:  # an earlier kit's given code
+        pytest.skip(f"{script}.py holds an earlier kit's given code (it parses its arguments later)")
     blocker = tmp_path / "blocked" / "tensorflow"
     blocker.mkdir(parents=True)
     (blocker / "__init__.py").write_text("raise ImportError('TensorFlow imported')\n")
     env = dict(kit.script_env(), PYTHONPATH=str(blocker.parent))
-    for argv, code, out in [(["--help"], 0, "--image_dir"), (["--steps", "0"], 2, "--steps")]:
-        result = subprocess.run([sys.executable, "retrain.py", *argv], cwd=workdir, env=env,
+    for argv, code, out in [(["--help"], 0, "usage:"), (bad, 2, bad[0])]:
+        result = subprocess.run([sys.executable, f"{script}.py", *argv], cwd=workdir, env=env,
                                 capture_output=True, text=True, timeout=120)
         assert result.returncode == code and out in result.stdout + result.stderr, (
-            f"retrain.py {' '.join(argv)}: exit {result.returncode}\n{result.stderr[-1000:]}")
+            f"{script}.py {' '.join(argv)}: exit {result.returncode}\n{result.stderr[-1000:]}")
         assert "TensorFlow imported" not in result.stderr
 
 
