@@ -31,6 +31,8 @@ from pathlib import Path
 
 import pytest
 
+import hints  # tests/hints.py: the Keras 3 hints and clean messages, shared with the course's grading
+
 REPO_ROOT = Path(__file__).resolve().parents[1]
 # Where the handout puts each data set in the kit.
 DATA_PLACES = {"P1_pedestrians": "Problem_1", "P2_cats_and_dogs": "Problem_2/datasets"}
@@ -238,17 +240,6 @@ def _your_frames(tb) -> list[str]:
     return out
 
 
-# Keras 3 wraps an error raised inside a layer's call in "Exception encountered when calling
-# SVM.call() ... Arguments received by ...": keep the error inside.
-_KERAS_WRAP = re.compile(r"^Exception encountered when calling (?P<where>[\w.]+)\(\)\.\s*\n\s*\n(?P<inner>.*?)"
-                         r"(\n\s*\nArguments received by .*)?$", re.S)
-
-
-def _clean(text: str) -> str:
-    m = _KERAS_WRAP.match(re.sub(r"\x1b\[[0-9;]*m", "", text).strip())
-    return m.group("inner").strip() if m and m.group("inner").strip() else text
-
-
 def failure_text(exc: BaseException, sentence=None) -> str:
     """A failure as the check reports it: what the part must do, what your code did, where."""
     if isinstance(exc, AssertionError):
@@ -256,8 +247,11 @@ def failure_text(exc: BaseException, sentence=None) -> str:
     elif isinstance(exc, pytest.fail.Exception):
         what = str(getattr(exc, "msg", exc)).strip()
     else:
-        what = f"raised {type(exc).__name__}: {_clean(str(exc))}"
+        what = f"raised {type(exc).__name__}: {hints.clean_message(str(exc))}"
     lines = [sentence, f"What your code did: {what}"] if sentence else [what]
+    hint = hints.hint_for(hints.error_chain(exc))
+    if hint:
+        lines.append(hint)
     frames = _your_frames(exc.__traceback__)
     if frames:
         lines.append("Where (most recent call last):\n" + "".join(frames).rstrip())

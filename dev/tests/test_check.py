@@ -83,3 +83,33 @@ def test_pytest_inside_a_problem_folder_runs_that_problems_checks(starter):
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert "test_svm.py::" in proc.stdout and "problem_2" not in proc.stdout
+
+
+@pytest.fixture(scope="module")
+def student_kit():
+    """tests/kit.py, the self-check's own kit (the grader's plugin puts grader.kit in `kit`'s place)."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("student_kit", REPO_ROOT / "tests" / "kit.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("habit, hint", [
+    (lambda keras: keras.optimizers.SGD(lr=0.01), "learning_rate="),
+    (lambda keras: keras.Input(shape=2048), "Input(shape=(2048,))"),
+    (lambda keras: keras.Sequential(keras.layers.Dense(3)), "Sequential([layer])"),
+])
+def test_the_self_check_gives_the_keras3_hint_of_a_keras2_habit(student_kit, habit, hint):
+    """The self-check's failure text carries the same one-line Keras 3 hint as the grader's
+    feedback (one table: tests/hints.py)."""
+    keras = pytest.importorskip("keras")
+    with pytest.raises(student_kit.ExplainedFailure) as info:
+        with student_kit.explain("Problem 2 (ii): the classifier."):
+            habit(keras)
+    lines = [ln for ln in str(info.value.msg).splitlines() if ln.startswith("Keras 3 way:")]
+    assert len(lines) == 1 and hint in lines[0], info.value.msg
+    with pytest.raises(student_kit.ExplainedFailure) as info:
+        with student_kit.explain("Problem 1 (ii): call."):
+            iter(3)   # "'int' object is not iterable", not inside Sequential
+    assert "Keras 3 way" not in str(info.value.msg)

@@ -43,7 +43,7 @@ from grader.sandbox import codec, policy, runtime
 # What a worker imports of the grader: the runtime and the modules it needs, nothing else.
 RUNTIME_FILES = ["grader/__init__.py", "grader/sandbox/__init__.py", "grader/sandbox/runtime.py",
                  "grader/sandbox/codec.py", "grader/sandbox/guard.py", "grader/sandbox/messages.py",
-                 "grader/sandbox/modules.py", "grader/sandbox/walls.py"]
+                 "grader/sandbox/modules.py", "grader/sandbox/walls.py", "tests/hints.py"]
 # Probe modules of the grader's own tests, put beside each worker's probes.
 EXTRA_PROBES = sorted((layout.REPO_ROOT / "dev" / "tests").glob("probes_*.py"))
 

@@ -1,52 +1,28 @@
 """How an error reads to a student, on both sides of the worker wall: the frames of their own
 files (with their own line numbers), a one-line Keras 3 hint for a known Keras 2 habit, and
-error messages without terminal colours or Keras's "Exception encountered when calling" wrapper.
+error messages without terminal colours or Keras's "Exception encountered when calling" wrapper
+(the last two from tests/hints.py, which the self-check shares).
 """
 from __future__ import annotations
 
-import re
 import traceback
 
-# Errors Keras 3 raises for habits students bring from Keras 2 (texts as Keras 3.16 words them),
-# each with the Keras 3 way in one line. A third entry, where given, must appear in a traceback
-# frame's file name (the message alone is too common).
-KERAS3_HINTS = [
-    (r"Argument\(s\) not recognized: \{'lr'",
-     "Keras 3 way: optimizers take learning_rate=..., not lr=... (e.g. SGD(learning_rate=0.01)).", None),
-    (r"object has no attribute 'output_shape'",
-     "Keras 3 way: a layer has no .output_shape; use layer.output.shape (a tuple), or model.output_shape.",
-     None),
-    (r"'KerasTensor' object has no attribute 'get_shape'|'tuple' object has no attribute 'as_list'",
-     "Keras 3 way: a tensor's .shape is a plain tuple: use x.shape (or list(x.shape)), not "
-     "x.get_shape().as_list().", None),
-    (r"Cannot convert '\d+' to a shape",
-     "Keras 3 way: shapes are tuples: Input(shape=(2048,)), not Input(shape=2048).", None),
-    (r"object is not iterable",
-     "Keras 3 way: Sequential takes a list of layers: Sequential([layer]), not Sequential(layer).",
-     "sequential.py"),
-    (r"Layer InputLayer has no positional arguments|You cannot add a different Input layer",
-     "Keras 3 way: an Input (InputLayer) may only come first in a Sequential; to stack layers on a "
-     "model, put the model itself in the list or call it on a tensor (functional API).", None),
-]
+
+def _shipped_hints():
+    """tests/hints.py, the one table of hints (shipped: the self-check uses it too), loaded by
+    its path beside this package (in the repository and in a worker's runtime copy alike)."""
+    import importlib.util
+    from pathlib import Path
+    path = Path(__file__).resolve().parents[2] / "tests" / "hints.py"
+    spec = importlib.util.spec_from_file_location("_kit_hints", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
-def hint_for(texts_and_files) -> str | None:
-    """The Keras 3 hint for [(message, [frame file names]), ...] (an error and its causes)."""
-    for text, files in texts_and_files:
-        for pattern, hint, in_file in KERAS3_HINTS:
-            if re.search(pattern, text) and (in_file is None or any(in_file in f for f in files)):
-                return hint
-    return None
-
-
-def error_chain(exc: BaseException):
-    """[(message, frame file names)] of an error and its causes / contexts."""
-    out, seen = [], set()
-    while exc is not None and id(exc) not in seen:
-        seen.add(id(exc))
-        out.append((str(exc), [f.filename for f in traceback.extract_tb(exc.__traceback__)]))
-        exc = exc.__cause__ or exc.__context__
-    return out
+_HINTS = _shipped_hints()
+KERAS3_HINTS, hint_for, error_chain, clean_message = (
+    _HINTS.KERAS3_HINTS, _HINTS.hint_for, _HINTS.error_chain, _HINTS.clean_message)
 
 
 def format_frames(tb, files: dict) -> list[str]:
@@ -69,21 +45,3 @@ def format_frames(tb, files: dict) -> list[str]:
                 continue
         out.append(f"  {shown}, line {lineno}, in {frame.name}\n" + (f"    {line}\n" if line else ""))
     return out
-
-
-_ANSI = re.compile(r"\x1b\[[0-9;]*m")
-_KERAS_WRAP = re.compile(r"^Exception encountered when calling (?P<where>[\w.]+)\(\)\.\s*\n\s*\n(?P<inner>.*?)"
-                         r"(\n\s*\nArguments received by .*)?$", re.S)
-
-
-def clean_message(text: str) -> str:
-    """An error's message as a student should read it: no terminal colour codes, and Keras 3's
-    "Exception encountered when calling SVM.call()" wrapper reduced to the error inside it."""
-    text = _ANSI.sub("", text)
-    m = _KERAS_WRAP.match(text.strip())
-    if m and m.group("inner").strip():
-        inner = m.group("inner").strip()
-        if re.fullmatch(r"Problem \d \([ivxlc]+\): [^\n]*", inner):  # a stub's own line
-            return inner
-        return f"{inner} (in {m.group('where')}())"
-    return text

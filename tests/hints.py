@@ -1,0 +1,68 @@
+"""How an error reads to a student: a one-line Keras 3 hint for a known Keras 2 habit, and the
+error's message without terminal colours or Keras's "Exception encountered when calling" wrapper.
+
+Used by the self-check (kit.py) and by the course's grading, so both say the same.
+"""
+from __future__ import annotations
+
+import re
+import traceback
+
+# Errors Keras 3 raises for habits students bring from Keras 2 (texts as Keras 3.16 words them),
+# each with the Keras 3 way in one line. A third entry, where given, must appear in a traceback
+# frame's file name (the message alone is too common).
+KERAS3_HINTS = [
+    (r"Argument\(s\) not recognized: \{'lr'",
+     "Keras 3 way: optimizers take learning_rate=..., not lr=... (e.g. SGD(learning_rate=0.01)).", None),
+    (r"object has no attribute 'output_shape'",
+     "Keras 3 way: a layer has no .output_shape; use layer.output.shape (a tuple), or model.output_shape.",
+     None),
+    (r"'KerasTensor' object has no attribute 'get_shape'|'tuple' object has no attribute 'as_list'",
+     "Keras 3 way: a tensor's .shape is a plain tuple: use x.shape (or list(x.shape)), not "
+     "x.get_shape().as_list().", None),
+    (r"Cannot convert '\d+' to a shape",
+     "Keras 3 way: shapes are tuples: Input(shape=(2048,)), not Input(shape=2048).", None),
+    (r"object is not iterable",
+     "Keras 3 way: Sequential takes a list of layers: Sequential([layer]), not Sequential(layer).",
+     "sequential.py"),
+    (r"Layer InputLayer has no positional arguments|You cannot add a different Input layer",
+     "Keras 3 way: an Input (InputLayer) may only come first in a Sequential; to stack layers on a "
+     "model, put the model itself in the list or call it on a tensor (functional API).", None),
+]
+
+
+def hint_for(texts_and_files) -> str | None:
+    """The Keras 3 hint for [(message, [frame file names]), ...] (an error and its causes)."""
+    for text, files in texts_and_files:
+        for pattern, hint, in_file in KERAS3_HINTS:
+            if re.search(pattern, text) and (in_file is None or any(in_file in f for f in files)):
+                return hint
+    return None
+
+
+def error_chain(exc: BaseException):
+    """[(message, frame file names)] of an error and its causes / contexts."""
+    out, seen = [], set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        out.append((str(exc), [f.filename for f in traceback.extract_tb(exc.__traceback__)]))
+        exc = exc.__cause__ or exc.__context__
+    return out
+
+
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
+_KERAS_WRAP = re.compile(r"^Exception encountered when calling (?P<where>[\w.]+)\(\)\.\s*\n\s*\n(?P<inner>.*?)"
+                         r"(\n\s*\nArguments received by .*)?$", re.S)
+
+
+def clean_message(text: str) -> str:
+    """An error's message as a student should read it: no terminal colour codes, and Keras 3's
+    "Exception encountered when calling SVM.call()" wrapper reduced to the error inside it."""
+    text = _ANSI.sub("", text)
+    m = _KERAS_WRAP.match(text.strip())
+    if m and m.group("inner").strip():
+        inner = m.group("inner").strip()
+        if re.fullmatch(r"Problem \d \([ivxlc]+\): [^\n]*", inner):  # a stub's own line
+            return inner
+        return f"{inner} (in {m.group('where')}())"
+    return text
