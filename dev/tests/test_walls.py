@@ -133,8 +133,12 @@ def test_hardening_is_undone_when_the_last_grading_ends(scratch):
 
 def _kit_copy(dest: Path) -> list[str]:
     """The kit's tracked files (no venv, no data) copied to dest; returns their relative paths."""
-    listed = subprocess.run(["git", "ls-files"], cwd=REPO, capture_output=True, text=True, check=True).stdout.split()
-    files = [rel for rel in listed if (REPO / rel).is_file() and not rel.startswith(("dev/", "docs/"))]
+    from grader.commands import make_starter
+    files = [rel.as_posix() for rel in make_starter.kit_files(REPO)]
+    files += [rel.relative_to(REPO).as_posix() for rel in (REPO / "grader").rglob("*.py")]
+    files += ["tests/points.toml", "tests/conftest.py", "pyproject.toml"]
+    files += [rel.relative_to(REPO).as_posix() for rel in (REPO / "tests").rglob("*_grading.py")]
+    files = sorted(set(files))
     for rel in files:
         (dest / rel).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(REPO / rel, dest / rel)

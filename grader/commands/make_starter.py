@@ -74,7 +74,8 @@ PART_MARK_RE = re.compile(r"""mark\.part\(\s*["'](\d+)\.([ivxlc]+)["']""")
 def kit_files(repo: Path = REPO_ROOT) -> list[Path]:
     """Files of the repository that go to students, relative to repo."""
     try:
-        listed = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=repo,
+        # safe.directory: a checkout owned by another account (a CI clone) is still listed.
+        listed = subprocess.run(["git", "-c", f"safe.directory={repo}", "ls-files", "-co", "--exclude-standard"], cwd=repo,
                                 capture_output=True, text=True, check=True).stdout.split("\n")
         files = [Path(p) for p in listed if p and (repo / p).is_file()]
     except (OSError, subprocess.CalledProcessError):  # not a git checkout
