@@ -1,5 +1,6 @@
 """check.py, the students' self-check: per part, in-process, from the kit root and from each
 Problem folder; every part fails naming itself on the starter and passes on the reference."""
+import os
 import re
 import subprocess
 import sys
@@ -16,8 +17,12 @@ CHECKED = sorted({m for p in (REPO_ROOT / "tests").glob("problem_*/test_*.py") i
                  key=layout.part_key)
 
 
+# The student's shell: none of this run's pytest options (PYTEST_ADDOPTS=-v would change the output).
+ENV = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST_")}
+
+
 def check(cwd, *args, timeout=900):
-    proc = subprocess.run([sys.executable, "check.py", *args], cwd=cwd, capture_output=True, text=True,
+    proc = subprocess.run([sys.executable, "check.py", *args], cwd=cwd, env=ENV, capture_output=True, text=True,
                           timeout=timeout)
     return proc.returncode, proc.stdout + proc.stderr
 
@@ -79,7 +84,7 @@ def test_unknown_part_and_missing_packages_say_so(starter, tmp_path):
 
 
 def test_pytest_inside_a_problem_folder_runs_that_problems_checks(starter):
-    proc = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q"], cwd=starter / "Problem_1",
+    proc = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q"], cwd=starter / "Problem_1", env=ENV,
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert "test_svm.py::" in proc.stdout and "problem_2" not in proc.stdout
