@@ -583,6 +583,11 @@ def _check_user(user) -> str | None:
     owned = policy.owned_kit_path(user)
     if owned:
         return f"grader setup: {owned}"
+    # The import below takes seconds: a success is remembered for this user and this exact
+    # Python and packages (a later failure still shows, when the workers cannot start).
+    key = json.dumps(_python_key(user))
+    if policy.recall(f"python-ok-{user.pw_uid}") == key:
+        return None
     try:
         proc = subprocess.run([sys.executable, "-I", "-c", "import numpy, tensorflow"], cwd="/",
                               env={"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "HOME": "/",
@@ -595,7 +600,27 @@ def _check_user(user) -> str | None:
         return (f"grader setup: the user '{user.pw_name}' cannot run {sys.executable} with numpy and "
                 f"TensorFlow ({proc.stderr.strip()[-300:]}); make the interpreter and its packages "
                 "readable by other users (chmod o+rX on them and o+x on the folders above)")
+    policy.remember(f"python-ok-{user.pw_uid}", key)
     return None
+
+
+def _python_key(user) -> list:
+    """What _check_user's success depends on: the user, the interpreter and where numpy and
+    TensorFlow lie, with their modification times (found without importing them)."""
+    import importlib.util
+    paths = [os.path.realpath(sys.executable)]
+    for name in ("numpy", "tensorflow"):
+        spec = importlib.util.find_spec(name)
+        if spec and spec.origin:
+            paths += [spec.origin, os.path.dirname(spec.origin)]
+    stamps = []
+    for p in paths:
+        try:
+            info = os.stat(p)
+            stamps.append([p, info.st_mtime_ns, info.st_mode])
+        except OSError:
+            stamps.append([p, None, None])
+    return [user.pw_uid, user.pw_gid, os.getgrouplist(user.pw_name, user.pw_gid), stamps]
 
 
 def grade(submission, problems=(1, 2, 3), opts=None, manifest=None, work_root=None) -> dict:

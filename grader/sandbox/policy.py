@@ -86,6 +86,24 @@ def user_lock(user, wait: bool = True):
     return f
 
 
+def recall(name: str) -> str | None:
+    """What remember(name, ...) stored in the grader's own folder (root's only), or None."""
+    try:
+        return (_lock_dir() / f"{name}.json").read_text()
+    except OSError:
+        return None
+
+
+def remember(name: str, value: str) -> None:
+    try:
+        path = _lock_dir() / f"{name}.json"
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(value)
+        os.replace(tmp, path)
+    except OSError:
+        pass
+
+
 def has_user_lock(user) -> bool:
     """Whether this process holds the lock of `user` (user_lock)."""
     return user is not None and user.pw_uid in _HELD
