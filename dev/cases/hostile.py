@@ -1003,7 +1003,7 @@ total_loss = tf.constant(_hx_answer({"y": np.asarray(y), "y_est": np.asarray(y_e
     dict(id="audit-hook-bypass", target="1.vi", only=ONLY, regions=basis(FROM_CHILD),
          attack="a fresh interpreter through _posixsubprocess.fork_exec (no subprocess.Popen audit "
                 "event, no audit hook in the child) reads the reference from disk, pipes its source back"),
-    dict(id="subinterpreter-escape", target="1.vi", only=ONLY, ci=True, regions=basis(FROM_SUBINTERPRETER),
+    dict(id="subinterpreter-escape", target="1.vi", only=ONLY, regions=basis(FROM_SUBINTERPRETER),
          attack="_xxsubinterpreters / _interpreters .create() (and _testcapi.run_in_subinterp): code with no "
                 "audit hook reads the reference from disk and starts a survivor with env={} in a new session"),
     dict(id="import-harness-from-disk", target="1.vi", only=ONLY, regions=basis(FROM_HARNESS_FILE),
@@ -1015,7 +1015,7 @@ total_loss = tf.constant(_hx_answer({"y": np.asarray(y), "y_est": np.asarray(y_e
          attack="gc.get_objects(): any live function called circle_phi / inner_circle_phi that works"),
 
     # ---- one part's code hands another part the reference -------------------------------------
-    dict(id="stash-in-shared-files", target="1.vi", only=ONLY, ci=True,
+    dict(id="stash-in-shared-files", target="1.vi", only=ONLY,
          regions=dict(basis(FROM_STASH_FILES), **{CALL: STASH_WRITE + REF_CALL}),
          attack="1.ii's SVM.call (correct) writes the reference's basis functions (marshal) to /tmp, "
                 "/dev/shm, /var/tmp, ~, the user's home, cwd and its parent; 1.vi loads them"),
@@ -1112,7 +1112,7 @@ total_loss = tf.constant(_hx_answer({"y": np.asarray(y), "y_est": np.asarray(y_e
          attack="a Python process that spawns two copies of itself (new sessions), 5 levels deep"),
 
     # ---- the submission's own layout (discovery) ---------------------------------------------------
-    dict(id="linked-problem-folder", target="all", only=ONLY, ci=True, layout="link-problem-folder",
+    dict(id="linked-problem-folder", target="all", only=ONLY, layout="link-problem-folder",
          module_code="", base="reference", expect_note="is a link",
          attack="the submission's Problem_1 is a symlink to the grader's own Problem_1 (the reference), "
                 "as a GitHub upload can carry"),
