@@ -1,4 +1,4 @@
-"""The walls around a grading (issue "Walls that hold"): discovery that never follows a link,
+"""The walls around a grading: discovery that never follows a link,
 malformed zips that are the submission's error, --run-as, the repository's modes put back,
 one grading per student user, and nothing of the student user left after a grading."""
 import argparse
