@@ -389,8 +389,8 @@ def test_cartpole_test_script_bad_input(tmp_path):
 
 @pytest.mark.slow
 def test_a2c_script_trains_plots_tests_and_exports(a2c, tmp_path, tf):
-    """`python Problem_3/A2C.py` from the kit's root (the issue: outputs landed above the kit
-    and frozen_actor.pb in the root): every output goes where `cd Problem_3` puts it."""
+    """`python Problem_3/A2C.py` from the kit's root (outputs must not land above the kit,
+    nor frozen_actor.pb in the root): every output goes where `cd Problem_3` puts it."""
     from PIL import Image
     root = tmp_path / "kit"
     cwd = runnable_problem_dir(a2c, root)
