@@ -16,6 +16,7 @@ value), kit.workdir(), kit.PART.
 """
 from __future__ import annotations
 
+import atexit
 import contextlib
 import importlib.util
 import io
@@ -176,6 +177,7 @@ class Part:
     def dir(self) -> Path:
         if self._dir is None:
             self._dir = Path(tempfile.mkdtemp(prefix=f"check-{self.label}-"))
+            atexit.register(shutil.rmtree, self._dir, True)   # no litter in the temp folder
         return self._dir
 
     def new_dir(self, name: str = "data") -> Path:

@@ -21,8 +21,9 @@ CHECKED = sorted({m for p in (REPO_ROOT / "tests").glob("problem_*/test_*.py") i
 ENV = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST_")}
 
 
-def check(cwd, *args, timeout=900):
-    proc = subprocess.run([sys.executable, "check.py", *args], cwd=cwd, env=ENV, capture_output=True, text=True,
+def check(cwd, *args, timeout=900, tmp=None):
+    env = dict(ENV, TMPDIR=str(tmp)) if tmp else ENV
+    proc = subprocess.run([sys.executable, "check.py", *args], cwd=cwd, env=env, capture_output=True, text=True,
                           timeout=timeout)
     return proc.returncode, proc.stdout + proc.stderr
 
@@ -45,11 +46,13 @@ def test_every_shipped_check_names_a_code_part():
 
 
 @pytest.mark.slow
-def test_reference_passes_every_part():
-    code, out = check(REPO_ROOT)
+def test_reference_passes_every_part(tmp_path):
+    code, out = check(REPO_ROOT, tmp=tmp_path)
     assert code == 0, out[-3000:]
     assert verdicts(out) == {p: "passed" for p in CHECKED}, out[-3000:]
     assert "points" not in out.lower()
+    left = [p.name for p in tmp_path.iterdir() if p.name.startswith("check-")]
+    assert not left, f"the self-check left its folders in the temp folder: {left}"
 
 
 @pytest.mark.slow
