@@ -188,6 +188,11 @@ class Session:
         self.own_work = work is None and not keep
         self.all_tests, self.per_test = all_tests, per_test
         self.user = student_user()
+        if self.user is not None:
+            # The suite grades from a scratch copy, so this checkout is one more copy of the
+            # reference on the machine, its path on this process's command line: closed to other
+            # users as a grading closes its own (undone when this process ends).
+            policy.harden_repository()
         # The unprivileged user must reach the scratch grader (tmp folders are 0700), and must
         # not read the submissions and results kept here (they hold the reference's regions).
         os.chmod(self.work, 0o711)
