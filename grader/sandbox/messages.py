@@ -21,8 +21,7 @@ def _shipped_hints():
 
 
 _HINTS = _shipped_hints()
-KERAS3_HINTS, hint_for, error_chain, clean_message = (
-    _HINTS.KERAS3_HINTS, _HINTS.hint_for, _HINTS.error_chain, _HINTS.clean_message)
+hint_for, error_chain, clean_message = _HINTS.hint_for, _HINTS.error_chain, _HINTS.clean_message
 
 
 def format_frames(tb, files: dict) -> list[str]:
