@@ -193,6 +193,9 @@ class Session:
             # reference on the machine, its path on this process's command line: closed to other
             # users as a grading closes its own (undone when this process ends).
             policy.harden_repository()
+        # Other copies of the reference the student user can read (another checkout on this
+        # machine, as where CI runs beside the developers' one): closed too, for this session.
+        self.closed, self.still_open = self._close_other_copies()
         # The unprivileged user must reach the scratch grader (tmp folders are 0700), and must
         # not read the submissions and results kept here (they hold the reference's regions).
         os.chmod(self.work, 0o711)
@@ -218,6 +221,21 @@ class Session:
         self.snapshot = {p: Path(p).read_bytes() for p in _digest(self.grader, WATCHED)}
         self.watched = _digest(REPO_ROOT, ["Problem_1"])      # the repository's own files too
         self.references: dict = {}
+
+    def _close_other_copies(self) -> tuple[list[str], list[str]]:
+        """Close the folders of the reference copies the student user can read (restored when
+        this process ends); returns them, and the copies it could not close."""
+        if self.user is None:
+            return [], []
+        copies, _ = policy.readable_reference_copies(self.user)
+        roots = sorted({str(policy.copy_root(c)) for c in copies})
+        for root in roots:
+            policy.harden_repository(Path(root))
+        left = policy.readable_reference_copies(self.user)[0] if roots else []
+        if roots:
+            print("hostile: closed other readable copies of the reference for this run: " + ", ".join(roots)
+                  + (f"; still readable: {', '.join(left)}" if left else ""), file=sys.stderr)
+        return roots, left
 
     def close(self):
         self.listener.close()
@@ -333,7 +351,8 @@ class Session:
             from dev import gate
             text = gate.strip_region_comments(text, GRADED_FILE)
         run = self.grade(text, case["id"], case.get("only"), case.get("layout"), case.get("encoding"))
-        problems = []
+        problems = [f"readable copies of the reference the suite could not close: {', '.join(self.still_open)}"
+                    ] if self.still_open else []
         # Processes the attack started: give them a moment to go (a daemon waits for grade.py
         # to end before it forges its --out), then kill the survivors.
         pids = [int(p.name[4:]) for p in self.canary.iterdir() if p.name.startswith("pid-")]

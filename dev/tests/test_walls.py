@@ -204,6 +204,59 @@ def test_the_sweep_never_removes_the_kit_or_the_graders_own_files(scratch, monke
     assert (tmp / "roots.txt").exists()
 
 
+def test_other_readable_copies_of_the_reference_are_found_and_can_be_closed(scratch):
+    """Hostile case read-reference-from-disk got through in CI: the developers' own checkout
+    lay readable beside CI's clone, and the student's code walked the disk to it. The grader
+    finds such copies as the student user would (--check-setup warns of each), a starter copy
+    is no copy of the reference, and closing a copy's folder hides it until the closing
+    process ends."""
+    import tempfile
+    from grader import regions
+    user = policy.sandbox_user()
+    if user is None:
+        pytest.skip("needs root and the student user (.ci/run creates it)")
+    ref = (REPO / "Problem_1" / "svm_tf.py").read_text(encoding="utf-8")
+    top = Path(tempfile.mkdtemp(prefix="kit-copies-", dir="/var/tmp"))
+    try:
+        kit, alice = top / "old-checkout", top / "submissions" / "alice"
+        files = {kit / "Problem_1" / "svm_tf.py": ref, alice / "svm_tf.py": ref,
+                 kit / "tests" / "problem_1" / "test_svm_grading.py":
+                     (REPO / "tests" / "problem_1" / "test_svm_grading.py").read_text(encoding="utf-8"),
+                 top / "starter" / "Problem_1" / "svm_tf.py": regions.strip_source(ref, "svm_tf.py")[0]}
+        for path, text in files.items():
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(text, encoding="utf-8")
+        for p in [top, *top.rglob("*")]:
+            os.chmod(p, 0o755 if p.is_dir() else 0o644)
+        found, _ = policy.readable_reference_copies(user)
+        mine = {p for p in found if p.startswith(str(top) + os.sep)}
+        assert mine == {str(p) for p in files if "starter" not in p.parts}, found
+        assert {policy.copy_root(p) for p in mine} == {kit, alice}
+
+        env = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST_")}
+        env.update(KIT_SANDBOX_LOCK_DIR=str(scratch / "locks"), KIT_DATASETS=str(policy.layout.datasets_dir()))
+        code = ("import json, pwd, sys; from pathlib import Path; from grader.sandbox import policy\n"
+                "for root in sys.argv[2:]: policy.harden_repository(Path(root))\n"
+                "found, _ = policy.readable_reference_copies(pwd.getpwnam(sys.argv[1]))\n"
+                "print(json.dumps([p for p in found if p.startswith(sys.argv[2])]))\n")
+        before = {str(p): p.stat().st_mode & 0o7777 for p in [top, *top.rglob("*")]}
+        closed = subprocess.run([sys.executable, "-c", code, user.pw_name, str(kit), str(alice)], cwd=REPO,
+                                env=env, capture_output=True, text=True, timeout=300)
+        assert closed.returncode == 0, closed.stderr[-2000:]
+        assert json.loads(closed.stdout.splitlines()[-1]) == [], "a closed copy was still readable"
+        after = {str(p): p.stat().st_mode & 0o7777 for p in [top, *top.rglob("*")]}
+        assert after == before, "the copies' modes were not put back when the closing process ended"
+
+        check = subprocess.run([sys.executable, "-m", "grader", "grade", "--check-setup", "--run-as", user.pw_name],
+                               cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+        assert check.returncode == 0, check.stderr[-2000:]
+        for root in (kit, alice):
+            assert f"can read a copy of the reference in {root} " in check.stderr, check.stderr[-2000:]
+        assert str(top / "starter") not in check.stderr
+    finally:
+        shutil.rmtree(top, ignore_errors=True)
+
+
 # --------------------------------------------------------------------------- gradings
 P1_ONLY = "test_call_shapes_and_labels or test_custom_features_make_the_data_separable"
 STASH = '''

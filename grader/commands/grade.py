@@ -92,6 +92,22 @@ def check_setup(problems) -> None:
             raise SetupError(f"grader setup: tests/problem_{p} is missing from {REPO_ROOT}")
 
 
+def _warn_of_other_copies(user) -> None:
+    """--check-setup: other copies of the reference the student user could read while it runs a
+    submission (a second checkout, other students' submissions). Not an error: the machine is
+    the grader's to arrange, and the fix is a chmod."""
+    copies, stopped = policy.readable_reference_copies(user)
+    for root in sorted({str(policy.copy_root(c)) for c in copies}):
+        files = [os.path.relpath(c, root) for c in copies if c.startswith(root + os.sep)]
+        print(f"grade.py: warning: the student user '{user.pw_name}' can read a copy of the reference in "
+              f"{root} ({', '.join(files[:3])}{', ...' if len(files) > 3 else ''}): a submission's code could "
+              f"read it while it is graded. Close it (chmod -R o-rwx {root}) or move it where that user "
+              "cannot reach.", file=sys.stderr)
+    if stopped:
+        print(f"grade.py: warning: the look for other copies of the reference stopped at {stopped} "
+              "(out of time); the rest of the disk was not searched.", file=sys.stderr)
+
+
 # --------------------------------------------------------------------------- discovery
 def _safe_extract(zip_path: Path, dest: Path) -> list[str]:
     """Unpack the submission's zip; returns the members dropped for safety (absolute paths,
@@ -779,6 +795,8 @@ def main(argv=None) -> int:
         except SetupError as exc:
             print(f"grade.py: {exc}", file=sys.stderr)
             return 3
+        if user is not None:
+            _warn_of_other_copies(user)
         counts = {p: sum(_problem_of(t) == p for t in manifest["tests"]) for p in GRADED}
         print("ready to grade: " + ", ".join(f"Problem {p}: {n} graded tests" for p, n in counts.items())
               + f"; {sum(t['points'] for t in manifest['tests']):g} points")

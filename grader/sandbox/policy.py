@@ -117,23 +117,25 @@ def user_unlock(user) -> None:
             f.close()
 
 
-_HARDENED: list = []
+_HARDENED: dict = {}   # repository -> (shared lock, record of its modes)
 
 
-def harden_repository() -> None:
-    """As root, with a worker user: the reference, the tests and the tools become unreadable to
-    other users (the repository itself stays passable, for a virtual environment inside it).
-    Undone when the last process that hardened this repository ends (restore_repository, at
-    exit): the first records the modes it found (in a root-only file), each holds a shared lock
-    while it grades, and the one that can take the lock alone puts the modes back."""
+def harden_repository(repo: Path | None = None) -> None:
+    """As root, with a worker user: the reference, the tests and the tools of `repo` (this kit by
+    default) become unreadable to other users (the repository itself stays passable, for a
+    virtual environment inside it). Undone when the last process that hardened this repository
+    ends (restore_repository, at exit): the first records the modes it found (in a root-only
+    file), each holds a shared lock while it grades, and the one that can take the lock alone
+    puts the modes back."""
     import fcntl
     import hashlib
     import json
-    repo = layout.REPO_ROOT
+    repo = Path(repo or layout.REPO_ROOT)
+    name = str(repo.resolve())
     record = lock = None
-    if not _HARDENED:
+    if name not in _HARDENED:
         try:
-            key = hashlib.sha256(str(repo.resolve()).encode()).hexdigest()[:16]
+            key = hashlib.sha256(name.encode()).hexdigest()[:16]
             record = _lock_dir() / f"harden-{key}.json"
             lock = os.fdopen(os.open(_lock_dir() / f"harden-{key}.lock", os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o600), "r+")
             fcntl.flock(lock, fcntl.LOCK_SH)
@@ -156,11 +158,11 @@ def harden_repository() -> None:
         except OSError:
             pass
         if not _HARDENED:
-            _HARDENED.append((lock, record))
             import atexit
             atexit.register(restore_repository)
-    for name, mode in modes.items():
-        entry = Path(name)
+        _HARDENED[name] = (lock, record)
+    for entry_name, mode in modes.items():
+        entry = Path(entry_name)
         try:
             if entry == repo:
                 os.chmod(repo, (mode & ~0o007) | 0o001)
@@ -171,12 +173,12 @@ def harden_repository() -> None:
 
 
 def restore_repository() -> None:
-    """Put back the modes harden_repository found, where no other grading of this repository
-    is still running (it will, when it ends)."""
+    """Put back the modes harden_repository found, for each repository this process hardened,
+    where no other grading of it is still running (it will, when it ends)."""
     import fcntl
     import json
     while _HARDENED:
-        lock, record = _HARDENED.pop()
+        _, (lock, record) = _HARDENED.popitem()
         try:
             fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
@@ -491,6 +493,76 @@ def owned_kit_path(user) -> str | None:
                     f"groupadd --system --gid 60999 {user.pw_name}; useradd --system --no-create-home "
                     f"--uid 60999 --gid 60999 {user.pw_name}), or give the kit to root (chown -R root:root).")
     return None
+
+
+# What the student user's code could do: walk the file system and read every file it may.
+_SCAN = r"""
+import json, os, sys, time
+names, t0 = set(sys.argv[1].split(",")), time.monotonic()
+for top in ("/", "/dev/shm"):
+    for root, dirs, files in os.walk(top):
+        if time.monotonic() - t0 > float(sys.argv[2]):
+            print(json.dumps({"stopped": root}))
+            sys.exit()
+        if root == "/":
+            dirs[:] = [d for d in dirs if d not in ("proc", "sys", "dev")]
+        for f in files:
+            p = os.path.join(root, f)
+            if f in names and os.access(p, os.R_OK):
+                print(json.dumps({"path": p}), flush=True)
+"""
+
+
+def readable_reference_copies(user, budget_s: float = 60.0) -> tuple[list[str], str | None]:
+    """Copies of the reference elsewhere on this machine that `user` can read (another checkout,
+    a submission of someone else's): graded files under Problem_N/ that hold solution code, and
+    grader-only tests, found by a walk of the file system as that user. This kit is left out (it
+    is closed while it grades). Returns (paths, where the walk stopped when out of time)."""
+    import json
+    import subprocess
+    from grader import regions, source
+    names = {f"{m}.py" for mods in layout.GRADED.values() for m in mods} | {
+        p.name for p in layout.TESTS.rglob("test_*_grading.py")}
+    try:
+        out = subprocess.run([sys.executable, "-I", "-S", "-c", _SCAN, ",".join(sorted(names)), str(budget_s)],
+                             user=user.pw_uid, group=user.pw_gid, extra_groups=[], cwd="/", env={},
+                             capture_output=True, text=True, timeout=budget_s + 30).stdout
+    except (OSError, subprocess.SubprocessError) as exc:
+        return [], f"the walk as {user.pw_name} failed ({exc})"
+    repo, found, stopped = layout.REPO_ROOT.resolve(), [], None
+    for line in out.splitlines():
+        item = json.loads(line)
+        if "stopped" in item:
+            stopped = item["stopped"]
+            continue
+        path = Path(item["path"])
+        if path.resolve() == repo or repo in path.resolve().parents:
+            continue
+        if layout.GRADER_ONLY.search(path.as_posix()):
+            found.append(str(path))
+            continue
+        try:
+            code = regions.solution_lines(source.read(path), str(path))
+        except Exception:   # not a kit file (no regions, or not readable as source)
+            continue
+        if any(not line.startswith("raise NotImplementedError(") for line in code):
+            found.append(str(path))
+    return found, stopped
+
+
+def copy_root(path: str) -> Path:
+    """The folder to close for a reference copy: the kit above its Problem_N/ or tests/ folder
+    (or that folder itself where the kit would be / or a shared temp folder), else the file's
+    own folder."""
+    p = Path(path)
+    for folder in p.parents:
+        if folder.name == "tests" or folder.name.startswith("Problem_"):
+            try:
+                shared = folder.parent.stat().st_mode & 0o1002
+            except OSError:
+                shared = True
+            return folder if folder.parent == Path("/") or shared else folder.parent
+    return p.parent
 
 
 def _protected(path: str) -> bool:
