@@ -225,6 +225,7 @@ def autograder_root(tmp_path_factory):
         assert (z.getinfo("run_autograder").external_attr >> 16) & 0o111, "run_autograder must be executable"
         assert not any(n.startswith(("kit/dev/tests/", "kit/dev/", "kit/tools/")) for n in names), \
             "instructor tests, gate cases and benchmarks stay out of the autograder"
+        assert "kit/grader/autograder/add_student_user.sh" in names, "setup.sh creates the user with it"
         assert "kit/grader/commands/grade.py" in names and any(n.startswith("kit/build/grading/manifest-") for n in names)
         z.extractall(root / "source")
     assert counts["tests"] > 0

@@ -180,6 +180,43 @@ def test_a_student_user_that_owns_the_kit_is_refused_and_nothing_is_deleted(scra
     assert check.returncode == 3 and "owns" in check.stderr, (check.returncode, check.stderr[-2000:])
 
 
+def test_add_student_user_picks_a_uid_that_owns_nothing_of_the_kit(scratch):
+    """grader/autograder/add_student_user.sh (setup.sh and .ci/run): the user it creates owns
+    nothing in the folders it is given, even where the first free uid is the one they carry."""
+    import pwd
+    if os.geteuid() != 0 or shutil.which("useradd") is None:
+        pytest.skip("creates a user: root only")
+    name = f"kit-test-{os.getpid()}"
+    first = next(n for n in range(60100, 61000) if not _id_taken(n))
+    kit = scratch / "kit"
+    kit.mkdir()
+    (kit / "a.py").write_text("x")
+    os.chown(kit / "a.py", first, first)
+    script = REPO / "grader" / "autograder" / "add_student_user.sh"
+    try:
+        proc = subprocess.run(["bash", str(script), name, str(kit)], capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 0, proc.stderr
+        user = pwd.getpwnam(name)
+        assert user.pw_uid == user.pw_gid and user.pw_uid > first, (user, first)
+        again = subprocess.run(["bash", str(script), name, str(kit)], capture_output=True, text=True, timeout=60)
+        assert again.returncode == 0 and pwd.getpwnam(name).pw_uid == user.pw_uid, "an existing user must stay"
+    finally:
+        subprocess.run(["userdel", name], capture_output=True)
+        subprocess.run(["groupdel", name], capture_output=True)
+
+
+def _id_taken(n: int) -> bool:
+    import grp
+    import pwd
+    for lookup in (pwd.getpwuid, grp.getgrgid):
+        try:
+            lookup(n)
+            return True
+        except KeyError:
+            pass
+    return False
+
+
 def test_the_sweep_never_removes_the_kit_or_the_graders_own_files(scratch, monkeypatch):
     """remove_user_files removes what the student user owns where it may write, except the
     kit, its Python and the data (whoever owns them), and never for uid 0 or the grader's own uid."""

@@ -21,8 +21,8 @@ python3.11 -m venv /autograder/venv
 
 # The student's code runs as this user, in worker processes the tests start (grader/sandbox);
 # the grading itself (tests, reference solution, results) runs as root.
-id -u grader-student >/dev/null 2>&1 || \
-    useradd --system --no-create-home --shell /usr/sbin/nologin grader-student
+# (A uid and group of its own, that own nothing of the kit, its Python or the data.)
+bash "$SRC/kit/grader/autograder/add_student_user.sh" grader-student "$SRC" /autograder/venv
 # What the user may read: the Python environment and the data sets. Nothing else of /autograder
 # (the reference solution, the tests, the submission, the results) is readable by it; the folders
 # above are passable only. The sandbox also re-checks the kit's folders when it starts.

@@ -2,15 +2,15 @@
 
 Each probe builds the inputs the submission's function takes (tensors, the SVM with given
 weights), calls it and returns what it returned: no checks, no expected values (the tests
-in test_svm.py / test_svm_grading.py decide).
+in test_svm.py / test_svm_grading.py decide). TensorFlow is imported inside the probes, where
+they run, so that the test process itself starts without it (seconds saved per check).
 """
-import tensorflow as tf
-
 import kit
 
 
 def call_output(W, b, x, is_prediction=False):
     """SVM.call on an SVM with weights W, b: model(x, is_prediction=...); None: model(x)."""
+    import tensorflow as tf
     svm_tf = kit.module("svm_tf")
     model = svm_tf.SVM(W.shape[0])
     model.W.assign(W)
@@ -22,6 +22,7 @@ def call_output(W, b, x, is_prediction=False):
 
 def loss_value(y_est, y, W, lam):
     """loss(y_est, y, W, lam) on constant tensors, as it returned it."""
+    import tensorflow as tf
     svm_tf = kit.module("svm_tf")
     return svm_tf.loss(tf.constant(y_est), tf.constant(y), tf.constant(W), lam)
 

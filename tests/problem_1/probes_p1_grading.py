@@ -1,9 +1,9 @@
 """Probes of Problem 1's grader-only tests (test_svm_grading.py): they run in the worker.
 
-They return raw values only; every check and expected value is in the test.
+They return raw values only; every check and expected value is in the test. TensorFlow is
+imported where a probe runs (the test process starts without it).
 """
 import numpy as np
-import tensorflow as tf
 
 from grader.sandbox import runtime
 
@@ -11,6 +11,7 @@ from grader.sandbox import runtime
 def loss_gradients(y_est, y, W, lam):
     """d mean(loss) / d y_est and d mean(loss) / d W from GradientTape (None where the tape
     has no gradient), on variables of the arrays' own dtype."""
+    import tensorflow as tf
     svm_tf = runtime.module("svm_tf")
     y_est, W = tf.Variable(y_est), tf.Variable(W)
     with tf.GradientTape() as tape:
