@@ -86,8 +86,12 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--python", action="append", choices=PYTHONS, help="default: all of " + ", ".join(PYTHONS))
     parser.add_argument("--jobs", type=int, default=8, help="resolutions run at once (network-bound)")
+    parser.add_argument("--ci", action="store_true",
+                        help=f"CI's subset: every platform with the oldest and newest Python ({PYTHONS[0]}, {PYTHONS[-1]}), "
+                             "where wheels go missing first")
     args = parser.parse_args(argv)
-    pairs = [(p, v) for p in PLATFORMS for v in (args.python or PYTHONS)]
+    pythons = args.python or ([PYTHONS[0], PYTHONS[-1]] if args.ci else PYTHONS)
+    pairs = [(p, v) for p in PLATFORMS for v in pythons]
     with ThreadPoolExecutor(args.jobs) as pool:
         results = list(pool.map(lambda pv: check(*pv), pairs))
     failed = 0

@@ -3,6 +3,7 @@
 Asks pip's resolver (dry run, binary wheels only) for Linux x86_64 / aarch64, macOS arm64
 and Windows x86_64 on Python 3.10-3.13. Needs the package index; skips, saying so, offline.
 """
+import os
 import subprocess
 import sys
 
@@ -37,6 +38,9 @@ def test_the_check_catches_a_platform_without_wheels(index_reachable):
 
 @pytest.mark.timeout(1200)
 def test_requirements_install_on_every_platform_and_python(index_reachable):
-    proc = subprocess.run([sys.executable, str(check_platforms.__file__)], capture_output=True,
+    """CI: each platform with the oldest and newest Python; REQUIREMENTS_ALL=1 (or
+    `python dev/check_platforms.py`) every pair."""
+    subset = [] if os.environ.get("REQUIREMENTS_ALL") else ["--ci"]
+    proc = subprocess.run([sys.executable, str(check_platforms.__file__), *subset], capture_output=True,
                           text=True, timeout=1100)
     assert proc.returncode == 0, "requirements.txt cannot install everywhere:\n" + proc.stdout[-4000:]

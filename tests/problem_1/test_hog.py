@@ -13,6 +13,7 @@ import pytest
 from skimage.feature import hog as skimage_hog
 
 from kit import load, shared_dataset
+from problem_1.hog_numpy import numpy_cell_hogs
 
 HOG = load(1, "HOG")
 
@@ -37,27 +38,6 @@ def skimage_descriptor(img, cells_in_block=1):
     return skimage_hog(img, orientations=9, pixels_per_cell=(8, 8),
                        cells_per_block=(cells_in_block, cells_in_block), block_norm="L2",
                        channel_axis=-1)
-
-
-def numpy_cell_hogs(img, n_bins=9, p=8):
-    """The documented interpolated HOG cells in float64 numpy, one pixel vote at a time."""
-    img = img.astype(np.float64)
-    gx, gy = np.zeros_like(img), np.zeros_like(img)
-    gx[:, 1:-1] = img[:, 2:] - img[:, :-2]       # x: along a row, zero on the left/right border
-    gy[1:-1] = img[2:] - img[:-2]                # y: down a column, zero on the top/bottom border
-    magnitude = np.hypot(gx, gy)
-    best = magnitude.argmax(axis=-1)[..., None]
-    gx, gy = np.take_along_axis(gx, best, -1)[..., 0], np.take_along_axis(gy, best, -1)[..., 0]
-    magnitude = np.hypot(gx, gy)
-    t = (np.arctan2(gy, gx) % np.pi) / (np.pi / n_bins) - 0.5
-    lower = np.floor(t)
-    upper_weight = t - lower
-    lower = lower.astype(int) % n_bins
-    rows, cols = np.indices(magnitude.shape) // p
-    cells = np.zeros((img.shape[0] // p, img.shape[1] // p, n_bins))
-    np.add.at(cells, (rows, cols, lower), (1 - upper_weight) * magnitude)
-    np.add.at(cells, (rows, cols, (lower + 1) % n_bins), upper_weight * magnitude)
-    return cells
 
 
 @pytest.fixture(scope="module")

@@ -21,6 +21,7 @@ from sklearn.svm import LinearSVC
 from grader import kit
 from grader.kit import explain, load, make_problem_dir, run_script, shared_dataset
 from problem_1 import probes_p1, probes_p1_grading
+from problem_1.hog_numpy import numpy_hog_descriptor
 
 utils = load(1, "utils")
 
@@ -334,7 +335,6 @@ def test_get_hog_data_features_and_labels(tiny_pedestrians):
     with explain("Problem 1 (viii): get_hog_data must return (x_train, y_train), (x_eval, y_eval), "
                  "(x_pred, y_true): each split's HOG descriptors, positives then negatives, with "
                  "labels +1 (pedestrian) / -1 of shape (n, 1)."):
-        HOG = load(1, "HOG")  # given code: the expected descriptors are computed here
         w = kit.worker("1.viii")
         path = w.new_dir("pedestrians") / "pedestrian_dataset.npz"  # in the worker's own folder
         np.savez(path, **arrays)
@@ -351,7 +351,7 @@ def test_get_hog_data_features_and_labels(tiny_pedestrians):
             expected_y = np.concatenate([np.ones(len(pos)), -np.ones(len(neg))]).reshape(n, 1)
             assert np.array_equal(y, expected_y), \
                 f"{name} split: labels {y.ravel().tolist()}, expected {expected_y.ravel().tolist()}"
-            expected_x = np.asarray(HOG.hog_descriptor(np.concatenate([pos, neg])), dtype=np.float64)
+            expected_x = numpy_hog_descriptor(np.concatenate([pos, neg]))  # HOG.py's rule, in numpy
             err = np.abs(x - expected_x).max()
             assert err < 1e-5, \
                 f"{name} split: the features are not the HOG descriptors of its images (largest difference {err:.3g})"
