@@ -497,7 +497,7 @@ def owned_kit_path(user) -> str | None:
 
 # What the student user's code could do: walk the file system and read every file it may.
 _SCAN = r"""
-import json, os, sys, time
+import json, os, stat, sys, time
 names, t0 = set(sys.argv[1].split(",")), time.monotonic()
 for top in ("/", "/dev/shm"):
     for root, dirs, files in os.walk(top):
@@ -508,7 +508,11 @@ for top in ("/", "/dev/shm"):
             dirs[:] = [d for d in dirs if d not in ("proc", "sys", "dev")]
         for f in files:
             p = os.path.join(root, f)
-            if f in names and os.access(p, os.R_OK):
+            try:
+                regular = stat.S_ISREG(os.lstat(p).st_mode)   # no links, no pipes
+            except OSError:
+                continue
+            if f in names and regular and os.access(p, os.R_OK):
                 print(json.dumps({"path": p}), flush=True)
 """
 
@@ -519,6 +523,7 @@ def readable_reference_copies(user, budget_s: float = 60.0) -> tuple[list[str], 
     grader-only tests, found by a walk of the file system as that user. This kit is left out (it
     is closed while it grades). Returns (paths, where the walk stopped when out of time)."""
     import json
+    import stat
     import subprocess
     from grader import regions, source
     names = {f"{m}.py" for mods in layout.GRADED.values() for m in mods} | {
@@ -542,6 +547,9 @@ def readable_reference_copies(user, budget_s: float = 60.0) -> tuple[list[str], 
             found.append(str(path))
             continue
         try:
+            info = os.lstat(path)
+            if not stat.S_ISREG(info.st_mode) or info.st_size > 5 * 2**20:
+                continue
             code = regions.solution_lines(source.read(path), str(path))
         except Exception:   # not a kit file (no regions, or not readable as source)
             continue
