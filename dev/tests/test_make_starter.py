@@ -6,6 +6,7 @@ region's solution appears anywhere in the starter kit. (a), the reference passin
 every test, is the rest of this very run.
 """
 import json
+import os
 import re
 import subprocess
 import sys
@@ -156,10 +157,13 @@ def test_shipped_tests_need_no_reference(starter):
 @pytest.mark.slow
 @pytest.mark.timeout(1800)  # the whole suite in a fresh process: past pyproject's 300 s on 2 loaded cores
 def test_starter_kit_fails_every_graded_test_by_name(starter, tmp_path):
-    """(b): the whole suite against the starter kit, in a fresh process."""
+    """(b): the suite against the starter kit, in a fresh process. CI leaves out the tests of
+    given code marked slow (scripts and the notebook run whole, 1 of the 3 minutes; tests/ runs
+    them on the reference); STARTER_ALL=1 runs every test."""
     results_path = tmp_path / "results.json"
+    subset = [] if os.environ.get("STARTER_ALL") else ["-m", "part or e2e or not slow"]
     proc = subprocess.run(
-        [sys.executable, "-m", "pytest", "tests", "-q",
+        [sys.executable, "-m", "pytest", "tests", "-q", *subset,
          f"--kit-root={starter}", f"--results-json={results_path}"],
         cwd=REPO_ROOT, capture_output=True, text=True, timeout=1800)
     assert results_path.exists(), f"the suite did not run on the starter kit:\n{proc.stdout[-3000:]}" \
