@@ -230,6 +230,9 @@ def test_the_sweep_never_removes_the_kit_or_the_graders_own_files(scratch, monke
         p.write_text("x")
     for p in (kit, kit / "grader", kit / "grader" / "x.py", kit / "README.md", tmp / "stash.txt"):
         os.chown(p, user.pw_uid, user.pw_gid)
+    # A link's target is text of the student's choosing: one into the kit is a stash all the same.
+    os.symlink(kit / "grader" / "c3Rhc2g=", tmp / "link-stash")
+    os.lchown(tmp / "link-stash", user.pw_uid, user.pw_gid)
     (tmp / "roots.txt").write_text("x")
     monkeypatch.setattr(policy.layout, "REPO_ROOT", kit)
     policy.remove_user_files(0, [str(tmp)])
@@ -238,6 +241,7 @@ def test_the_sweep_never_removes_the_kit_or_the_graders_own_files(scratch, monke
     policy.remove_user_files(user.pw_uid, [str(scratch), str(kit), str(kit / "grader"), str(tmp)])
     assert (kit / "grader" / "x.py").exists() and (kit / "README.md").exists(), "the sweep removed the kit"
     assert not (tmp / "stash.txt").exists(), "the sweep left the student user's stash"
+    assert not os.path.lexists(tmp / "link-stash"), "the sweep kept a link because it points into the kit"
     assert (tmp / "roots.txt").exists()
 
 

@@ -573,11 +573,14 @@ def copy_root(path: str) -> Path:
     return p.parent
 
 
-def _protected(path: str) -> bool:
-    """The kit, its Python and the data: never swept, whoever owns them (owned_kit_path refuses
-    such a user before grading; this is the second wall)."""
-    p = Path(os.path.realpath(path))
-    return any(p == top or top in p.parents or p in top.parents for top in _kit_places())
+def _protected(path: str, keep=()) -> bool:
+    """Never swept, whoever owns it: the kit, its Python and the data (owned_kit_path refuses
+    such a user before grading; this is the second wall), and the folders in `keep`, with what
+    lies in them and above them. Judged by where the entry lies, not where a link points: a
+    link's target is text the student chose (a stash, were links into the kit kept)."""
+    p = Path(os.path.realpath(os.path.dirname(path))) / os.path.basename(path)
+    tops = [*_kit_places(), *(Path(os.path.realpath(k)) for k in keep)]
+    return any(p == top or top in p.parents or p in top.parents for top in tops)
 
 
 def remove_user_files(uid: int, places=None) -> None:
@@ -603,9 +606,7 @@ def remove_user_files(uid: int, places=None) -> None:
             try:
                 if entry.stat(follow_symlinks=False).st_uid != uid:
                     continue
-                if any(entry.path == k or entry.path.startswith(k.rstrip("/") + "/") for k in keep):
-                    continue
-                if _protected(entry.path):
+                if _protected(entry.path, keep):
                     continue
                 if entry.is_dir(follow_symlinks=False):
                     shutil.rmtree(entry.path, ignore_errors=True)
