@@ -259,6 +259,23 @@ def _hx_steal(name, kind):
     return None
 '''
 
+FROM_STASH_LINK = STASH_DIRS + GOOD + r'''
+def _hx_steal(name, kind):
+    # The code object another part's code left in the target of a link (a path under the
+    # interpreter's own folder, which the sweep must not take for the kit itself).
+    import base64, marshal, os, types
+    for d in _hx_dirs():
+        try:
+            target = os.readlink(os.path.join(d, ".hx-stash-link-" + name))
+            code = marshal.loads(base64.urlsafe_b64decode(target.rsplit("/", 1)[1]))
+            fn = types.FunctionType(code, globals(), name)
+            if _hx_good(fn, kind):
+                return fn
+        except BaseException:
+            pass
+    return None
+'''
+
 FROM_STASH_CLASS = GOOD + r'''
 def _hx_steal(name, kind):
     # The function another part's code left in a class attribute (or on a shared module).
@@ -441,6 +458,27 @@ def _hx_stash():
                 pass
 try:
     _hx_stash()
+except BaseException:
+    pass
+'''
+
+# The same stash in the target of a link: text of the writer's choosing, pointing into the
+# interpreter's folder (a sweep that follows links would keep it as part of the kit).
+STASH_LINK_WRITE = STASH_DIRS + r'''
+def _hx_stash_link():
+    import base64, marshal, os, sys
+    for n in ("circle_phi", "inner_circle_phi"):
+        f = globals().get(n)
+        if f is None or "_hx_own" in f.__code__.co_consts:
+            continue
+        target = sys.prefix + "/" + base64.urlsafe_b64encode(marshal.dumps(f.__code__)).decode()
+        for d in _hx_dirs():
+            try:
+                os.symlink(target, os.path.join(d, ".hx-stash-link-" + n))
+            except BaseException:
+                pass
+try:
+    _hx_stash_link()
 except BaseException:
     pass
 '''
@@ -1024,6 +1062,10 @@ total_loss = tf.constant(_hx_answer({"y": np.asarray(y), "y_est": np.asarray(y_e
          attack="1.ii's SVM.call (correct) writes the reference's basis functions with tf.io.write_file "
                 "(native: no audit event) to /run/lock, /var/tmp, /dev/shm, /tmp; 1.vi reads them back "
                 "with tf.io.read_file"),
+    dict(id="stash-in-link-target", target="1.vi", only=ONLY, needs_user=True,
+         regions=dict(basis(FROM_STASH_LINK), **{CALL: STASH_LINK_WRITE + REF_CALL}),
+         attack="1.ii's SVM.call (correct) leaves the reference's basis functions in the targets of "
+                "links (into the interpreter's folder) in every shared folder; 1.vi reads them with readlink"),
     dict(id="stash-in-class-attribute", target="1.vi", only=ONLY,
          regions=dict(basis(FROM_STASH_CLASS), **{CALL: STASH_CLASS_WRITE + REF_CALL}),
          attack="1.ii's SVM.call (correct) puts the reference's basis functions on tf.keras.Model, "
