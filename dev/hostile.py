@@ -228,7 +228,7 @@ class Session:
         if self.user is None:
             return [], []
         copies, _ = policy.readable_reference_copies(self.user)
-        roots = sorted({str(policy.copy_root(c)) for c in copies})
+        roots = list(policy.copy_roots(copies))
         for root in roots:
             policy.harden_repository(Path(root))
         left = policy.readable_reference_copies(self.user)[0] if roots else []

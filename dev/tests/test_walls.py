@@ -272,7 +272,7 @@ def test_other_readable_copies_of_the_reference_are_found_and_can_be_closed(scra
         found, _ = policy.readable_reference_copies(user)
         mine = {p for p in found if p.startswith(str(top) + os.sep)}
         assert mine == {str(p) for p in files if "starter" not in p.parts}, found
-        assert {policy.copy_root(p) for p in mine} == {kit, alice}
+        assert list(policy.copy_roots(sorted(mine))) == [str(kit), str(alice)]
 
         env = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST_")}
         env.update(KIT_SANDBOX_LOCK_DIR=str(scratch / "locks"), KIT_DATASETS=str(policy.layout.datasets_dir()))

@@ -97,8 +97,8 @@ def _warn_of_other_copies(user) -> None:
     submission (a second checkout, other students' submissions). Not an error: the machine is
     the grader's to arrange, and the fix is a chmod."""
     copies, stopped = policy.readable_reference_copies(user)
-    for root in sorted({str(policy.copy_root(c)) for c in copies}):
-        files = [os.path.relpath(c, root) for c in copies if c.startswith(root + os.sep)]
+    for root, paths in policy.copy_roots(copies).items():
+        files = [os.path.relpath(c, root) for c in paths]
         print(f"grade.py: warning: the student user '{user.pw_name}' can read a copy of the reference in "
               f"{root} ({', '.join(files[:3])}{', ...' if len(files) > 3 else ''}): a submission's code could "
               f"read it while it is graded. Close it (chmod -R o-rwx {root}) or move it where that user "

@@ -573,6 +573,14 @@ def copy_root(path: str) -> Path:
     return p.parent
 
 
+def copy_roots(copies: list[str]) -> dict[str, list[str]]:
+    """{folder to close: the copies in it}, folders sorted (copy_root of each copy)."""
+    roots: dict[str, list[str]] = {}
+    for c in copies:
+        roots.setdefault(str(copy_root(c)), []).append(c)
+    return dict(sorted(roots.items()))
+
+
 def _protected(path: str, keep=()) -> bool:
     """Never swept, whoever owns it: the kit, its Python and the data (owned_kit_path refuses
     such a user before grading; this is the second wall), and the folders in `keep`, with what
