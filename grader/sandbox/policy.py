@@ -507,12 +507,14 @@ for top in ("/", "/dev/shm"):
         if root == "/":
             dirs[:] = [d for d in dirs if d not in ("proc", "sys", "dev")]
         for f in files:
+            if f not in names:
+                continue
             p = os.path.join(root, f)
             try:
                 regular = stat.S_ISREG(os.lstat(p).st_mode)   # no links, no pipes
             except OSError:
                 continue
-            if f in names and regular and os.access(p, os.R_OK):
+            if regular and os.access(p, os.R_OK):
                 print(json.dumps({"path": p}), flush=True)
 """
 
