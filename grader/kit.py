@@ -61,6 +61,18 @@ def __getattr__(name):
     raise AttributeError(name)
 
 
+def hidden_seed(name: str) -> int:
+    """The seed of a test's hidden inputs: drawn on the trusted side per run, never sent to a
+    worker (see run.hidden_seed)."""
+    return run.hidden_seed(name)
+
+
+def hidden_rng(name: str):
+    """A numpy Generator seeded with hidden_seed(name)."""
+    import numpy as np
+    return np.random.default_rng(hidden_seed(name))
+
+
 def kit_root():
     return run.KIT_ROOT
 

@@ -5,7 +5,9 @@ it from here, so that no module needs another's internals.
 """
 from __future__ import annotations
 
+import hashlib
 import os
+import secrets
 from pathlib import Path
 
 from grader import layout
@@ -22,6 +24,9 @@ DEPENDS: dict[tuple, set] = {}  # such an entry -> the entries of the graded fil
 # The node id of the running pointed test: the submission may then run only in a worker.
 POINTED_TEST: str | None = None
 FULL_TRACE = bool(os.environ.get("KIT_FULL_TRACE"))
+# Drawn here, on the trusted side, once per run: the seeds of the hidden inputs. No worker sees
+# it, so none can regenerate what it is tested on. KIT_HIDDEN_SEED fixes it (to replay a grading).
+_HIDDEN = os.environ.get("KIT_HIDDEN_SEED") or secrets.token_hex(16)
 
 
 def set_kit_root(path) -> None:
@@ -32,6 +37,12 @@ def set_kit_root(path) -> None:
 def grading_reference() -> bool:
     """True when the kit under test is this repository (its regions are the reference)."""
     return KIT_ROOT == layout.REPO_ROOT
+
+
+def hidden_seed(name: str) -> int:
+    """A 128-bit seed for the hidden inputs called `name` (one test's data set, say): its own per
+    name, new every run."""
+    return int.from_bytes(hashlib.sha256(f"{_HIDDEN}:{name}".encode()).digest()[:16], "big")
 
 
 def note(key: str, text: str) -> None:

@@ -27,6 +27,7 @@ import os
 import random
 import struct
 import sys
+import types
 from pathlib import Path
 
 from grader.sandbox import codec, guard, messages, modules, walls
@@ -38,6 +39,8 @@ _MODULES: dict = {}  # (name, whole) -> module, or the text of its import error
 _ACCESSED: set = set()
 _PATCHES: list = []
 PRINT_LIMIT = 1 << 20
+_PROBES: dict = {}   # (module, function) -> the probe, captured before any submission code ran
+_SEALED: list = []   # (namespace, its entries, the functions' code) as they were then
 
 # ---- feedback: the student's own frames, Keras 3 hints (both sides) --------------------------
 
@@ -229,16 +232,68 @@ def _error_record(exc: BaseException) -> dict:
             "import_error": isinstance(exc, (ImportError, SubmissionMissing)) and text.startswith(("Could not import", "Problem_"))}
 
 
+# ---- the probe table: what a request may call, fixed before any submission code runs ---------
+
+def _functions(namespace: dict, modname: str) -> list:
+    return [f for f in namespace.values()
+            if isinstance(f, types.FunctionType) and f.__module__ == modname]
+
+
+def seal(support: str) -> None:
+    """Import every probe module of this worker and keep its functions, their code and the
+    modules' names as they are now. A request names a function of this table (never a module
+    looked up again by name), and every call first puts back what the submission's code may
+    have rebound since: a probe, its module's globals (`kit`, `np`), a function's code, the
+    runtime's and numpy's own names. The tests do not rest on this (every expected value is
+    computed on the trusted side, from inputs the worker cannot predict): it keeps the values
+    that come back the submission's code's own, called the grader's way."""
+    root = Path(support)
+    names = [p.stem for p in root.glob("*.py")] + \
+        [f"{d.name}.{p.stem}" for d in root.iterdir() if d.is_dir() for p in d.glob("*.py")]
+    for name in sorted(names):
+        try:
+            mod = importlib.import_module(name)
+        except Exception:  # a probe module that cannot import here is not callable here
+            continue
+        for fn in _functions(vars(mod), mod.__name__):
+            _PROBES[(mod.__name__, fn.__name__)] = fn
+    kept = {m.__name__: m for m in map(importlib.import_module, {fn.__module__ for fn in _PROBES.values()})}
+    for name in (__name__, codec.__name__, modules.__name__, messages.__name__, "numpy"):
+        if name in sys.modules:
+            kept[name] = sys.modules[name]
+    for mod in kept.values():
+        ns = vars(mod)
+        _SEALED.append((ns, dict(ns), [(f, f.__code__, f.__defaults__, f.__kwdefaults__)
+                                       for f in _functions(ns, mod.__name__)]))
+
+
+def _restore() -> None:
+    for ns, entries, functions in _SEALED:
+        ns.update(entries)
+        for f, code, defaults, kwdefaults in functions:
+            f.__code__, f.__defaults__, f.__kwdefaults__ = code, defaults, kwdefaults
+
+
+def _probe(module: str, function: str):
+    if _SEALED or _PROBES:
+        fn = _PROBES.get((module, function))
+        if fn is None:
+            raise LookupError(f"no probe {module}.{function} in this worker")
+        return fn
+    return getattr(importlib.import_module(module), function)  # the "inprocess" mode: no table
+
+
 def handle(request: dict) -> bytes:
     """Run one call request; the answer frame's bytes (meta, then the value or the error)."""
     out = _CappedText()
     _ACCESSED.clear()
+    _restore()
     _reseed()
     try:
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
-            probe = importlib.import_module(request["module"])
-            fn = getattr(probe, request["function"])
+            fn = _probe(request["module"], request["function"])
             value = fn(*request.get("args", ()), **request.get("kwargs", {}))
+        _restore()  # what the code rebound while it ran does not encode the answer
         try:
             payload = codec.encode({"ok": True, "value": value})
         except codec.CodecError as exc:
@@ -365,6 +420,7 @@ def _worker(rfd: int, wfd: int) -> None:
     sys.path[:0] = [config["support"]]
     os.chdir(config["home"])
     guard.arm(config["deny_read"], config["allow_read"], config["allow_write"])
+    seal(config["support"])  # before the first request: no submission code has run yet
     _serve(rfd, wfd)
     sys.stdout.flush()
     os._exit(0)  # skip interpreter teardown (TensorFlow's can take seconds)

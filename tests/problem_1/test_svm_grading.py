@@ -29,6 +29,8 @@ utils = load(1, "utils")
 LINEAR_BAR = 97.0        # sweep min 100.0 (10 epochs): margin 3 points
 NON_LINEAR_BAR = 72.0    # sweep min 75.5, LinearSVC 79 (20 epochs): margin 3.5 points; chance is 50-60
 BASIS_BAR = 95.0         # sweep min 98.7 (SVM), 99.9 (LinearSVC); identity features give < 70
+LEARNED_BAR = 90.0       # linear data, 5 epochs on 2000 points (eval labels flipped): printed
+                         # train accuracy >= 95 is asked of the same run; untrained W: 0-100
 HOG_MARGIN = 8.0         # e2e bar LinearSVC - 8: sweep min 94.0 = LinearSVC 99.4 - 5.4 (lam 1e-4), margin 2.6
 
 
@@ -53,8 +55,12 @@ def feature_matrix(a, n, what, d=None):
     return a
 
 
-def toy(generate, n_train, n_eval, n_pred, seed=0):
-    np.random.seed(seed)
+def toy(generate, n_train, n_eval, n_pred, hidden=None):
+    """A toy data set from the given generator; y_true (the labels of x_pred) stays here. With
+    `hidden` (a name), the draw's seed is this run's hidden one (kit.hidden_seed), so the worker
+    cannot regenerate the labels of the points it predicts; without, seed 0."""
+    # the generators draw from numpy's global state
+    np.random.seed(np.frombuffer(kit.hidden_seed(hidden).to_bytes(16, "big"), ">u4") if hidden else 0)
     x_train, y_train = generate(n_train)
     x_eval, y_eval = generate(n_eval)
     x_pred, y_true = generate(n_pred)
@@ -192,7 +198,7 @@ def test_training_reaches_the_accuracy_bar(generate, epochs, bar):
     with explain(f"Problem 1 (ii): svm() (your call, loss, lr / lam, train_step and eval_step "
                  f"together) must train an SVM that classifies the {kind} data set "
                  f"(5000 training points, {epochs} epochs) to at least {bar:g}% accuracy."):
-        data, y_true = toy(getattr(utils, generate), 5000, 1000, 1000)
+        data, y_true = toy(getattr(utils, generate), 5000, 1000, 1000, hidden=generate)
         y_pred = as_column(kit.worker("1.ii").call(probes_p1.train_svm, data, epochs), 1000,
                            "svm()'s predictions")
         accuracy = 100.0 * np.mean(y_pred == y_true)
@@ -211,7 +217,7 @@ def test_train_and_eval_metrics_are_updated():
     with explain("Problem 1 (ii): train_step must take an optimizer step and update the training "
                  "loss and accuracy; eval_step must update the evaluation loss and accuracy "
                  "(without training on the evaluation batches)."):
-        data, _ = toy(utils.generate_data_non_lin, 2000, 500, 1)
+        data, _ = toy(utils.generate_data_non_lin, 2000, 500, 1, hidden="metrics")
         data["x_pred"] = data["x_eval"]  # eval of the last epoch uses the final weights
         w = kit.worker("1.ii")
         y_pred = as_column(w.call(probes_p1.train_svm, data, 5), 500, "svm()'s predictions")
@@ -235,10 +241,16 @@ def test_train_and_eval_metrics_are_kept_apart():
     evaluation; metrics that mix the two batches land in between."""
     with explain("Problem 1 (ii): train_step must update only the training metrics and "
                  "eval_step only the evaluation metrics."):
-        data, _ = toy(utils.generate_data_lin, 2000, 500, 1)
+        data, y_hidden = toy(utils.generate_data_lin, 2000, 500, 500, hidden="metrics-apart")
         data["y_eval"] = -data["y_eval"]
         w = kit.worker("1.ii")
-        w.call(probes_p1.train_svm, data, 5)
+        y_pred = as_column(w.call(probes_p1.train_svm, data, 5), 500, "svm()'s predictions")
+        # New points whose labels only this process knows: printed lines alone cannot pass.
+        learned = 100.0 * np.mean(y_pred == y_hidden)
+        assert learned >= LEARNED_BAR, \
+            (f"trained on separable data, the SVM classifies {learned:.1f}% of 500 new points right "
+             f"(at least {LEARNED_BAR:g}% expected): train_step must train it, and eval_step must "
+             "not train on the (flipped) eval labels")
         epochs = [tuple(map(float, m.groups())) for m in EPOCH_RE.finditer(w.printed)]
         assert len(epochs) == 5, f"expected one 'Epoch ...' line per epoch (5), got {len(epochs)}"
         train_acc, val_acc = epochs[-1][2], epochs[-1][4]
@@ -262,6 +274,11 @@ def test_bias_is_not_regularised():
         assert trained["b"], "svm() built no SVM"
         b = float(np.asarray(trained["b"][0]).ravel()[0])
         assert b == pytest.approx(0.5, abs=1e-6), f"b moved from 0.5 to {b:.6f}"
+        # ... while the regulariser shrinks W (the reference's by 0.8%; float32 shows 1e-7): an
+        # SVM that is not trained keeps both.
+        norm = float(np.linalg.norm(np.asarray(trained["W"][0], np.float64)))
+        assert norm < np.sqrt(2) - 1e-6, \
+            f"||W|| stayed at {norm:.6f} (from sqrt(2)): lam * ||W||^2 must shrink W during training"
 
 
 # ---- decision line of ret_dec_p (given code; checked with the reference) -----------------
@@ -297,7 +314,7 @@ def test_basis_function_makes_data_separable(kind, phi_name):
     with explain(f"Problem 1 (vi): {phi_name}(x) must map the {kind} data (x of shape (n, 2)) to "
                  f"features of shape (n, d) in which a linear SVM separates the two classes "
                  f"(at least {BASIS_BAR:g}% accuracy)."):
-        data, y_true = toy(lambda n: utils.generate_data_basis(kind, n), 5000, 1000, 1000)
+        data, y_true = toy(lambda n: utils.generate_data_basis(kind, n), 5000, 1000, 1000, hidden=kind)
         w = kit.worker("1.vi")
         f, f_pred = w.call(probes_p1.basis_features, phi_name, data["x_train"], data["x_pred"])
         f = feature_matrix(f, 5000, f"{phi_name}'s features of 5000 points")
