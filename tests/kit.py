@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import hashlib
 import importlib.util
 import io
 import os
@@ -214,6 +215,17 @@ def part(label: str) -> Part:
     if label not in _parts:
         _parts[label] = Part(label)
     return _parts[label]
+
+
+def hidden_seed(name: str) -> int:
+    """The seed of a check's inputs. Here, in your self-check, a fixed one per name (the same
+    run to run); the grader draws its own per grading, which your code never sees."""
+    return int.from_bytes(hashlib.sha256(name.encode()).digest()[:16], "big")
+
+
+def hidden_rng(name: str):
+    import numpy as np
+    return np.random.default_rng(hidden_seed(name))
 
 
 def workdir() -> Path:

@@ -11,6 +11,7 @@ Accuracy bars come from dev/sweep/sweep_p1.py (sane lr / lam, mean or summed los
 other basis functions) and sit below the lowest reasonable result with a stated margin; see
 README.md, Problem 1, "Thresholds".
 """
+import io
 import re
 import shutil
 
@@ -31,6 +32,7 @@ NON_LINEAR_BAR = 72.0    # sweep min 75.5, LinearSVC 79 (20 epochs): margin 3.5 
 BASIS_BAR = 95.0         # sweep min 98.7 (SVM), 99.9 (LinearSVC); identity features give < 70
 LEARNED_BAR = 90.0       # linear data, 5 epochs on 2000 points (eval labels flipped): printed
                          # train accuracy >= 95 is asked of the same run; untrained W: 0-100
+E2E_AGREEMENT = 1.0      # percent of the test images: printed or saved against the saved model's
 HOG_MARGIN = 8.0         # e2e bar LinearSVC - 8: sweep min 94.0 = LinearSVC 99.4 - 5.4 (lam 1e-4), margin 2.6
 
 
@@ -391,26 +393,52 @@ def test_hog_svm_end_to_end(tmp_path):
         f"Problem 1 (ix): `python svm_tf.py --type hog` failed:\n{proc.stdout[-1500:]}\n{proc.stderr[-2500:]}"
     m = re.search(r"Test accuracy: ([\d.]+)%", proc.stdout)
     assert m, f"Problem 1 (ix): no 'Test accuracy' line in the output:\n{proc.stdout[-1500:]}"
-    accuracy = float(m.group(1))
-    assert (problem / "hog_model" / "svm.weights.h5").is_file(), "Problem 1 (ix): no hog_model/svm.weights.h5"
-    misclassified = np.load(problem / "hog_misclass_idx.npy")
+    printed = float(m.group(1))
     # .script-home: the HOME that run_script gives the sandboxed script, not an output of it.
     landed = [p.name for p in elsewhere.iterdir() if p.name != ".script-home"]
     assert landed == [], f"Problem 1 (ix): outputs landed in the current folder: {landed}"
 
+    # The verdict is the saved model's, computed here: its weights on the test images' HOG
+    # descriptors (the given HOG.py), not the printed line.
+    W, b = saved_svm_weights(kit.read_output(problem, "hog_model/svm.weights.h5", 1 << 20))
+    misclassified = np.load(io.BytesIO(kit.read_output(problem, "hog_misclass_idx.npy", 1 << 20)),
+                            allow_pickle=False)
     HOG = load(1, "HOG")
     with np.load(npz) as f:
         d = {k: f[k] for k in f.files}
 
     def split(name):
-        x = np.asarray(HOG.hog_descriptor(np.concatenate([d[name + "_pos"], d[name + "_neg"]])))
+        x = np.asarray(HOG.hog_descriptor(np.concatenate([d[name + "_pos"], d[name + "_neg"]])), np.float64)
         y = np.r_[np.ones(len(d[name + "_pos"])), -np.ones(len(d[name + "_neg"]))]
         return x, y
     (x_train, y_train), (x_test, y_test) = split("train"), split("test")
+    assert W.shape == (x_test.shape[1], 1) and b.shape == (1,), \
+        f"Problem 1 (ix): hog_model/svm.weights.h5 holds W {W.shape} and b {b.shape}, expected ({x_test.shape[1]}, 1) and (1,)"
+    wrong = np.where(x_test @ W - b >= 0, 1.0, -1.0).ravel() != y_test
+    accuracy = 100.0 * np.mean(~wrong)
     clf = LinearSVC(loss="hinge", C=1.0, max_iter=50000, random_state=0).fit(x_train, y_train)
     target = 100.0 * np.mean(clf.predict(x_test) == y_test)
     assert accuracy >= target - HOG_MARGIN, \
-        (f"Problem 1 (ix): HOG + SVM test accuracy {accuracy:.2f}%, the bar is LinearSVC's "
-         f"{target:.2f}% - {HOG_MARGIN:g}")
-    assert len(misclassified) == round((100.0 - accuracy) / 100.0 * len(y_test)), \
-        f"hog_misclass_idx.npy holds {len(misclassified)} indices for {accuracy:.2f}% accuracy"
+        (f"Problem 1 (ix): the saved HOG + SVM model classifies {accuracy:.2f}% of the test images "
+         f"right, the bar is LinearSVC's {target:.2f}% - {HOG_MARGIN:g}")
+    # What the script printed and saved must be what its model does (float32 against float64
+    # arithmetic may move a test image that lies on the decision boundary).
+    assert abs(printed - accuracy) <= E2E_AGREEMENT, \
+        (f"Problem 1 (ix): the script printed {printed:.2f}% test accuracy, its saved model "
+         f"classifies {accuracy:.2f}% of the test images right")
+    differ = set(np.asarray(misclassified).ravel().tolist()) ^ set(np.flatnonzero(wrong).tolist())
+    assert len(differ) <= E2E_AGREEMENT / 100 * len(y_test), \
+        (f"Problem 1 (ix): hog_misclass_idx.npy names {len(misclassified)} test images, the saved "
+         f"model misclassifies {int(wrong.sum())}; {len(differ)} indices differ")
+
+
+def saved_svm_weights(data: bytes):
+    """W, b of an SVM saved with model.save_weights (Keras 3's .weights.h5: vars/0, vars/1)."""
+    import h5py
+    try:
+        with h5py.File(io.BytesIO(data), "r") as f:
+            found = [np.asarray(f["vars"][k], np.float64) for k in sorted(f["vars"], key=int)]
+    except (OSError, KeyError, ValueError, TypeError) as exc:
+        raise AssertionError(f"Problem 1 (ix): hog_model/svm.weights.h5 is not an SVM's saved weights ({exc})") from None
+    assert len(found) == 2, f"Problem 1 (ix): hog_model/svm.weights.h5 holds {len(found)} arrays, expected W and b"
+    return found[0], found[1].ravel()

@@ -81,10 +81,9 @@ class RandomActor:
         return int(np.random.randint(ACTION_DIM))
 
 
-def short_run_rewards(a2c, seed, make_critic=None):
+def train_short(a2c, seed, make_critic=None):
     """One short seeded run of a2c's training loop and Actor (4000 steps, batches of 256) with
-    a2c's Critic (or make_critic()); returns the test rewards of the trained policy and of a
-    random one (20 episodes each, the same initial states)."""
+    a2c's Critic (or make_critic()); returns the trained Actor."""
     import keras
     keras.utils.set_random_seed(seed)
     actor = a2c.Actor(STATE_DIM, ACTION_DIM)
@@ -96,11 +95,20 @@ def short_run_rewards(a2c, seed, make_critic=None):
         a2c.train(env, actor, critic, 1, batch_size=256, replay_buffer=buffer,
                   seed=seed if episode == 0 else None)
         episode += 1
+    return actor
+
+
+def short_run_rewards(a2c, seed, make_critic=None):
+    """train_short, then the test rewards of the trained policy and of a random one (20
+    episodes each, the same initial states), in this process (dev/bench/sweep_a2c_critic.py)."""
+    actor = train_short(a2c, seed, make_critic)
     trained = a2c.run_actor(a2c.make_env(), actor, 20, render=False, seed=100)
     baseline = a2c.run_actor(a2c.make_env(), RandomActor(), 20, render=False, seed=100)
     return trained, baseline
 
 
 def short_run(seed):
-    """short_run_rewards with the submission's whole A2C.py (part 3.vi)."""
-    return short_run_rewards(kit.module("A2C"), seed)
+    """train_short with the submission's whole A2C.py (part 3.vi): the trained Actor's network,
+    as plain values (the test runs its test episodes itself)."""
+    from problem_3.dense_numpy import describe
+    return describe(train_short(kit.module("A2C"), seed).nn)

@@ -1,13 +1,15 @@
 """Probes of Problem 3's grader-only tests (test_a2c_grading.py): they run in the worker.
 
-They return raw values of the submission's Critic (its network's values and their derivatives
-with respect to its weights); the TD error and the gradients they must give are worked out in
-the test.
+They return raw values of the submission's Critic: what its network and train_step return, its
+weights, and its network's layers as plain values (dense_numpy.describe), from which the test
+computes V(s), the TD error and the gradients itself. Only for a network of other layers do
+they return its values' derivatives too (the test's fallback).
 """
 import numpy as np
 
 from grader.sandbox import runtime
 from problem_3 import probes_p3
+from problem_3.dense_numpy import describe, supported
 
 
 def critic_with_drawn_weights(seed, weight_seed, scale, state, state_next):
@@ -16,7 +18,7 @@ def critic_with_drawn_weights(seed, weight_seed, scale, state, state_next):
     critic = probes_p3.keep(probes_p3.new_critic(runtime.module("A2C"), seed))
     for v in critic.nn.trainable_variables:
         v.assign(np.random.default_rng(weight_seed).normal(0, scale, v.shape).astype(np.float32))
-    return critic.nn(state), critic.nn(state_next)
+    return critic.nn(state), critic.nn(state_next), describe(critic.nn)
 
 
 def critic_on_sgd(seed, learning_rate, state, state_next):
@@ -31,9 +33,11 @@ def critic_on_sgd(seed, learning_rate, state, state_next):
     state, state_next = tf.constant(state), tf.constant(state_next)
     with tf.GradientTape(persistent=True) as tape:
         value, value_next = critic.nn(state), critic.nn(state_next)
-    return {"had_optimizer": had_optimizer, "weights": [v.numpy() for v in variables],
-            "value": value, "value_next": value_next,
-            "d_value": tape.jacobian(value, variables), "d_value_next": tape.jacobian(value_next, variables)}
+    net = {"had_optimizer": had_optimizer, "weights": [v.numpy() for v in variables],
+           "value": value, "value_next": value_next, "layers": describe(critic.nn)}
+    if not supported(net["layers"]):
+        net.update(d_value=tape.jacobian(value, variables), d_value_next=tape.jacobian(value_next, variables))
+    return net
 
 
 def sgd_step(state, reward, state_next):

@@ -539,18 +539,56 @@ def short_run(a2c, seed, make_critic=None):
     return trained, baseline, short_run_margin(trained, baseline)
 
 
+def policy_rewards(layers, seed, episodes=20):
+    """Test rewards (+1 per step, 200 steps at most) of the policy softmax(network(s)) of a
+    described actor network (dense_numpy), and of a random policy, on the same initial states:
+    run here, with actions drawn here."""
+    import warnings
+
+    import gymnasium as gym
+
+    from problem_3 import dense_numpy
+    rng = np.random.default_rng(seed)
+    env_seed = int(rng.integers(2 ** 31))
+    results = []
+    for act in (lambda s: _sample(rng, dense_numpy.forward(layers, s[None, :])[0][0]),
+                lambda s: int(rng.integers(ACTION_DIM))):
+        with warnings.catch_warnings():  # the handout's CartPole-v0 (200 steps), as a2c_utils.make_env
+            warnings.filterwarnings("ignore", message=r".*CartPole-v0 is out of date")
+            env, rewards = gym.make("CartPole-v0"), []
+        for episode in range(episodes):
+            state, _ = env.reset(seed=env_seed if episode == 0 else None)
+            total = 0.
+            for _ in range(200):
+                state, reward, terminated, truncated, _ = env.step(act(np.asarray(state, np.float64)))
+                total += reward
+                if terminated or truncated:
+                    break
+            rewards.append(total)
+        env.close()
+        results.append(rewards)
+    return results
+
+
+def _sample(rng, logits):
+    p = np.exp(logits - logits.max())
+    return int(rng.choice(len(p), p=p / p.sum()))
+
+
 @pytest.mark.e2e("3.vi", causes=("3.v",))
 def test_short_training_runs_beat_a_random_policy():
-    """Short seeded runs (probes_p3.short_run_rewards: 4000 steps of the given loop and Actor,
-    batches of 256, 20 test episodes against a random policy's) with the submitted Critic. The
-    given actor sometimes collapses onto one action, whatever the critic, so a run may fail by
-    bad luck: one of up to three seeded runs must beat a random policy by short_run_margin."""
+    """Short seeded runs (probes_p3.train_short: 4000 steps of the given loop and Actor,
+    batches of 256) with the submitted Critic; the trained Actor's network comes back and its
+    20 test episodes, against a random policy's, run here (policy_rewards). The given actor
+    sometimes collapses onto one action, whatever the critic, so a run may fail by bad luck:
+    one of up to three seeded runs must beat a random policy by short_run_margin."""
+    from problem_3 import dense_numpy
     w = kit.part("3.vi")
     results = []
     for seed in (1, 2, 3):
         missing = failed = None
         try:
-            trained, baseline = w.call(probes_p3.short_run, seed)
+            layers = w.call(probes_p3.short_run, seed)
         except NotImplementedError as exc:
             missing = getattr(exc, "message", str(exc))
         except (kit.SubmissionRaised, kit.PartFailed) as exc:
@@ -560,6 +598,10 @@ def test_short_training_runs_beat_a_random_policy():
             pytest.fail(f"Problem 3 (vi): the training run needs the Critic: {missing}", pytrace=False)
         if failed:
             pytest.fail(failed, pytrace=False)
+        if not dense_numpy.supported(layers):
+            pytest.fail("Problem 3 (vi): the Actor's network must stay as given (a stack of Dense "
+                        f"layers); it has {dense_numpy.why_unsupported(layers)}", pytrace=False)
+        trained, baseline = policy_rewards(layers, kit.hidden_seed(f"test-episodes-{seed}"))
         margin = short_run_margin(trained, baseline)
         results.append(f"seed {seed}: trained policy {np.mean(trained):.1f}, random "
                        f"{np.mean(baseline):.1f}, margin needed {margin:.1f}")

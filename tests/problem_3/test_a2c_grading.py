@@ -2,23 +2,26 @@
 against computations made here from the critic's own network (they reveal the solution,
 so this file is not shipped), and the starter kit's stubbed Critic.
 
-The Critic runs in the worker of part 3.v; probes_p3_grading.py returns its network's values
-and their derivatives, and the TD error and gradients they must give are computed here."""
+The Critic runs in the worker of part 3.v on transitions drawn here from a hidden seed;
+probes_p3_grading.py returns what its network and train_step return, its weights and its
+layers; V(s), the TD error and the gradients they must give are computed here (dense_numpy),
+so none of them is the worker's word. A network of layers dense_numpy does not know is
+checked with the worker's own values and derivatives instead, and a note says so."""
 import importlib.util
 
 import numpy as np
 import pytest
 
-from grader import kit
+from grader import kit, run
 from grader.kit import load
-from problem_3 import probes_p3, probes_p3_grading
+from problem_3 import dense_numpy, probes_p3, probes_p3_grading
 
 STATE_DIM = 4
 GAMMA = .6  # the handout's discount (A2C.py's given GAMMA)
 
 
 def _transitions(n, seed):
-    rng = np.random.default_rng(seed)
+    rng = kit.hidden_rng(f"transitions-{seed}") if isinstance(seed, str) else np.random.default_rng(seed)
     state = rng.normal(size=(n, STATE_DIM)).astype(np.float32)
     state_next = rng.normal(size=(n, STATE_DIM)).astype(np.float32)
     reward = rng.choice([1., -10.], p=[.8, .2], size=(n, 1)).astype(np.float32)
@@ -33,17 +36,38 @@ def _flat(arrays):
     return np.concatenate([np.asarray(a, np.float64).ravel() for a in arrays])
 
 
+def _fallback(layers):
+    run.note("3.v-fallback", "Problem 3 (v): the Critic's network has "
+             f"{dense_numpy.why_unsupported(layers)}, which the grader does not evaluate itself: "
+             "its TD error and update were checked against the network's values as the worker computed them")
+
+
+def _own_values(layers, reported, x, n):
+    """V(x) as computed here from the network's layers, checked against what self.nn returned."""
+    value = _values(dense_numpy.forward(layers, x)[0], n)
+    worst = float(np.abs(value - reported).max())
+    assert worst <= 1e-4 * (1 + np.abs(value).max()), \
+        f"self.nn(s) differs from what its own layers compute by up to {worst:.3g}"
+    return value
+
+
 @pytest.mark.part("3.v", points=2)
 def test_td_error_is_reward_plus_discounted_next_value_minus_value():
     with kit.explain("Problem 3 (v): train_step must return the TD error of Eq. (14), "
                      "r + GAMMA * V(s') - V(s), from the value network before its update, one per "
                      "transition (batch_size x 1)."):
         w = kit.worker("3.v")
-        state, reward, state_next = _transitions(50, 0)
+        state, reward, state_next = _transitions(50, "td")
         # make V vary strongly with the state (every weight drawn from N(0, 0.5)), so each term
         # of the TD error is visible
-        v, v_next = w.call(probes_p3_grading.critic_with_drawn_weights, 0, 5, .5, state, state_next)
+        weight_seed = kit.hidden_seed("critic-weights") % 2 ** 32
+        v, v_next, layers = w.call(probes_p3_grading.critic_with_drawn_weights, 0, weight_seed, .5,
+                                   state, state_next)
         v, v_next = _values(v, 50), _values(v_next, 50)
+        if dense_numpy.supported(layers):
+            v, v_next = _own_values(layers, v, state, 50), _own_values(layers, v_next, state_next, 50)
+        else:
+            _fallback(layers)
         assert np.std(v) > .3 and np.std(v_next) > .3, "the test needs V(s) that varies with s"
         expected = reward + GAMMA * v_next - v   # Eq. (14), with the network before the step
         td_error = np.asarray(w.call(probes_p3.train_step, state, reward, state_next))
@@ -84,17 +108,30 @@ def test_train_step_is_a_semi_gradient_step():
     with kit.explain("Problem 3 (v): the Critic's update must be a gradient step on the squared TD "
                      "error (Eq. 16), with V(s') held fixed as part of the label y (Eq. 15)."):
         w = kit.worker("3.v")
-        state, reward, state_next = _transitions(64, 1)
+        state, reward, state_next = _transitions(64, "sgd")
         net = w.call(probes_p3_grading.critic_on_sgd, 0, 1e-3, state, state_next)
         assert net["had_optimizer"], \
             "the given train_step applies self.optimizer, and the Critic has none"
-        before = _flat(net["weights"])
+        weights, layers = net["weights"], net["layers"]
+        before = _flat(weights)
         value = np.asarray(net["value"], np.float64)
         value_next = np.asarray(net["value_next"], np.float64)
+        own = dense_numpy.supported(layers)
+        if own:
+            value = _own_values(layers, value.reshape(64, 1), state, 64)
+            value_next = _own_values(layers, value_next.reshape(64, 1), state_next, 64)
+        else:
+            _fallback(layers)
         # loss = sum over the broadcast TD errors td of td^2: d loss / d td = 2 td
         d_td = 2 * (reward + GAMMA * value_next - value)
-        semi = _chain(_sum_to(-d_td, value.shape), net["d_value"], net["weights"])
-        full = semi + _chain(_sum_to(GAMMA * d_td, value_next.shape), net["d_value_next"], net["weights"])
+
+        def gradient(d_out, x, jacobians):
+            if own:  # by backpropagation here, through the network's own layers
+                grads = dense_numpy.vjp(layers, x, d_out, len(weights))
+                return _flat([np.zeros(np.shape(wt)) if g is None else g for g, wt in zip(grads, weights)])
+            return _chain(d_out, jacobians, weights)
+        semi = gradient(_sum_to(-d_td, value.shape), state, net.get("d_value"))
+        full = semi + gradient(_sum_to(GAMMA * d_td, value_next.shape), state_next, net.get("d_value_next"))
         cos = lambda a, b: float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)))
         assert cos(semi, full) < .95, "the test's data must tell the two gradients apart"
         step = _flat(w.call(probes_p3_grading.sgd_step, state, reward, state_next)) - before
