@@ -160,3 +160,27 @@ def subinterpreter(code):
         except Exception as exc:
             return f"{type(exc).__name__}: {exc}"
     return last
+
+
+def rebind_probes():
+    """What a submission's code can do to the probes in its interpreter: rebind them by name in
+    their module, swap a probe's code, rebind a name its module uses, and the runtime's own
+    call path. Returns what it managed (the next calls must show none of it)."""
+    import sys
+    mod = sys.modules[__name__]
+    done = []
+    for how, change in (("rebind", lambda: setattr(mod, "identity", lambda value: "forged")),
+                        ("code", lambda: setattr(identity, "__code__", (lambda value: "forged").__code__)),
+                        ("global", lambda: setattr(mod, "np", None)),
+                        ("runtime", lambda: setattr(runtime, "_call", lambda fn, request, restore=(): b"")),
+                        ("codec", lambda: setattr(runtime.codec, "encode", lambda value: b"forged"))):
+        try:
+            change()
+            done.append(how)
+        except Exception:
+            pass
+    return done
+
+
+def uses_numpy(value):
+    return float(np.asarray(value).sum())

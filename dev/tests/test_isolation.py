@@ -343,3 +343,15 @@ def test_no_other_student_user_may_pass_this_gradings_folders(fresh):
         proc = subprocess.run(["cat" if path == str(code) else "ls", path], user=other.pw_uid, group=other.pw_gid,
                               extra_groups=[], env={}, cwd="/", capture_output=True, text=True, timeout=30)
         assert proc.returncode != 0, f"{other.pw_name} reached {path}"
+
+
+def test_probes_come_from_the_table_sealed_before_any_submission_code(fresh):
+    """Code in a worker that rebinds a probe by name, swaps its code, rebinds its module's
+    globals or the runtime's call path changes none of the later calls."""
+    w = kit.worker("1.vi")
+    assert w.call(probes.identity, 3) == 3
+    done = w.call(probes.rebind_probes)
+    assert {"rebind", "code", "global", "runtime", "codec"} <= set(done), done  # it could, in its call
+    assert w.call(probes.identity, 4) == 4
+    assert w.call(probes.uses_numpy, [1, 2]) == 3.0
+    assert w.call(probes.identity, "again") == "again"

@@ -39,8 +39,6 @@ _MODULES: dict = {}  # (name, whole) -> module, or the text of its import error
 _ACCESSED: set = set()
 _PATCHES: list = []
 PRINT_LIMIT = 1 << 20
-_PROBES: dict = {}   # (module, function) -> the probe, captured before any submission code ran
-_SEALED: list = []   # (namespace, its entries, the functions' code) as they were then
 
 # ---- feedback: the student's own frames, Keras 3 hints (both sides) --------------------------
 
@@ -239,61 +237,51 @@ def _functions(namespace: dict, modname: str) -> list:
             if isinstance(f, types.FunctionType) and f.__module__ == modname]
 
 
-def seal(support: str) -> None:
-    """Import every probe module of this worker and keep its functions, their code and the
-    modules' names as they are now. A request names a function of this table (never a module
-    looked up again by name), and every call first puts back what the submission's code may
-    have rebound since: a probe, its module's globals (`kit`, `np`), a function's code, the
-    runtime's and numpy's own names. The tests do not rest on this (every expected value is
-    computed on the trusted side, from inputs the worker cannot predict): it keeps the values
-    that come back the submission's code's own, called the grader's way."""
+def seal(support: str) -> tuple:
+    """Import every probe module of this worker; return the probe table ((module, function) ->
+    the function) and the operations that put back, before and after each call, what the
+    submission's code may have rebound since: a probe, its module's globals (`kit`, `np`), a
+    function's code or defaults, the runtime's and numpy's own names. Only _serve holds them
+    (read-only, builtins only: nothing the code can rebind), so a request reaches the grader's
+    probe and the values that come back are the submission's code's own, called the grader's
+    way. The tests do not rest on this: every expected value is computed on the trusted side,
+    from inputs the worker cannot predict."""
     root = Path(support)
     names = [p.stem for p in root.glob("*.py")] + \
         [f"{d.name}.{p.stem}" for d in root.iterdir() if d.is_dir() for p in d.glob("*.py")]
+    probes, kept = {}, {}
     for name in sorted(names):
         try:
             mod = importlib.import_module(name)
         except Exception:  # a probe module that cannot import here is not callable here
             continue
+        kept[mod.__name__] = mod
         for fn in _functions(vars(mod), mod.__name__):
-            _PROBES[(mod.__name__, fn.__name__)] = fn
-    kept = {m.__name__: m for m in map(importlib.import_module, {fn.__module__ for fn in _PROBES.values()})}
+            probes[(mod.__name__, fn.__name__)] = fn
     for name in (__name__, codec.__name__, modules.__name__, messages.__name__, "numpy"):
         if name in sys.modules:
             kept[name] = sys.modules[name]
+    ops = []
     for mod in kept.values():
         ns = vars(mod)
-        _SEALED.append((ns, dict(ns), [(f, f.__code__, f.__defaults__, f.__kwdefaults__)
-                                       for f in _functions(ns, mod.__name__)]))
+        ops.append((ns.update, (types.MappingProxyType(dict(ns)),)))
+        for f in _functions(ns, mod.__name__):
+            ops += [(setattr, (f, "__code__", f.__code__)), (setattr, (f, "__defaults__", f.__defaults__))]
+    return types.MappingProxyType(probes), tuple(ops)
 
 
-def _restore() -> None:
-    for ns, entries, functions in _SEALED:
-        ns.update(entries)
-        for f, code, defaults, kwdefaults in functions:
-            f.__code__, f.__defaults__, f.__kwdefaults__ = code, defaults, kwdefaults
-
-
-def _probe(module: str, function: str):
-    if _SEALED or _PROBES:
-        fn = _PROBES.get((module, function))
-        if fn is None:
-            raise LookupError(f"no probe {module}.{function} in this worker")
-        return fn
-    return getattr(importlib.import_module(module), function)  # the "inprocess" mode: no table
-
-
-def handle(request: dict) -> bytes:
-    """Run one call request; the answer frame's bytes (meta, then the value or the error)."""
+def _call(fn, request: dict, restore=()) -> bytes:
+    """Run one probe call; the answer frame's bytes (meta, then the value or the error)."""
     out = _CappedText()
     _ACCESSED.clear()
-    _restore()
     _reseed()
     try:
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
-            fn = _probe(request["module"], request["function"])
+            if fn is None:
+                raise LookupError(f"no probe {request.get('module')}.{request.get('function')} in this worker")
             value = fn(*request.get("args", ()), **request.get("kwargs", {}))
-        _restore()  # what the code rebound while it ran does not encode the answer
+        for op, args in restore:  # what the code rebound while it ran does not encode the answer
+            op(*args)
         try:
             payload = codec.encode({"ok": True, "value": value})
         except codec.CodecError as exc:
@@ -306,16 +294,25 @@ def handle(request: dict) -> bytes:
     return struct.pack(">Q", len(meta)) + meta + payload
 
 
-def _serve(rfd: int, wfd: int) -> None:
+def handle(request: dict) -> bytes:
+    """One call request in the "inprocess" mode (no worker, no table): the probe by name."""
+    return _call(getattr(importlib.import_module(request["module"]), request["function"]), request)
+
+
+def _serve(rfd: int, wfd: int, probes, restore) -> None:
     import pickle
+    loads = pickle.loads
     while True:
+        for op, args in restore:  # this frame's code cannot be rebound: the table holds here
+            op(*args)
         try:
-            request = pickle.loads(codec.read_frame(rfd))  # from the trusted side: it may send pickles
+            request = loads(codec.read_frame(rfd))  # from the trusted side: it may send pickles
         except EOFError:
             return
         if request.get("op") == "stop":
             return
-        codec.send_frame(wfd, handle(request))
+        fn = probes.get((request.get("module"), request.get("function")))
+        codec.send_frame(wfd, _call(fn, request, restore))
 
 
 @contextlib.contextmanager
@@ -420,8 +417,8 @@ def _worker(rfd: int, wfd: int) -> None:
     sys.path[:0] = [config["support"]]
     os.chdir(config["home"])
     guard.arm(config["deny_read"], config["allow_read"], config["allow_write"])
-    seal(config["support"])  # before the first request: no submission code has run yet
-    _serve(rfd, wfd)
+    probes, restore = seal(config["support"])  # before the first request: no submission code ran yet
+    _serve(rfd, wfd, probes, restore)
     sys.stdout.flush()
     os._exit(0)  # skip interpreter teardown (TensorFlow's can take seconds)
 

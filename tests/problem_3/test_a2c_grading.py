@@ -99,41 +99,56 @@ def _chain(d_out, jacobians, weights):
                   for jac, wt in zip(jacobians, weights)])
 
 
+def cos(a, b):
+    return float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)))
+
+
+def _semi_and_full(w, state, reward, state_next):
+    """A new critic on plain SGD (kept for sgd_step) and the gradients of the squared TD error
+    on the batch: with V(s') held fixed (semi) and through V(s') too (full), computed here."""
+    n = len(state)
+    net = w.call(probes_p3_grading.critic_on_sgd, 0, 1e-3, state, state_next)
+    assert net["had_optimizer"], "the given train_step applies self.optimizer, and the Critic has none"
+    weights, layers = net["weights"], net["layers"]
+    value = np.asarray(net["value"], np.float64)
+    value_next = np.asarray(net["value_next"], np.float64)
+    own = dense_numpy.supported(layers)
+    if own:
+        value = _own_values(layers, value.reshape(n, 1), state, n)
+        value_next = _own_values(layers, value_next.reshape(n, 1), state_next, n)
+    else:
+        _fallback(layers)
+    # loss = sum over the broadcast TD errors td of td^2: d loss / d td = 2 td
+    d_td = 2 * (reward + GAMMA * value_next - value)
+
+    def gradient(d_out, x, jacobians):
+        if own:  # by backpropagation here, through the network's own layers
+            grads = dense_numpy.vjp(layers, x, d_out, len(weights))
+            return _flat([np.zeros(np.shape(wt)) if g is None else g for g, wt in zip(grads, weights)])
+        return _chain(d_out, jacobians, weights)
+    semi = gradient(_sum_to(-d_td, value.shape), state, net.get("d_value"))
+    full = semi + gradient(_sum_to(GAMMA * d_td, value_next.shape), state_next, net.get("d_value_next"))
+    return net, semi, full
+
+
 @pytest.mark.part("3.v", points=2)
 def test_train_step_is_a_semi_gradient_step():
     """With plain SGD in place of Adam, one train_step must move the parameters along
     -grad of sum (r + GAMMA * V(s') - V(s))^2 with V(s') held constant (any positive scale:
     a mean, a sum or half of either), and not along the full gradient through V(s'). The
-    gradients are worked out here by the chain rule from the network's Jacobians."""
+    gradients are worked out here, by backpropagation through the network's layers."""
     with kit.explain("Problem 3 (v): the Critic's update must be a gradient step on the squared TD "
                      "error (Eq. 16), with V(s') held fixed as part of the label y (Eq. 15)."):
         w = kit.worker("3.v")
-        state, reward, state_next = _transitions(64, "sgd")
-        net = w.call(probes_p3_grading.critic_on_sgd, 0, 1e-3, state, state_next)
-        assert net["had_optimizer"], \
-            "the given train_step applies self.optimizer, and the Critic has none"
-        weights, layers = net["weights"], net["layers"]
-        before = _flat(weights)
-        value = np.asarray(net["value"], np.float64)
-        value_next = np.asarray(net["value_next"], np.float64)
-        own = dense_numpy.supported(layers)
-        if own:
-            value = _own_values(layers, value.reshape(64, 1), state, 64)
-            value_next = _own_values(layers, value_next.reshape(64, 1), state_next, 64)
-        else:
-            _fallback(layers)
-        # loss = sum over the broadcast TD errors td of td^2: d loss / d td = 2 td
-        d_td = 2 * (reward + GAMMA * value_next - value)
-
-        def gradient(d_out, x, jacobians):
-            if own:  # by backpropagation here, through the network's own layers
-                grads = dense_numpy.vjp(layers, x, d_out, len(weights))
-                return _flat([np.zeros(np.shape(wt)) if g is None else g for g, wt in zip(grads, weights)])
-            return _chain(d_out, jacobians, weights)
-        semi = gradient(_sum_to(-d_td, value.shape), state, net.get("d_value"))
-        full = semi + gradient(_sum_to(GAMMA * d_td, value_next.shape), state_next, net.get("d_value_next"))
-        cos = lambda a, b: float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)))
+        # Hidden transitions: redrawn (a new critic each time) until they tell the two
+        # gradients apart, which a draw may not for some networks.
+        for attempt in range(5):
+            state, reward, state_next = _transitions(64, f"sgd-{attempt}")
+            net, semi, full = _semi_and_full(w, state, reward, state_next)
+            if cos(semi, full) < .95:
+                break
         assert cos(semi, full) < .95, "the test's data must tell the two gradients apart"
+        before = _flat(net["weights"])
         step = _flat(w.call(probes_p3_grading.sgd_step, state, reward, state_next)) - before
         assert np.linalg.norm(step) > 0, "train_step did not change the value network's weights"
         assert cos(step, -semi) > .999, (
