@@ -46,7 +46,7 @@ from pathlib import Path
 REPO_ROOT = Path(__file__).resolve().parents[1]
 if str(REPO_ROOT) not in sys.path:  # run as a script: the grader package is beside dev/
     sys.path.insert(0, str(REPO_ROOT))
-from grader import layout, regions  # noqa: E402
+from grader import layout, regions, source  # noqa: E402
 from grader.sandbox import policy  # noqa: E402
 from grader.layout import part_of_label  # noqa: E402
 
@@ -80,7 +80,7 @@ def all_cases(problems, cases_file=None) -> list[dict]:
 def strip_region_comments(text: str, rel: str) -> str:
     """The file with every comment line and blank line inside its regions deleted (the hints and
     the part labels), as students do when they write their code."""
-    lines = text.splitlines()
+    lines = source.lines(text)
     drop = {k for r in regions.locate(text)[0] for k in range(r.start + 1, r.end)
             if not lines[k].strip() or lines[k].strip().startswith("#")}
     return "\n".join(ln for k, ln in enumerate(lines) if k not in drop) + ("\n" if text.endswith("\n") else "")
@@ -110,9 +110,9 @@ def apply_regions(files: dict[str, str], bodies: dict[str, str]) -> dict[str, st
         if len(found) != 1:
             raise CaseError(f"region key {key!r}: {len(found)} regions of {rel} match "
                             "(write FILE:WHERE, or FILE:WHERE@PART where WHERE is shared)")
-        region, lines = found[0], text.splitlines()
+        region, lines = found[0], source.lines(text)
         kept = [ln for ln in lines[region.start + 1:region.end] if ln.strip().startswith("#")]
-        new = [(region.indent + ln) if ln.strip() else "" for ln in textwrap.dedent(body).strip("\n").splitlines()]
+        new = [(region.indent + ln) if ln.strip() else "" for ln in source.lines(textwrap.dedent(body).strip("\n"))]
         lines[region.start + 1:region.end] = kept + new
         files[rel] = "\n".join(lines) + ("\n" if text.endswith("\n") else "")
     return files

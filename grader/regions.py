@@ -21,6 +21,7 @@ import re
 from dataclasses import dataclass
 
 from grader.layout import part_label
+from grader import source
 
 START = "######### Your code starts here #########"
 END = "######### Your code ends here #########"
@@ -115,7 +116,7 @@ def _where(text: str, lines: list[str], starts: list[int]) -> list[tuple[str | N
 
 def find_regions(text: str, filename: str = "<file>") -> list[Region]:
     """The regions of an instructor's file; RegionError on anything malformed."""
-    lines = text.splitlines()
+    lines = source.lines(text)
     spans, start = [], None
     for i, line in enumerate(lines):
         s = line.strip()
@@ -151,7 +152,7 @@ def locate(text: str) -> tuple[list[Region], list[str]]:
 
     A start marker is paired with the next end marker; a start with no end before the next
     start, or an end with no start, is left out (and named in the problems)."""
-    lines = text.splitlines()
+    lines = source.lines(text)
     spans, problems, start = [], [], None
     for i, line in enumerate(lines):
         s = line.strip()
@@ -227,7 +228,7 @@ def splice(sub_text: str, ref_text: str, part: str, filename: str = "<file>"):
              for i in sorted(why) if ref_regions[i].label != label]
     if notes and problems:
         notes.append(f"{filename}: " + "; ".join(problems))
-    sub_lines, ref_lines = sub_text.splitlines(), ref_text.splitlines()
+    sub_lines, ref_lines = source.lines(sub_text), source.lines(ref_text)
     out, origin, pos = [], [], 0
     for j in sorted(replace):
         s, r = sub_regions[j], replace[j]
@@ -253,7 +254,7 @@ def strip_source(text: str, filename: str = "<file>") -> tuple[str, list[Region]
     """The starter version of an instructor's file: each region keeps its comment lines and
     loses its code; where a statement may stand, it raises NotImplementedError naming the part."""
     regions = find_regions(text, filename)
-    lines = text.splitlines()
+    lines = source.lines(text)
     out, pos = [], 0
     for r in regions:
         out += lines[pos:r.start + 1]
@@ -287,14 +288,14 @@ def strip_source(text: str, filename: str = "<file>") -> tuple[str, list[Region]
 
 def solution_lines(text: str, filename: str = "<file>") -> list[str]:
     """The stripped code lines of every region: what must not reach the starter kit."""
-    lines = text.splitlines()
+    lines = source.lines(text)
     return [lines[k].strip() for r in find_regions(text, filename)
             for k in range(r.start + 1, r.end) if _is_code(lines[k])]
 
 
 def region_comment(text: str, region: Region) -> list[str]:
     """The label comment of a region, as lines of text without '#'."""
-    body = text.splitlines()[region.start + 1:region.end]
+    body = source.lines(text)[region.start + 1:region.end]
     k = next(i for i, ln in enumerate(body) if LABEL_RE.match(ln))
     comment = []
     for ln in body[k:]:

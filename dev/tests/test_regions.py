@@ -122,3 +122,69 @@ def test_a_bom_crlf_file_without_comments_is_graded_like_the_plain_file(kit_root
     np.testing.assert_allclose(np.asarray(phi_bom[0]), np.asarray(phi[0]))
     np.testing.assert_allclose(ii_bom, x @ W + b)   # the submission's mistake, in its own part
     np.testing.assert_allclose(vi_bom, x @ W - b)   # the reference's SVM.call in 1.vi's worker
+
+
+# ---- line breaks Python does not count: a comment pasted from a PDF ---------------------------
+
+ODD_BREAKS = "\u2028\x0c\x85\x0b\x1c\u2029"   # str.splitlines() breaks at each; Python does not
+
+
+def with_pdf_comments(text: str) -> str:
+    """`text` with a comment holding odd line breaks above the file's first region, inside every
+    region (after its start marker) and at the end."""
+    out = []
+    for line in source.lines(text):
+        out.append(line)
+        if line.strip() == regions.START:
+            out.append(f"{line[:len(line) - len(line.lstrip())]}# pasted: x{ODD_BREAKS}y")
+    first = next(k for k, ln in enumerate(out) if ln.strip() == regions.START)
+    out.insert(first, f"{out[first][:len(out[first]) - len(out[first].lstrip())]}# from the handout:{ODD_BREAKS}Eq. (1)")
+    return "\n".join(out) + f"\n# end{ODD_BREAKS}\n"
+
+
+def test_source_lines_split_at_newlines_only():
+    assert source.lines("a\u2028b\x0cc\nd\n") == ["a\u2028b\x0cc", "d"]
+    assert source.lines("a\nb") == ["a", "b"] and source.lines("") == [] and source.lines("\n") == [""]
+    assert source.decode("a\r\nb\rc\x85\u2028\n".encode()) == "a\nb\nc\x85\u2028\n"  # CR, CRLF: as Python
+
+
+@pytest.mark.parametrize("rel", GRADED)
+def test_odd_line_breaks_in_comments_keep_every_splice_compiling(rel):
+    text = ref(rel)
+    odd = with_pdf_comments(text)
+    compile(odd, rel, "exec")   # the file as handed in: Python runs it
+    ref_regions = regions.find_regions(text, rel)
+    found, problems = regions.locate(odd)
+    assert not problems and len(found) == len(ref_regions)
+    lines, odd_lines = source.lines(text), source.lines(odd)
+    for r, s in zip(ref_regions, found):
+        body = [ln for ln in odd_lines[s.start + 1:s.end] if "pasted:" not in ln]
+        assert body == lines[r.start + 1:r.end] and s.where == r.where and s.label == r.label
+    for part in sorted({layout.part_of_label(r.label) for r in ref_regions}):
+        spliced, origin, notes = regions.splice(odd, text, part, rel)
+        assert not notes
+        compile(spliced, rel, "exec")
+        assert len(origin) == len(source.lines(spliced))
+        for k, o in enumerate(origin):   # the submission's own lines keep their line numbers
+            if isinstance(o, int):
+                assert source.lines(spliced)[k] == odd_lines[o - 1]
+
+
+def test_a_file_with_odd_line_breaks_in_comments_gets_full_marks(tmp_path):
+    if client.MODE == "inprocess":
+        pytest.skip("this machine runs the probes in the test process (KIT_SANDBOX=inprocess)")
+    import json
+    import subprocess
+    import sys
+    rel = "Problem_1/svm_tf.py"
+    (tmp_path / "Problem_1").mkdir()
+    (tmp_path / rel).write_text(with_pdf_comments(ref(rel)), encoding="utf-8")
+    out = tmp_path / "r.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/problem_1/test_svm.py",
+         "tests/problem_1/test_svm_grading.py", "-k", "custom_features or basis_function_makes_data_separable",
+         f"--kit-root={tmp_path}", f"--results-json={out}"],
+        cwd=layout.REPO_ROOT, capture_output=True, text=True, timeout=600)
+    tests = [t for t in json.loads(out.read_text()).values() if t["part"] == "1.vi"]
+    assert len(tests) >= 4, proc.stdout[-3000:]
+    assert all(t["outcome"] == "passed" for t in tests), [t["message"] for t in tests if t["outcome"] != "passed"]
