@@ -103,6 +103,104 @@ def test_discovery_finds_the_graded_files(tmp_path, layout, files, found):
     assert set(text.values()) <= set(files.values()), "the files' contents must be copied unchanged"
 
 
+ALL_GRADED = {f"Problem_{p}/{n}.py" for p in grade.GRADED for n in grade.GRADED[p]}
+
+
+def _hand_in(tmp_path, files: dict, as_zip: bool, name="sub"):
+    """The submission `files` (path -> text) as a zip or a folder; discover()'s (root, notes)."""
+    if as_zip:
+        sub = _zip(tmp_path / f"{name}.zip", files)
+    else:
+        sub = tmp_path / name
+        for rel, text in files.items():
+            (sub / rel).parent.mkdir(parents=True, exist_ok=True)
+            (sub / rel).write_text(text)
+    return grade.discover(sub, tmp_path / f"work-{name}")
+
+
+def _laid_out(root) -> dict:
+    return {p.relative_to(root).as_posix(): p.read_text() for p in root.rglob("*.py")}
+
+
+@pytest.mark.parametrize("as_zip", [False, True], ids=["folder", "zip"])
+@pytest.mark.parametrize("folder", ["problem_{n}", "Problem {n}", "Problem{n}", "PROBLEM_{n}", "problem-{n}",
+                                    "Problem_{n}"])
+def test_discovery_takes_problem_folders_named_as_students_name_them(tmp_path, folder, as_zip):
+    files = {f"{folder.format(n=rel[8])}/{rel[10:]}": rel for rel in ALL_GRADED}
+    root, notes = _hand_in(tmp_path, files, as_zip)
+    assert _laid_out(root) == {rel: rel for rel in ALL_GRADED}, notes
+    odd = [n for n in notes if "its folder is named" in n]
+    if folder == "Problem_{n}":
+        assert not notes, notes
+    else:   # each file found in an unusual folder is named, with the folder's name
+        for rel in ALL_GRADED:
+            shown = f"{folder.format(n=rel[8])}/{rel[10:]}"
+            assert any(n.startswith(f"{shown} graded as {rel}") and repr(folder.format(n=rel[8])) in n
+                       for n in odd), (rel, notes)
+
+
+@pytest.mark.parametrize("as_zip", [False, True], ids=["folder", "zip"])
+@pytest.mark.parametrize("top", ["hw1", "hw1/submission", "hw1/submission/final"])
+def test_discovery_finds_a_kit_nested_up_to_three_folders_deep(tmp_path, top, as_zip):
+    files = {f"{top}/{rel}": rel for rel in ALL_GRADED} | {f"{top}/notes/old_A2C.txt": "x"}
+    root, notes = _hand_in(tmp_path, files, as_zip)
+    assert _laid_out(root) == {rel: rel for rel in ALL_GRADED}, notes
+    depth = top.count("/") + 1
+    for rel in ALL_GRADED:
+        assert any(n.startswith(f"{top}/{rel} graded as {rel}") and f"nested {depth} folder" in n
+                   and f"in {top}/" in n for n in notes), (rel, notes)
+    deeper, more = _hand_in(tmp_path, {f"a/{top}/{rel}": rel for rel in ALL_GRADED}, as_zip, "deeper")
+    if depth == 3:   # four folders deep: not looked for, and every file says it is missing
+        assert not _laid_out(deeper) and all(any(rel in n and "zero" in n for n in more) for rel in ALL_GRADED)
+
+
+@pytest.mark.parametrize("as_zip", [False, True], ids=["folder", "zip"])
+def test_discovery_takes_graded_files_whose_names_differ_in_case(tmp_path, as_zip):
+    files = {"Problem_1/SVM_tf.py": "1", "problem_2/Retrain.py": "2r", "Problem_2/CLASSIFY.PY": "2c",
+             "work/detect.py": "2d", "Problem_3/A2c.py": "3"}
+    root, notes = _hand_in(tmp_path, files, as_zip)
+    assert _laid_out(root) == {"Problem_1/svm_tf.py": "1", "Problem_2/retrain.py": "2r",
+                               "Problem_2/classify.py": "2c", "Problem_2/detect.py": "2d",
+                               "Problem_3/A2C.py": "3"}, notes
+    for shown, rel in (("Problem_1/SVM_tf.py", "Problem_1/svm_tf.py"), ("Problem_3/A2c.py", "Problem_3/A2C.py"),
+                       ("problem_2/Retrain.py", "Problem_2/retrain.py"),
+                       ("Problem_2/CLASSIFY.PY", "Problem_2/classify.py")):
+        assert any(n.startswith(f"{shown} graded as {rel}") and f"spelled {shown.split('/')[1]}" in n
+                   for n in notes), (shown, notes)
+    assert any(n.startswith("work/detect.py graded as Problem_2/detect.py (a loose file; nested 1 folder")
+               for n in notes), notes
+
+
+def test_discovery_of_two_candidates_for_one_file_says_which_and_why(tmp_path):
+    cases = [  # (files, taken, why)
+        ({"Problem_1/svm_tf.py": "A", "problem_1/SVM_tf.py": "B"}, "A", "its folder is named exactly so"),
+        ({"Problem_1/svm_tf.py": "A", "svm_tf.py": "B"}, "A", "a file in a Problem folder comes before a loose one"),
+        ({"hw/Problem_1/svm_tf.py": "A", "hw/old/Problem_1/svm_tf.py": "B"}, "A", "it is nested less deeply"),
+        ({"b/Problem_1/svm_tf.py": "A", "a/Problem_1/svm_tf.py": "B", "b/Problem_3/A2C.py": "C"}, "A",
+         "its folder holds more of the graded files"),
+        ({"b/Problem_1/svm_tf.py": "B", "a/Problem_1/svm_tf.py": "A"}, "A", "it comes first by path"),
+        ({"Problem_1/svm_tf.py": "A", "Problem_1/SVM_TF.py": "B"}, "A", "its name is spelled exactly so"),
+    ]
+    for k, (files, taken, why) in enumerate(cases):
+        for as_zip in (False, True):
+            root, notes = _hand_in(tmp_path, files, as_zip, f"s{k}{as_zip}")
+            assert (root / "Problem_1/svm_tf.py").read_text() == taken, (files, notes)
+            shown = next(p for p, t in files.items() if t == taken)
+            other = next(p for p, t in files.items() if t != taken and p.lower().endswith("svm_tf.py"))
+            assert f"Problem_1/svm_tf.py: took {shown}, not {other} ({why})" in notes, (files, notes)
+
+
+def test_discovery_never_follows_a_link_nested_deeper(tmp_path):
+    sub = tmp_path / "sub"
+    (sub / "hw1" / "final").mkdir(parents=True)
+    os.symlink(REPO / "Problem_1", sub / "hw1" / "final" / "Problem_1")
+    os.symlink(REPO, sub / "hw1" / "kit")
+    root, notes = grade.discover(sub, tmp_path / "work")
+    assert not _laid_out(root), "a link was followed: the reference would be graded"
+    for link in ("hw1/final/Problem_1", "hw1/kit"):
+        assert any(n.startswith(f"{link} is a link") for n in notes), notes
+
+
 def test_discovery_of_a_folder_holding_a_zip_and_of_bad_input(tmp_path):
     folder = tmp_path / "upload"
     folder.mkdir()

@@ -5,10 +5,11 @@
                           [--gradescope-json FILE]
 
 SUBMISSION is a folder or a .zip holding the student's graded files in any of these layouts:
-the kit's own (Problem_1/svm_tf.py, ...), loose files at the top (svm_tf.py, A2C.py, ...,
-placed into Problem_N/ by name), or either of those nested one folder deep (a zip with an
-extra top folder). Only the graded files are taken; the given files always come from this
-repository. A graded file that is missing gives zero for its parts, saying so.
+the kit's own (Problem_1/svm_tf.py, ...), loose files (svm_tf.py, A2C.py, ..., placed into
+Problem_N/ by name), or either of those nested up to three folders deep (a zip with extra top
+folders); Problem folders and file names as students spell them (problem 1/, SVM_tf.py), each
+such find named in a note. Only the graded files are taken; the given files always come from
+this repository. A graded file that is missing gives zero for its parts, saying so.
 
 Each problem's tests (tests/problem_N, only the tests that carry a part or an end-to-end
 check) run in their own pytest process with a wall-time limit per test, per problem and for
@@ -68,6 +69,8 @@ MAX_ATTEMPTS = 4                 # runs of one problem's tests (1 + restarts aft
 MAX_FILE_BYTES = 5 * 2**20       # a graded .py file larger than this is not taken
 MAX_UNZIPPED_BYTES = 500 * 2**20
 MAX_ZIP_MEMBERS = 20000
+MAX_DEPTH = 3                    # folders a submission's kit layout may be nested in (a zip's top folder, ...)
+PROBLEM_FOLDER = re.compile(r"problem[ _-]?(\d+)", re.IGNORECASE)
 
 
 class SetupError(Exception):
@@ -159,31 +162,104 @@ def _ignored(path: Path) -> bool:
     return path.name.startswith((".", "__MACOSX", "__pycache__"))
 
 
-def _candidates(base: Path, links: set | None = None) -> list[Path]:
-    """The folder itself, then its sub-folders (a submission nested one folder deep). A link
-    is never followed (a folder `Problem_1 -> ../../kit/Problem_1` would grade the reference)."""
-    subdirs = []
-    for p in sorted(base.iterdir()):
-        if p.is_symlink():
-            if links is not None and not _ignored(p):
-                links.add(p)
-        elif p.is_dir() and not _ignored(p) and not re.fullmatch(r"Problem_\d", p.name):
-            subdirs.append(p)
-    return [base, *subdirs]
+def problem_of_folder(name: str) -> int | None:
+    """The problem a folder is for, named as students write it: Problem_1, problem 1, Problem1,
+    PROBLEM-1 (any case; "_", "-", a space or nothing before the number); None for others."""
+    m = PROBLEM_FOLDER.fullmatch(name)
+    return int(m.group(1)) if m else None
 
 
-def _find_file(folder: Path, problem: int, name: str, links: set | None = None) -> Path | None:
-    """The graded file in `folder`, reached without any link (the folder, Problem_N, the file)."""
-    for path in (folder / f"Problem_{problem}" / f"{name}.py", folder / f"{name}.py"):
-        chain = [folder, *[p for p in path.parents if p.is_relative_to(folder) and p != folder], path]
-        bad = [p for p in chain if p.is_symlink()]
-        if bad:
-            if links is not None:
-                links.add(bad[0])
+def _entries(folder: Path, links: set) -> list[Path]:
+    """The folder's entries that discovery may look at: no ignored names, no links (recorded in
+    `links`, never followed: a `Problem_1 -> ../../kit/Problem_1` would grade the reference)."""
+    try:
+        entries = sorted(folder.iterdir())
+    except OSError:
+        return []
+    keep = []
+    for p in entries:
+        if _ignored(p):
             continue
-        if path.is_file():
-            return path
-    return None
+        if p.is_symlink():
+            links.add(p)
+        else:
+            keep.append(p)
+    return keep
+
+
+def _scan(base: Path, links: set) -> list[tuple[Path, Path, int | None]]:
+    """Every .py file that may be a graded one: (file, the folder that plays the kit root, the
+    problem of the file's Problem folder or None for a loose file), the kit root at most
+    MAX_DEPTH folders below `base`."""
+    found, todo = [], [(base, 0)]
+    while todo:
+        folder, depth = todo.pop(0)
+        for p in _entries(folder, links):
+            problem = problem_of_folder(p.name) if p.is_dir() else None
+            if p.is_file() and p.suffix.lower() == ".py":
+                found.append((p, folder, None))
+            elif problem is not None:
+                found += [(f, folder, problem) for f in _entries(p, links)
+                          if f.is_file() and f.suffix.lower() == ".py"]
+            elif p.is_dir() and depth < MAX_DEPTH:
+                todo.append((p, depth + 1))
+    return found
+
+
+def _choose(base: Path, scanned) -> tuple[dict, list[tuple[int, str]]]:
+    """{(problem, name): path} of the graded files, one per file, and (problem, note) on how
+    each was found where it was not plainly Problem_N/name.py. Where two files could be one graded file the first by these rules is taken: its kit
+    root holds more of the graded files, it is nested less deeply, it is in a Problem folder
+    (not loose), its folder is named Problem_N exactly, its name is spelled exactly, then by path."""
+    lower = {(p, n.lower()): n for p in GRADED for n in GRADED[p]}
+    loose = {n.lower(): (p, n) for p in GRADED for n in GRADED[p]}  # graded names are unique
+    cands: dict[tuple, list] = {}
+    for path, root, problem in scanned:
+        stem = path.name[:-3].lower()
+        key = (problem, lower[(problem, stem)]) if (problem, stem) in lower else \
+            loose.get(stem) if problem is None else None
+        if key is not None:
+            cands.setdefault(key, []).append((path, root, problem is not None))
+    held: dict[Path, int] = {}
+    for key, found in cands.items():
+        for root in {r for _, r, _ in found}:
+            held[root] = held.get(root, 0) + 1
+    why = ("its folder holds more of the graded files", "it is nested less deeply",
+           "a file in a Problem folder comes before a loose one", "its folder is named exactly so",
+           "its name is spelled exactly so", "it comes first by path")
+
+    def rank(c, key):
+        path, root, in_folder = c
+        return (-held[root], len(root.relative_to(base).parts), not in_folder,
+                path.parent.name != f"Problem_{key[0]}", path.name != f"{key[1]}.py",
+                path.relative_to(base).as_posix())
+
+    files, notes = {}, []
+    for key in sorted(cands):
+        problem, name = key
+        rel = f"Problem_{problem}/{name}.py"
+        ordered = sorted(cands[key], key=lambda c: rank(c, key))
+        path, root, in_folder = ordered[0]
+        files[key] = path
+        shown = path.relative_to(base).as_posix()
+        if len(ordered) > 1:
+            first, second = rank(ordered[0], key), rank(ordered[1], key)
+            reason = why[next(i for i in range(len(first)) if first[i] != second[i])]
+            others = ", ".join(c[0].relative_to(base).as_posix() for c in ordered[1:])
+            notes.append((problem, f"{rel}: took {shown}, not {others} ({reason})"))
+        odd = []
+        if not in_folder:
+            odd.append("a loose file")
+        elif path.parent.name != f"Problem_{problem}":
+            odd.append(f"its folder is named {path.parent.name!r}, not Problem_{problem}")
+        if path.name != f"{name}.py":
+            odd.append(f"its name is spelled {path.name}, not {name}.py")
+        depth = len(root.relative_to(base).parts)
+        if depth:
+            odd.append(f"nested {depth} folder{'s' * (depth > 1)} deep, in {root.relative_to(base).as_posix()}/")
+        if odd:
+            notes.append((problem, f"{shown} graded as {rel} ({'; '.join(odd)})"))
+    return files, notes
 
 
 def discover(submission: Path, work: Path, problems=GRADED) -> tuple[Path, list[str]]:
@@ -210,14 +286,8 @@ def discover(submission: Path, work: Path, problems=GRADED) -> tuple[Path, list[
         raise SubmissionError(f"{submission} does not exist")
 
     links: set = set()
-
-    def found_in(folder):
-        return {(p, n): _find_file(folder, p, n, links) for p in GRADED for n in GRADED[p]}
-
-    cands = _candidates(base, links)
-    best = max(cands, key=lambda c: sum(v is not None for v in found_in(c).values()))
-    files = found_in(best)
-    if not any(files.values()):
+    files, found = _choose(base, _scan(base, links))
+    if not files:
         # An upload that is a folder holding one zip (e.g. submission.zip, not unpacked).
         zips = [p for p in base.iterdir() if p.suffix.lower() == ".zip" and p.is_file() and not p.is_symlink()]
         if len(zips) == 1 and base != work / "unpacked":
@@ -227,26 +297,27 @@ def discover(submission: Path, work: Path, problems=GRADED) -> tuple[Path, list[
     for link in sorted(links):
         notes.append(f"{link.relative_to(base)} is a link (a symlink) and was not followed: only files "
                      "inside the submission are graded")
-    if best != base:
-        notes.append(f"found the graded files in the folder {best.relative_to(base)}/")
+    notes += [n for problem, n in found if problem in problems]
     kit = work / "kit"
     for problem in GRADED:
         (kit / f"Problem_{problem}").mkdir(parents=True, exist_ok=True)
-    for (problem, name), path in files.items():
-        rel = f"Problem_{problem}/{name}.py"
-        if problem not in problems:
-            continue
-        if path is None:
-            notes.append(f"{rel} is not in the submission: its parts get zero")
-        elif path.stat().st_size > MAX_FILE_BYTES:
-            notes.append(f"{rel} is larger than {MAX_FILE_BYTES >> 20} MB and was not graded")
-        else:
-            fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))  # no link, even now
-            with os.fdopen(fd, "rb") as src, open(kit / rel, "wb") as dst:
-                shutil.copyfileobj(src, dst)
-            if path.parent == best:
-                notes.append(f"{path.name} (a loose file) graded as {rel}")
+    for problem in problems:
+        for name in GRADED[problem]:
+            rel = f"Problem_{problem}/{name}.py"
+            path = files.get((problem, name))
+            if path is None:
+                notes.append(f"{rel} is not in the submission: its parts get zero")
+            elif path.stat().st_size > MAX_FILE_BYTES:
+                notes.append(f"{rel} is larger than {MAX_FILE_BYTES >> 20} MB and was not graded")
+            else:
+                _copy_in(path, kit / rel)
     return kit, notes
+
+
+def _copy_in(path: Path, dst: Path) -> None:
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))  # no link, even now
+    with os.fdopen(fd, "rb") as src, open(dst, "wb") as out:
+        shutil.copyfileobj(src, out)
 
 
 # --------------------------------------------------------------------------- the test list
