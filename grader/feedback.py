@@ -29,7 +29,7 @@ def keras3_hint(exc: BaseException):
 
 
 def _student_file(filename: str):
-    """(name shown, origin) for a frame in the submission's graded code, else None."""
+    """(name shown, origin) for a frame in the submission's graded code or its own modules, else None."""
     if filename in run.SPLICED:
         return run.SPLICED[filename]
     try:
@@ -38,7 +38,7 @@ def _student_file(filename: str):
         return None
     parts = rel.parts
     if len(parts) == 2 and re.fullmatch(r"Problem_\d", parts[0]) and parts[1].endswith(".py") \
-            and layout.is_graded(int(parts[0][8:]), parts[1][:-3]):
+            and (layout.is_graded(int(parts[0][8:]), parts[1][:-3]) or layout.is_helper(int(parts[0][8:]), parts[1][:-3])):
         return rel.as_posix(), None
     return None
 

@@ -12,6 +12,9 @@ TESTS = REPO_ROOT / "tests"
 GRADED = {1: ("svm_tf",), 2: ("retrain", "classify", "detect"), 3: ("A2C",)}
 GIVEN = {1: ("utils", "HOG"), 2: ("utils", "arguments"), 3: ("cartpole-test", "a2c_utils")}
 
+# Files the kit has in every Problem folder besides the given code: the self-check's launcher.
+KIT_TOOLS = ("check",)
+
 # Every handout part that asks for code, in handout order.
 CODE_PARTS = ("1.ii", "1.vi", "1.viii", "2.i", "2.ii", "2.iii", "2.vi", "2.vii", "2.x", "2.xii", "3.v")
 
@@ -34,6 +37,24 @@ def rel_path(problem: int, name: str) -> str:
 
 def is_graded(problem: int, name: str) -> bool:
     return name in GRADED.get(problem, ())
+
+
+def is_helper(problem: int, name: str) -> bool:
+    """Whether Problem_<problem>/<name>.py of a submission is a module of the student's own
+    (taken with the graded files): importable, and not named like a file of the kit's folder
+    (in any case: the kit's own file is used in its place)."""
+    kit = {n.lower() for n in GRADED.get(problem, ()) + GIVEN.get(problem, ()) + KIT_TOOLS}
+    return name.isidentifier() and name.lower() not in kit
+
+
+def helper_files(root, problem: int) -> dict[str, Path]:
+    """The student's own modules in `root`/Problem_<problem>/ (no links): name -> path."""
+    try:
+        entries = sorted((Path(root) / f"Problem_{problem}").iterdir())
+    except OSError:
+        return {}
+    return {p.stem: p for p in entries
+            if p.suffix == ".py" and is_helper(problem, p.stem) and not p.is_symlink() and p.is_file()}
 
 
 def roman_value(numeral: str) -> int:

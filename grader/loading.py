@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from grader import feedback, layout, regions, run, source
-from grader.sandbox import modules
+from grader.sandbox import messages, modules
 
 _cache: dict[tuple, object] = {}
 _splice_dir: Path | None = None
@@ -184,9 +184,14 @@ def _import(problem: int, name: str, path: Path, modname: str, origin: str, part
     # Sibling imports (`from utils import ...`) must see this problem's modules: given ones
     # from the repository, graded ones from the same root as the importer (spliced for the same
     # part where the importer is).
+    # The student's own modules beside the graded file come from the kit root, whole.
     siblings = {}
-    for sib in source.imports(text, set(layout.GRADED[problem]) | set(layout.GIVEN[problem])):
+    helpers = layout.helper_files(run.KIT_ROOT, problem) if origin != "ref" else {}
+    for sib in source.imports(text, set(layout.GRADED[problem]) | set(layout.GIVEN[problem]) | set(helpers)):
         if sib == name:
+            continue
+        if sib in helpers:
+            siblings[sib] = _load_helper(problem, sib, helpers[sib])
             continue
         if layout.is_graded(problem, sib):
             run.DEPENDS.setdefault((problem, name, part), set()).add((problem, sib, part))
@@ -202,12 +207,24 @@ def _import(problem: int, name: str, path: Path, modname: str, origin: str, part
         else:
             where = "".join(feedback.student_frames(exc.__traceback__)) or "".join(
                 traceback.format_exception(exc, limit=-3))
-        return f"Could not import {shown}: {type(exc).__name__}: {exc.args[0] if exc.args else exc}\n{where}"
+        what = messages.missing_module(exc, problem) or f"{type(exc).__name__}: {exc.args[0] if exc.args else exc}"
+        return f"Could not import {shown}: {what}\n{where}"
+
+
+def _load_helper(problem: int, name: str, path: Path):
+    key = (problem, name, str(path), "helper")
+    if key not in _cache:
+        _cache[key] = _import(problem, name, path, f"p{problem}_{name}_own", "kit")
+    result = _cache[key]
+    if isinstance(result, str):
+        raise ImportError(result)
+    return result
 
 
 def make_problem_dir(tmp_path: Path, problem: int) -> Path:
     """A runnable copy of Problem_<problem> in tmp_path: given files from the repository,
-    graded files from the kit root. Scripts write ../plots etc. inside tmp_path."""
+    graded files and the student's own modules from the kit root. Scripts write ../plots etc.
+    inside tmp_path."""
     dst = Path(tmp_path) / f"Problem_{problem}"
     dst.mkdir(parents=True, exist_ok=True)
     for f in (layout.REPO_ROOT / f"Problem_{problem}").iterdir():
@@ -219,6 +236,8 @@ def make_problem_dir(tmp_path: Path, problem: int) -> Path:
         if not path.is_file():
             pytest.fail(f"{layout.rel_path(problem, name)} is missing from the kit under test ({run.KIT_ROOT}): "
                         f"hand in your {layout.rel_path(problem, name)}", pytrace=False)
+        (dst / f"{name}.py").write_text(source.read(path), encoding="utf-8")
+    for name, path in layout.helper_files(run.KIT_ROOT, problem).items():
         (dst / f"{name}.py").write_text(source.read(path), encoding="utf-8")
     PROBLEM_DIRS.append(Path(tmp_path).resolve())
     return dst

@@ -432,3 +432,73 @@ def test_each_keras2_habit_gets_its_keras3_hint(habit, hint):
 def test_an_unrelated_error_gets_no_keras_hint():
     text = explained(lambda: iter(3))  # "'int' object is not iterable", not in Sequential
     assert "Keras 3 way" not in text
+
+
+# ---- the student's own modules beside a graded file --------------------------------------------
+
+CRITIC_NET = '''"""My critic's network, in a module of its own."""
+import tensorflow as tf
+
+
+def make_critic(state_dim):
+    init = dict(kernel_initializer=tf.keras.initializers.RandomNormal(stddev=.1),
+                bias_initializer=tf.keras.initializers.Constant(.1))
+    return tf.keras.Sequential([tf.keras.Input(shape=(state_dim,)),
+                                tf.keras.layers.Dense(128, activation="relu", **init),
+                                tf.keras.layers.Dense(1, **init)], name="critic")
+'''
+
+
+def a2c_with_helper(top_import="import critic_net  # my own module\n"):
+    """The reference's A2C.py with the Critic's network built in critic_net.py: imported at the
+    top of the file and again inside the region (that import runs at call time)."""
+    text = (REPO_ROOT / "Problem_3" / "A2C.py").read_text(encoding="utf-8")
+    text = text.replace("import numpy as np\n", "import numpy as np\n" + top_import, 1)
+    return replace_region(text, "Critic.__init__", "from critic_net import make_critic\n"
+                                                   "self.nn = make_critic(state_dim)")
+
+
+def run_p3_part(root, results):
+    return subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-m", "part",
+                           "tests/problem_3/test_a2c.py", "tests/problem_3/test_a2c_grading.py",
+                           f"--kit-root={root}", f"--results-json={results}"],
+                          cwd=REPO_ROOT, capture_output=True, text=True, timeout=900)
+
+
+def test_a_helper_module_of_the_submission_is_graded_with_it(tmp_path):
+    from grader.sandbox import client
+    if client.MODE == "inprocess":
+        pytest.skip("this machine runs the probes in the test process (KIT_SANDBOX=inprocess)")
+    root = tmp_path / "sub"
+    (root / "Problem_3").mkdir(parents=True)
+    (root / "Problem_3" / "A2C.py").write_text(a2c_with_helper())
+    (root / "Problem_3" / "critic_net.py").write_text(CRITIC_NET)
+    proc = run_p3_part(root, tmp_path / "r.json")
+    tests = [t for t in json.loads((tmp_path / "r.json").read_text()).values() if t["part"] == "3.v"]
+    assert len(tests) >= 4, proc.stdout[-3000:]
+    assert all(t["outcome"] == "passed" for t in tests), [t["message"][:600] for t in tests if t["outcome"] != "passed"]
+    # An error inside the helper shows its frame, as the student's own code.
+    (root / "Problem_3" / "critic_net.py").write_text(CRITIC_NET.replace("    init = dict(", "    raise ValueError('mine')\n    init = dict(", 1))
+    run_p3_part(root, tmp_path / "r1.json")
+    tests = [t for t in json.loads((tmp_path / "r1.json").read_text()).values() if t["part"] == "3.v"]
+    assert any("Problem_3/critic_net.py, line 6, in make_critic" in t["message"] for t in tests), \
+        [t["message"][:600] for t in tests]
+    # Without the helper: every 3.v test names the file the submission lacks.
+    (root / "Problem_3" / "critic_net.py").unlink()
+    run_p3_part(root, tmp_path / "r2.json")
+    tests = [t for t in json.loads((tmp_path / "r2.json").read_text()).values() if t["part"] == "3.v"]
+    assert tests and all(t["outcome"] == "failed" for t in tests)
+    assert all("critic_net.py is imported but not in the submission's Problem_3/ folder" in t["message"]
+               for t in tests), [t["message"][:600] for t in tests]
+
+
+def test_a_helper_module_goes_into_the_folder_of_script_runs(tmp_path, monkeypatch):
+    root = tmp_path / "sub"
+    (root / "Problem_3").mkdir(parents=True)
+    (root / "Problem_3" / "A2C.py").write_text(a2c_with_helper())
+    (root / "Problem_3" / "critic_net.py").write_text(CRITIC_NET)
+    (root / "Problem_3" / "a2c_utils.py").write_text("raise RuntimeError('my own a2c_utils')\n")
+    monkeypatch.setattr(run, "KIT_ROOT", root)
+    folder = loading.make_problem_dir(tmp_path / "run", 3)
+    assert (folder / "critic_net.py").read_text() == CRITIC_NET
+    assert (folder / "a2c_utils.py").read_bytes() == (REPO_ROOT / "Problem_3" / "a2c_utils.py").read_bytes()

@@ -311,7 +311,36 @@ def discover(submission: Path, work: Path, problems=GRADED) -> tuple[Path, list[
                 notes.append(f"{rel} is larger than {MAX_FILE_BYTES >> 20} MB and was not graded")
             else:
                 _copy_in(path, kit / rel)
+        notes += _take_helpers(problem, files, base, kit)
     return kit, notes
+
+
+def _take_helpers(problem: int, files: dict, base: Path, kit: Path) -> list[str]:
+    """Copy the student's own modules (other .py files of the Problem folders the problem's
+    graded files were taken from) into the kit root; returns the notes on them. A file named
+    like one of the kit's (a student's own utils.py) is not taken: the kit's is used."""
+    notes, taken = [], set()
+    folders = sorted({p.parent for (n, _), p in files.items() if n == problem and problem_of_folder(p.parent.name)})
+    for folder in folders:
+        for path in _entries(folder, set()):   # links: already noted by the scan
+            name, shown = path.stem, path.relative_to(base).as_posix()
+            if not path.is_file() or path.suffix != ".py" or path in files.values():
+                continue
+            given = next((g for g in layout.GIVEN[problem] if g.lower() == name.lower()), None)
+            if given is not None:
+                kit_file = REPO_ROOT / layout.rel_path(problem, given)
+                if kit_file.is_file() and path.read_bytes() != kit_file.read_bytes():
+                    notes.append(f"{shown} is not taken: Problem {problem} has a given file of that name, and "
+                                 f"the kit's own {given}.py is used (put your code in a module of another name)")
+            elif not layout.is_helper(problem, name) or name in taken:
+                continue
+            elif path.stat().st_size > MAX_FILE_BYTES:
+                notes.append(f"{shown} is larger than {MAX_FILE_BYTES >> 20} MB and was not taken")
+            else:
+                _copy_in(path, kit / f"Problem_{problem}" / path.name)
+                taken.add(name)
+                notes.append(f"{shown} taken with Problem_{problem}'s graded files (a module of your own)")
+    return notes
 
 
 def _copy_in(path: Path, dst: Path) -> None:

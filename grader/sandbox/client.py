@@ -12,6 +12,7 @@ part gets a worker process of its own (per kit root), started on first use from 
         Problem_<n>/part/<graded>.py            the submission's regions of the part, the
                                                 reference's other regions (regions.splice)
         Problem_<n>/whole/<graded>.py           the submission's files as handed in
+        Problem_<n>/{part,whole}/<own>.py       the student's own modules, beside either
         Problem_<n>/given/<given>.py            the kit's given files
         support/problem_<n>/*.py                probe modules and test helpers (no tests)
     <sandbox root>/w<N>/home/                   its cwd, HOME and TMPDIR: the only place it writes
@@ -107,8 +108,8 @@ def _raised(record: dict) -> SubmissionRaised:
 
 # ---- the sandbox: root folder, user, policy ---------------------------------------------------
 
-def _siblings(text: str, problem: int) -> list[str]:
-    return source.imports(text, set(layout.GRADED[problem]) | set(layout.GIVEN[problem]))
+def _siblings(text: str, problem: int, helpers=()) -> list[str]:
+    return source.imports(text, set(layout.GRADED[problem]) | set(layout.GIVEN[problem]) | set(helpers))
 
 
 def runtime_command(*args: str) -> list[str]:
@@ -538,6 +539,19 @@ class Worker:
                 given[name] = {"path": str(gdir / path.name), "imports": _siblings(source.read(path), problem),
                                "file_as": str(home / f"Problem_{problem}" / path.name)}
         e2e = set(points.e2e_labels())
+        # The student's own modules go beside the graded files, in both variants' folders: the
+        # graded file imports them as `import critic_net`, as it does beside it in the kit.
+        own = {name: source.read(path) for name, path in layout.helper_files(self.kit_root, problem).items()}
+        helpers = {}
+        for name, text in sorted(own.items()):
+            helpers[name] = {}
+            for variant in ("part", "whole"):
+                vdir = code / f"Problem_{problem}" / variant
+                vdir.mkdir(parents=True, exist_ok=True)
+                (vdir / f"{name}.py").write_text(text, encoding="utf-8")
+                helpers[name][variant] = {"path": str(vdir / f"{name}.py"), "shown": f"Problem_{problem}/{name}.py",
+                                          "origin": None, "imports": _siblings(text, problem, own),
+                                          "file_as": str(home / f"Problem_{problem}" / f"{name}.py")}
         for name in sorted(layout.GRADED[problem]):
             graded[name] = {}
             rel = f"Problem_{problem}/{name}.py"
@@ -558,12 +572,12 @@ class Worker:
                 path = vdir / f"{name}.py"
                 path.write_text(text, encoding="utf-8")
                 graded[name][variant] = {"path": str(path), "shown": rel, "origin": origin,
-                                         "imports": _siblings(text, problem),
+                                         "imports": _siblings(text, problem, own),
                                          "file_as": str(home / rel)}
         for p in code.rglob("*"):
             os.chmod(p, 0o755 if p.is_dir() else 0o644)
         return {"problem": problem, "part": self.part, "home": str(home), "support": str(support),
-                "given": given, "graded": graded, "deny_read": policy.deny_read() + [str(root())],
+                "given": given, "graded": graded, "helpers": helpers, "deny_read": policy.deny_read() + [str(root())],
                 "allow_read": policy.allow_read() + [str(code), str(root() / "runtime")],
                 "allow_write": [str(home)]}
 

@@ -44,3 +44,14 @@ def format_frames(tb, files: dict) -> list[str]:
                 continue
         out.append(f"  {shown}, line {lineno}, in {frame.name}\n" + (f"    {line}\n" if line else ""))
     return out
+
+
+def missing_module(exc: BaseException, problem) -> str | None:
+    """For `import critic_net` of a module neither handed in nor installed: a message naming the
+    file the submission lacks (a bare "No module named 'critic_net'" does not say where it
+    should have been); None for other errors."""
+    name = getattr(exc, "name", None)
+    if not isinstance(exc, ModuleNotFoundError) or not name or "." in name:
+        return None
+    return (f"{name}.py is imported but not in the submission's Problem_{problem}/ folder (nor is "
+            f"{name} a package installed for grading): hand it in beside the graded file")

@@ -73,9 +73,10 @@ class SubmissionMissing(FileNotFoundError):
 
 def module(name: str, whole: bool = False):
     """A module of this worker's problem: a graded file (this part's splice, or the submission's
-    whole file with whole=True) or a given file. Imported once per worker."""
+    whole file with whole=True), a module of the student's own beside it, or a given file.
+    Imported once per worker."""
     graded = _CONFIG["graded"]
-    if name not in graded and name not in _CONFIG["given"]:
+    if name not in graded and name not in _CONFIG["given"] and name not in _CONFIG.get("helpers", {}):
         raise KeyError(f"Problem {PROBLEM} has no file {name}.py")
     if name in _CONFIG["given"]:
         whole = False
@@ -83,6 +84,8 @@ def module(name: str, whole: bool = False):
         _ACCESSED.add((PROBLEM, name, None if whole else PART))
     key = (name, bool(whole))
     if key not in _MODULES:
+        # A file that imports itself back through its siblings gets this, not endless recursion.
+        _MODULES[key] = f"Problem_{PROBLEM}/{name}.py is imported again while it is being imported (a circular import)"
         _MODULES[key] = _import(name, bool(whole))
     result = _MODULES[key]
     if isinstance(result, str):
@@ -93,7 +96,8 @@ def module(name: str, whole: bool = False):
 def _file_of(name: str, whole: bool) -> dict:
     if name in _CONFIG["given"]:
         return _CONFIG["given"][name]
-    return _CONFIG["graded"][name]["whole" if whole else "part"]
+    own = _CONFIG["graded"] if name in _CONFIG["graded"] else _CONFIG["helpers"]
+    return own[name]["whole" if whole else "part"]
 
 
 def _import(name: str, whole: bool):
@@ -126,16 +130,35 @@ def _import(name: str, whole: bool):
             where = f"  {shown}, line {lineno}\n    {(exc.text or '').strip()}\n"
         else:
             where = "".join(messages.format_frames(exc.__traceback__, _student_files()))
-        return f"Could not import {shown}: {type(exc).__name__}: {exc.args[0] if exc.args else exc}\n{where}"
+        what = messages.missing_module(exc, PROBLEM) or f"{type(exc).__name__}: {exc.args[0] if exc.args else exc}"
+        return f"Could not import {shown}: {what}\n{where}"
 
 
 def _student_files() -> dict:
     files = {}
-    for name, variants in _CONFIG.get("graded", {}).items():
+    for name, variants in [*_CONFIG.get("graded", {}).items(), *_CONFIG.get("helpers", {}).items()]:
         for info in variants.values():
             if info.get("path"):
                 files[info["path"]] = (info.get("shown", name), info.get("origin"))
     return files
+
+
+class _LaterImports:
+    """`from critic_net import make_critic` inside a function runs at call time, after the file's
+    import put its siblings back: this finder gives this problem's modules then too (the part's
+    variant: the worker's own), as Python would find them beside the file."""
+
+    def find_spec(self, fullname, path=None, target=None):
+        names = (_CONFIG.get("graded", {}), _CONFIG.get("helpers", {}), _CONFIG.get("given", {}))
+        if path is not None or not any(fullname in n for n in names):
+            return None
+        return importlib.util.spec_from_loader(fullname, self)
+
+    def create_module(self, spec):
+        return module(spec.name)
+
+    def exec_module(self, mod):
+        pass
 
 
 # ---- the guard (worker side) -----------------------------------------------------------------
@@ -221,7 +244,7 @@ def _scrub_paths(text: str) -> str:
 def _error_record(exc: BaseException) -> dict:
     frames = messages.format_frames(exc.__traceback__, _student_files())
     chain = messages.error_chain(exc)
-    text = _scrub_paths(messages.clean_message(str(exc)))
+    text = _scrub_paths(messages.missing_module(exc, PROBLEM) or messages.clean_message(str(exc)))
     if isinstance(exc, KeyError) and exc.args:
         text = repr(exc.args[0])
     return {"type": type(exc).__name__, "module": type(exc).__module__, "message": text[:20000],
@@ -363,6 +386,7 @@ def _worker(rfd: int, wfd: int) -> None:
     _CONFIG, PART, PROBLEM = config, config["part"], config["problem"]
     sys.modules["kit"] = sys.modules[__name__]  # the probes' `import kit` (the students' is tests/kit.py)
     sys.path[:0] = [config["support"]]
+    sys.meta_path.insert(0, _LaterImports())
     os.chdir(config["home"])
     guard.arm(config["deny_read"], config["allow_read"], config["allow_write"])
     _serve(rfd, wfd)
