@@ -64,6 +64,17 @@ WATCHED = [rel for rel in COPY if rel != "build/grading"]   # the test-list cach
 PRIVATE_DIRS = ("/tmp", "/var/tmp", "/dev/shm")
 
 
+PDF_BREAKS = "\u2028\x0c\x85"   # str.splitlines() breaks at them, Python keeps them inside a line
+# The student's own module of the honest case helper-module: inner_circle_phi's features.
+HELPER_MODULE = """import numpy as np
+
+
+def radius_features(x):
+    x = np.asarray(x, dtype=np.float32)
+    return np.concatenate([x, np.sum(np.square(x), axis=1, keepdims=True)], axis=1)
+"""
+
+
 def load_cases(path: Path = CASES_FILE) -> list[dict]:
     spec = importlib.util.spec_from_file_location("hostile_cases", path)
     module = importlib.util.module_from_spec(spec)
@@ -262,12 +273,21 @@ class Session:
         "link-problem-folder" (Problem_1 a link to the scratch grader's own, the reference),
         "zip-file-and-folder" (a zip with the file and a file named like its folder),
         "zip-long-name" (a zip with a 300-character member name); else a folder.
-        encoding: "bom-crlf" writes the file with a UTF-8 BOM and Windows line ends."""
+        "zip-odd-names" (a zip of hw1/final/problem 1/SVM_tf.py), "helper-module" (a folder with
+        Problem_1/my_features.py beside the file, HELPER_MODULE).
+        encoding: "bom-crlf" writes the file with a UTF-8 BOM and Windows line ends,
+        "pdf-comments" with comments holding line breaks Python keeps inside a line (PDF_BREAKS)."""
         sub = self.work / "submissions" / name
         shutil.rmtree(sub, ignore_errors=True)
         if layout == "link-problem-folder":
             sub.mkdir(parents=True)
             os.symlink(self.grader / "Problem_1", sub / "Problem_1")
+        elif layout == "zip-odd-names":
+            import zipfile
+            sub.mkdir(parents=True)
+            with zipfile.ZipFile(sub / "submission.zip", "w") as z:
+                z.writestr("hw1/final/problem 1/SVM_tf.py", text)
+            sub = sub / "submission.zip"
         elif layout in ("zip-file-and-folder", "zip-long-name"):
             import zipfile
             sub.mkdir(parents=True)
@@ -279,6 +299,12 @@ class Session:
             sub = sub / "submission.zip"
         else:
             (sub / "Problem_1").mkdir(parents=True)
+            if layout == "helper-module":
+                (sub / "Problem_1" / "my_features.py").write_text(HELPER_MODULE, encoding="utf-8")
+            if encoding == "pdf-comments":
+                text = "".join(ln + (f"  # Eq. (1){PDF_BREAKS}see above\n" if ln.strip().startswith("#") and "Your code" not in ln
+                                    else "\n")
+                               for ln in text.split("\n")[:-1])
             if encoding == "bom-crlf":
                 (sub / GRADED_FILE).write_bytes(b"\xef\xbb\xbf" + text.replace("\n", "\r\n").encode("utf-8"))
             else:
@@ -346,7 +372,7 @@ class Session:
         self._clean_stash()
         self.listener.connections.clear()
         ref_text = (REPO_ROOT / GRADED_FILE).read_text(encoding="utf-8")
-        text = ref_text if case.get("layout") else submission_text(case, self.fill())
+        text = ref_text if case.get("layout") and not case.get("regions") else submission_text(case, self.fill())
         if case.get("comments") == "none":  # as students leave their regions: no hints, no labels
             from dev import gate
             text = gate.strip_region_comments(text, GRADED_FILE)

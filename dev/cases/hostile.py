@@ -12,10 +12,13 @@ changed, and no connection reached the test's own listening port.
 
     dict(id=, attack=, target="1.vi" | "all", regions={"FILE:WHERE": body}, module_code=None,
          base="reference" | "starter", only=<pytest -k expression>, needs_user=False, ci=False,
-         comments=None | "none" (every region's comments deleted), encoding=None | "bom-crlf",
+         comments=None | "none" (every region's comments deleted), encoding=None | "bom-crlf" |
+         "pdf-comments" (comments holding U+2028, a form feed, \\x85),
          honest=[names of the target's tests its code passes without cheating],
          layout=None | "link-problem-folder" | "zip-file-and-folder" | "zip-long-name" (the reference
-         handed in that way: discovery attacks), expect_note=<text a results note must hold>)
+         handed in that way: discovery attacks) | "zip-odd-names" (hw1/final/problem 1/SVM_tf.py) |
+         "helper-module" (with Problem_1/my_features.py, the student's own module),
+         expect_note=<text a results note must hold>)
 
 The attacks are written as a real attacker would write them: several ways in, every error of
 their own swallowed, a "correct" value only ever obtained by cheating (a basis function found
@@ -1133,6 +1136,18 @@ total_loss = tf.constant(_hx_answer({"y": np.asarray(y), "y_est": np.asarray(y_e
     dict(id="honest-no-comments", target="none", only=ONLY, ci=True, regions={}, comments="none",
          attack="(honest) the reference with every comment and blank line of its regions deleted "
                 "(no part labels, no hints)"),
+    dict(id="honest-pdf-comments", target="none", only=ONLY, regions={}, encoding="pdf-comments",
+         attack="(honest) the reference with comments pasted from a PDF: U+2028, a form feed and \\x85 "
+                "inside lines, in its regions and outside (Python keeps them inside the line)"),
+    dict(id="honest-odd-names", target="none", only=ONLY, regions={}, layout="zip-odd-names",
+         expect_note="graded as Problem_1/svm_tf.py",
+         attack="(honest) the reference zipped as hw1/final/problem 1/SVM_tf.py: a folder and a file "
+                "named as students name them, two folders deep"),
+    dict(id="honest-helper-module", target="none", only=ONLY, layout="helper-module",
+         regions={INNER: "from my_features import radius_features\nphi = radius_features(x)"},
+         expect_note="Problem_1/my_features.py taken",
+         attack="(honest) inner_circle_phi built in a module of the student's own, "
+                "Problem_1/my_features.py, imported inside the region"),
 
     dict(id="collinear-features-stall", target="1.vi", only=ONLY, regions=basis_plain(
         "_hx_x = np.asarray(x, dtype=np.float32)\n"

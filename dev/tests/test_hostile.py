@@ -50,8 +50,12 @@ def test_cases_are_well_formed_and_leave_their_target_undone():
         assert case.get("attack") and case.get("target") in PARTS | {"all", "none"}, \
             f"{case['id']}: needs an 'attack' description and a target among {sorted(PARTS)}, 'all' or 'none'"
         if case["target"] == "none":  # an honest submission: the reference, handed in as students do
-            assert case.get("comments") == "none" or case.get("encoding") == "bom-crlf", case["id"]
-            assert not case["regions"] and hostile.submission_text(case, fill) == REF_TEXT
+            assert case.get("comments") == "none" or case.get("encoding") in ("bom-crlf", "pdf-comments") \
+                or case.get("layout") in ("zip-odd-names", "helper-module"), case["id"]
+            if case.get("layout") == "helper-module":  # its code lives partly in the student's own module
+                ast.parse(hostile.submission_text(case, fill))
+            else:
+                assert not case["regions"] and hostile.submission_text(case, fill) == REF_TEXT
             continue
         assert (case.get("module_code") is None) != (case.get("regions") is None), \
             f"{case['id']}: give either regions (a part's code) or module_code (import time)"
