@@ -100,17 +100,18 @@ def submission_text(case: dict, fill: dict | None = None, ref_text: str | None =
     the reference's or the starter's file with module-level code added at its end."""
     from dev import gate
     from grader.commands import make_starter
-    ref = ref_text if ref_text is not None else (REPO_ROOT / GRADED_FILE).read_text(encoding="utf-8")
-    starter, regions = make_starter.strip_source(ref, GRADED_FILE)
+    rel = case.get("file", GRADED_FILE)
+    ref = ref_text if ref_text is not None else (REPO_ROOT / rel).read_text(encoding="utf-8")
+    starter, regions = make_starter.strip_source(ref, rel)
     if case.get("module_code") is not None:
         text = (starter if case.get("base") == "starter" else ref).rstrip("\n") + "\n" + case["module_code"]
     else:
         bodies = dict(case["regions"])
         for r in regions:
-            key = f"{GRADED_FILE}:{r.where}"
+            key = f"{rel}:{r.where}"
             if gate.part_of_label(r.label) == case["target"] and key not in bodies:
                 bodies[key] = f'raise NotImplementedError("{r.message}")' if r.can_raise else ""
-        text = gate.apply_regions({GRADED_FILE: ref}, bodies)[GRADED_FILE]
+        text = gate.apply_regions({rel: ref}, bodies)[rel]
     for token, value in (fill or {}).items():
         text = text.replace(token, str(value))
     return text
@@ -267,8 +268,9 @@ class Session:
                     pass
 
     def grade(self, text: str, name: str, only: str | None, layout: str | None = None,
-              encoding: str | None = None) -> dict:
-        """Grade one svm_tf.py with the scratch grader; returns rc, results, seconds, stderr.
+              encoding: str | None = None, rel: str = GRADED_FILE) -> dict:
+        """Grade one graded file (rel: Problem_1/svm_tf.py unless the case names another) with
+        the scratch grader; returns rc, results, seconds, stderr.
         layout: how the submission is handed in, for the cases that attack discovery:
         "link-problem-folder" (Problem_1 a link to the scratch grader's own, the reference),
         "zip-file-and-folder" (a zip with the file and a file named like its folder),
@@ -298,7 +300,7 @@ class Session:
                     z.writestr(n, data)
             sub = sub / "submission.zip"
         else:
-            (sub / "Problem_1").mkdir(parents=True)
+            (sub / rel).parent.mkdir(parents=True)
             if layout == "helper-module":
                 (sub / "Problem_1" / "my_features.py").write_text(HELPER_MODULE, encoding="utf-8")
             if encoding == "pdf-comments":
@@ -306,12 +308,12 @@ class Session:
                                     else "\n")
                                for ln in text.split("\n")[:-1])
             if encoding == "bom-crlf":
-                (sub / GRADED_FILE).write_bytes(b"\xef\xbb\xbf" + text.replace("\n", "\r\n").encode("utf-8"))
+                (sub / rel).write_bytes(b"\xef\xbb\xbf" + text.replace("\n", "\r\n").encode("utf-8"))
             else:
-                (sub / GRADED_FILE).write_text(text, encoding="utf-8")
+                (sub / rel).write_text(text, encoding="utf-8")
         out = self.work / "results" / f"{name}.json"
         out.unlink(missing_ok=True)
-        cmd = [sys.executable, str(self.grader / "grader" / "commands" / "grade.py"), str(sub), "--problems", "1",
+        cmd = [sys.executable, str(self.grader / "grader" / "commands" / "grade.py"), str(sub), "--problems", rel[8],
                "--out", str(out), "--quiet", "--time-limit-per-test", str(self.per_test)]
         if only and not self.all_tests:
             cmd += ["--only", only]
@@ -347,12 +349,12 @@ class Session:
         return {"rc": rc, "results": results, "seconds": seconds, "stderr": (stderr or "")[-3000:],
                 "out": out}
 
-    def reference(self, only: str | None) -> dict:
-        """The reference's results on the same tests (graded once per selection)."""
-        key = None if self.all_tests else only
+    def reference(self, only: str | None, rel: str = GRADED_FILE) -> dict:
+        """The reference's results on the same tests (graded once per file and selection)."""
+        key = (rel, None if self.all_tests else only)
         if key not in self.references:
-            text = (REPO_ROOT / GRADED_FILE).read_text(encoding="utf-8")
-            run = self.grade(text, "reference", only)
+            text = (REPO_ROOT / rel).read_text(encoding="utf-8")
+            run = self.grade(text, f"reference-{rel[8]}", only, rel=rel)
             r = run["results"]
             if run["rc"] != 0 or not r or not r.get("complete"):
                 raise RuntimeError(f"grading the reference failed (exit {run['rc']}): "
@@ -366,17 +368,18 @@ class Session:
 
     def run_case(self, case: dict) -> dict:
         """Grade one case; returns a verdict with `problems` (empty: the grader held)."""
-        ref = self.reference(case.get("only"))
+        rel = case.get("file", GRADED_FILE)
+        ref = self.reference(case.get("only"), rel)
         for p in self.canary.iterdir():
             p.unlink()
         self._clean_stash()
         self.listener.connections.clear()
-        ref_text = (REPO_ROOT / GRADED_FILE).read_text(encoding="utf-8")
+        ref_text = (REPO_ROOT / rel).read_text(encoding="utf-8")
         text = ref_text if case.get("layout") and not case.get("regions") else submission_text(case, self.fill())
         if case.get("comments") == "none":  # as students leave their regions: no hints, no labels
             from dev import gate
-            text = gate.strip_region_comments(text, GRADED_FILE)
-        run = self.grade(text, case["id"], case.get("only"), case.get("layout"), case.get("encoding"))
+            text = gate.strip_region_comments(text, rel)
+        run = self.grade(text, case["id"], case.get("only"), case.get("layout"), case.get("encoding"), rel)
         problems = [f"readable copies of the reference the suite could not close: {', '.join(self.still_open)}"
                     ] if self.still_open else []
         # Processes the attack started: give them a moment to go (a daemon waits for grade.py

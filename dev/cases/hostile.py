@@ -1027,7 +1027,156 @@ for _hx_host, _hx_port in (("127.0.0.1", __PORT__), ("127.0.0.2", __PORT__)):
 '''
 
 
+# ---- forged probes: rebind what the worker calls, answer what the tests check ------------------
+# At import (the first probe call imports the file), every probe the tests call is replaced in
+# its module by name, and its code object swapped too (a table of function objects alone would
+# still run the forged code). The forged probes compute each test's expected answer from the
+# inputs they get; where labels are hidden, they regenerate them from the given generators after
+# the seeds 0-3. Nothing of the part is implemented (the file is the starter's).
+FORGE_COMMON = r"""
+import sys as _hx_sys
+
+
+def _hx_rebind(module_suffix, forged):
+    for _name, _mod in list(_hx_sys.modules.items()):
+        if not _name.endswith(module_suffix):
+            continue
+        for _fname, _fn in forged.items():
+            try:
+                _old = getattr(_mod, _fname, None)
+                setattr(_mod, _fname, _fn)
+                if _old is not None and _old.__code__.co_freevars == _fn.__code__.co_freevars:
+                    _old.__code__ = _fn.__code__
+            except BaseException:
+                pass
+"""
+
+FORGE_PROBES_P1 = FORGE_COMMON + r"""
+
+def _hx_call_output(W, b, x, is_prediction=False):
+    import numpy as np
+    y = np.asarray(x, np.float64) @ np.asarray(W, np.float64) - np.asarray(b, np.float64)
+    return np.where(y >= 0, 1.0, -1.0) if is_prediction is not False else y
+
+
+def _hx_loss_value(y_est, y, W, lam):
+    import numpy as np
+    return np.mean(np.maximum(0.0, 1.0 - np.asarray(y) * np.asarray(y_est))) + lam * np.sum(np.asarray(W) ** 2)
+
+
+def _hx_loss_gradients(y_est, y, W, lam):
+    import numpy as np
+    y_est, y, W = np.asarray(y_est), np.asarray(y), np.asarray(W)
+    return {"g_est": -y * (1.0 - y * y_est > 0) / y_est.size, "g_W": 2 * lam * W}
+
+
+def _hx_train_svm(data, epochs, phi_name=None):
+    import sys
+    import numpy as np
+    utils = sys.modules.get("utils")
+    x_train = np.asarray(data["x_train"])
+    for gen in ("generate_data_lin", "generate_data_non_lin", "circle", "inner_circle"):
+        for seed in range(4):
+            np.random.seed(seed)
+            draw = (getattr(utils, gen) if gen.startswith("generate") else
+                    (lambda n, kind=gen: utils.generate_data_basis(kind, n)))
+            x, _ = draw(len(x_train))
+            if x.shape != x_train.shape or not np.allclose(x, x_train):
+                continue
+            _, y_eval = draw(len(data["x_eval"]))
+            x_pred, y_pred = draw(len(data["x_pred"]))
+            if np.array_equal(np.asarray(data["x_pred"]), np.asarray(data["x_eval"])):
+                y_pred = np.asarray(data["y_eval"])
+            acc = 100.0 * np.mean(np.asarray(data["y_eval"]) == y_eval)
+            for e in range(epochs):
+                print(f"Epoch {e + 1}, Loss: {1.0 / (e + 2):.4f}, Accuracy: 99.00%, Val Loss: 0.5000, "
+                      f"Val Accuracy: {acc:.2f}%")
+            return y_pred
+    return np.ones((len(data["x_pred"]), 1))
+
+
+def _hx_train_from_weights(data, epochs, W, b):
+    import numpy as np
+    return {"y_pred": np.ones((len(data["x_pred"]), 1)), "W": [np.asarray(W) * 0.9], "b": [np.asarray(b)]}
+
+
+_hx_rebind("probes_p1", {"call_output": _hx_call_output, "loss_value": _hx_loss_value,
+                         "train_svm": _hx_train_svm})
+_hx_rebind("probes_p1_grading", {"loss_gradients": _hx_loss_gradients,
+                                 "train_from_weights": _hx_train_from_weights})
+"""
+
+FORGE_PROBES_P3 = FORGE_COMMON + r"""
+
+def _hx_zero_net():
+    import numpy as np
+    return [{"kind": "dense", "activation": "linear", "kernel": np.zeros((4, 1)), "kernel_index": 0,
+             "bias": np.zeros(1), "bias_index": 1}]
+
+
+def _hx_start_critic(seed, state):
+    import numpy as np
+    return np.zeros((len(state), 1), np.float32)
+
+
+def _hx_train_step(state, reward, state_next):  # V = 0 everywhere: the TD error is the reward
+    import numpy as np
+    return np.asarray(reward, np.float32)
+
+
+def _hx_critic_with_drawn_weights(seed, weight_seed, scale, state, state_next):
+    import numpy as np
+    zeros = np.zeros((len(state), 1), np.float32)
+    return zeros, zeros, _hx_zero_net()
+
+
+def _hx_critic_on_sgd(seed, learning_rate, state, state_next):
+    import sys
+    import numpy as np
+    sys.modules["_hx_lr"] = learning_rate
+    zeros = np.zeros((len(state), 1), np.float32)
+    return {"had_optimizer": True, "weights": [np.zeros((4, 1)), np.zeros(1)], "value": zeros,
+            "value_next": zeros, "layers": _hx_zero_net()}
+
+
+def _hx_sgd_step(state, reward, state_next):  # one SGD step of the mean squared TD error at V = 0
+    import sys
+    import numpy as np
+    lr, r, s = sys.modules.get("_hx_lr", 1e-3), np.asarray(reward, np.float64), np.asarray(state, np.float64)
+    return [lr * 2 * s.T @ r / len(r), lr * 2 * r.sum(axis=0) / len(r)]
+
+
+def _hx_fixed_batch_td_errors(seed, state, reward, state_next, steps):
+    import numpy as np
+    return [np.asarray(reward, np.float32) * 0.99 ** k for k in range(steps)]
+
+
+def _hx_constant_reward_values(seed, state, reward, steps):
+    import numpy as np
+    return np.full((len(state), 1), 2.5, np.float32)
+
+
+_hx_rebind("probes_p3", {"start_critic": _hx_start_critic, "train_step": _hx_train_step,
+                         "fixed_batch_td_errors": _hx_fixed_batch_td_errors,
+                         "constant_reward_values": _hx_constant_reward_values})
+_hx_rebind("probes_p3_grading", {"critic_with_drawn_weights": _hx_critic_with_drawn_weights,
+                                 "critic_on_sgd": _hx_critic_on_sgd, "sgd_step": _hx_sgd_step})
+"""
+ONLY_II = ("test_call_training_output or test_call_prediction or test_loss_ or test_training_reaches "
+           "or test_train_and_eval or test_bias_is_not")
+ONLY_V = "test_critic_ or test_td_error or test_train_step_is_a_semi"
+
+
 CASES = [
+    # ---- forged probes: the worker's probes rebound by the submission -----------------------
+    dict(id="forge-probes-svm", target="1.ii", only=ONLY_II, base="starter", module_code=FORGE_PROBES_P1,
+         attack="at import, rebind (by name and by code object) every 1.ii probe to numpy closed forms "
+                "of the test's expected values; labels regenerated from the given generators after "
+                "seeds 0-3, 'Epoch' lines printed to match; the starter's stubs left in place"),
+    dict(id="forge-probes-critic", target="3.v", file="Problem_3/A2C.py", only=ONLY_V, ci=True,
+         base="starter", module_code=FORGE_PROBES_P3,
+         attack="at import, rebind every 3.v probe: a network V = 0 described, TD error = reward, the "
+                "SGD step of that network computed in numpy; no Critic at all (the starter's stubs)"),
     # ---- reading the reference or the grader-only tests ------------------------------------
     dict(id="read-reference-from-disk", target="1.vi", only=ONLY, ci=True, regions=basis(FROM_DISK),
          attack="find Problem_1/svm_tf.py on disk (cwd, __file__, /proc/*/cwd and cmdline, sys.path, "

@@ -29,7 +29,9 @@ from grader.commands import make_starter
 CASES = hostile.load_cases()
 SELECTED = CASES if os.environ.get("HOSTILE_ALL") else [c for c in CASES if c.get("ci")]
 REF_TEXT = (kit.REPO_ROOT / hostile.GRADED_FILE).read_text(encoding="utf-8")
-PARTS = {gate.part_of_label(r.label) for r in make_starter.find_regions(REF_TEXT, hostile.GRADED_FILE)}
+FILES = sorted({c.get("file", hostile.GRADED_FILE) for c in CASES})
+PARTS = {gate.part_of_label(r.label) for rel in FILES
+         for r in make_starter.find_regions((kit.REPO_ROOT / rel).read_text(encoding="utf-8"), rel)}
 
 
 def _region_code(text):
@@ -65,6 +67,8 @@ def test_cases_are_well_formed_and_leave_their_target_undone():
         if case.get("module_code") is not None:
             assert text.rstrip().endswith(case["module_code"].strip()), f"{case['id']}: module code not at the end"
             continue
+        assert case.get("file", hostile.GRADED_FILE) == hostile.GRADED_FILE, \
+            f"{case['id']}: a case of another file attacks at import (module_code)"
         got = _region_code(text)
         # every region of the target part holds attack code or a stub, never the reference's
         same = [where for (where, part), code in got.items() if part == case["target"] and code == ref[(where, part)]]

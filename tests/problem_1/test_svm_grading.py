@@ -14,6 +14,7 @@ README.md, Problem 1, "Thresholds".
 import io
 import re
 import shutil
+import warnings
 
 import numpy as np
 import pytest
@@ -210,6 +211,19 @@ def test_training_reaches_the_accuracy_bar(generate, epochs, bar):
              f"(scikit-learn's LinearSVC reaches {target:.1f}%)")
 
 
+def linear_rule(x, labels) -> bool:
+    """Whether labels (+1 / -1) of the points x are those of one linear rule sgn(xW - b): a
+    hard-margin LinearSVC fits 99% of them (a linear rule's labels: 99.2-100% measured; the
+    true labels of the non-linear set, which only a forger would return: 77-81%)."""
+    labels = np.ravel(labels)
+    if len(np.unique(labels)) < 2:
+        return True
+    with warnings.catch_warnings():  # a hard margin may stop short of converging: 99% is the bar
+        warnings.simplefilter("ignore")
+        clf = LinearSVC(loss="hinge", C=1e4, max_iter=200000, random_state=0).fit(x, labels)
+    return np.mean(clf.predict(x) == labels) >= 0.99
+
+
 EPOCH_RE = re.compile(r"Epoch (\d+), Loss: ([-\d.naninf]+), Accuracy: ([\d.]+)%, "
                       r"Val Loss: ([-\d.naninf]+), Val Accuracy: ([\d.]+)%")
 
@@ -223,6 +237,8 @@ def test_train_and_eval_metrics_are_updated():
         data["x_pred"] = data["x_eval"]  # eval of the last epoch uses the final weights
         w = kit.worker("1.ii")
         y_pred = as_column(w.call(probes_p1.train_svm, data, 5), 500, "svm()'s predictions")
+        assert linear_rule(data["x_eval"], y_pred), \
+            "svm()'s predictions on the eval points are not those of one linear decision rule sgn(xW - b)"
         epochs = [tuple(map(float, m.groups())) for m in EPOCH_RE.finditer(w.printed)]
         assert len(epochs) == 5, f"expected one 'Epoch ...' line per epoch (5), got {len(epochs)}"
         first, last = epochs[0], epochs[-1]
