@@ -9,11 +9,14 @@
   commands, on a few images of the course data set with an untrained backbone. It runs the
   submission's files as they are, so a mistake in any part can fail it: its message names them.
 """
+import io
 import json
+import re
 import shutil
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 import urllib.error
 import urllib.parse
@@ -239,15 +242,65 @@ def test_end_to_end_commands_on_the_course_images(tmp_path):
 
     out = run(["retrain.py", "--image_dir", "datasets/train", "--weights", "none", "--steps", "20"])
     assert "near chance" in out, "an untrained backbone must say accuracy will be near chance"
-    assert (work / "trained_models" / "trained.keras").is_file()
     for run_dir in ("train", "graph"):
         assert list((work / "retrain_logs" / run_dir).glob("events.out.tfevents.*")), run_dir
+    # The saved model is judged here, not the script's word: loaded (safe mode) from the bytes
+    # it wrote, it classifies a copy of the test images that only this process can write.
+    model = saved_model(kit.read_output(work, "trained_models/trained.keras", 256 << 20), tmp_path)
+    mine = Path(tempfile.mkdtemp(prefix="kit-2iv-"))  # root-only (0700)
+    copy_subset(data / "test", mine, 2)
+    wrong, n = misclassified(model, mine)
 
     out = run(["classify.py", "--test_image_dir", "datasets/test/"])
-    assert "Evaluated on 6 samples." in out and "Accuracy:" in out
+    m = re.search(r"Evaluated on (\d+) samples\.", out)
+    assert m and int(m.group(1)) == n, f"Problem 2 (iv): classify.py must say 'Evaluated on {n} samples.'"
+    m = re.search(r"Accuracy: ([\d.]+)\s*%", out)
+    assert m, "Problem 2 (iv): classify.py printed no 'Accuracy: X%' line"
+    accuracy = 100.0 * (n - len(wrong)) / n
+    assert abs(float(m.group(1)) - accuracy) <= 0.51, \
+        (f"Problem 2 (iv): classify.py printed {m.group(1)}% accuracy; the saved model classifies "
+         f"{n - len(wrong)} of the {n} test images right ({accuracy:.1f}%)")
+    printed = set(re.findall(r"((?:cat|dog|neg)/[^\s/]+\.jpg)", out))
+    assert printed == wrong, \
+        f"Problem 2 (iv): classify.py names {sorted(printed)} as misclassified, the saved model misclassifies {sorted(wrong)}"
 
     for scheme, plot in [("brute", "detect.png"), ("conv", "detect.png"),
                          ("saliency", "saliency.png")]:
         (plots / plot).unlink(missing_ok=True)
         run(["detect.py", "--scheme", scheme, "--image", str(image)])
-        assert (plots / plot).is_file(), f"--scheme {scheme} must write ../plots/{plot}"
+        assert is_png(kit.read_output(plots, plot)), f"--scheme {scheme} must write ../plots/{plot} (a PNG image)"
+
+
+def saved_model(data: bytes, folder: Path):
+    """The full model from the bytes of its .keras file, loaded in safe mode from a file here."""
+    path = Path(tempfile.mkdtemp(prefix="kit-model-", dir=folder)) / "trained.keras"
+    path.write_bytes(data)
+    try:
+        return keras.models.load_model(path, safe_mode=True, compile=False)
+    except Exception as exc:  # noqa: BLE001 (any error of the file is the submission's)
+        pytest.fail(f"Problem 2 (iv): trained_models/trained.keras does not load in safe mode: "
+                    f"{type(exc).__name__}: {exc}"[:1500], pytrace=False)
+
+
+def misclassified(model, folder):
+    """The test images the model gets wrong ("cat/x.jpg"), and how many there are, read as
+    classify.py's given generator reads them."""
+    utils = load(2, "utils")
+    gen = utils.image_generator.flow_from_directory(
+        str(folder), target_size=(IMG_SIZE, IMG_SIZE), classes=utils.LABELS, batch_size=1,
+        shuffle=False, interpolation="bilinear")
+    wrong = set()
+    for filename in gen.filenames:
+        image, label = next(gen)
+        if int(np.argmax(model.predict_on_batch(image)[0])) != int(np.argmax(label[0])):
+            wrong.add(filename.replace("\\", "/"))
+    return wrong, gen.samples
+
+
+def is_png(data: bytes) -> bool:
+    from PIL import Image
+    try:
+        with Image.open(io.BytesIO(data)) as img:
+            return img.format == "PNG" and min(img.size) > 16
+    except Exception:  # noqa: BLE001
+        return False
