@@ -24,3 +24,39 @@ def test_every_graded_test_says_what_it_takes_from_the_worker():
     assert len(graded) > 30
     assert graded - listed == set(), f"graded tests missing from docs/grading.md: {sorted(graded - listed)}"
     assert listed - graded == set(), f"docs/grading.md lists tests that are not graded: {sorted(listed - graded)}"
+
+
+FORGED_MAIN = '''
+
+def main(argv=None):  # prints what the end-to-end check looks for, trains nothing
+    model = SVM(1152)
+    model(tf.zeros((1, 1152)))
+    maybe_makedirs(HOG_MODEL_PATH.parent)
+    model.save_weights(str(HOG_MODEL_PATH))
+    np.save(MISCLASS_PATH, np.zeros(0, dtype=int))
+    print("Test accuracy: 100.00% on 200 test images")
+
+
+if __name__ == "__main__":
+    main()
+'''
+
+
+def test_an_end_to_end_check_judges_the_saved_model_not_the_printed_line(tmp_path):
+    """1.ix: a svm_tf.py whose main only prints the accuracy line and saves an untrained SVM
+    fails the check, which applies the saved weights to the test images itself."""
+    import subprocess
+    import sys
+
+    from grader.kit import shared_dataset
+    shared_dataset("P1_pedestrians", "pedestrian_dataset.npz")  # skips, saying so, without the data
+    text = (layout.REPO_ROOT / "Problem_1" / "svm_tf.py").read_text(encoding="utf-8")
+    text = text[:text.rindex('if __name__ == "__main__":')] + FORGED_MAIN
+    (tmp_path / "Problem_1").mkdir()
+    (tmp_path / "Problem_1" / "svm_tf.py").write_text(text, encoding="utf-8")
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                           "tests/problem_1/test_svm_grading.py", "-k", "end_to_end",
+                           f"--kit-root={tmp_path}"], cwd=layout.REPO_ROOT, capture_output=True,
+                          text=True, timeout=600)
+    assert "1 failed" in proc.stdout, proc.stdout[-3000:]
+    assert "the saved HOG + SVM model classifies" in proc.stdout, proc.stdout[-3000:]

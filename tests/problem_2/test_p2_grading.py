@@ -417,6 +417,16 @@ def planted_image(height, width, cells, grid, margin=False):
 # Measured spread (dev/sweep/sweep_p2.py) over paddings from 1 pixel to a whole window: the
 # window holding a pattern is within 0.000 of the top score; the best window 2+ cells away
 # scores at least 0.662 less. Bars: a tie within 0.02, far windows at least 0.2 less.
+def planted_cells(rng, grid):
+    """Where a red and a green pattern go (in that order), drawn per grading so that no code
+    can know them beforehand: off the border and at least 3 cells apart."""
+    inner = [(i, j) for i in range(1, grid[0] - 1) for j in range(1, grid[1] - 1)]
+    while True:
+        a, b = (inner[k] for k in rng.choice(len(inner), 2, replace=False))
+        if max(abs(a[0] - b[0]), abs(a[1] - b[1])) >= 3:
+            return {a: RED, b: GREEN}
+
+
 BRUTE_TIE, BRUTE_FAR_GAP = 0.02, 0.2
 
 
@@ -427,12 +437,12 @@ def test_brute_force_finds_the_window_holding_a_pattern():
         # Patterns two windows away from the border: with any padding up to a whole window,
         # no window around them is clipped by the border (a clipped window would see more).
         grid = (6, 8)
-        cells = {(2, 5): RED, (3, 2): GREEN}
+        cells = planted_cells(kit.hidden_rng("brute-force-cells"), grid)
         path = write_image(w.new_dir("image") / "planted.jpg",
                            planted_image(240, 320, cells, grid), quality=100)
         out = np.asarray(w.call(probes.brute_force, path, *colour_head(), *grid, base="colour"))
         assert out.shape == (6, 8, 3), f"nH=6, nW=8: expected shape (6, 8, 3), got {out.shape}"
-        for (i, j), k in [((2, 5), 0), ((3, 2), 1)]:
+        for (i, j), k in zip(cells, (0, 1)):
             scores = out[:, :, k]
             label = LABELS[k]
             top = tuple(int(v) for v in np.unravel_index(scores.argmax(), scores.shape))
@@ -492,7 +502,7 @@ def test_conv_regions_average_to_the_whole_image():
 def test_conv_region_holding_a_pattern_scores_highest():
     w = kit.worker("2.x")
     with explain(SENTENCE_X):
-        cells = {(1, 6): RED, (6, 2): GREEN}
+        cells = planted_cells(kit.hidden_rng("conv-cells"), (K, K))
         # 296 = 8 cells of 37 pixels: the image's cells are the last convolution's regions.
         path = write_image(w.new_dir("image") / "planted.jpg",
                            planted_image(296, 296, cells, (8, 8), margin=True))
@@ -502,7 +512,7 @@ def test_conv_region_holding_a_pattern_scores_highest():
             out = np.asarray(w.call(probes.conv_regions, path, kernel, bias, base="colour",
                                     layout=layout))
             assert out.shape == (K, K, 3), f"expected shape ({K}, {K}, 3), got {out.shape}"
-            for (i, j), k in [((1, 6), 0), ((6, 2), 1)]:
+            for (i, j), k in zip(cells, (0, 1)):
                 scores = out[:, :, k]
                 top = tuple(int(v) for v in np.unravel_index(scores.argmax(), scores.shape))
                 assert top == (i, j), (
