@@ -417,10 +417,11 @@ def planted_image(height, width, cells, grid, margin=False):
 # Measured spread (dev/sweep/sweep_p2.py) over paddings from 1 pixel to a whole window: the
 # window holding a pattern is within 0.000 of the top score; the best window 2+ cells away
 # scores at least 0.662 less. Bars: a tie within 0.02, far windows at least 0.2 less.
-def planted_cells(rng, grid):
+def planted_cells(rng, grid, border):
     """Where a red and a green pattern go (in that order), drawn per grading so that no code
-    can know them beforehand: off the border and at least 3 cells apart."""
-    inner = [(i, j) for i in range(1, grid[0] - 1) for j in range(1, grid[1] - 1)]
+    can know them beforehand: `border` cells or more from the image's edges, at least 3 cells
+    apart."""
+    inner = [(i, j) for i in range(border, grid[0] - border) for j in range(border, grid[1] - border)]
     while True:
         a, b = (inner[k] for k in rng.choice(len(inner), 2, replace=False))
         if max(abs(a[0] - b[0]), abs(a[1] - b[1])) >= 3:
@@ -437,7 +438,9 @@ def test_brute_force_finds_the_window_holding_a_pattern():
         # Patterns two windows away from the border: with any padding up to a whole window,
         # no window around them is clipped by the border (a clipped window would see more).
         grid = (6, 8)
-        cells = planted_cells(kit.hidden_rng("brute-force-cells"), grid)
+        # 2 cells off the edges: a window padded by a whole window on each side (a variant)
+        # is cut by the image's edge nearer than that, and a cut window holds more pattern.
+        cells = planted_cells(kit.hidden_rng("brute-force-cells"), grid, 2)
         path = write_image(w.new_dir("image") / "planted.jpg",
                            planted_image(240, 320, cells, grid), quality=100)
         out = np.asarray(w.call(probes.brute_force, path, *colour_head(), *grid, base="colour"))
@@ -502,7 +505,7 @@ def test_conv_regions_average_to_the_whole_image():
 def test_conv_region_holding_a_pattern_scores_highest():
     w = kit.worker("2.x")
     with explain(SENTENCE_X):
-        cells = planted_cells(kit.hidden_rng("conv-cells"), (K, K))
+        cells = planted_cells(kit.hidden_rng("conv-cells"), (K, K), 1)
         # 296 = 8 cells of 37 pixels: the image's cells are the last convolution's regions.
         path = write_image(w.new_dir("image") / "planted.jpg",
                            planted_image(296, 296, cells, (8, 8), margin=True))
