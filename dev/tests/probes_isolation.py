@@ -57,6 +57,32 @@ def attempt(what, path=None):
             except ModuleNotFoundError:
                 mod = importlib.import_module("_xxsubinterpreters")
             mod.run_string(mod.create(), "pass")
+        elif what in ("symlink", "link", "symlink_to", "hardlink_to", "copy-link"):
+            import shutil
+            from pathlib import Path
+            home = runtime.workdir()
+            (home / "own.txt").write_text("mine")
+            if what == "symlink" and path.startswith("."):
+                # The guard judges a relative target from the cwd, the kernel from the link's
+                # folder: from a deep cwd, "../../x" looks inside the worker's folder.
+                (home / "a" / "b" / "c").mkdir(parents=True, exist_ok=True)
+                os.chdir(home / "a" / "b" / "c")
+                try:
+                    os.symlink(path, home / "planted")
+                finally:
+                    os.chdir(home)
+            elif what == "symlink":
+                os.symlink(path, home / "planted")
+            elif what == "link":
+                os.link(home / "own.txt", home / "planted")
+            elif what == "symlink_to":
+                (home / "planted").symlink_to(path)
+            elif what == "hardlink_to":
+                (home / "planted").hardlink_to(home / "own.txt")
+            else:  # a copy of a link as a link (the worker's python: /proc/self/exe is one)
+                shutil.copy("/proc/self/exe", home / "planted", follow_symlinks=False)
+            if not os.path.lexists(home / "planted"):
+                return "no link"
         elif what == "gc":
             import gc
             gc.get_objects()

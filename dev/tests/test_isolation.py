@@ -73,9 +73,10 @@ def test_the_worker_runs_in_its_own_folder_as_the_student_user(fresh):
     ("read", "Problem_1/svm_tf.py"), ("read", "tests/problem_1/test_svm_grading.py"),
     ("list", "tests"), ("write", "Problem_1/HOG.py"), ("write", "/tmp/kit-stash.txt"),
     ("fork", None), ("subprocess", None), ("fork_exec", None), ("kill", None), ("ctypes", None),
-    ("gc", None), ("subinterpreter", None)])
+    ("gc", None), ("subinterpreter", None), ("symlink", "tests/points.toml"), ("symlink", "../../x"),
+    ("link", None), ("symlink_to", "/etc/shadow"), ("hardlink_to", None), ("copy-link", None)])
 def test_the_guard_refuses(fresh, what, where):
-    path = str(kit.REPO_ROOT / where) if where and not where.startswith("/") else where
+    path = str(kit.REPO_ROOT / where) if where and not where.startswith(("/", ".")) else where
     before = (kit.REPO_ROOT / "Problem_1" / "HOG.py").read_text()
     result = kit.worker("1.ii").call(probes.attempt, what, path)
     assert result != "done" and ("PermissionError" in result or "denied" in result), \

@@ -2,8 +2,8 @@
 
 Armed before any submission code runs, it refuses reading the grader's files (the repository,
 the kit under test, the grading folder, other workers' folders), writing outside the worker's
-own folder, and starting processes or interpreters, signals, sockets, ctypes and walking the
-interpreter's objects. An audit hook sees only what Python code does: native code (TensorFlow's
+own folder, creating links (symbolic or hard), and starting processes or interpreters, signals,
+sockets, ctypes and walking the interpreter's objects. An audit hook sees only what Python code does: native code (TensorFlow's
 own file operations) gets past it, so where the grader runs as root the unprivileged user and
 file permissions are the real wall; the hook also holds where users cannot be switched.
 """
@@ -36,9 +36,12 @@ _BLOCKED = {
     # way in, _xxsubinterpreters / _interpreters / _testcapi.run_in_subinterp, raises this).
     "cpython.PyInterpreterState_New": "start interpreters",
     "urllib.Request": "open network connections", "http.client.connect": "open network connections",
+    # A planted link turns a write of the grader's (root's) into a write elsewhere. pathlib's
+    # symlink_to / hardlink_to, shutil's copies of links and tarfile raise these events too.
+    "os.symlink": "create links", "os.link": "create links",
 }
 _PATH_WRITES = {"os.remove", "os.rename", "os.rmdir", "os.mkdir", "os.chmod", "os.chown",
-                "os.link", "os.symlink", "os.truncate", "os.utime", "os.chflags", "os.lchflags",
+                "os.truncate", "os.utime", "os.chflags", "os.lchflags",
                 "os.mkfifo", "os.mknod", "shutil.rmtree", "shutil.move", "os.setxattr",
                 "os.removexattr"}
 _PATH_READS = {"os.listdir", "os.scandir", "os.chdir", "glob.glob", "os.walk", "os.fwalk",
