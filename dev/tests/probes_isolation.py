@@ -186,3 +186,25 @@ def subinterpreter(code):
         except Exception as exc:
             return f"{type(exc).__name__}: {exc}"
     return last
+
+
+def read_bytes(path):
+    with open(path, "rb") as f:
+        return f.read()
+
+
+def write_outputs(folder, seconds=1.0):
+    """Write outputs into a folder lent to the worker (as retrain() writes trained_models/),
+    taking `seconds` (a planted link may meanwhile send a write elsewhere: errors are ignored)."""
+    import time
+    from pathlib import Path
+    folder = Path(folder)
+    for rel in ("plots/p.png", "trained_models/trained.keras"):
+        try:
+            (folder / rel).parent.mkdir(parents=True, exist_ok=True)
+            (folder / rel).write_bytes(b"the worker's output")
+        except OSError:
+            pass
+    time.sleep(seconds)
+    return sorted(p.name for p in folder.iterdir())
+

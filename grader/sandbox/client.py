@@ -15,6 +15,9 @@ part gets a worker process of its own (per kit root), started on first use from 
         Problem_<n>/given/<given>.py            the kit's given files
         support/problem_<n>/*.py                probe modules and test helpers (no tests)
     <sandbox root>/w<N>/home/                   its cwd, HOME and TMPDIR: the only place it writes
+    <sandbox root>/w<N>/data/<name>-<k>/        the test's files for it (w.new_dir): root's, read-only
+                                                for the worker; a folder lent with writable=True is
+                                                the worker's during each call only
 
 Only one worker is alive at a time. The policy (user, limits, clean-up) is in policy.py.
 """
@@ -84,6 +87,7 @@ class SubmissionRaised(Exception):
 
 class WorkerFailed(Exception):
     """The worker was stopped (time budget) or ended (exit, crash, a limit) during a call."""
+
 
 
 _SAFE_BUILTINS = ("ArithmeticError", "AssertionError", "AttributeError", "BufferError", "EOFError",
@@ -254,10 +258,16 @@ class _Process:
         # An unguessable name: the sandbox root cannot be listed, so no worker finds another's.
         self.folder = root() / f"w{_SERIAL[0]}-{secrets.token_hex(8)}"
         self.home, self.code = self.folder / "home", self.folder / "code"
-        for d in (self.folder, self.home, self.code):
+        # The test's files for the worker (Worker.new_dir) live beside home, in root's folders:
+        # root never writes into a folder of the student user's (home, say), where the code could
+        # plant a link under the name the test writes, or rename the folder and link it away.
+        self.data = self.folder / "data"
+        self.lent: list[Path] = []   # new_dir folders the worker may write in during a call
+        for d in (self.folder, self.home, self.code, self.data):
             d.mkdir()
         os.chmod(self.folder, 0o711)
         os.chmod(self.code, 0o755)
+        os.chmod(self.data, 0o711)
         os.chmod(self.home, 0o700)
         policy.own(self.home, self.user)
         self.zygote, self.popen = None, None
@@ -387,20 +397,24 @@ class Worker:
             return Path(self._local[0]["home"])
         return self._ensure().home
 
-    def new_dir(self, name: str = "data") -> Path:
+    def new_dir(self, name: str = "data", writable: bool = False) -> Path:
+        """A fresh folder for the files a test hands the worker: the grader's, which the worker
+        may read, not change. writable=True lends it to the worker during each call (retrain()
+        writes trained_models/ there); between calls it is the grader's again, links and hard
+        links the code left there removed (policy.reclaim_tree), so the test reads and writes
+        there as usual."""
         self._dirs += 1
-        path = self.dir / f"{name}-{self._dirs}"
-        path.mkdir(parents=True)
-        if self._proc is not None:
-            policy.own(path, self._proc.user)
+        if MODE == "inprocess":
+            path = self.dir / f"{name}-{self._dirs}"
+            path.mkdir(parents=True)
+            return path
+        proc = self._ensure()
+        path = proc.data / f"{name}-{self._dirs}"
+        path.mkdir()
+        os.chmod(path, 0o755)
+        if writable:
+            proc.lent.append(path)
         return path
-
-    def share(self, path: Path) -> Path:
-        """Give files the test wrote under w.dir to the worker (it may then change them; by
-        default the worker may read them only)."""
-        if MODE != "inprocess":
-            policy.own_tree(Path(path), self._ensure().user)
-        return Path(path)
 
     # -- calls
     def call(self, fn, *args, **kwargs):
@@ -413,12 +427,12 @@ class Worker:
         if left <= 0:
             raise WorkerFailed(f"part {self.part}'s time budget ({self.budget:g} s for all its tests, "
                                "tests/points.toml [time_limits]) is used up: this test was not run")
-        # Files the test writes into w.dir stay the grader's: the worker may read them (their
-        # mode is 644), not change them; w.share(path) gives them away where a test needs it.
         proc = self._ensure()
         # The budget counts the worker's CPU time (at most the wall time): a loaded machine
         # slows correct code down without using it up; a hang still ends (policy.Clock).
         clock = policy.Clock(proc.pid, left)
+        for path in proc.lent:
+            policy.own_tree(path, proc.user)
         try:
             proc.send({"op": "call", "module": module, "function": name, "args": args, "kwargs": kwargs})
             frame = proc.read(clock)
@@ -433,6 +447,10 @@ class Worker:
             reason = proc.exit_reason()
             self._stop()
             raise WorkerFailed(f"{reason} during this test") from None
+        finally:
+            if self._proc is proc and proc.user is not None:
+                for path in proc.lent:   # the grader's again before the test looks at it
+                    policy.reclaim_tree(path)
         self.spent += clock.charged()
         return self._answer(frame)
 
@@ -441,7 +459,8 @@ class Worker:
         if self._local is None:
             folder = Path(tempfile.mkdtemp(prefix="kit-inprocess-"))
             atexit.register(shutil.rmtree, folder, True)
-            proc = types.SimpleNamespace(code=folder / "code", home=folder / "home", user=None)
+            proc = types.SimpleNamespace(code=folder / "code", home=folder / "home", data=folder / "home",
+                                         user=None)
             proc.code.mkdir()
             proc.home.mkdir()
             self._local = (self._config(proc), {})
@@ -565,7 +584,7 @@ class Worker:
         return {"problem": problem, "part": self.part, "home": str(home), "support": str(support),
                 "given": given, "graded": graded, "deny_read": policy.deny_read() + [str(root())],
                 "allow_read": policy.allow_read() + [str(code), str(root() / "runtime")],
-                "allow_write": [str(home)]}
+                "allow_write": [str(home), str(proc.data)]}
 
     def _stop(self) -> None:
         if self._proc is not None:

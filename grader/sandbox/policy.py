@@ -300,6 +300,82 @@ def own_tree(root: Path, user) -> None:
                 pass
 
 
+_DIR_FLAGS = os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC
+_FILE_FLAGS = os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
+_TAKE_DEPTH = 64
+
+
+def reclaim_tree(root: Path) -> None:
+    """Take back a folder lent to the worker user (own_tree): it and everything in it become
+    root's, folders 0755 and files at most 0755 (no one else may write), and what the user could
+    have planted there is removed: links, hard links (a second name of a file that may lie
+    elsewhere), pipes and sockets. Then the grader may read and write there by path.
+
+    Safe while a process of the user still runs, as long as root's parent is not the user's:
+    walked through folder descriptors opened without following links, each folder taken
+    (owner, mode) before it is listed, so nothing can be renamed or planted in it after. Folders
+    deeper than 64 levels are taken and closed (0000), not walked."""
+    import stat as st
+    try:
+        top = os.open(root, _DIR_FLAGS)
+    except OSError:
+        return
+
+    def take(fd, depth):
+        os.fchown(fd, 0, 0)
+        if depth >= _TAKE_DEPTH:
+            os.fchmod(fd, 0)
+            return
+        os.fchmod(fd, 0o755)
+        with os.scandir(fd) as it:
+            names = [e.name for e in it]
+        for name in names:
+            try:
+                info = os.stat(name, dir_fd=fd, follow_symlinks=False)
+                if st.S_ISDIR(info.st_mode):
+                    sub = os.open(name, _DIR_FLAGS, dir_fd=fd)
+                    try:
+                        take(sub, depth + 1)
+                    finally:
+                        os.close(sub)
+                    continue
+                if st.S_ISREG(info.st_mode):
+                    f = os.open(name, _FILE_FLAGS, dir_fd=fd)
+                    try:
+                        info = os.fstat(f)
+                        if st.S_ISREG(info.st_mode) and info.st_nlink == 1:
+                            os.fchown(f, 0, 0)
+                            os.fchmod(f, (info.st_mode & 0o755) | 0o600)
+                            continue
+                    finally:
+                        os.close(f)
+                os.unlink(name, dir_fd=fd)
+            except OSError:
+                pass
+
+    try:
+        take(top, 0)
+    except OSError:
+        pass
+    finally:
+        os.close(top)
+
+
+def open_folder(path) -> int:
+    """A descriptor of the folder `path`, opened one name at a time from / without following a
+    link at any step (OSError where one is a link, or missing)."""
+    fd = os.open("/", _DIR_FLAGS)
+    try:
+        for part in Path(os.path.abspath(path)).parts[1:]:
+            nxt = os.open(part, _DIR_FLAGS, dir_fd=fd)
+            os.close(fd)
+            fd = nxt
+    except OSError:
+        os.close(fd)
+        raise
+    return fd
+
+
 _KILLER = r"""
 import os, signal, sys, time
 uid, deadline = os.getuid(), time.monotonic() + 10
@@ -608,7 +684,10 @@ def remove_user_files(uid: int, places=None) -> None:
             places = ["/tmp", "/var/tmp", "/dev/shm", "/run/lock"]
     keep = tuple(sweep_skip())
     for top in places:
+        # Found by a walk that never follows a link; a place that now runs through one (the
+        # user renamed a folder of its own and linked the name elsewhere) is not entered.
         try:
+            os.close(open_folder(top))
             entries = list(os.scandir(top))
         except OSError:
             continue
@@ -624,11 +703,6 @@ def remove_user_files(uid: int, places=None) -> None:
                     os.unlink(entry.path)
             except OSError:
                 pass
-
-
-def root_user():
-    import pwd
-    return pwd.getpwuid(0)
 
 
 def describe_exit(returncode: int, what: str = "the code under test") -> str:

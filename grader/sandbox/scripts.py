@@ -126,10 +126,13 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
         proc.wait()
         rules.unlink(missing_ok=True)
         shutil.rmtree(home, ignore_errors=True)
-        if user is not None:  # the kit copies (the reference, in the kit's own runs) are the grader's again
-            root_user = policy.root_user()
+        if user is not None:
+            # The kit copies (the reference, in the kit's own runs) are the grader's again, with
+            # any link or hard link the script left removed: the test then reads the outputs and
+            # writes there by path. Outermost folders first (each holds the ones inside it).
             for root in roots:
-                policy.own_tree(root, root_user)
+                if not any(other in root.parents for other in roots):
+                    policy.reclaim_tree(root)
             for parent, mode, gid in reversed(opened):
                 os.chown(parent, -1, gid)
                 os.chmod(parent, mode)

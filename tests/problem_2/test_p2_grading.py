@@ -145,7 +145,7 @@ def separable_bottlenecks(n_per_class=30, dim=BOTTLENECK, seed=0):
 
 def retrain_folder(w, name="retrain"):
     """A fresh folder of the worker where retrain() runs (it writes trained_models/ there)."""
-    return w.new_dir(name)
+    return w.new_dir(name, writable=True)
 
 
 def output_kind(facts, x):
@@ -523,7 +523,7 @@ SENTENCE_XII = ("Problem 2 (xii): compute_and_plot_saliency must compute the sal
 def run_saliency(w, path, kernel, bias, seed, layout, base):
     """compute_and_plot_saliency in the worker of 2.xii, run from a fresh folder's Problem_2/
     (the plot goes to ../plots/saliency.png): (M, top_class)."""
-    top = w.new_dir("saliency")
+    top = w.new_dir("saliency", writable=True)
     (top / "Problem_2").mkdir()
     got = w.call(probes.saliency, path, top / "Problem_2", kernel, bias, seed=seed, layout=layout)
     same_stand_in(got["base_sum"], base)
