@@ -208,3 +208,18 @@ def write_outputs(folder, seconds=1.0):
     time.sleep(seconds)
     return sorted(p.name for p in folder.iterdir())
 
+
+def print_lots(n):
+    """Print n characters after raising the worker's own cap (a global the code can change)."""
+    import sys
+    runtime.PRINT_LIMIT = n + 1000
+    sys.stdout.write("x" * n)
+    return n
+
+
+def huge_error(chars):
+    """Raise with an error record far over the worker's own cuts (the code can replace them)."""
+    runtime._error_record = lambda exc: {
+        "type": "ValueError", "module": "builtins", "message": "m" * chars, "import_error": False,
+        "frames": ["  Problem_1/svm_tf.py, line 1, in f\n" + "x" * 5000] * 1000, "hint": "h" * 100000}
+    raise ValueError("big")

@@ -144,6 +144,63 @@ def test_printed_output_is_captured_and_capped(fresh):
     assert len(w.printed) < runtime.PRINT_LIMIT + 200 and "left out" in w.printed
 
 
+HUGE_ANSWERS = r"""
+import json, sys
+sys.path[:0] = [sys.argv[1], sys.argv[1] + "/dev/tests"]
+from grader import kit
+from grader.sandbox import client
+import probes_isolation as probes
+
+def peak():
+    for line in open("/proc/self/status"):
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) * 1024
+
+w = kit.worker("1.ii")
+w.call(probes.identity, 1)
+base, out = peak(), {}
+n = w.call(probes.print_lots, 200 * 2**20)
+out.update(n=n, printed=len(w.printed), printed_tail=w.printed[-120:], print_peak=peak() - base)
+try:
+    w.call(probes.huge_error, 8 * 2**20)
+except kit.SubmissionRaised as exc:
+    out.update(message=len(exc.message), message_tail=exc.message[-120:], frames=len(exc.frames),
+               frame=max(map(len, exc.frames)), hint=len(exc.hint or ""))
+out["error_peak"] = peak() - base
+try:
+    w.call(probes.huge_error, 100 * 2**20)
+except client.WorkerFailed as exc:
+    out["refused"] = str(exc)
+out["refused_peak"] = peak() - base
+out["after"] = w.call(probes.identity, "a fresh worker")
+client.stop_all(True)
+print("\nRESULT", json.dumps(out))   # after what the worker printed, echoed here
+"""
+
+
+def test_the_trusted_side_caps_printed_text_and_error_records_itself(fresh):
+    """The worker's caps are the submission's to change (runtime.PRINT_LIMIT, the error record's
+    cuts): 200 MB of print, a 8 MB error message, a 100 MB one. The test process (a subprocess,
+    to measure its peak memory) keeps a cut text with a note, and never holds a whole answer's text."""
+    import json
+    import subprocess
+    import sys
+    proc = subprocess.run([sys.executable, "-c", HUGE_ANSWERS, str(kit.REPO_ROOT)], cwd=kit.REPO_ROOT,
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    got = json.loads(proc.stdout.rpartition("\nRESULT ")[2])
+    print({k: v for k, v in got.items() if "peak" in k})
+    assert got["n"] == 200 * 2**20
+    assert got["printed"] <= workers.PRINTED_LIMIT + 200 and "left out by the grader" in got["printed_tail"]
+    assert got["message"] <= workers.MESSAGE_LIMIT + 200 and "left out by the grader" in got["message_tail"]
+    assert got["frames"] <= workers.FRAMES and got["frame"] <= workers.FRAME_LIMIT + 200
+    assert got["hint"] <= workers.HINT_LIMIT + 200
+    assert "the grader takes at most" in got["refused"] and "was stopped" in got["refused"]
+    assert got["after"] == "a fresh worker"
+    for key in ("print_peak", "error_peak", "refused_peak"):
+        assert got[key] < 96 * 2**20, f"{key}: the test process grew by {got[key] / 2**20:.0f} MiB"
+
+
 def test_the_part_sees_its_own_regions_and_the_reference_elsewhere(fresh, tmp_path):
     """kit.worker(part) holds the submission's regions of that part only: a broken SVM.call
     (part 1.ii) breaks the worker of 1.ii, not the worker of 1.vi."""

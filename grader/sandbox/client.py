@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import atexit
 import builtins
+import io
 import os
 import pickle
 import secrets
@@ -54,6 +55,12 @@ START_TIMEOUT = 120.0     # a worker that is not ready after this long is not co
 FILE_SIZE_MB = 512
 PROCESSES = 512           # threads count too (TensorFlow starts dozens); only for the own user
 LOG_LIMIT = 256 * 1024    # the worker's raw stdout/stderr kept for the grader
+# What the trusted side takes of an answer, whatever the worker claims: its own caps
+# (runtime.PRINT_LIMIT, the error record's cuts) are the submission's to change.
+ANSWER_LIMIT = codec.MAX_FRAME   # one answer in all (a value's arrays travel as .npy blobs)
+TEXT_LIMIT = 16 << 20            # its JSON parts: a value's structure and strings, an error's record
+PRINTED_LIMIT = 1 << 20          # printed text kept per call: the rest is read and dropped
+MESSAGE_LIMIT, FRAME_LIMIT, FRAMES, HINT_LIMIT = 20000, 2000, 30, 1000   # an error record's fields
 
 # How workers start: "fork" (Linux: forked from a zygote that imported TensorFlow once),
 # "spawn" (a fresh interpreter per worker: macOS, where forking after TensorFlow is unsafe), or
@@ -74,11 +81,13 @@ class SubmissionRaised(Exception):
     type that was raised, where that is a builtin: `except NotImplementedError` works)."""
 
     def __init__(self, record: dict):
-        self.type_name = record.get("type", "Exception")
-        self.message = record.get("message", "")
-        self.frames = list(record.get("frames") or [])
-        self.hint = record.get("hint")
-        self.import_error = bool(record.get("import_error"))
+        # The record is the worker's: every field checked and cut here.
+        self.type_name = _cut(record.get("type"), 100) or "Exception"
+        self.message = _cut(record.get("message"), MESSAGE_LIMIT)
+        frames = record.get("frames")
+        self.frames = [_cut(f, FRAME_LIMIT) for f in frames[-FRAMES:]] if isinstance(frames, list) else []
+        self.hint = _cut(record.get("hint"), HINT_LIMIT) or None
+        self.import_error = record.get("import_error") is True
         super().__init__(self.message)
 
     def __str__(self):
@@ -88,6 +97,16 @@ class SubmissionRaised(Exception):
 class WorkerFailed(Exception):
     """The worker was stopped (time budget) or ended (exit, crash, a limit) during a call."""
 
+
+class _Refused(Exception):
+    """An answer over the trusted side's caps, or malformed: the call fails, the worker stops."""
+
+
+def _cut(text, limit: int) -> str:
+    text = text if isinstance(text, str) else ""
+    if len(text) <= limit:
+        return text
+    return text[:limit] + f"\n[... {len(text) - limit} more characters left out by the grader ...]"
 
 
 _SAFE_BUILTINS = ("ArithmeticError", "AssertionError", "AttributeError", "BufferError", "EOFError",
@@ -99,7 +118,8 @@ _SAFE_BUILTINS = ("ArithmeticError", "AssertionError", "AttributeError", "Buffer
 _ERROR_CLASSES: dict[str, type] = {}
 
 
-def _raised(record: dict) -> SubmissionRaised:
+def _raised(record) -> SubmissionRaised:
+    record = record if isinstance(record, dict) else {}
     name = record.get("type", "")
     base = getattr(builtins, name, None) if name in _SAFE_BUILTINS and record.get("module") == "builtins" else None
     if base is None:
@@ -107,6 +127,48 @@ def _raised(record: dict) -> SubmissionRaised:
     if name not in _ERROR_CLASSES:
         _ERROR_CLASSES[name] = type(f"Submission{name}", (SubmissionRaised, base), {})
     return _ERROR_CLASSES[name](record)
+
+
+def _split_answer(read, n: int) -> tuple[bytes, str, bytes]:
+    """(meta, printed text, payload) of an answer frame of n bytes (runtime.handle's layout: a
+    length and bytes for each), read with read(k) piece by piece: the printed text is cut to
+    PRINTED_LIMIT as it comes (the rest read and dropped), a JSON part over TEXT_LIMIT is refused
+    before it is read, so no answer costs more memory than its arrays."""
+    left = n
+
+    def length(what: str, cap: int) -> int:
+        nonlocal left
+        if left < 8:
+            raise _Refused("a malformed answer")
+        (k,) = struct.unpack(">Q", read(8))
+        left -= 8
+        if k > left:
+            raise _Refused("a malformed answer")
+        if k > cap:
+            raise _Refused(f"{what} of {k} bytes (the grader takes at most {cap})")
+        return k
+
+    def take(k: int) -> bytes:
+        nonlocal left
+        data = read(k)
+        if len(data) != k:
+            raise _Refused("a malformed answer")
+        left -= k
+        return data
+
+    meta = take(length("a record of what the call used", TEXT_LIMIT))
+    size = length("printed text", left)
+    kept, dropped = take(min(size, PRINTED_LIMIT)), max(0, size - PRINTED_LIMIT)
+    rest = dropped
+    while rest:
+        rest -= len(take(min(rest, 1 << 20)))
+    printed = kept.decode("utf-8", "replace")
+    if dropped:
+        printed += f"\n[... {dropped} more bytes of printed output left out by the grader ...]"
+    # The payload: its JSON part (codec.encode's first length) capped, then its arrays.
+    head = length("an answer's text (its structure, strings or error message)", TEXT_LIMIT)
+    payload = struct.pack(">Q", head) + take(head) + take(left)
+    return meta, printed, payload
 
 
 # ---- the sandbox: root folder, user, policy ---------------------------------------------------
@@ -320,6 +382,13 @@ class _Process:
             raise EOFError(f"the worker sent a message of {n} bytes (more than {limit})")
         return self._read_exact(n, clock)
 
+    def read_answer(self, clock: "policy.Clock") -> tuple[bytes, str, bytes]:
+        """One answer frame, read in pieces (_split_answer); TimeoutError / EOFError / _Refused."""
+        (n,) = struct.unpack(">Q", self._read_exact(8, clock))
+        if n > ANSWER_LIMIT:
+            raise _Refused(f"an answer of {n} bytes (the grader takes at most {ANSWER_LIMIT})")
+        return _split_answer(lambda k: self._read_exact(k, clock), n)
+
     def _read_exact(self, n: int, clock: "policy.Clock") -> bytes:
         chunks, left = [], n
         while left:
@@ -422,7 +491,12 @@ class Worker:
         if "." in name or name.startswith("<"):
             raise ValueError(f"kit.worker().call needs a top-level function of a probe module, not {name}")
         if MODE == "inprocess":
-            return self._answer(self._call_here(module, name, args, kwargs))
+            frame = self._call_here(module, name, args, kwargs)
+            try:
+                answer = _split_answer(io.BytesIO(frame).read, len(frame))
+            except _Refused as exc:
+                raise WorkerFailed(f"the answer was refused: {exc}") from None
+            return self._answer(*answer)
         left = self.budget - self.spent
         if left <= 0:
             raise WorkerFailed(f"part {self.part}'s time budget ({self.budget:g} s for all its tests, "
@@ -435,7 +509,12 @@ class Worker:
             policy.own_tree(path, proc.user)
         try:
             proc.send({"op": "call", "module": module, "function": name, "args": args, "kwargs": kwargs})
-            frame = proc.read(clock)
+            answer = proc.read_answer(clock)
+        except _Refused as exc:
+            self.spent += clock.charged()
+            self._stop()
+            raise WorkerFailed(f"the worker's answer was refused: {exc}; the worker was stopped (print "
+                               "less, return smaller values)") from None
         except TimeoutError:
             self.spent = self.budget
             self._stop()
@@ -452,7 +531,7 @@ class Worker:
                 for path in proc.lent:   # the grader's again before the test looks at it
                     policy.reclaim_tree(path)
         self.spent += clock.charged()
-        return self._answer(frame)
+        return self._answer(*answer)
 
     def _call_here(self, module, name, args, kwargs) -> bytes:
         """The "inprocess" mode: the probe runs in this process (no isolation, no limits)."""
@@ -474,17 +553,16 @@ class Worker:
         finally:
             os.chdir(cwd)
 
-    def _answer(self, frame: bytes):
+    def _answer(self, meta: bytes, printed: str, payload: bytes):
         try:
-            (m,) = struct.unpack_from(">Q", frame, 0)
-            meta, body = codec.decode(frame[8:8 + m]), codec.decode(frame[8 + m:])
+            meta, body = codec.decode(meta), codec.decode(payload)
         except Exception as exc:  # the bytes are the code's own: never trust them further
             self._stop()
             raise WorkerFailed(f"the worker's answer could not be read ({type(exc).__name__}: {exc})") from None
         if not isinstance(meta, dict) or not isinstance(body, dict):
             self._stop()
             raise WorkerFailed("the worker's answer is malformed")
-        self.printed = meta.get("printed", "") if isinstance(meta.get("printed"), str) else ""
+        self.printed = printed
         if self.printed:  # as if printed here: pytest shows it with a failure, or live with -s
             sys.stdout.write(self.printed)
         for entry in meta.get("accessed") or ():

@@ -230,7 +230,8 @@ def _error_record(exc: BaseException) -> dict:
 
 
 def handle(request: dict) -> bytes:
-    """Run one call request; the answer frame's bytes (meta, then the value or the error)."""
+    """Run one call request; the answer frame's bytes: meta (what the call used), the printed
+    text (UTF-8), then the value or the error (codec), each after its 8-byte length."""
     out = _CappedText()
     _ACCESSED.clear()
     _reseed()
@@ -247,8 +248,9 @@ def handle(request: dict) -> bytes:
         payload = codec.encode({"ok": False, "error": _error_record(exc)})
     finally:
         _undo_patches()
-    meta = codec.encode({"printed": out.text(), "accessed": sorted(map(list, _ACCESSED), key=str)})
-    return struct.pack(">Q", len(meta)) + meta + payload
+    meta = codec.encode({"accessed": sorted(map(list, _ACCESSED), key=str)})
+    printed = out.text().encode("utf-8", "replace")
+    return struct.pack(">Q", len(meta)) + meta + struct.pack(">Q", len(printed)) + printed + payload
 
 
 def _serve(rfd: int, wfd: int) -> None:
