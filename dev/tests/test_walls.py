@@ -260,7 +260,9 @@ def test_other_readable_copies_of_the_reference_are_found_and_can_be_closed(scra
     top = Path(tempfile.mkdtemp(prefix="kit-copies-", dir="/var/tmp"))
     try:
         kit, alice = top / "old-checkout", top / "submissions" / "alice"
+        hidden = top / "x" / "kit"   # behind a folder the user may pass, not list (0711)
         files = {kit / "Problem_1" / "svm_tf.py": ref, alice / "svm_tf.py": ref,
+                 hidden / "Problem_1" / "svm_tf.py": ref,
                  kit / "tests" / "problem_1" / "test_svm_grading.py":
                      (REPO / "tests" / "problem_1" / "test_svm_grading.py").read_text(encoding="utf-8"),
                  top / "starter" / "Problem_1" / "svm_tf.py": regions.strip_source(ref, "svm_tf.py")[0]}
@@ -269,19 +271,23 @@ def test_other_readable_copies_of_the_reference_are_found_and_can_be_closed(scra
             path.write_text(text, encoding="utf-8")
         for p in [top, *top.rglob("*")]:
             os.chmod(p, 0o755 if p.is_dir() else 0o644)
+        os.chmod(top / "x", 0o711)
+        t0 = time.monotonic()
         found, _ = policy.readable_reference_copies(user)
+        print(f"readable_reference_copies: {time.monotonic() - t0:.1f} s")
         mine = {p for p in found if p.startswith(str(top) + os.sep)}
         assert mine == {str(p) for p in files if "starter" not in p.parts}, found
-        assert list(policy.copy_roots(sorted(mine))) == [str(kit), str(alice)]
+        assert list(policy.copy_roots(sorted(mine))) == [str(kit), str(alice), str(hidden)]
 
         env = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST_")}
         env.update(KIT_SANDBOX_LOCK_DIR=str(scratch / "locks"), KIT_DATASETS=str(policy.layout.datasets_dir()))
         code = ("import json, pwd, sys; from pathlib import Path; from grader.sandbox import policy\n"
-                "for root in sys.argv[2:]: policy.harden_repository(Path(root))\n"
+                "for root in sys.argv[3:]: policy.harden_repository(Path(root))\n"
                 "found, _ = policy.readable_reference_copies(pwd.getpwnam(sys.argv[1]))\n"
                 "print(json.dumps([p for p in found if p.startswith(sys.argv[2])]))\n")
         before = {str(p): p.stat().st_mode & 0o7777 for p in [top, *top.rglob("*")]}
-        closed = subprocess.run([sys.executable, "-c", code, user.pw_name, str(kit), str(alice)], cwd=REPO,
+        closed = subprocess.run([sys.executable, "-c", code, user.pw_name, str(top), str(kit), str(alice),
+                                 str(hidden)], cwd=REPO,
                                 env=env, capture_output=True, text=True, timeout=300)
         assert closed.returncode == 0, closed.stderr[-2000:]
         assert json.loads(closed.stdout.splitlines()[-1]) == [], "a closed copy was still readable"
@@ -291,7 +297,7 @@ def test_other_readable_copies_of_the_reference_are_found_and_can_be_closed(scra
         check = subprocess.run([sys.executable, "-m", "grader", "grade", "--check-setup", "--run-as", user.pw_name],
                                cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
         assert check.returncode == 0, check.stderr[-2000:]
-        for root in (kit, alice):
+        for root in (kit, alice, hidden):
             assert f"can read a copy of the reference in {root} " in check.stderr, check.stderr[-2000:]
         assert str(top / "starter") not in check.stderr
     finally:

@@ -571,68 +571,98 @@ def owned_kit_path(user) -> str | None:
     return None
 
 
-# What the student user's code could do: walk the file system and read every file it may.
-_SCAN = r"""
-import json, os, stat, sys, time
-names, t0 = set(sys.argv[1].split(",")), time.monotonic()
-for top in ("/", "/dev/shm"):
-    for root, dirs, files in os.walk(top):
-        if time.monotonic() - t0 > float(sys.argv[2]):
-            print(json.dumps({"stopped": root}))
-            sys.exit()
-        if root == "/":
-            dirs[:] = [d for d in dirs if d not in ("proc", "sys", "dev")]
-        for f in files:
-            if f not in names:
-                continue
-            p = os.path.join(root, f)
-            try:
-                regular = stat.S_ISREG(os.lstat(p).st_mode)   # no links, no pipes
-            except OSError:
-                continue
-            if regular and os.access(p, os.R_OK):
-                print(json.dumps({"path": p}), flush=True)
+# Run as the student user on the candidates the walk found: the kernel says which it may open.
+_OPENS = r"""
+import json, os, sys
+for p in json.loads(sys.stdin.read()):
+    try:
+        os.close(os.open(p, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK))
+    except OSError:
+        continue
+    print(json.dumps(p))
 """
+
+
+def _walk_for(names: set, budget_s: float, skip=()) -> tuple[list[str], str | None]:
+    """Regular files named one of `names` on every mounted file system, found by a walk as root
+    (a student user cannot list a 0711 folder but can open a path inside it that it guesses):
+    never through a link, pseudo file systems (/proc, /sys, /dev's) and `skip` left out, the
+    grader's own sandbox folders too. Returns (paths, where the walk stopped when out of time)."""
+    import stat as st
+    import time
+    t0 = time.monotonic()
+    mounts = _mounts()
+    pseudo = {t for t, fs in mounts if fs in _NOT_FILES} | {"/proc", "/sys"}
+    skip = set(pseudo) | {os.path.realpath(p) for p in skip}
+    found, seen = [], set()
+    # From /, and from each real file system mounted below a pseudo one (/dev/shm below /dev).
+    stack = ["/"] + [t for t, fs in mounts if fs not in _NOT_FILES
+                     and any(t.startswith(p.rstrip("/") + "/") for p in pseudo)]
+    while stack:
+        if time.monotonic() - t0 > budget_s:
+            return found, stack[-1]
+        d = stack.pop()
+        try:
+            info = os.lstat(d)
+            if not st.S_ISDIR(info.st_mode) or (info.st_dev, info.st_ino) in seen:
+                continue
+            seen.add((info.st_dev, info.st_ino))
+            if info.st_uid == 0 and os.path.basename(d).startswith(GRADER_FOLDERS):
+                continue
+            with os.scandir(d) as it:
+                for e in it:
+                    if e.is_dir(follow_symlinks=False):
+                        if e.path not in skip:
+                            stack.append(e.path)
+                    elif e.name in names and e.is_file(follow_symlinks=False):
+                        found.append(e.path)
+        except OSError:
+            continue
+    return found, None
 
 
 def readable_reference_copies(user, budget_s: float = 60.0) -> tuple[list[str], str | None]:
     """Copies of the reference elsewhere on this machine that `user` can read (another checkout,
     a submission of someone else's): graded files under Problem_N/ that hold solution code, and
-    grader-only tests, found by a walk of the file system as that user. This kit is left out (it
-    is closed while it grades). Returns (paths, where the walk stopped when out of time)."""
+    grader-only tests. Found by a walk as root (_walk_for), then each candidate opened as that
+    user (its uid and group, as a worker runs: every folder above it passable, the file
+    readable), so exactly the copies that user could open are named, behind folders it cannot
+    list too. This kit is left out (it is closed while it grades). Returns (paths, where the
+    walk stopped when out of time)."""
     import json
     import stat
     import subprocess
+    import time
     from grader import regions, source
     names = {f"{m}.py" for mods in layout.GRADED.values() for m in mods} | {
         p.name for p in layout.TESTS.rglob("test_*_grading.py")}
+    t0 = time.monotonic()
+    repo = layout.REPO_ROOT.resolve()
+    candidates, stopped = _walk_for(names, budget_s, skip=[repo])
     try:
-        out = subprocess.run([sys.executable, "-I", "-S", "-c", _SCAN, ",".join(sorted(names)), str(budget_s)],
+        out = subprocess.run([sys.executable, "-I", "-S", "-c", _OPENS], input=json.dumps(candidates),
                              user=user.pw_uid, group=user.pw_gid, extra_groups=[], cwd="/", env={},
-                             capture_output=True, text=True, timeout=budget_s + 30).stdout
+                             capture_output=True, text=True,
+                             timeout=max(30.0, budget_s - (time.monotonic() - t0)) + 30).stdout
     except (OSError, subprocess.SubprocessError) as exc:
-        return [], f"the walk as {user.pw_name} failed ({exc})"
-    repo, found, stopped = layout.REPO_ROOT.resolve(), [], None
+        return [], f"the check as {user.pw_name} failed ({exc})"
+    found = []
     for line in out.splitlines():
-        item = json.loads(line)
-        if "stopped" in item:
-            stopped = item["stopped"]
+        path = json.loads(line)
+        if layout.GRADER_ONLY.search(Path(path).as_posix()):
+            found.append(path)
             continue
-        path = Path(item["path"])
-        if path.resolve() == repo or repo in path.resolve().parents:
-            continue
-        if layout.GRADER_ONLY.search(path.as_posix()):
-            found.append(str(path))
-            continue
-        try:
-            info = os.lstat(path)
-            if not stat.S_ISREG(info.st_mode) or info.st_size > 5 * 2**20:
-                continue
-            code = regions.solution_lines(source.read(path), str(path))
+        try:   # read as root, never through a link, at most 5 MB
+            fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC)
+            with os.fdopen(fd, "rb") as f:
+                info = os.fstat(f.fileno())
+                if not stat.S_ISREG(info.st_mode) or info.st_size > 5 * 2**20:
+                    continue
+                code = regions.solution_lines(source.decode(f.read(5 * 2**20)), path)
         except Exception:   # not a kit file (no regions, or not readable as source)
             continue
         if any(not line.startswith("raise NotImplementedError(") for line in code):
-            found.append(str(path))
+            found.append(path)
     return found, stopped
 
 
