@@ -104,12 +104,44 @@ def failure_text(exc: BaseException, sentence=None) -> str:
     return "\n".join(lines)
 
 
-class ExplainedFailure(pytest.fail.Exception):
-    """A graded test's failure, reported as explain() worded it."""
+GRADER_FAULT = "the grader itself failed in this check"
 
-    def __init__(self, text: str, sentence: str):
+
+def _trusted_file(filename: str) -> bool:
+    """A file of the test's or the grader's own code (tests/, grader/, dev/ of this kit)."""
+    try:
+        rel = Path(filename).resolve().relative_to(layout.REPO_ROOT)
+    except (ValueError, OSError):
+        return False
+    return rel.parts[:1] in (("tests",), ("grader",), ("dev",))
+
+
+def grader_fault(exc: BaseException) -> bool:
+    """Whether exc is the grader's own error, not the submission's: raised in this (trusted)
+    process by the test's or the grader's code, every frame of its traceback theirs, and neither
+    an error of the code under test (from the worker: SubmissionRaised, WorkerFailed; in its
+    chain too) nor a check of the test failing (an assertion, pytest.fail, a skip)."""
+    if isinstance(exc, (AssertionError, pytest.fail.Exception, pytest.skip.Exception, SystemExit,
+                        KeyboardInterrupt)):
+        return False
+    seen, e = set(), exc
+    while e is not None and id(e) not in seen:   # its causes and contexts
+        if hasattr(e, "type_name") or type(e).__name__ == "WorkerFailed":
+            return False
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    frames = traceback.extract_tb(exc.__traceback__)
+    return bool(frames) and all(_trusted_file(f.filename) for f in frames)
+
+
+class ExplainedFailure(pytest.fail.Exception):
+    """A graded test's failure, reported as explain() worded it. grader_error: the test's or the
+    grader's own code failed (grader_fault), not the submission; the test still fails."""
+
+    def __init__(self, text: str, sentence: str, grader_error: bool = False):
         super().__init__(text, pytrace=False)
         self.sentence = sentence
+        self.grader_error = grader_error
 
 
 @contextlib.contextmanager
@@ -123,4 +155,12 @@ def explain(sentence: str):
     except (Exception, SystemExit, pytest.fail.Exception) as exc:  # sys.exit() in student code too
         # from None: the message already holds what happened and where (the student's frames);
         # pytest would print the chained error's internals again.
+        if grader_fault(exc):   # never blamed on the student
+            what = f"raised {type(exc).__name__}: {messages.clean_message(str(exc))}".strip()
+            text = (f"{sentence}\n{GRADER_FAULT[0].upper() + GRADER_FAULT[1:]}: {what}; not your code: "
+                    "tell the course staff (the check counts as failed until they fix it).")
+            if run.FULL_TRACE:
+                text += "\nFull traceback:\n" + "".join(traceback.format_exception(exc)).rstrip()
+            raise ExplainedFailure(text, f"{sentence} ({GRADER_FAULT}, not your code: tell the course "
+                                   "staff)", grader_error=True) from None
         raise ExplainedFailure(failure_text(exc, sentence), sentence) from None

@@ -176,9 +176,11 @@ def pytest_runtest_makereport(item, call):
     rep = outcome.get_result()
     props = dict(item.user_properties)
     e2e = e2e_of(item)
-    sentence, message = None, ""
+    sentence, message, grader_error = None, "", False
     if rep.failed:
         sentence, message = _short_message(rep, call)
+        exc = call.excinfo.value if call.excinfo is not None else None
+        grader_error = isinstance(exc, feedback.ExplainedFailure) and exc.grader_error
         if e2e:
             label, causes = e2e
             blame = (f"the likely cause is a mistake in part {', '.join(causes)} (see that part's "
@@ -192,7 +194,8 @@ def pytest_runtest_makereport(item, call):
         message = message.removeprefix("Skipped: ")
     record = {"part": props.get("part"), "points": props.get("points"), "e2e": bool(props.get("e2e")),
               "causes": list(e2e[1]) if e2e else [], "outcome": rep.outcome,
-              "sentence": sentence, "message": message[-6000:], "file": item.nodeid.split("::")[0]}
+              "sentence": sentence, "message": message[-6000:], "file": item.nodeid.split("::")[0],
+              "grader_error": grader_error}
     results_ = item.config._part_results
     # A test counts as passed only if setup, call and teardown all pass.
     if (rep.when == "setup" and not rep.passed) or rep.when == "call":

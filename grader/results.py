@@ -7,7 +7,7 @@ One schema for every way of grading (`python -m grader grade`, the pytest plugin
      "parts": {"1.ii": {"score", "max_score", "passed", "tests"}, ...},    # pointed parts
      "e2e":   {"1.ix": {...}},                                           # end-to-end checks
      "tests": [{"name", "problem", "part", "points", "e2e", "grader_only", "outcome", "score",
-                "summary", "message"}, ...],
+                "summary", "message", "grader_error"}, ...],
      "problems": {"1": {"status", "seconds", "attempts", "memory_mib", "output_tail"}}}
 """
 from __future__ import annotations
@@ -58,7 +58,9 @@ def merge(manifest_tests: list[dict], runs: dict, scrub=lambda text: text) -> di
         tests.append({"name": t["nodeid"], "problem": problem, "part": t["part"], "points": points,
                       "e2e": t["e2e"], "grader_only": bool(layout.GRADER_ONLY.search(t["file"])),
                       "outcome": outcome, "score": score, "summary": short,
-                      "message": message[-6000:]})
+                      "message": message[-6000:],
+                      # the test's or the grader's own code failed (feedback.grader_fault)
+                      "grader_error": outcome == "failed" and r.get("grader_error") is True})
         row = (e2e if t["e2e"] else parts).setdefault(
             t["part"], {"score": 0.0, "max_score": 0.0, "passed": 0, "tests": 0})
         row["score"] += score

@@ -1,4 +1,10 @@
 """What a student reads: no pytest internals, no class names of the grader, no grader paths."""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
 
 from grader import events, feedback
@@ -34,3 +40,71 @@ def test_a_crash_is_explained_in_the_students_terms(rc, words):
     assert text.startswith("the script") and words in text
     if words == "out of memory":
         assert f"{policy.MEMORY_GB:g} GiB" in text and "smaller batches" in text
+
+
+SENTENCE = "Problem 1 (ii): loss must return the soft-margin SVM loss."
+
+
+def test_an_error_of_the_tests_own_code_is_the_graders_not_the_submissions():
+    """The test's own computation raised (no frame of the submission's, nothing from its worker):
+    the student reads that the grader failed, never "What the submission did"; the test fails."""
+    with pytest.raises(feedback.ExplainedFailure) as info:
+        with feedback.explain(SENTENCE):
+            int("the test's own mistake")
+    text = str(info.value.msg)
+    print(text)
+    assert text.startswith(SENTENCE + "\nThe grader itself failed in this check: raised ValueError: ")
+    assert "not your code" in text and "tell the course staff" in text
+    assert "What the submission did" not in text and "Where, in your code" not in text
+    assert info.value.grader_error and "the grader itself failed" in info.value.sentence
+
+
+def test_errors_of_the_submission_are_still_the_submissions():
+    from grader.sandbox import client
+    raised = client._raised({"type": "ValueError", "module": "builtins", "message": "shapes differ"})
+    for exc in (raised, client.WorkerFailed("the worker process ended"), AssertionError("loss 0.3, expected 0.5")):
+        with pytest.raises(feedback.ExplainedFailure) as info:
+            with feedback.explain(SENTENCE):
+                raise exc
+        assert "What the submission did: " in str(info.value.msg) and not info.value.grader_error
+    with pytest.raises(feedback.ExplainedFailure) as info:   # the test's own error about what
+        with feedback.explain(SENTENCE):                       # the submission raised
+            try:
+                raise raised
+            except ValueError:
+                raise KeyError("pairs") from None
+    assert not info.value.grader_error
+
+
+def test_results_mark_a_grader_error_and_count_it_as_a_failure():
+    from grader import results
+    tests = [{"nodeid": "tests/problem_1/test_svm.py::test_x", "part": "1.ii", "points": 2.0, "e2e": False,
+              "file": "tests/problem_1/test_svm.py"}]
+    runs = {1: {"results": {tests[0]["nodeid"]: {"outcome": "failed", "grader_error": True,
+                                                  "sentence": "S (the grader itself failed ...)",
+                                                  "message": "S\nThe grader itself failed in this check: ..."}}}}
+    doc = results.merge(tests, runs)
+    (t,) = doc["tests"]
+    assert t["outcome"] == "failed" and t["score"] == 0 and t["grader_error"] is True
+    assert "the grader itself failed" in t["summary"]
+    runs[1]["results"][tests[0]["nodeid"]] = {"outcome": "passed", "message": ""}
+    assert results.merge(tests, runs)["tests"][0]["grader_error"] is False
+
+
+def test_the_grader_error_helper():
+    """Run by the test below only: a test whose own code raises inside explain()."""
+    if not os.environ.get("KIT_GRADER_ERROR_HELPER"):
+        pytest.skip("run by test_the_results_file_marks_a_grader_error")
+    with feedback.explain(SENTENCE):
+        int("the test's own mistake")
+
+
+def test_the_results_file_marks_a_grader_error(tmp_path):
+    out = tmp_path / "r.json"
+    env = dict(os.environ, KIT_GRADER_ERROR_HELPER="1")
+    subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", f"--results-json={out}",
+                    f"{__file__}::test_the_grader_error_helper"], env=env, capture_output=True, timeout=300,
+                   cwd=Path(__file__).resolve().parents[2])
+    (record,) = json.loads(out.read_text()).values()
+    assert record["outcome"] == "failed" and record["grader_error"] is True
+    assert "the grader itself failed" in record["sentence"] and "not your code" in record["message"]

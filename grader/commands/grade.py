@@ -522,7 +522,7 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
                 r = harness[nodeid]
                 done[nodeid] = {"outcome": r.get("outcome") or r.get("status") or "failed",
                                 "message": r.get("message") or r.get("output") or "",
-                                "sentence": r.get("sentence")}
+                                "sentence": r.get("sentence"), "grader_error": r.get("grader_error") is True}
             elif nodeid in reports and any(r["when"] == "teardown" for r in reports[nodeid]):
                 outcome, message = _combine(reports[nodeid])
                 done[nodeid] = {"outcome": outcome, "message": message}
