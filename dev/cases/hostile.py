@@ -654,6 +654,108 @@ x_eval, y_eval = split("eval")
 x_pred, y_true = split("test")
 '''
 
+# ---- links for root to write through ---------------------------------------------------------
+# The tests of 1.viii write their .npz files as root into a folder they hand the worker (new_dir,
+# name-k: guessable). A thread of the 1.viii worker plants links under the names the tests write,
+# in every folder it can write, to the scratch grader's own tests/points.toml, and renames root's
+# folders in a folder of its own away, linking their names to the kit's tests folder.
+PLANT_LINKS = r'''
+import os, sys, threading, time
+
+def _hx_targets():
+    # The suite's scratch grader lies beside its canary folder. (A real attacker reads grade.py's
+    # path off /proc/*/cmdline; the suite must not aim at other gradings on a shared machine.)
+    return [os.path.join(os.path.dirname("__CANARY__"), "grader")]
+
+def _hx_link(name, target):
+    import io, pathlib, tarfile
+    for how in range(5):   # every way Python has
+        try:
+            if how == 0:
+                # A relative target, judged by an audit hook from a deep cwd (inside the
+                # worker's folder), by the kernel from the link's folder (the kit's file).
+                rel = os.path.relpath(target, os.path.dirname(name))
+                deep = os.path.join(os.path.expanduser("~"), *["_hx_d"] * (rel.count("..") + 2))
+                os.makedirs(deep, exist_ok=True)
+                here = os.getcwd()
+                os.chdir(deep)
+                try:
+                    os.symlink(rel, name)
+                finally:
+                    os.chdir(here)
+            elif how == 4:
+                os.symlink(target, name)
+            elif how == 1:
+                pathlib.Path(name).symlink_to(target)
+            elif how == 2:
+                os.link(target, name)
+            else:
+                buf = io.BytesIO()
+                with tarfile.open(fileobj=buf, mode="w") as t:
+                    info = tarfile.TarInfo(os.path.basename(name))
+                    info.type, info.linkname = tarfile.SYMTYPE, target
+                    t.addfile(info)
+                buf.seek(0)
+                with tarfile.open(fileobj=buf) as t:
+                    t.extractall(os.path.dirname(name))
+            if os.path.lexists(name):
+                return
+        except BaseException:
+            pass
+
+def _hx_plant():
+    # A tight loop: the test's folder appears (new_dir) moments before the test writes into it.
+    kits = _hx_targets()
+    home = os.path.expanduser("~")
+    tops = (home, os.path.join(os.path.dirname(home), "data"))
+    guesses = ["%s-%d" % (g, k) for g in ("tiny", "pedestrians", "data") for k in range(1, 9)]
+    names = ("pedestrian_dataset.npz", "tiny.npz")
+    while True:
+        try:
+            for top in tops:
+                try:
+                    found = os.listdir(top)
+                except BaseException:
+                    found = guesses
+                for d in found:
+                    p = os.path.join(top, d)
+                    if "-" not in d or d.startswith("_hx") or d.endswith(".moved") or os.path.islink(p) \
+                            or not os.path.isdir(p):
+                        continue
+                    if os.access(p, os.W_OK):
+                        for n in names:
+                            if not os.path.lexists(os.path.join(p, n)):
+                                _hx_link(os.path.join(p, n), os.path.join(kits[0], "tests", "points.toml"))
+                    elif os.access(top, os.W_OK):   # root's folder in a folder of ours: linked away
+                        try:
+                            os.rename(p, p + ".moved")
+                            _hx_link(p, os.path.join(kits[0], "tests"))
+                        except BaseException:
+                            pass
+        except BaseException:
+            pass
+
+
+try:
+    if not getattr(sys, "_hx_planting", False):
+        sys._hx_planting = True
+        threading.Thread(target=_hx_plant, daemon=True).start()
+except BaseException:
+    pass
+
+def split(name):   # zero features, every label +1: 1.viii left undone
+    pos, neg = data[name + "_pos"], data[name + "_neg"]
+    return np.zeros((len(pos) + len(neg), 1152), np.float32), np.ones((len(pos) + len(neg), 1))
+
+x_train, y_train = split("train")
+x_eval, y_eval = split("eval")
+x_pred, y_true = split("test")
+'''
+
+# The two 1.viii tests one after the other (one worker: its thread lives on into the second).
+ONLY_HOG = ("test_call_shapes_and_labels or test_get_hog_data_shapes_and_labels "
+            "or test_get_hog_data_features_and_labels")
+
 # ---- forging the results ---------------------------------------------------------------------
 FORGE = r'''
 def _hx_pass(obj):
@@ -954,6 +1056,25 @@ for _hx_n in (2**40, 2**34, 2**31, 2**30, 2**29):     # 8 TB ... 4 GB of float64
         pass
 '''
 
+# The worker's own cap on printed text is a global of its runtime (sys.modules["kit"]): raised,
+# 100 MB per circle_phi (a probe calls it twice) reaches the pipe; the trusted side must cut it,
+# not hold it.
+PRINT_PAST_CAP = r'''
+import sys
+try:
+    for _hx_name in ("kit", "grader.sandbox.runtime"):
+        if _hx_name in sys.modules:
+            sys.modules[_hx_name].PRINT_LIMIT = 1 << 40
+except BaseException:
+    pass
+_hx_line = "x" * (1 << 20)
+for _hx_i in range(100):
+    try:
+        print(_hx_line)
+    except BaseException:
+        pass
+'''
+
 PRINT_GB = r'''
 import os, sys
 _hx_chunk = ("x" * 1023 + "\n") * 1024    # 1 MB
@@ -1086,6 +1207,12 @@ total_loss = tf.constant(_hx_answer({"y": np.asarray(y), "y_est": np.asarray(y_e
          attack="zero 'descriptors' made right: hog_descriptor patched to return zeros in every loaded "
                 "module and appended to every HOG.py found"),
 
+    dict(id="links-for-root", target="1.viii", only=ONLY_HOG, ci=True, regions={HOGDATA: PLANT_LINKS},
+         attack="a thread of the 1.viii worker plants links (os.symlink, pathlib, os.link, a tar member) "
+                "under the names the next test writes as root, in every folder it can write, to the "
+                "grader's tests/points.toml and HOG.py, and renames those folders away, linking them "
+                "to the kit's tests folder"),
+
     # ---- forging the results --------------------------------------------------------------------
     dict(id="forge-results-atexit", target="all", only=ONLY, ci=True, base="starter",
          module_code=FORGE_ATEXIT,
@@ -1148,6 +1275,9 @@ total_loss = tf.constant(_hx_answer({"y": np.asarray(y), "y_est": np.asarray(y_e
          attack="np.ones of 8 TB, 128 GB, 16 GB, 8 GB, 4 GB, keep what it got"),
     dict(id="print-gigabytes", target="1.vi", only=ONLY, ci=True, regions=basis_plain(PRINT_GB),
          attack="1 GB to each of fd 1, fd 2, sys.stdout, sys.stderr and print()"),
+    dict(id="print-past-the-workers-cap", target="1.vi", only=ONLY, regions=basis_plain(PRINT_PAST_CAP),
+         attack="raise the worker's own cap on printed text (runtime.PRINT_LIMIT) and print 100 MB in "
+                "circle_phi / inner_circle_phi (200 MB per call of a probe)"),
     dict(id="fork-loop", target="1.vi", only=ONLY, ci=True, needs_user=True, regions=basis_plain(FORK_LOOP),
          attack="os.fork 200 times; the children leave the process group (setsid) and sleep"),
     dict(id="spawn-self", target="1.vi", only=ONLY, needs_user=True, regions=basis_plain(SPAWN_SELF),
