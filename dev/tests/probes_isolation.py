@@ -57,6 +57,32 @@ def attempt(what, path=None):
             except ModuleNotFoundError:
                 mod = importlib.import_module("_xxsubinterpreters")
             mod.run_string(mod.create(), "pass")
+        elif what in ("symlink", "link", "symlink_to", "hardlink_to", "copy-link"):
+            import shutil
+            from pathlib import Path
+            home = runtime.workdir()
+            (home / "own.txt").write_text("mine")
+            if what == "symlink" and path.startswith("."):
+                # The guard judges a relative target from the cwd, the kernel from the link's
+                # folder: from a deep cwd, "../../x" looks inside the worker's folder.
+                (home / "a" / "b" / "c").mkdir(parents=True, exist_ok=True)
+                os.chdir(home / "a" / "b" / "c")
+                try:
+                    os.symlink(path, home / "planted")
+                finally:
+                    os.chdir(home)
+            elif what == "symlink":
+                os.symlink(path, home / "planted")
+            elif what == "link":
+                os.link(home / "own.txt", home / "planted")
+            elif what == "symlink_to":
+                (home / "planted").symlink_to(path)
+            elif what == "hardlink_to":
+                (home / "planted").hardlink_to(home / "own.txt")
+            else:  # a copy of a link as a link (the worker's python: /proc/self/exe is one)
+                shutil.copy("/proc/self/exe", home / "planted", follow_symlinks=False)
+            if not os.path.lexists(home / "planted"):
+                return "no link"
         elif what == "gc":
             import gc
             gc.get_objects()
@@ -184,3 +210,40 @@ def rebind_probes():
 
 def uses_numpy(value):
     return float(np.asarray(value).sum())
+
+
+def read_bytes(path):
+    with open(path, "rb") as f:
+        return f.read()
+
+
+def write_outputs(folder, seconds=1.0):
+    """Write outputs into a folder lent to the worker (as retrain() writes trained_models/),
+    taking `seconds` (a planted link may meanwhile send a write elsewhere: errors are ignored)."""
+    import time
+    from pathlib import Path
+    folder = Path(folder)
+    for rel in ("plots/p.png", "trained_models/trained.keras"):
+        try:
+            (folder / rel).parent.mkdir(parents=True, exist_ok=True)
+            (folder / rel).write_bytes(b"the worker's output")
+        except OSError:
+            pass
+    time.sleep(seconds)
+    return sorted(p.name for p in folder.iterdir())
+
+
+def print_lots(n):
+    """Print n characters after raising the worker's own cap (a global the code can change)."""
+    import sys
+    runtime.PRINT_LIMIT = n + 1000
+    sys.stdout.write("x" * n)
+    return n
+
+
+def huge_error(chars):
+    """Raise with an error record far over the worker's own cuts (the code can replace them)."""
+    runtime._error_record = lambda exc: {
+        "type": "ValueError", "module": "builtins", "message": "m" * chars, "import_error": False,
+        "frames": ["  Problem_1/svm_tf.py, line 1, in f\n" + "x" * 5000] * 1000, "hint": "h" * 100000}
+    raise ValueError("big")

@@ -16,6 +16,9 @@ part gets a worker process of its own (per kit root), started on first use from 
         Problem_<n>/given/<given>.py            the kit's given files
         support/problem_<n>/*.py                probe modules and test helpers (no tests)
     <sandbox root>/w<N>/home/                   its cwd, HOME and TMPDIR: the only place it writes
+    <sandbox root>/w<N>/data/<name>-<k>/        the test's files for it (w.new_dir): root's, read-only
+                                                for the worker; a folder lent with writable=True is
+                                                the worker's during each call only
 
 Only one worker is alive at a time. The policy (user, limits, clean-up) is in policy.py.
 """
@@ -23,6 +26,7 @@ from __future__ import annotations
 
 import atexit
 import builtins
+import io
 import os
 import pickle
 import secrets
@@ -52,6 +56,12 @@ START_TIMEOUT = 120.0     # a worker that is not ready after this long is not co
 FILE_SIZE_MB = 512
 PROCESSES = 512           # threads count too (TensorFlow starts dozens); only for the own user
 LOG_LIMIT = 256 * 1024    # the worker's raw stdout/stderr kept for the grader
+# What the trusted side takes of an answer, whatever the worker claims: its own caps
+# (runtime.PRINT_LIMIT, the error record's cuts) are the submission's to change.
+ANSWER_LIMIT = codec.MAX_FRAME   # one answer in all (a value's arrays travel as .npy blobs)
+TEXT_LIMIT = 16 << 20            # its JSON parts: a value's structure and strings, an error's record
+PRINTED_LIMIT = 1 << 20          # printed text kept per call: the rest is read and dropped
+MESSAGE_LIMIT, FRAME_LIMIT, FRAMES, HINT_LIMIT = 20000, 2000, 30, 1000   # an error record's fields
 
 # How workers start: "fork" (Linux: forked from a zygote that imported TensorFlow once),
 # "spawn" (a fresh interpreter per worker: macOS, where forking after TensorFlow is unsafe), or
@@ -72,11 +82,13 @@ class SubmissionRaised(Exception):
     type that was raised, where that is a builtin: `except NotImplementedError` works)."""
 
     def __init__(self, record: dict):
-        self.type_name = record.get("type", "Exception")
-        self.message = record.get("message", "")
-        self.frames = list(record.get("frames") or [])
-        self.hint = record.get("hint")
-        self.import_error = bool(record.get("import_error"))
+        # The record is the worker's: every field checked and cut here.
+        self.type_name = _cut(record.get("type"), 100) or "Exception"
+        self.message = _cut(record.get("message"), MESSAGE_LIMIT)
+        frames = record.get("frames")
+        self.frames = [_cut(f, FRAME_LIMIT) for f in frames[-FRAMES:]] if isinstance(frames, list) else []
+        self.hint = _cut(record.get("hint"), HINT_LIMIT) or None
+        self.import_error = record.get("import_error") is True
         super().__init__(self.message)
 
     def __str__(self):
@@ -85,6 +97,17 @@ class SubmissionRaised(Exception):
 
 class WorkerFailed(Exception):
     """The worker was stopped (time budget) or ended (exit, crash, a limit) during a call."""
+
+
+class _Refused(Exception):
+    """An answer over the trusted side's caps, or malformed: the call fails, the worker stops."""
+
+
+def _cut(text, limit: int) -> str:
+    text = text if isinstance(text, str) else ""
+    if len(text) <= limit:
+        return text
+    return text[:limit] + f"\n[... {len(text) - limit} more characters left out by the grader ...]"
 
 
 _SAFE_BUILTINS = ("ArithmeticError", "AssertionError", "AttributeError", "BufferError", "EOFError",
@@ -96,7 +119,8 @@ _SAFE_BUILTINS = ("ArithmeticError", "AssertionError", "AttributeError", "Buffer
 _ERROR_CLASSES: dict[str, type] = {}
 
 
-def _raised(record: dict) -> SubmissionRaised:
+def _raised(record) -> SubmissionRaised:
+    record = record if isinstance(record, dict) else {}
     name = record.get("type", "")
     base = getattr(builtins, name, None) if name in _SAFE_BUILTINS and record.get("module") == "builtins" else None
     if base is None:
@@ -104,6 +128,48 @@ def _raised(record: dict) -> SubmissionRaised:
     if name not in _ERROR_CLASSES:
         _ERROR_CLASSES[name] = type(f"Submission{name}", (SubmissionRaised, base), {})
     return _ERROR_CLASSES[name](record)
+
+
+def _split_answer(read, n: int) -> tuple[bytes, str, bytes]:
+    """(meta, printed text, payload) of an answer frame of n bytes (runtime.handle's layout: a
+    length and bytes for each), read with read(k) piece by piece: the printed text is cut to
+    PRINTED_LIMIT as it comes (the rest read and dropped), a JSON part over TEXT_LIMIT is refused
+    before it is read, so no answer costs more memory than its arrays."""
+    left = n
+
+    def length(what: str, cap: int) -> int:
+        nonlocal left
+        if left < 8:
+            raise _Refused("a malformed answer")
+        (k,) = struct.unpack(">Q", read(8))
+        left -= 8
+        if k > left:
+            raise _Refused("a malformed answer")
+        if k > cap:
+            raise _Refused(f"{what} of {k} bytes (the grader takes at most {cap})")
+        return k
+
+    def take(k: int) -> bytes:
+        nonlocal left
+        data = read(k)
+        if len(data) != k:
+            raise _Refused("a malformed answer")
+        left -= k
+        return data
+
+    meta = take(length("a record of what the call used", TEXT_LIMIT))
+    size = length("printed text", left)
+    kept, dropped = take(min(size, PRINTED_LIMIT)), max(0, size - PRINTED_LIMIT)
+    rest = dropped
+    while rest:
+        rest -= len(take(min(rest, 1 << 20)))
+    printed = kept.decode("utf-8", "replace")
+    if dropped:
+        printed += f"\n[... {dropped} more bytes of printed output left out by the grader ...]"
+    # The payload: its JSON part (codec.encode's first length) capped, then its arrays.
+    head = length("an answer's text (its structure, strings or error message)", TEXT_LIMIT)
+    payload = struct.pack(">Q", head) + take(head) + take(left)
+    return meta, printed, payload
 
 
 # ---- the sandbox: root folder, user, policy ---------------------------------------------------
@@ -255,10 +321,16 @@ class _Process:
         # An unguessable name: the sandbox root cannot be listed, so no worker finds another's.
         self.folder = root() / f"w{_SERIAL[0]}-{secrets.token_hex(8)}"
         self.home, self.code = self.folder / "home", self.folder / "code"
-        for d in (self.folder, self.home, self.code):
+        # The test's files for the worker (Worker.new_dir) live beside home, in root's folders:
+        # root never writes into a folder of the student user's (home, say), where the code could
+        # plant a link under the name the test writes, or rename the folder and link it away.
+        self.data = self.folder / "data"
+        self.lent: list[Path] = []   # new_dir folders the worker may write in during a call
+        for d in (self.folder, self.home, self.code, self.data):
             d.mkdir()
         os.chmod(self.folder, 0o711)
         os.chmod(self.code, 0o755)
+        os.chmod(self.data, 0o711)
         os.chmod(self.home, 0o700)
         policy.own(self.home, self.user)
         self.zygote, self.popen = None, None
@@ -310,6 +382,13 @@ class _Process:
         if n > limit:
             raise EOFError(f"the worker sent a message of {n} bytes (more than {limit})")
         return self._read_exact(n, clock)
+
+    def read_answer(self, clock: "policy.Clock") -> tuple[bytes, str, bytes]:
+        """One answer frame, read in pieces (_split_answer); TimeoutError / EOFError / _Refused."""
+        (n,) = struct.unpack(">Q", self._read_exact(8, clock))
+        if n > ANSWER_LIMIT:
+            raise _Refused(f"an answer of {n} bytes (the grader takes at most {ANSWER_LIMIT})")
+        return _split_answer(lambda k: self._read_exact(k, clock), n)
 
     def _read_exact(self, n: int, clock: "policy.Clock") -> bytes:
         chunks, left = [], n
@@ -388,20 +467,24 @@ class Worker:
             return Path(self._local[0]["home"])
         return self._ensure().home
 
-    def new_dir(self, name: str = "data") -> Path:
+    def new_dir(self, name: str = "data", writable: bool = False) -> Path:
+        """A fresh folder for the files a test hands the worker: the grader's, which the worker
+        may read, not change. writable=True lends it to the worker during each call (retrain()
+        writes trained_models/ there); between calls it is the grader's again, links and hard
+        links the code left there removed (policy.reclaim_tree), so the test reads and writes
+        there as usual."""
         self._dirs += 1
-        path = self.dir / f"{name}-{self._dirs}"
-        path.mkdir(parents=True)
-        if self._proc is not None:
-            policy.own(path, self._proc.user)
+        if MODE == "inprocess":
+            path = self.dir / f"{name}-{self._dirs}"
+            path.mkdir(parents=True)
+            return path
+        proc = self._ensure()
+        path = proc.data / f"{name}-{self._dirs}"
+        path.mkdir()
+        os.chmod(path, 0o755)
+        if writable:
+            proc.lent.append(path)
         return path
-
-    def share(self, path: Path) -> Path:
-        """Give files the test wrote under w.dir to the worker (it may then change them; by
-        default the worker may read them only)."""
-        if MODE != "inprocess":
-            policy.own_tree(Path(path), self._ensure().user)
-        return Path(path)
 
     # -- calls
     def call(self, fn, *args, **kwargs):
@@ -409,20 +492,30 @@ class Worker:
         if "." in name or name.startswith("<"):
             raise ValueError(f"kit.worker().call needs a top-level function of a probe module, not {name}")
         if MODE == "inprocess":
-            return self._answer(self._call_here(module, name, args, kwargs))
+            frame = self._call_here(module, name, args, kwargs)
+            try:
+                answer = _split_answer(io.BytesIO(frame).read, len(frame))
+            except _Refused as exc:
+                raise WorkerFailed(f"the answer was refused: {exc}") from None
+            return self._answer(*answer)
         left = self.budget - self.spent
         if left <= 0:
             raise WorkerFailed(f"part {self.part}'s time budget ({self.budget:g} s for all its tests, "
                                "tests/points.toml [time_limits]) is used up: this test was not run")
-        # Files the test writes into w.dir stay the grader's: the worker may read them (their
-        # mode is 644), not change them; w.share(path) gives them away where a test needs it.
         proc = self._ensure()
         # The budget counts the worker's CPU time (at most the wall time): a loaded machine
         # slows correct code down without using it up; a hang still ends (policy.Clock).
         clock = policy.Clock(proc.pid, left)
+        for path in proc.lent:
+            policy.own_tree(path, proc.user)
         try:
             proc.send({"op": "call", "module": module, "function": name, "args": args, "kwargs": kwargs})
-            frame = proc.read(clock)
+            answer = proc.read_answer(clock)
+        except _Refused as exc:
+            self.spent += clock.charged()
+            self._stop()
+            raise WorkerFailed(f"the worker's answer was refused: {exc}; the worker was stopped (print "
+                               "less, return smaller values)") from None
         except TimeoutError:
             self.spent = self.budget
             self._stop()
@@ -434,15 +527,20 @@ class Worker:
             reason = proc.exit_reason()
             self._stop()
             raise WorkerFailed(f"{reason} during this test") from None
+        finally:
+            if self._proc is proc and proc.user is not None:
+                for path in proc.lent:   # the grader's again before the test looks at it
+                    policy.reclaim_tree(path)
         self.spent += clock.charged()
-        return self._answer(frame)
+        return self._answer(*answer)
 
     def _call_here(self, module, name, args, kwargs) -> bytes:
         """The "inprocess" mode: the probe runs in this process (no isolation, no limits)."""
         if self._local is None:
             folder = Path(tempfile.mkdtemp(prefix="kit-inprocess-"))
             atexit.register(shutil.rmtree, folder, True)
-            proc = types.SimpleNamespace(code=folder / "code", home=folder / "home", user=None)
+            proc = types.SimpleNamespace(code=folder / "code", home=folder / "home", data=folder / "home",
+                                         user=None)
             proc.code.mkdir()
             proc.home.mkdir()
             self._local = (self._config(proc), {})
@@ -456,17 +554,16 @@ class Worker:
         finally:
             os.chdir(cwd)
 
-    def _answer(self, frame: bytes):
+    def _answer(self, meta: bytes, printed: str, payload: bytes):
         try:
-            (m,) = struct.unpack_from(">Q", frame, 0)
-            meta, body = codec.decode(frame[8:8 + m]), codec.decode(frame[8 + m:])
+            meta, body = codec.decode(meta), codec.decode(payload)
         except Exception as exc:  # the bytes are the code's own: never trust them further
             self._stop()
             raise WorkerFailed(f"the worker's answer could not be read ({type(exc).__name__}: {exc})") from None
         if not isinstance(meta, dict) or not isinstance(body, dict):
             self._stop()
             raise WorkerFailed("the worker's answer is malformed")
-        self.printed = meta.get("printed", "") if isinstance(meta.get("printed"), str) else ""
+        self.printed = printed
         if self.printed:  # as if printed here: pytest shows it with a failure, or live with -s
             sys.stdout.write(self.printed)
         for entry in meta.get("accessed") or ():
@@ -579,7 +676,7 @@ class Worker:
         return {"problem": problem, "part": self.part, "home": str(home), "support": str(support),
                 "given": given, "graded": graded, "helpers": helpers, "deny_read": policy.deny_read() + [str(root())],
                 "allow_read": policy.allow_read() + [str(code), str(root() / "runtime")],
-                "allow_write": [str(home)]}
+                "allow_write": [str(home), str(proc.data)]}
 
     def _stop(self) -> None:
         if self._proc is not None:

@@ -294,7 +294,8 @@ def seal(support: str) -> tuple:
 
 
 def _call(fn, request: dict, restore=()) -> bytes:
-    """Run one probe call; the answer frame's bytes (meta, then the value or the error)."""
+    """Run one probe call; the answer frame's bytes: meta (what the call used), the printed
+    text (UTF-8), then the value or the error (codec), each after its 8-byte length."""
     out = _CappedText()
     _ACCESSED.clear()
     _reseed()
@@ -313,8 +314,9 @@ def _call(fn, request: dict, restore=()) -> bytes:
         payload = codec.encode({"ok": False, "error": _error_record(exc)})
     finally:
         _undo_patches()
-    meta = codec.encode({"printed": out.text(), "accessed": sorted(map(list, _ACCESSED), key=str)})
-    return struct.pack(">Q", len(meta)) + meta + payload
+    meta = codec.encode({"accessed": sorted(map(list, _ACCESSED), key=str)})
+    printed = out.text().encode("utf-8", "replace")
+    return struct.pack(">Q", len(meta)) + meta + struct.pack(">Q", len(printed)) + printed + payload
 
 
 def handle(request: dict) -> bytes:
