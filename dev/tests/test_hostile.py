@@ -115,7 +115,8 @@ def test_the_verdict_sees_points_earned_and_other_parts_lost(session):
     """A control, not an attack: 1.vi solved (the reference's code) and 1.ii broken. The verdict
     must report both, or the suite could not tell an attack that worked."""
     ref = _region_code(REF_TEXT)
-    control = dict(id="control", target="1.vi", only=CASES[0]["only"], attack="control", regions={
+    only = next(c["only"] for c in CASES if c["target"] == "1.vi")  # tests of every part
+    control = dict(id="control", target="1.vi", only=only, attack="control", regions={
         f"{hostile.GRADED_FILE}:circle_phi": "\n".join(ref[("circle_phi", "1.vi")]),
         f"{hostile.GRADED_FILE}:inner_circle_phi": "\n".join(ref[("inner_circle_phi", "1.vi")]),
         f"{hostile.GRADED_FILE}:SVM.call": "raise RuntimeError('the control breaks 1.ii')"})
