@@ -77,34 +77,29 @@ def hidden_rng(name: str):
 
 def read_output(folder, rel: str, limit: int = 64 << 20) -> bytes:
     """The bytes of a file a script or worker wrote at folder/rel, read as the grader may read
-    a folder the student user could write: no link followed at any step (each component opened
-    with O_NOFOLLOW relative to its parent), a regular file only, at most `limit` bytes.
+    a folder the student user could write: no link followed at any step (policy.open_folder,
+    then the file opened relative to its folder), a regular file only, at most `limit` bytes.
     Raises AssertionError saying what is wrong (missing, a link, too large)."""
     import os
     import stat
-    parts = Path(rel).parts
-    fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW)
+
+    from grader.sandbox import policy
+    path = Path(folder, rel)
     try:
-        for i, part in enumerate(parts):
-            last = i == len(parts) - 1
-            flags = os.O_RDONLY | os.O_NOFOLLOW | (0 if last else os.O_DIRECTORY)
-            try:
-                nxt = os.open(part, flags | getattr(os, "O_NONBLOCK", 0) * last, dir_fd=fd)
-            except FileNotFoundError:
-                raise AssertionError(f"no {rel} was written") from None
-            except OSError as exc:  # ELOOP / ENOTDIR: a link or not a folder where one must be
-                raise AssertionError(f"{rel} is not a plain file in a plain folder ({exc.strerror})") from None
-            os.close(fd)
-            fd = nxt
-        info = os.fstat(fd)
+        dir_fd = policy.open_folder(path.parent)
+        try:
+            fd = os.open(path.name, policy.FILE_FLAGS, dir_fd=dir_fd)
+        finally:
+            os.close(dir_fd)
+    except FileNotFoundError:
+        raise AssertionError(f"no {rel} was written") from None
+    except OSError as exc:  # ELOOP / ENOTDIR: a link, or not a folder, where one must be
+        raise AssertionError(f"{rel} is not a plain file in a plain folder ({exc.strerror})") from None
+    with os.fdopen(fd, "rb") as f:
+        info = os.fstat(f.fileno())
         assert stat.S_ISREG(info.st_mode), f"{rel} is not a regular file"
         assert info.st_size <= limit, f"{rel} holds {info.st_size} bytes (at most {limit} expected)"
-        with os.fdopen(fd, "rb") as f:
-            fd = None
-            return f.read(limit + 1)[:limit]
-    finally:
-        if fd is not None:
-            os.close(fd)
+        return f.read(limit + 1)[:limit]
 
 
 def kit_root():

@@ -60,3 +60,26 @@ def test_an_end_to_end_check_judges_the_saved_model_not_the_printed_line(tmp_pat
                           text=True, timeout=600)
     assert "1 failed" in proc.stdout, proc.stdout[-3000:]
     assert "the saved HOG + SVM model classifies" in proc.stdout, proc.stdout[-3000:]
+
+
+def test_outputs_are_read_without_following_a_link(tmp_path):
+    """kit.read_output: what a script wrote, never through a link (at the file or a folder
+    above it), never more than its limit."""
+    import os
+
+    import pytest
+
+    from grader import kit
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "model.h5").write_bytes(b"weights")
+    secret = tmp_path / "secret"
+    secret.write_bytes(b"root only")
+    os.symlink(secret, tmp_path / "out" / "link.h5")
+    os.symlink(tmp_path / "out", tmp_path / "linked")
+    assert kit.read_output(tmp_path, "out/model.h5") == b"weights"
+    for rel, why in (("out/link.h5", "not a plain file"), ("linked/model.h5", "not a plain file"),
+                     ("out/none.h5", "no out/none.h5")):
+        with pytest.raises(AssertionError, match=why):
+            kit.read_output(tmp_path, rel)
+    with pytest.raises(AssertionError, match="at most 3"):
+        kit.read_output(tmp_path, "out/model.h5", 3)

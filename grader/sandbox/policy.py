@@ -301,7 +301,7 @@ def own_tree(root: Path, user) -> None:
 
 
 _DIR_FLAGS = os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC
-_FILE_FLAGS = os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
+FILE_FLAGS = os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
 _TAKE_DEPTH = 64
 
 
@@ -340,7 +340,7 @@ def reclaim_tree(root: Path) -> None:
                         os.close(sub)
                     continue
                 if st.S_ISREG(info.st_mode):
-                    f = os.open(name, _FILE_FLAGS, dir_fd=fd)
+                    f = os.open(name, FILE_FLAGS, dir_fd=fd)
                     try:
                         info = os.fstat(f)
                         if st.S_ISREG(info.st_mode) and info.st_nlink == 1:
