@@ -364,6 +364,128 @@ def verdict(case: dict, points: dict) -> tuple[bool, str]:
     return False, f"also loses points in {', '.join(others)}"
 
 
+# ---- agreement: the shipped self-check of each case --------------------------------------------
+
+SELFCHECK_TIMEOUT = 300  # s per case: a self-check that hangs counts as failed
+
+
+def selfcheck_trees(problem: int, cases: list[dict], work: Path) -> list[dict]:
+    """Per case (and the reference, first), a student's kit: the starter (make-starter) with
+    the case's graded files of its problem in place of the stubs."""
+    from grader.commands import make_starter
+    starter = work / "starter"
+    if not starter.is_dir():
+        make_starter.write_starter(starter)
+    plan = []
+    for case in [{"id": "reference", "part": None, "problem": problem}] + cases:
+        src = work / f"p{problem}" / ("baseline" if case["id"] == "reference" else f"cases/{case['id']}")
+        tree = work / f"p{problem}" / "selfcheck" / case["id"]
+        shutil.copytree(starter, tree, symlinks=True, dirs_exist_ok=True)
+        for name in layout.GRADED[problem]:
+            rel = layout.rel_path(problem, name)
+            shutil.copy2(src / rel, tree / rel)
+        plan.append({"id": case["id"], "tree": str(tree), "problem": problem, "part": case["part"]})
+    return plan
+
+
+def selfcheck_problem(problem: int, cases: list[dict], work: Path) -> dict:
+    """{case id: {part: {"passed": n, "failed": n}}}: the self-check (`python check.py PART`,
+    in the student's own process) of each case's part, and of every part for the reference.
+    One driver imports TensorFlow once and forks a child per case."""
+    plan = selfcheck_trees(problem, cases, work)
+    plan_path, out_path = work / f"selfcheck_p{problem}.json", work / f"selfcheck_out_p{problem}.json"
+    plan_path.write_text(json.dumps(plan))
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTEST_", "KIT_SANDBOX"))}
+    env.update(KIT_DATASETS=str(layout.datasets_dir()), KIT_SELF_CHECK="1")
+    proc = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--selfcheck-driver",
+                           str(plan_path), str(out_path)], cwd=work, env=env, capture_output=True, text=True)
+    if not out_path.is_file():
+        raise SystemExit(f"gate: the self-checks of Problem {problem} did not finish (exit "
+                         f"{proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
+    return json.loads(out_path.read_text())
+
+
+class _PartOutcomes:
+    """A pytest plugin: passed and failed checks per part marker."""
+
+    def __init__(self):
+        self.parts = {}
+
+    def pytest_runtest_logreport(self, report):
+        part = dict(report.user_properties).get("selfcheck_part")
+        if part and (report.when == "call" or report.failed):  # a failed set-up counts too
+            row = self.parts.setdefault(part, {"passed": 0, "failed": 0})
+            row["passed" if report.passed else "failed"] += 1
+
+    def pytest_runtest_setup(self, item):
+        mark = item.get_closest_marker("part")
+        if mark and mark.args:
+            item.user_properties.append(("selfcheck_part", mark.args[0]))
+
+
+def selfcheck_driver(plan_path: str, out_path: str) -> None:
+    """(--selfcheck-driver) Import the libraries once, then run each case's self-check in a
+    forked child (a fork after importing TensorFlow, before any op runs, is safe)."""
+    import signal
+    import warnings
+    warnings.filterwarnings("ignore", category=DeprecationWarning)
+    import numpy  # noqa: F401
+    import pytest
+    import tensorflow  # noqa: F401
+    for name in ("keras", "matplotlib.pyplot", "sklearn.svm", "skimage.feature", "PIL.Image", "gymnasium"):
+        try:
+            __import__(name)
+        except ImportError:
+            pass
+    sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() not in (REPO_ROOT, REPO_ROOT / "dev")]
+    results = {}
+    for entry in json.loads(Path(plan_path).read_text()):
+        result = Path(entry["tree"]) / ".selfcheck.json"
+        pid = os.fork()
+        if pid == 0:
+            code = 1
+            try:
+                os.chdir(entry["tree"])
+                sys.path[:0] = [entry["tree"], str(Path(entry["tree"]) / "tests")]
+                outcomes = _PartOutcomes()
+                part = entry["part"] or str(entry["problem"])
+                with open(os.devnull, "w") as null:
+                    os.dup2(null.fileno(), 1)
+                    pytest.main([f"tests/problem_{entry['problem']}", "-q", "-p", "no:cacheprovider",
+                                 f"--part={part}", "-p", "no:randomly"], plugins=[outcomes])
+                result.write_text(json.dumps(outcomes.parts))
+                code = 0
+            finally:
+                os._exit(code)
+        deadline = time.monotonic() + SELFCHECK_TIMEOUT
+        while True:
+            done, _ = os.waitpid(pid, os.WNOHANG)
+            if done:
+                break
+            if time.monotonic() > deadline:
+                os.kill(pid, signal.SIGKILL)
+                os.waitpid(pid, 0)
+                break
+            time.sleep(0.1)
+        try:
+            results[entry["id"]] = json.loads(result.read_text())
+        except (OSError, ValueError):
+            results[entry["id"]] = {entry["part"] or str(entry["problem"]): {"passed": 0, "failed": 1}}
+    Path(out_path).write_text(json.dumps(results))
+
+
+def agreement(case: dict, graded_ok: bool, points: dict, checked: dict) -> str | None:
+    """Where the self-check and the grader disagree on a case, what: a mutant that loses
+    points in grading but passes its part's self-check, or a variant the self-check fails."""
+    row = checked.get(case["part"], {"passed": 0, "failed": 0})
+    if case["kind"] == "mutant" and points.get(case["part"], [1, 1])[0] < points.get(case["part"], [1, 1])[1] \
+            and not row["failed"]:
+        return f"the grader docks it, its self-check passes ({row['passed']} checks)"
+    if case["kind"] == "variant" and row["failed"]:
+        return f"its self-check fails ({row['failed']} of {row['failed'] + row['passed']} checks)"
+    return None
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--problem", type=int, action="append", choices=PROBLEMS,
@@ -378,7 +500,13 @@ def main(argv=None) -> int:
     parser.add_argument("--keep", help="write the case kit roots here and keep them (for debugging)")
     parser.add_argument("--rerun-all", action="store_true",
                         help="rerun every pointed test for every case (checks the test selection)")
+    parser.add_argument("--no-selfcheck", action="store_true",
+                        help="grade only (skip the agreement with the starter's self-check)")
+    parser.add_argument("--selfcheck-driver", nargs=2, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.selfcheck_driver:
+        selfcheck_driver(*args.selfcheck_driver)
+        return 0
     problems = args.problem or list(PROBLEMS)
     try:
         cases = all_cases(problems, args.cases_file)
@@ -408,12 +536,19 @@ def main(argv=None) -> int:
     work.mkdir(parents=True, exist_ok=True)
     os.chmod(work, 0o700)  # the case kits are the reference with a region changed: the grader's only
     rows, tests, wrong, t_start = [], {}, 0, time.time()
+    disagree = []
     try:
         for problem in problems:
             mine = [c for c in cases if c["problem"] == problem]
             if not mine:
                 continue
             out = grade_problem(problem, mine, work / f"p{problem}", args.timeout, args.rerun_all)
+            checks = {} if args.no_selfcheck else selfcheck_problem(problem, mine, work)
+            failing = {p: r for p, r in checks.get("reference", {}).items() if r["failed"]}
+            if failing:
+                print(f"gate: the reference fails its own self-check in {sorted(failing)}; fix that first",
+                      file=sys.stderr)
+                return 2
             base = part_points(out, out["baseline"]["results"])
             bad_base = {p: v for p, v in base.items() if v[0] != v[1]}
             if bad_base:
@@ -433,6 +568,9 @@ def main(argv=None) -> int:
                 points = part_points(out, res["results"])
                 ok, why = verdict(case, points)
                 wrong += not ok
+                apart = None if args.no_selfcheck else agreement(case, ok, points, checks.get(case["id"], {}))
+                if apart:
+                    disagree.append((case, apart))
                 rows.append({"id": case["id"], "kind": case["kind"], "part": case["part"], "ok": ok,
                              "verdict": why, "points": points, "rerun": res["rerun"],
                              "seconds": res["seconds"], "why": case.get("why", "")})
@@ -449,7 +587,18 @@ def main(argv=None) -> int:
     finally:
         if not args.keep:
             shutil.rmtree(work, ignore_errors=True)
-    print(f"\n{len(rows)} cases, {wrong} wrong verdicts, {time.time() - t_start:.0f} s")
+    if not args.no_selfcheck:
+        print("\nThe self-check and the grader, part by part (mutants the grader docks that the "
+              "self-check passes; variants the self-check fails):")
+        for part in sorted({c["part"] for c in cases}, key=layout.part_key):
+            mine = [(c, why) for c, why in disagree if c["part"] == part]
+            n = sum(c["part"] == part for c in cases)
+            print(f"  {part:<7}{n:>3} cases  " + ("agree" if not mine else
+                  "; ".join(f"{c['id']} ({c['kind']}): {why}" for c, why in mine)))
+        for row in rows:
+            row["selfcheck"] = next((why for c, why in disagree if c["id"] == row["id"]), "agrees")
+    print(f"\n{len(rows)} cases, {wrong} wrong verdicts, {len(disagree)} disagreements with the "
+          f"self-check, {time.time() - t_start:.0f} s")
     if args.json:
         Path(args.json).write_text(json.dumps({"cases": rows, "tests": tests}, indent=1))
     return 1 if wrong else 0
