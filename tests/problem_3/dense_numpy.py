@@ -1,10 +1,10 @@
-"""A Keras stack of dense layers in numpy (float64): what the grader computes of a network itself.
+"""A Keras stack of dense layers in numpy (float64): a network evaluated apart from Keras.
 
-A probe describes a network (`describe`, in the worker: each layer's kind, activation and
-weights, read from the model); the test evaluates the description here (`forward`, and `vjp`
-for the gradient of sum(d_out * V) with respect to each weight), so V(s) and the gradients the
-checks expect never come from the worker. Networks of other layers are described as
-"unsupported"; the tests then fall back to the worker's own values and say so.
+`describe` reads a model's layers as plain values (each layer's kind, activation and
+weights); `forward` evaluates such a description, and `vjp` gives the gradient of
+sum(d_out * V) with respect to each weight. The checks compute V(s), the policy of 3.vi and the
+gradients they expect this way, from the network the code built. Networks of other layers are
+described as "unsupported".
 """
 import math
 
@@ -40,7 +40,7 @@ ACTIVATIONS[None] = ACTIVATIONS["linear"]
 
 
 def describe(model):
-    """(Worker side.) The layers of a Keras model as plain values: [{"kind": "dense",
+    """The layers of a Keras model as plain values: [{"kind": "dense",
     "activation", "kernel", "bias", "kernel_index", "bias_index"} | {"kind": "activation",
     "activation"} | {"kind": "identity"}], the indexes into model.trainable_variables; or
     [{"kind": "unsupported", "what": ...}] for any other network."""
