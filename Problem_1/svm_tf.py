@@ -26,6 +26,7 @@ import tensorflow as tf
 from utils import (DATASET_KEYS, STUB_RE, DataSetError, DataSetNotFound,  # noqa: F401
                    generate_data_basis, generate_data_lin, generate_data_non_lin, maybe_makedirs,
                    plot_results, read_pedestrian_dataset, shown, stub_error, toy_data)
+from utils import make_circles, make_moons  # noqa: F401  (regions may use what utils offers)
 
 # The handout's paths, relative to this Problem folder (not to the current directory).
 HERE = Path(__file__).resolve().parent

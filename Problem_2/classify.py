@@ -12,8 +12,9 @@ if __name__ == "__main__":
 import utils  # noqa: E402,F401  (first: it loads TensorFlow without its start-up notices)
 import numpy as np  # noqa: E402
 import tensorflow as tf  # noqa: E402,F401 (solutions use tf.*)
-from utils import (IMG_SIZE, LABELS, check_image_folder, image_generator, in_folder,  # noqa: E402
-                   load_trained_model, script_errors, untrained_note)
+from utils import (IMG_SHAPE, IMG_SIZE, LABELS, check_image_folder, decode_jpeg,  # noqa: E402,F401
+                   image_generator, in_folder, load_trained_model, maybe_makedirs, normalize_image,
+                   normalize_resize_image, resize_image, script_errors, untrained_note)
 
 PROBLEM_DIR = os.path.dirname(os.path.abspath(__file__))
 

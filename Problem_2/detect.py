@@ -23,10 +23,10 @@ import keras  # noqa: E402,F401
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import tensorflow as tf  # noqa: E402
-from utils import (IMG_SIZE, LABELS, InputError, check_image_file, decode_jpeg,  # noqa: E402,F401
-                   get_conv_model, get_logits_model, in_folder, load_trained_model,
-                   maybe_makedirs, normalize_image, normalize_resize_image, script_errors,
-                   untrained_note)
+from utils import (IMG_SHAPE, IMG_SIZE, LABELS, InputError, check_image_file,  # noqa: E402,F401
+                   decode_jpeg, get_conv_model, get_logits_model, image_generator, in_folder,
+                   load_trained_model, maybe_makedirs, normalize_image, normalize_resize_image,
+                   resize_image, script_errors, untrained_note)
 
 PROBLEM_DIR = os.path.dirname(os.path.abspath(__file__))
 DETECT_PLOT = "../plots/detect.png"

@@ -19,9 +19,10 @@ import utils  # noqa: E402,F401  (first: it loads TensorFlow without its start-u
 import keras  # noqa: E402
 import numpy as np  # noqa: E402
 import tensorflow as tf  # noqa: E402
-from utils import (BOTTLENECK_DIR, IMG_SIZE, LABELS, InputError,  # noqa: E402,F401
-                   bottleneck_cache_key, check_image_folder, create_base_model, image_generator,
-                   in_folder, write_graph)
+from utils import (BOTTLENECK_DIR, IMG_SHAPE, IMG_SIZE, LABELS, InputError,  # noqa: E402,F401
+                   bottleneck_cache_key, check_image_folder, create_base_model, decode_jpeg,
+                   image_generator, in_folder, maybe_makedirs, normalize_image,
+                   normalize_resize_image, resize_image, write_graph)
 
 BATCH_SIZE = 100
 lr = 0.01

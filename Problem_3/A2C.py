@@ -15,6 +15,7 @@ import os
 import sys
 
 import a2c_utils  # first: it loads TensorFlow without its start-up notices
+import matplotlib.pyplot as plt  # noqa: F401  (after a2c_utils: it picks the back end)
 import numpy as np
 import tensorflow as tf
 from a2c_utils import (ENV_ID, RENDER_CHOICES, ReplayBuffer, episode_line, gif_writer,  # noqa: F401
