@@ -17,6 +17,7 @@ that cannot be matched costs only that region's independence, never the whole fi
 from __future__ import annotations
 
 import ast
+import builtins
 import re
 from dataclasses import dataclass
 
@@ -211,13 +212,94 @@ def match(ref: list[Region], sub: list[Region]) -> tuple[dict[int, int], dict[in
     return pairs, why
 
 
+# ---- names a region reads and binds (which other regions a part's code needs) ----------------
+
+def _region_tree(lines: list[str], region: Region) -> ast.AST | None:
+    """A region's code parsed on its own (None where it does not parse alone)."""
+    body = lines[region.start + 1:region.end]
+    try:  # under an `if` at the region's own indent: continuation lines may sit anywhere
+        return ast.parse("if 1:\n" + "\n".join(body) + "\n") if region.indent else ast.parse("\n".join(body))
+    except SyntaxError:
+        return None
+
+
+def _bound(tree: ast.AST) -> set[str]:
+    """Every name the code binds, in any scope."""
+    names = set()
+    for n in ast.walk(tree):
+        if isinstance(n, ast.Name) and not isinstance(n.ctx, ast.Load):
+            names.add(n.id)
+        elif isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            names.add(n.name)
+        elif isinstance(n, (ast.Import, ast.ImportFrom)):
+            names |= {(a.asname or a.name).split(".")[0] for a in n.names}
+        elif isinstance(n, ast.arg):
+            names.add(n.arg)
+        elif isinstance(n, ast.ExceptHandler) and n.name:
+            names.add(n.name)
+        elif isinstance(n, (ast.Global, ast.Nonlocal)):
+            names |= set(n.names)
+        elif isinstance(n, (ast.MatchAs, ast.MatchStar)) and n.name:
+            names.add(n.name)
+    return names
+
+
+def _read(tree: ast.AST) -> set[str]:
+    """The names the code reads that it does not bind itself."""
+    return {n.id for n in ast.walk(tree) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Load)} - _bound(tree)
+
+
+def _sees(reader: Region, binder: Region) -> bool:
+    """Whether a name bound in `binder` can reach code in `reader` (same function, or an
+    enclosing one)."""
+    if reader.where is None or binder.where is None:
+        return True
+    return reader.where == binder.where or reader.where.startswith(binder.where + ".")
+
+
+def _own_needed(sub_text: str, sub_regions: list[Region], replace: dict, build) -> dict[int, set[str]]:
+    """{submission region index: names}: the regions of other parts the part's code needs as the
+    submission wrote them, because it reads a name that only they bind. Such a name is bound
+    nowhere in the spliced build (there it is a NameError) and by the submission's region in
+    the same function; what the needed region reads counts too, until nothing changes."""
+    sub_lines = source.lines(sub_text)
+    trees = {j: _region_tree(sub_lines, r) for j, r in enumerate(sub_regions)}
+    keep: dict[int, set[str]] = {}
+    while True:
+        try:
+            built = ast.parse(build({j: r for j, r in replace.items() if j not in keep}))
+        except SyntaxError:
+            return keep
+        missing = set()
+        for j, tree in trees.items():  # the code the build holds as submitted
+            if tree is not None and (j not in replace or j in keep):
+                missing |= {(name, j) for name in _read(tree)}
+        bound = _bound(built) | set(dir(builtins))
+        found = False
+        for j in sorted(replace):
+            if j in keep or trees[j] is None:
+                continue
+            names = {n for n, reader in missing if n not in bound and n in _bound(trees[j])
+                     and _sees(sub_regions[reader], sub_regions[j])}
+            if names:
+                keep[j] = names
+                found = True
+        if not found:
+            return keep
+
+
 def splice(sub_text: str, ref_text: str, part: str, filename: str = "<file>"):
     """The text a part's worker imports: the submission's `sub_text` with each region of
     another part replaced by the reference's (re-indented to the submission's indent).
 
+    Where the part's code reads a name that only the submission's own region of another part
+    binds (the reference's region does not: the spliced file would fail with a NameError), that
+    region stays the submission's, and a note says which and why.
+
     Returns (text, origin, notes): origin[i] is the submission's 1-based line number of line
     i + 1 of the text, or the label of the reference region it came from; notes name every
-    region of another part that could not be found (the submission's own code stays there)."""
+    region of another part that could not be found or was kept (the submission's own code
+    stays there)."""
     ref_regions = find_regions(ref_text, filename)
     sub_regions, problems = locate(sub_text)
     pairs, why = match(ref_regions, sub_regions)
@@ -229,6 +311,18 @@ def splice(sub_text: str, ref_text: str, part: str, filename: str = "<file>"):
     if notes and problems:
         notes.append(f"{filename}: " + "; ".join(problems))
     sub_lines, ref_lines = source.lines(sub_text), source.lines(ref_text)
+    keep = _own_needed(sub_text, sub_regions, replace,
+                       lambda rep: _build(sub_text, sub_lines, ref_lines, sub_regions, rep)[0])
+    for j, names in sorted(keep.items()):
+        r = replace.pop(j)
+        notes.append(f"{filename}: your {label} uses {', '.join(sorted(names))}, which only your own "
+                     f"{r.describe()} defines (the handout's region names it otherwise): {label} is "
+                     f"graded with your {r.label} there, so a mistake in it may cost {label} points too")
+    text, origin = _build(sub_text, sub_lines, ref_lines, sub_regions, replace)
+    return text, origin, notes
+
+
+def _build(sub_text, sub_lines, ref_lines, sub_regions, replace):
     out, origin, pos = [], [], 0
     for j in sorted(replace):
         s, r = sub_regions[j], replace[j]
@@ -240,7 +334,7 @@ def splice(sub_text: str, ref_text: str, part: str, filename: str = "<file>"):
         pos = s.end + 1
     out += sub_lines[pos:]
     origin += range(pos + 1, len(sub_lines) + 1)
-    return "\n".join(out) + ("\n" if sub_text.endswith("\n") else ""), origin, notes
+    return "\n".join(out) + ("\n" if sub_text.endswith("\n") else ""), origin
 
 
 # ---- the starter kit -------------------------------------------------------------------------

@@ -120,6 +120,37 @@ model = keras.Sequential([base_model, retrain_layer])
 model = keras.Sequential([base_model, keras.layers.Dense(3, name="classifier"),
                           keras.layers.Softmax()])
 '''}, why="a new, untrained Dense instead of the trained classifier"),
+    dict(id="p2-iii-build-img-shape", kind="variant", part="2.iii", regions={FULL: '''
+model = keras.Sequential([base_model, retrain_layer, retrain_activation])
+model.build((None,) + IMG_SHAPE)
+'''}, why="builds the full model on IMG_SHAPE, a module-level name of the original retrain.py"),
+
+    # ---- 2.iii with the student's own names from 2.ii (the reference's 2.ii lacks them) ---------
+    dict(id="p2-iii-own-activation-name", kind="variant", part="2.iii", regions={CLASSIFIER: '''
+bottleneck_x, bottleneck_y = next(iter(bottleneck_train_ds))
+retrain_input = keras.Input(shape=bottleneck_x.shape)
+retrain_layer = keras.layers.Dense(bottleneck_y.shape[-1], name="classifier")
+activation_layer = keras.layers.Softmax()
+retrain_model = keras.Model(retrain_input, activation_layer(retrain_layer(retrain_input)))
+loss = keras.losses.CategoricalCrossentropy()
+metric = keras.metrics.CategoricalAccuracy()
+''', FULL: '''
+model = keras.Sequential([base_model, retrain_layer, activation_layer])
+'''}, why="a real student's: 2.ii names the softmax activation_layer (the handout: retrain_activation) "
+       "and 2.iii uses that name; 2.iii is graded with the student's own 2.ii"),
+    dict(id="p2-ii-own-activation-name-wrong-loss", kind="mutant", part="2.ii", regions={CLASSIFIER: '''
+bottleneck_x, bottleneck_y = next(iter(bottleneck_train_ds))
+retrain_input = keras.Input(shape=bottleneck_x.shape)
+retrain_layer = keras.layers.Dense(bottleneck_y.shape[-1], name="classifier")
+activation_layer = keras.layers.Softmax()
+retrain_model = keras.Model(retrain_input, activation_layer(retrain_layer(retrain_input)))
+loss = keras.losses.CategoricalCrossentropy(from_logits=True)
+metric = keras.metrics.CategoricalAccuracy()
+''', FULL: '''
+model = keras.Sequential([base_model, retrain_layer, activation_layer])
+'''}, why="the same with a from_logits=True loss on the softmax output: 2.ii loses its points; a TA "
+       "gives 2.iii full marks, since it stacks the base, the trained classifier and its softmax "
+       "correctly, whatever loss trained it (2.iii is graded with the student's own 2.ii)"),
 
     # ---- 2.vi classify ---------------------------------------------------------------------------
     dict(id="p2-vi-evaluate-predict", kind="variant", part="2.vi", regions={CLASSIFY: '''

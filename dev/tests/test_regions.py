@@ -188,3 +188,67 @@ def test_a_file_with_odd_line_breaks_in_comments_gets_full_marks(tmp_path):
     tests = [t for t in json.loads(out.read_text()).values() if t["part"] == "1.vi"]
     assert len(tests) >= 4, proc.stdout[-3000:]
     assert all(t["outcome"] == "passed" for t in tests), [t["message"] for t in tests if t["outcome"] != "passed"]
+
+
+# ---- a part's code that needs the submission's own other region --------------------------------
+
+R2 = "Problem_2/retrain.py"
+
+
+def own_names(ii: str, iii: str, comments: bool = True) -> str:
+    text = gate.apply_regions({R2: ref(R2)}, {R2 + ":retrain@2.ii": ii, R2 + ":retrain@2.iii": iii})[R2]
+    return text if comments else gate.strip_region_comments(text, R2)
+
+
+II_OWN = '''
+bottleneck_x, bottleneck_y = next(iter(bottleneck_train_ds))
+retrain_input = keras.Input(shape=bottleneck_x.shape)
+retrain_layer = keras.layers.Dense(bottleneck_y.shape[-1], name="classifier")
+activation_layer = keras.layers.Softmax()
+retrain_model = keras.Model(retrain_input, activation_layer(retrain_layer(retrain_input)))
+loss = keras.losses.CategoricalCrossentropy()
+metric = keras.metrics.CategoricalAccuracy()
+'''
+
+
+def bound_names(text: str) -> set:
+    import ast
+    return {n.id for n in ast.walk(ast.parse(text)) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)}
+
+
+@pytest.mark.parametrize("comments", [True, False])
+def test_a_name_only_the_submissions_other_region_binds_keeps_that_region(comments):
+    sub = own_names(II_OWN, "model = keras.Sequential([base_model, retrain_layer, activation_layer])\n",
+                    comments)
+    spliced, origin, notes = regions.splice(sub, ref(R2), "2.iii", R2)
+    assert "activation_layer" in bound_names(spliced)
+    assert "Problem 2 (ii)" not in origin  # no line of the reference's 2.ii
+    assert len(notes) == 1 and "activation_layer" in notes[0] and "Problem 2 (ii)" in notes[0], notes
+    compile(spliced, R2, "exec")
+
+
+def test_names_the_reference_binds_too_keep_the_reference():
+    """2.iii reads only names the handout's 2.ii binds: a mistake in the student's 2.ii stays out."""
+    sub = own_names(II_OWN.replace("Softmax()", "ReLU()") + "extra = 1\n",
+                    "model = keras.Sequential([base_model, retrain_model])\n")
+    spliced, origin, notes = regions.splice(sub, ref(R2), "2.iii", R2)
+    assert not notes and "ReLU" not in spliced and "Problem 2 (ii)" in origin
+
+
+def test_a_name_bound_outside_the_regions_needs_no_region():
+    sub = own_names(II_OWN, "model = keras.Sequential([base_model, retrain_layer, activation_layer])\n")
+    sub = sub.replace("BATCH_SIZE = 100\n", "BATCH_SIZE = 100\nactivation_layer = None\n")
+    spliced, origin, notes = regions.splice(sub, ref(R2), "2.iii", R2)
+    assert not notes and "Problem 2 (ii)" in origin
+
+
+def test_a_name_bound_in_another_function_does_not_keep_its_region():
+    """`phi2`, bound in 1.vi's circle_phi, cannot reach 1.ii's code: the reference stays there."""
+    rel = "Problem_1/svm_tf.py"
+    sub = gate.apply_regions({rel: ref(rel)}, {rel + ":circle_phi": "phi2 = 1\nphi = x\n"})[rel]
+    r = next(r for r in regions.find_regions(sub, rel) if r.label == "Problem 1 (ii)")
+    lines = source.lines(sub)
+    lines.insert(r.start + 1, r.indent + "unused = phi2")
+    sub = "\n".join(lines) + "\n"
+    spliced, origin, notes = regions.splice(sub, ref(rel), "1.ii", rel)
+    assert not notes and "phi2 = 1" not in spliced
