@@ -91,7 +91,7 @@ def retrain(image_dir, weights="imagenet", steps=STEPS):
     # Repeated before batching: every batch holds BATCH_SIZE vectors (utils.PerBatchScalars).
     train_batches = bottleneck_train_ds.shuffle(10000).repeat().batch(BATCH_SIZE)
     print(f"Done generating Bottleneck Dataset ({num_train} images)")
-    base_model.summary()
+    utils.summarize_base_model(base_model, LOG_DIR)  # in full: retrain_logs/base_model_summary.txt
 
     ######### Your code starts here #########
     # Problem 2 (ii): create a linear classifier which takes the bottleneck data as input.
@@ -147,7 +147,9 @@ def main(argv=None):
         if weights not in (None, "imagenet") and not os.path.isfile(weights):
             raise InputError(f"weights file not found: {flags.weights}")
         image_dir = os.path.abspath(image_dir)  # before changing folders
-        with in_folder(PROBLEM_DIR):
+        # Parts (ii) and (iii) run first on a stand-in bottleneck set (seconds): a mistake there
+        # ends the script naming its part, before the extraction and the training (minutes).
+        with in_folder(PROBLEM_DIR), utils.parts_rehearsed(globals()):
             retrain(image_dir, weights=weights, steps=flags.steps)
 
 

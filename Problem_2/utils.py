@@ -613,6 +613,143 @@ def write_graph(model, log_dir="retrain_logs"):
     context.context().disable_graph_collection()
 
 
+SUMMARY_FILE = "base_model_summary.txt"
+
+
+def summarize_base_model(model, log_dir="retrain_logs", last=2):
+    """model.summary() in full to log_dir/base_model_summary.txt (Inception-v3: some 900 lines)
+    and, printed, its header, its `last` layers (for Inception-v3: the last convolution block,
+    mixed10, and the pooling that turns it into the bottleneck vector) and its parameter counts."""
+    lines = []
+    old_columns = os.environ.get("COLUMNS")
+    os.environ["COLUMNS"] = "160"  # wide enough for every column, terminal or not
+    try:
+        model.summary(print_fn=lambda text, line_break=True: lines.extend(text.splitlines()))
+    finally:
+        if old_columns is None:
+            os.environ.pop("COLUMNS", None)
+        else:
+            os.environ["COLUMNS"] = old_columns
+    os.makedirs(log_dir, exist_ok=True)
+    path = os.path.join(log_dir, SUMMARY_FILE)
+    with open(path, "w", encoding="utf-8") as f:
+        f.write("\n".join(lines) + "\n")
+    rows = [ln for ln in lines if ln.strip(" \u2502")]  # no rows of empty cells
+    seps = [i for i, ln in enumerate(rows) if ln.startswith(("\u251c", "\u2521"))]  # between layers
+    foot = next((i for i, ln in enumerate(rows) if ln.startswith("\u2514")), len(rows) - 1)
+    cut = seps[-last] if len(seps) >= last else 0
+    head = rows[:next((i for i, ln in enumerate(rows) if ln.startswith("\u2521")), 0) + 1]
+    print("\n".join(head + [f"  ... (all {len(seps) + 1} layers: {path})"] + rows[cut + 1:foot + 1]
+                    + rows[foot + 1:]))
+
+
+class _Rehearsed(Exception):
+    """The rehearsal of retrain() reached its end."""
+
+
+def _hint(exc):
+    """The Keras 3 hint of tests/hints.py (shipped beside Problem_2) for exc, if any."""
+    import importlib.util
+
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tests", "hints.py")
+    if not os.path.isfile(path):
+        return None
+    spec = importlib.util.spec_from_file_location("_p2_hints", path)
+    hints = importlib.util.module_from_spec(spec)
+    try:
+        spec.loader.exec_module(hints)
+        return hints.hint_for(hints.error_chain(exc))
+    except Exception:  # the hint is a courtesy: never in the way of the error itself
+        return None
+
+
+def _frame_in(exc, filename):
+    """'retrain.py, line N: code' of the innermost frame of exc in filename, or None."""
+    import traceback
+
+    frames = [f for f in traceback.extract_tb(exc.__traceback__)
+              if os.path.abspath(f.filename) == os.path.abspath(filename)]
+    return f"{os.path.basename(filename)}, line {frames[-1].lineno}: {frames[-1].line}" if frames else None
+
+
+@contextlib.contextmanager
+def parts_rehearsed(namespace):
+    """Around retrain.py's call of retrain(): once it has built the base model, retrain() first
+    runs on a stand-in bottleneck set (one zero vector per label), without training and saving
+    nothing, and the full model it builds classifies one blank image. Parts (ii) and (iii) so
+    run in seconds, and a mistake there ends the script naming its part, before the bottleneck
+    extraction and the training (minutes). The base model is built once, for both runs.
+
+    namespace: retrain.py's globals() (what retrain() looks its helpers up in)."""
+    real_create = namespace["create_base_model"]
+
+    def create_then_rehearse(weights="imagenet"):
+        base = real_create(weights)
+        _rehearse(namespace, base, weights)
+        return base
+
+    namespace["create_base_model"] = create_then_rehearse
+    try:
+        yield
+    finally:
+        namespace["create_base_model"] = real_create
+
+
+def _rehearse(namespace, base, weights):
+    import io
+
+    n = len(LABELS)
+    size = base.output.shape[-1]
+    x, y = np.zeros((n, size), np.float32), np.eye(n, dtype=np.float32)
+    stand_in = tf.data.Dataset.from_tensor_slices((x, y))
+    part = ["Problem 2 (ii)"]
+
+    def fit(retrain_model, loss, metric, train_batches, steps):
+        retrain_model.compile(optimizer=keras.optimizers.SGD(learning_rate=0.0), loss=loss, metrics=[metric])
+        retrain_model.train_on_batch(x, y)  # the loss and metric fit what the model outputs
+        part[0] = "Problem 2 (iii)"
+
+    def check_full_model(model, log_dir=None):
+        out = model(np.zeros((1, *IMG_SHAPE), np.float32), training=False)
+        shape = tuple(getattr(out, "shape", ()))
+        if shape != (1, n):
+            raise ValueError(f"the full model gives an output of shape {shape} for one image, "
+                             f"not (1, {n}): one score per label of {LABELS}")
+        raise _Rehearsed
+
+    patches = {"create_base_model": lambda weights=None: base,
+               "cached_bottleneck_dataset": lambda *args, **kwargs: (stand_in, n),
+               "fit_classifier": fit, "write_graph": check_full_model}
+    saved = {k: namespace[k] for k in patches}
+    namespace.update(patches)
+    try:  # what retrain() prints here would read as if it extracted and trained: kept out
+        with contextlib.redirect_stdout(io.StringIO()):
+            namespace["retrain"]("", weights=weights, steps=1)
+    except _Rehearsed:
+        return
+    except NotImplementedError as exc:
+        if STUB_RE.search(str(exc)):
+            return  # a part still to do: the real run names the first one, in the handout's order
+        _rehearsal_failed(exc, part[0], namespace)
+    except Exception as exc:
+        _rehearsal_failed(exc, part[0], namespace)
+    finally:
+        namespace.update(saved)
+
+
+def _rehearsal_failed(exc, part, namespace):
+    out = [f"retrain.py: {part} failed on a stand-in bottleneck set (checked before the bottleneck "
+           "extraction and the training):",
+           f"    {type(exc).__name__}: {str(exc).strip()}"]
+    where = _frame_in(exc, namespace.get("__file__", ""))
+    if where:
+        out.append(f"  at {where}")
+    hint = _hint(exc)
+    if hint:
+        out.append(f"  {hint}")
+    raise SystemExit("\n".join(out)) from None
+
+
 def save_full_model(model, weights, image_dir, steps, log_dir="retrain_logs", path=MODEL_PATH):
     """Save the full model to path and, beside it, what it was trained from (model_info_path:
     classify.py and detect.py read it, see untrained_note)."""

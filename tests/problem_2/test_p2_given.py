@@ -693,3 +693,79 @@ def test_a_second_graph_in_one_process_holds_only_its_own_trace(tmp_path):
     retrain.write_graph(model, str(tmp_path / "second"))
     first, second = traced_graphs(tmp_path / "first"), traced_graphs(tmp_path / "second")
     assert first == second == [1], f"function graphs per trace: first {first}, second {second}"
+
+
+# ---- retrain.py: parts (ii) and (iii) checked first; the base model's summary -------------------
+
+def with_retrain_regions(text, bodies):
+    """retrain.py's text with the code of its regions replaced, in file order: get_bottleneck_dataset's
+    (i), then retrain()'s (ii) and (iii); bodies[k] is None to keep region k. None where the
+    file does not hold those three regions."""
+    start, end = "######### Your code starts here #########", "######### Your code ends here #########"
+    lines, out, k, inside = text.splitlines(), [], 0, False
+    for line in lines:
+        if line.strip() == start:
+            inside, indent = True, line[: len(line) - len(line.lstrip())]
+            out.append(line)
+            if k < len(bodies) and bodies[k] is not None:
+                out += [indent + ln for ln in bodies[k].strip("\n").splitlines()]
+        elif line.strip() == end:
+            inside, k = False, k + 1
+            out.append(line)
+        elif not inside or k >= len(bodies) or bodies[k] is None:
+            out.append(line)
+    return "\n".join(out) + "\n" if k == 3 else None
+
+
+OWN_CLASSIFIER = '''
+x0, y0 = next(iter(bottleneck_train_ds))
+retrain_input = keras.Input(shape=(int(x0.shape[-1]),))
+retrain_layer = keras.layers.Dense(int(y0.shape[-1]), name="classifier")
+retrain_activation = keras.layers.Activation("softmax")
+retrain_model = keras.Model(retrain_input, retrain_activation(retrain_layer(retrain_input)))
+loss, metric = "categorical_crossentropy", "categorical_accuracy"
+'''
+
+
+@pytest.mark.timeout(300)
+def test_a_mistake_in_the_full_model_stops_retrain_before_extraction_and_training(tmp_path):
+    """A Keras 2 habit in part (iii), a keras.Input inside the Sequential, ends `python retrain.py
+    --weights none` naming Problem 2 (iii) with the Keras 3 way, before any bottleneck vector is
+    extracted and before any training step."""
+    import shutil
+
+    from kit import REPO_ROOT
+
+    workdir = make_problem_dir(tmp_path, 2)
+    (tmp_path / "tests").mkdir()
+    shutil.copy2(REPO_ROOT / "tests" / "hints.py", tmp_path / "tests" / "hints.py")
+    text = with_retrain_regions((workdir / "retrain.py").read_text(encoding="utf-8"), [None, OWN_CLASSIFIER, (
+        "model = keras.Sequential([base_model, keras.Input(shape=(2048,)), retrain_layer, "
+        "retrain_activation])\n")])
+    if text is None or "parts_rehearsed" not in text:
+        pytest.skip("retrain.py holds an earlier kit's given code (or lost a region's markers)")
+    (workdir / "retrain.py").write_text(text, encoding="utf-8")
+    make_class_folders(workdir / "datasets" / "train", per_class=(1, 1, 1), size=(40, 56))
+    result = run_script(workdir, ["retrain.py", "--weights", "none", "--steps", "2"], timeout=240)
+    assert result.returncode != 0, result.stdout[-2000:]
+    assert "Problem 2 (iii)" in result.stderr and "Keras 3 way" in result.stderr, result.stderr[-2000:]
+    assert "Traceback" not in result.stderr, result.stderr[-2000:]
+    assert not (workdir / "bottlenecks").exists(), "bottleneck vectors were extracted before the check"
+    assert "/step" not in result.stdout and "Generating Bottleneck" not in result.stdout, result.stdout[-2000:]
+
+
+def test_base_model_summary_goes_to_a_file_and_a_short_form_is_printed(tmp_path, capsys):
+    keras = pytest.importorskip("keras")
+    inputs = keras.Input(shape=(4,))
+    x = inputs
+    for k in range(40):
+        x = keras.layers.Dense(4, name=f"block{k}")(x)
+    x = keras.layers.Dense(7, name="last_pooling")(x)
+    model = keras.Model(inputs, x)
+    utils.summarize_base_model(model, str(tmp_path / "logs"))
+    printed = capsys.readouterr().out
+    full = (tmp_path / "logs" / "base_model_summary.txt").read_text(encoding="utf-8")
+    assert all(f"block{k} (Dense)" in full for k in range(40)) and "Total params" in full
+    assert "last_pooling" in printed and "block39" in printed and "block0 " not in printed
+    assert f"{model.count_params():,}" in printed and "base_model_summary.txt" in printed
+    assert len(printed.splitlines()) < 25
