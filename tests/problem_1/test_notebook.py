@@ -85,3 +85,29 @@ def test_notebook_runs_before_and_after_training(tmp_path, monkeypatch):
     assert "Loaded the trained SVM" in text and "576 positive, 576 negative" in text
     assert "2 of 6 test images misclassified" in text
     assert figures >= 4, "data set, HOG, SVM-weighted HOG and misclassified images"
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(400)
+def test_nbconvert_execute_without_a_display_never_waits_on_widgets(tmp_path):
+    """`jupyter nbconvert --execute hog_visualization.ipynb` on a machine without a display and
+    without HOG_NO_WIDGETS: no front end would draw the sliders, so the notebook turns them off
+    by itself and runs to its end."""
+    import subprocess
+    import sys
+
+    import kit
+
+    problem = make_problem_dir(tmp_path, 1)
+    write_tiny_dataset(problem / "pedestrian_dataset.npz")
+    env = kit.script_env()
+    env.pop("HOG_NO_WIDGETS", None)
+    env.pop("HOG_DATA", None)
+    result = subprocess.run(
+        [sys.executable, "-m", "nbconvert", "--to", "notebook", "--execute", "--output", "ran.ipynb",
+         "--ExecutePreprocessor.timeout=300", "hog_visualization.ipynb"],
+        cwd=problem, env=env, capture_output=True, text=True, timeout=380)
+    assert result.returncode == 0, result.stderr[-3000:]
+    text, figures = text_of(nbformat.read(problem / "ran.ipynb", as_version=4))
+    assert "Sliders off" in text and "no live notebook" in text
+    assert figures >= 2, "the static cells draw the data set and its HOG"
