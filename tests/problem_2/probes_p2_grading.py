@@ -11,7 +11,7 @@ import numpy as np
 
 from grader.sandbox import runtime
 from problem_2.p2_support import IMG_SIZE, colour_base, tiny_base
-from problem_2.probes_p2 import weight_sum
+from problem_2.probes_p2 import find_classifier, run_retrain, weight_sum
 
 LAYOUTS = ("Sequential([base, classifier, softmax])", "Sequential([base, retrain_model])",
            "Sequential([base, classifier with softmax activation])")
@@ -45,19 +45,6 @@ def full_model(base, kernel, bias, layout=LAYOUTS[0]):
     return model
 
 
-def find_classifier(model):
-    import keras
-
-    for layer in model.layers:
-        if layer.name == "classifier":
-            return layer
-        if isinstance(layer, keras.Model):
-            found = find_classifier(layer)
-            if found is not None:
-                return found
-    return None
-
-
 def colour_classifier():
     """An image classifier on the mean colour, compiled as retrain.py saves the full model."""
     import keras
@@ -80,47 +67,6 @@ def bottleneck_pairs(folder, batch_size):
 
 
 # ---- (ii), (iii): retrain() on a synthetic bottleneck set ---------------------------------
-
-class _StopAfterFit(Exception):
-    pass
-
-
-def run_retrain(retrain, folder, x, y, steps, stop_after_fit, train=True):
-    """Run retrain() of module `retrain` in `folder` on the bottleneck set (x, y) with
-    tiny_base() as the base network; returns what fit_classifier got and the base."""
-    import tensorflow as tf
-
-    base = tiny_base()
-    seen = {}
-    real_fit = retrain.fit_classifier
-
-    def fake_fit(retrain_model, loss, metric, train_batches, steps):
-        seen.update(retrain_model=retrain_model, loss=loss, metric=metric)
-        if train:
-            real_fit(retrain_model, loss, metric, train_batches, steps)
-        if stop_after_fit:
-            raise _StopAfterFit
-
-    def bottlenecks(model, *args, **kwargs):
-        return tf.data.Dataset.from_tensor_slices((x, y)), len(x)
-
-    runtime.patch(retrain, "create_base_model", lambda weights=None: base)
-    runtime.patch(retrain, "get_bottleneck_dataset", bottlenecks)
-    if hasattr(retrain, "cached_bottleneck_dataset"):  # the given cache around part (i)
-        runtime.patch(retrain, "cached_bottleneck_dataset", bottlenecks)
-    runtime.patch(retrain, "fit_classifier", fake_fit)
-    runtime.patch(retrain, "write_graph", lambda model, log_dir=None: None)  # not graded
-    runtime.patch(retrain, "STEPS", steps)
-    cwd = os.getcwd()
-    os.chdir(folder)  # retrain() writes trained_models/ and retrain_logs/ here
-    try:
-        retrain.retrain("datasets/train", weights=None, steps=steps)
-    except _StopAfterFit:
-        pass
-    finally:
-        os.chdir(cwd)
-    return seen, base
-
 
 def head_facts(model, x):
     """The classifier layer's facts and the model's output on x."""

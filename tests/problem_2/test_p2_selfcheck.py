@@ -14,7 +14,9 @@ import pytest
 import kit
 from kit import explain
 from problem_2 import probes_p2
-from problem_2.p2_support import RED, is_probability, make_class_folders, noise_image, write_image
+from problem_2.p2_support import (BOTTLENECK, GREY, IMG_SIZE, K, RED, as_log_scores, colour_base,
+                                  is_probability, make_class_folders, noise_image,
+                                  read_normalised, smooth_image, tiny_base, write_image)
 
 tf = pytest.importorskip("tensorflow")
 keras = pytest.importorskip("keras")
@@ -58,5 +60,266 @@ def test_brute_force_gives_probabilities_per_window():
         w = kit.part("2.vii")
         path = write_image(w.new_dir("image") / "img.jpg", noise_image(90, 150))
         out = np.asarray(w.call(probes_p2.brute_force_mean_colour, path, 3, 5))
-        assert out.shape == (3, 5, 3), "shape (nH, nW, 3)"
-        assert is_probability(out), "class probabilities for each window"
+        assert out.shape == (3, 5, 3), f"nH=3, nW=5: shape {out.shape}, expected (3, 5, 3)"
+        assert is_probability(out), (
+            f"each window's entry must be class probabilities (>= 0, summing to 1); the sums "
+            f"range {out.sum(-1).min():.4f}..{out.sum(-1).max():.4f}, min {out.min():.4f}")
+
+
+@pytest.mark.part("2.vii", points=1)
+def test_brute_force_windows_are_normalised_like_the_training_images():
+    with explain("Problem 2 (vii): each window must be resized to the network input and "
+                 "normalised as the training images are (normalize_resize_image: x / 127.5 - 1) "
+                 "before the model classifies it."):
+        # One flat colour: every window, padded and resized any way, is that colour, so the
+        # interior windows' probabilities are those of the whole image, computed here.
+        w = kit.part("2.vii")
+        path = write_image(w.new_dir("image") / "flat.jpg", np.full((100, 150, 3), (200, 90, 40), np.uint8))
+        kernel, bias = random_head(seed=3)
+        out = np.asarray(w.call(probes_p2.brute_force, path, kernel, bias, 5, 5), np.float64)
+        assert out.shape == (5, 5, 3), f"nH=5, nW=5: shape {out.shape}, expected (5, 5, 3)"
+        want = softmax(pooled_scores(tiny_base(), path, kernel, bias))
+        inner = out[1:4, 1:4].reshape(-1, 3)  # windows that no padding up to a window clips
+        worst = int(np.abs(inner - want).max(axis=1).argmax())
+        assert np.allclose(inner, want, atol=1e-3), (
+            f"on an image of one colour every window must get the image's probabilities "
+            f"{np.round(want, 4).tolist()}; an inner window got {np.round(inner[worst], 4).tolist()} "
+            "(raw 0-255 pixels, or / 255, or scores instead of probabilities?)")
+
+
+@pytest.mark.part("2.vii", points=1)
+def test_brute_force_window_order_is_rows_then_columns():
+    with explain("Problem 2 (vii): entry (i, j) must be the window in row i (from the top) and "
+                 "column j (from the left) of the nH x nW grid."):
+        w = kit.part("2.vii")
+        cell = (2, 4)
+        path = write_image(w.new_dir("image") / "red.jpg",
+                           grey_image_with(250, 350, (5, 7), cell), quality=100)
+        out = np.asarray(w.call(probes_p2.brute_force_mean_colour, path, 5, 7), np.float64)
+        assert out.shape == (5, 7, 3), f"nH=5, nW=7: shape {out.shape}, expected (5, 7, 3)"
+        cat = out[:, :, 0]
+        top = tuple(int(v) for v in np.unravel_index(cat.argmax(), cat.shape))
+        # Padded by up to a whole window, a neighbour may see as much red: a tie is fine, a
+        # window two cells away sees none.
+        far = max(cat[a, b] for a in range(5) for b in range(7)
+                  if max(abs(a - cell[0]), abs(b - cell[1])) >= 2)
+        assert cat[cell] >= cat.max() - 0.02 and far < cat[cell] - 0.2, (
+            f"a red (cat) patch fills window (row {cell[0]}, column {cell[1]}) of a 5 x 7 grid; "
+            f"the cat probability is highest at {top}, {cat[cell]:.3f} at the patch, up to "
+            f"{far:.3f} two windows away:\n{np.round(cat, 2)}")
+
+
+SENTENCE_X = ("Problem 2 (x): compute_convolutional_KxK_classification must run the base model "
+              "once to its last convolution [1, K, K, L], reshape that to [K*K, L] (region "
+              "(i, j): row i, column j) and run it through the trained classifier (its softmax "
+              "included, or the scores before it), giving (K, K, 3).")
+
+
+@pytest.mark.part("2.x", points=1)
+def test_conv_regions_average_to_the_whole_image():
+    with explain(SENTENCE_X):
+        w = kit.part("2.x")
+        path = write_image(w.new_dir("image") / "img.jpg", smooth_image(200, 260, seed=6))
+        kernel, bias = random_head(seed=4)
+        out = np.asarray(w.call(probes_p2.conv_regions, path, kernel, bias), np.float64)
+        assert out.shape == (K, K, 3), f"shape {out.shape}, expected ({K}, {K}, 3)"
+        # Global average pooling is linear: the mean over the regions of the classifier's
+        # scores is the whole image's scores (for log-probabilities, up to a constant).
+        pooled = pooled_scores(tiny_base(), path, kernel, bias)
+        mean = as_log_scores(out).reshape(K * K, 3).mean(axis=0)
+        d = (mean - pooled) - (mean - pooled).mean()
+        assert np.allclose(d, 0.0, atol=2e-3 * max(1.0, np.abs(pooled).max())), (
+            f"the mean over the {K * K} regions of your scores (log-probabilities for "
+            f"probabilities) is {np.round(mean, 4).tolist()}, the whole image's scores are "
+            f"{np.round(pooled, 4).tolist()}: they must differ by the same constant for every "
+            f"class, they differ by {np.round(mean - pooled, 4).tolist()} (a softmax over the "
+            "regions instead of the classes, or the regions' features mixed by the reshape?)")
+
+
+@pytest.mark.part("2.x", points=1)
+def test_conv_region_order_is_rows_then_columns():
+    with explain(SENTENCE_X):
+        w = kit.part("2.x")
+        cell = (2, 5)  # 296 = 8 cells of 37 pixels: the image's cells are the regions
+        path = write_image(w.new_dir("image") / "red.jpg",
+                           grey_image_with(296, 296, (K, K), cell), quality=100)
+        out = np.asarray(w.call(probes_p2.conv_regions, path, *colour_head(), base="colour"), np.float64)
+        assert out.shape == (K, K, 3), f"shape {out.shape}, expected ({K}, {K}, 3)"
+        cat = out[:, :, 0]
+        top = tuple(int(v) for v in np.unravel_index(cat.argmax(), cat.shape))
+        assert top == cell, (f"a red (cat) patch fills region (row {cell[0]}, column {cell[1]}); "
+                             f"your cat score is highest at {top}:\n{np.round(cat, 2)}")
+
+
+@pytest.mark.part("2.xii", points=1)
+def test_saliency_is_the_gradient_of_the_top_score():
+    with explain("Problem 2 (xii): compute_and_plot_saliency must return (M, top_class): "
+                 "M_ij = max over the colour channels c of |w_ijc|, w the gradient of the top "
+                 "class's score (the \"classifier\" output before the softmax) with respect to "
+                 "the image (or the network input), and plot it."):
+        w = kit.part("2.xii")
+        path = write_image(w.new_dir("image") / "img.jpg", smooth_image(48, 64, seed=9), quality=100)
+        raw = np.asarray(tf.io.decode_jpeg(tf.io.read_file(str(path)), channels=3), np.float64)
+        kernel, bias = random_head(seed=2)
+        got = w.call(probes_p2.saliency, path, kernel, bias)
+        base = tiny_base()
+        assert abs(got["base_sum"] - probes_p2.weight_sum(base)) <= 1e-6 * got["base_sum"], \
+            "check setup: the probe's stand-in base differs from the check's"
+        assert got["plot"], "no plot at ../plots/saliency.png"
+        M, top_class = np.asarray(got["M"], np.float64), int(np.asarray(got["top_class"]))
+        scores = pooled_scores(base, path, kernel, bias)
+        assert top_class == int(np.argmax(scores)), (
+            f"the scores are {np.round(scores, 3).tolist()}: the top class is "
+            f"{int(np.argmax(scores))}, you returned {top_class}")
+        assert M.shape in {(48, 64), (IMG_SIZE, IMG_SIZE)}, (
+            f"M has shape {M.shape}; expected the image's (48, 64) or the network input's "
+            f"{(IMG_SIZE, IMG_SIZE)}")
+        assert M.min() >= 0, f"M_ij = max_c |w_ijc| is never negative; your M has min {M.min():.3g}"
+
+        def top_score(x):  # the top class's score before the softmax, from network inputs
+            f = np.asarray(base.predict_on_batch(x.astype(np.float32)), np.float64)
+            return (f @ kernel + bias)[:, top_class]
+
+        rng = np.random.default_rng(7)
+        if M.shape == (48, 64):  # with respect to the image's pixels (0-255)
+            pixels, x, eps = list(zip(rng.integers(0, 48, 12), rng.integers(0, 64, 12))), raw, 4.0
+
+            def score(images):
+                return top_score(tf.image.resize(images / 127.5 - 1.0, (IMG_SIZE, IMG_SIZE)).numpy())
+        else:  # with respect to the network input
+            pixels, x, eps = [tuple(p) for p in rng.integers(0, IMG_SIZE, (12, 2))], read_normalised(path), 0.03
+            score = top_score
+        batch = []
+        for i, j in pixels:
+            for c in range(3):
+                for sign in (1, -1):
+                    xp = np.array(x, np.float64)
+                    xp[i, j, c] += sign * eps
+                    batch.append(xp)
+        s = score(np.stack(batch)).reshape(len(pixels), 3, 2)
+        ref = np.abs((s[..., 0] - s[..., 1]) / (2 * eps)).max(axis=1)
+        mine = np.array([M[i, j] for i, j in pixels])
+        # Any positive scale of M shows the same map: compare after the best scale.
+        scale = float(mine @ ref) / float(ref @ ref)
+        rel = np.linalg.norm(mine - scale * ref) / np.linalg.norm(scale * ref) if scale > 0 else np.inf
+        assert rel <= 0.05, (
+            f"at 12 pixels, M (scaled to a maximum of 1) is {np.round(mine / max(mine.max(), 1e-30), 3).tolist()}; "
+            f"finite differences of the top class's score give max_c |d score / d pixel| = "
+            f"{np.round(ref / ref.max(), 3).tolist()} (a relative difference of {rel:.0%}, the bar is 5%)")
+
+
+
+def softmax(z):
+    e = np.exp(z - z.max(axis=-1, keepdims=True))
+    return e / e.sum(axis=-1, keepdims=True)
+
+
+def random_head(seed=0):
+    """A random classifier (kernel, bias) whose scores on tiny_base's features spread over a
+    few units, so that probabilities, windows and gradients differ from class to class."""
+    rng = np.random.default_rng(seed)
+    return (rng.normal(0, 4 / np.sqrt(BOTTLENECK), (BOTTLENECK, 3)).astype(np.float32),
+            rng.normal(0, 0.1, 3).astype(np.float32))
+
+
+def colour_head(gain=20.0):
+    """A classifier on colour_base's mean colours: red -> cat, green -> dog, blue -> neg."""
+    return gain * np.eye(BOTTLENECK, 3, dtype=np.float32), np.zeros(3, np.float32)
+
+
+def pooled_scores(base, path, kernel, bias):
+    """The classifier's scores (before the softmax) of the whole image, computed here."""
+    features = np.asarray(base.predict_on_batch(read_normalised(path)[None]), np.float64)
+    return features[0] @ kernel + bias
+
+
+def grey_image_with(height, width, grid, cell, colour=RED):
+    """A grey image whose window `cell` of a grid of windows is filled with `colour`."""
+    img = np.full((height, width, 3), GREY, np.uint8)
+    ch, cw = height // grid[0], width // grid[1]
+    (i, j) = cell
+    img[i * ch:(i + 1) * ch, j * cw:(j + 1) * cw] = colour
+    return img
+
+
+def bottleneck_set(n_per_class=4, seed=0):
+    """Bottleneck-like vectors (non-negative, 2048 of them), a block of features per class."""
+    rng = np.random.default_rng(seed)
+    x = np.abs(rng.normal(0, 0.3, (3 * n_per_class, BOTTLENECK)))
+    for c in range(3):
+        x[c * n_per_class:(c + 1) * n_per_class, 16 * c:16 * (c + 1)] += 1.0
+    return x.astype(np.float32), np.repeat(np.eye(3, dtype=np.float32), n_per_class, axis=0)
+
+
+SENTENCE_II = ("Problem 2 (ii): the linear classifier must be one Dense layer named \"classifier\" "
+               "with one output per label on the bottleneck vectors, then the activation that "
+               "turns its scores into probabilities, with a loss (the cross-entropy of those "
+               "probabilities) and a metric (the accuracy over the 3 classes) that fit its output.")
+
+
+@pytest.mark.part("2.ii", points=1)
+def test_classifier_loss_and_metric_fit_its_output():
+    with explain(SENTENCE_II):
+        # Scores chosen here (kernel 2 * identity on the first 3 features); the argmax is the
+        # right class for exactly 6 of the 12 vectors.
+        rng = np.random.default_rng(5)
+        scores = rng.normal(0, 2.0, (12, 3))
+        top = scores.argmax(1)
+        classes = np.where(np.arange(12) < 6, top, (top + 1 + np.arange(12) % 2) % 3)
+        xb = np.zeros((12, BOTTLENECK), np.float32)
+        xb[:, :3] = scores / 2.0
+        yb = np.eye(3, dtype=np.float32)[classes]
+        got = kit.part("2.ii").call(probes_p2.classifier_loss_metric, *bottleneck_set(),
+                                    2.0 * np.eye(BOTTLENECK, 3, dtype=np.float32), xb, yb)
+        assert got["found"], 'no layer named "classifier" in the model given to fit_classifier'
+        n = BOTTLENECK * 3 + 3
+        assert got["params"] == n, (f"the classifier has {got['params']} parameters; a Dense layer "
+                                    f"from {BOTTLENECK} features to 3 labels has {n}")
+        out = np.asarray(got["out"], np.float64)
+        p = softmax(scores)
+        assert out.shape == (12, 3), f"12 vectors gave an output of shape {out.shape}, expected (12, 3)"
+        if np.allclose(out, p, atol=1e-5):
+            kind = "probabilities"
+        elif np.allclose(out, scores, atol=1e-4):
+            kind = "scores (logits)"
+        else:
+            pytest.fail(f"the model's output for the first vector is {np.round(out[0], 4).tolist()}: "
+                        f"neither its classifier's scores {np.round(scores[0], 4).tolist()} nor their "
+                        f"softmax {np.round(p[0], 4).tolist()}")
+        cross_entropy = float(np.mean(-np.log(p[np.arange(12), classes])))
+        loss = float(np.mean(np.asarray(got["loss"], np.float64)))
+        assert abs(loss - cross_entropy) <= 1e-3 * max(1.0, cross_entropy), (
+            f"the model outputs {kind}; the loss on that output is {loss:.4f}, the cross-entropy "
+            f"of the class probabilities it stands for is {cross_entropy:.4f} (a loss told the "
+            "output is logits when it is probabilities, the reverse, or a binary loss)")
+        metrics = {k: float(v) for k, v in got["metrics"].items() if k != "loss"}
+        assert len(metrics) == 1, f"one metric expected, model.evaluate gave {sorted(metrics)}"
+        (name, value), = metrics.items()
+        assert abs(value - 0.5) <= 1e-6, (
+            f"the model picks the right class for 6 of 12 vectors (accuracy 0.5), the metric "
+            f"{name!r} gave {value:.4f}")
+
+
+@pytest.mark.part("2.iii", points=1)
+def test_full_model_is_your_classifier_on_the_base():
+    with explain("Problem 2 (iii): the full model (saved by retrain()) must be the base model "
+                 "followed by your trained classifier of part (ii), its activation included."):
+        images = np.random.default_rng(4).uniform(-1, 1, (3, IMG_SIZE, IMG_SIZE, 3)).astype(np.float32)
+        got = kit.part("2.iii").call(probes_p2.saved_full_model, *bottleneck_set(), images)
+        base = tiny_base()
+        assert abs(got["base_sum"] - probes_p2.weight_sum(base)) <= 1e-6 * got["base_sum"], \
+            "check setup: the probe's stand-in base differs from the check's"
+        assert got["saved"] is not None, "retrain() saved no model at trained_models/trained.keras"
+        assert got["weights"] is not None, 'no layer named "classifier" in your classifier model'
+        kernel, bias = [np.asarray(v, np.float64) for v in got["weights"]]
+        logits = np.asarray(base(images), np.float64) @ kernel + bias
+        saved, own = (np.asarray(got[k], np.float64) for k in ("saved", "own"))
+        assert saved.shape == (3, 3), f"3 images gave an output of shape {saved.shape}, expected (3, 3)"
+        assert np.allclose(saved, softmax(logits), atol=1e-5) or np.allclose(saved, logits, atol=1e-4), (
+            f"for the first image the full model gives {np.round(saved[0], 4).tolist()}; the "
+            f"trained classifier on the base's features gives the scores "
+            f"{np.round(logits[0], 4).tolist()}, probabilities {np.round(softmax(logits[:1])[0], 4).tolist()}")
+        assert np.allclose(saved, own, atol=1e-5), (
+            f"for the first image the full model gives {np.round(saved[0], 4).tolist()}, your "
+            f"classifier model of part (ii) gives {np.round(own[0], 4).tolist()} (its activation "
+            "left out or added?)")
