@@ -192,6 +192,27 @@ for j in range(nW):
         windows.append(normalize_resize_image(window, IMG_SIZE))
 window_predictions = model.predict(np.stack(windows), verbose=0).reshape(nH, nW, 3)
 '''}, why="windows collected column by column but reshaped row by row (grid transposed)"),
+    dict(id="p2-vii-raw-pixels", kind="mutant", part="2.vii", regions={BRUTE: '''
+padding = 0.25
+rows, cols = np.meshgrid(np.arange(nH), np.arange(nW), indexing="ij")
+rows, cols = rows.ravel(), cols.ravel()
+boxes = np.stack([(rows - padding) / nH, (cols - padding) / nW,
+                  (rows + 1 + padding) / nH, (cols + 1 + padding) / nW], axis=1)
+boxes = np.clip(boxes, 0.0, 1.0).astype(np.float32)
+windows = tf.image.crop_and_resize(raw_image[tf.newaxis].astype(np.float32), boxes,
+                                   np.zeros(nH * nW, np.int32), (IMG_SIZE, IMG_SIZE))
+window_predictions = model.predict(windows, verbose=0).reshape(nH, nW, -1)
+'''}, why="windows resized but not normalised: raw 0-255 pixels classified (probabilities still sum to 1)"),
+    dict(id="p2-vii-loop-divide-255", kind="mutant", part="2.vii", regions={BRUTE: '''
+H, W = raw_image.shape[:2]
+h, w = H // nH, W // nW
+windows = []
+for i in range(nH):
+    for j in range(nW):
+        window = raw_image[max(i * h - 8, 0):(i + 1) * h + 8, max(j * w - 8, 0):(j + 1) * w + 8]
+        windows.append(tf.image.resize(window / 255.0, (IMG_SIZE, IMG_SIZE)))
+window_predictions = model.predict(np.stack(windows), verbose=0).reshape(nH, nW, 3)
+'''}, why="windows scaled to [0, 1] (/ 255) instead of normalised as the training images ([-1, 1])"),
 
     # ---- 2.x convolutional K x K -----------------------------------------------------------------
     dict(id="p2-x-logits-hardcoded-8x2048", kind="variant", part="2.x", regions={CONV: '''
@@ -224,6 +245,32 @@ predictionsKxK = regions
 for layer in model.layers[1:]:
     predictionsKxK = layer(predictionsKxK)
 '''}, why="rows and columns of the region grid swapped"),
+    dict(id="p2-x-layers-1-logits", kind="variant", part="2.x", regions={CONV: '''
+K = conv_model.output.shape[1]
+conv_out = conv_model.predict_on_batch(resized_patch[tf.newaxis])
+predictionsKxK = model.layers[1](tf.reshape(conv_out, (K * K, -1)))
+'''}, why="model.layers[1] only: the classifier's scores without the softmax (SPEC: probabilities or "
+          "pre-softmax logits are both correct)"),
+    dict(id="p2-x-softmax-over-regions", kind="mutant", part="2.x", regions={CONV: '''
+K = conv_model.output.shape[1]
+conv_out = conv_model.predict_on_batch(resized_patch[tf.newaxis])
+scores = model.get_layer("classifier")(tf.reshape(conv_out, (K * K, -1)))
+predictionsKxK = tf.nn.softmax(scores, axis=0)
+'''}, why="softmax over the K*K regions (axis 0) instead of over the classes"),
+    dict(id="p2-x-softmax-flattened", kind="mutant", part="2.x", regions={CONV: '''
+K = conv_model.output.shape[1]
+conv_out = conv_model.predict_on_batch(resized_patch[tf.newaxis])
+scores = model.get_layer("classifier")(tf.reshape(conv_out, (K * K, -1)))
+predictionsKxK = tf.reshape(tf.nn.softmax(tf.reshape(scores, [-1])), (K * K, -1))
+'''}, why="one softmax over all K*K*3 scores: the whole map sums to 1, no region's row does"),
+    dict(id="p2-x-raw-pixels", kind="mutant", part="2.x", regions={CONV: '''
+K = conv_model.output.shape[1]
+image = tf.image.resize(raw_image, (IMG_SIZE, IMG_SIZE))[tf.newaxis]
+conv_out = conv_model.predict_on_batch(image)
+predictionsKxK = tf.reshape(conv_out, (K * K, conv_out.shape[-1]))
+for layer in model.layers[1:]:
+    predictionsKxK = layer(predictionsKxK)
+'''}, why="the raw 0-255 image resized and fed to the base instead of resized_patch (not normalised)"),
 
     # ---- 2.xii saliency --------------------------------------------------------------------------
     dict(id="p2-xii-at-network-input", kind="variant", part="2.xii", regions={SALIENCY: '''

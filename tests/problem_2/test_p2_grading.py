@@ -21,7 +21,7 @@ import re
 import numpy as np
 import pytest
 
-from grader import kit
+from grader import feedback, kit
 from grader.kit import explain
 from problem_2 import probes_p2_grading as probes
 from problem_2.p2_support import (BOTTLENECK, GREEN, GREY, IMG_SIZE, K, RED, as_log_scores,
@@ -81,7 +81,8 @@ def on_some_layout(check, layouts=LAYOUTS):
             type(e) is type(first) and str(e) == str(first) for _, e in errors):
         raise first  # the same error on every layout: report it as raised (hint, your lines)
     pytest.fail("wrong for every model layout of the handout:\n" + "\n".join(
-        f"  with the full model {layout}: {type(e).__name__}: {e}" for layout, e in errors),
+        f"  with the full model {layout}: {type(e).__name__}: {feedback.what_it_did(e)}"
+        for layout, e in errors),
         pytrace=False)
 
 
@@ -403,6 +404,41 @@ def test_brute_force_shape_and_probabilities():
                 f"1); sums range {out.sum(-1).min():.3f}..{out.sum(-1).max():.3f}, min {out.min():.3f}")
 
 
+# Measured (the reference and the gate's 2.vii variants and mutants, 3 flat colours): the
+# inner windows' probabilities are within 2e-7 of the whole image's for every padding; raw
+# 0-255 pixels and x / 255 are off by 0.8 or more. The bar is 1e-3.
+BRUTE_FLAT_TOL = 1e-3
+
+
+@pytest.mark.part("2.vii", points=2)
+def test_brute_force_windows_are_preprocessed_like_the_training_images():
+    w = kit.worker("2.vii")
+    with explain(SENTENCE_VII):
+        # A flat colour (drawn per grading): every window, padded and resized any way, is that
+        # colour, so the inner windows' probabilities must be the whole image's, computed here
+        # on the trusted side from the same stand-in.
+        colour = tuple(int(c) for c in kit.hidden_rng("brute-force-flat").integers(30, 226, 3))
+        path = write_image(w.new_dir("image") / "flat.jpg", np.full((120, 160, 3), colour, np.uint8))
+        kernel, bias = random_head(seed=3, scale=2.0)
+        out = np.asarray(w.call(probes.brute_force, path, kernel, bias, 5, 5), np.float64)
+        assert out.shape == (5, 5, 3), f"nH=5, nW=5: expected shape (5, 5, 3), got {out.shape}"
+        pooled = np.asarray(tiny_base().predict_on_batch(read_normalised(path)[None]), np.float64)
+        want = softmax(pooled[0] @ kernel + bias)
+        inner = out[1:4, 1:4].reshape(-1, 3)  # no padding up to a whole window reaches the border
+        err = np.abs(inner - want).max(axis=1)
+        worst = inner[int(err.argmax())]
+        if is_probability(inner):
+            mistake = ("the windows are not preprocessed like the training images: resize them "
+                       "and normalise them with normalize_resize_image (x / 127.5 - 1), not raw "
+                       "0-255 pixels or x / 255")
+        else:
+            mistake = "the entries are not the model's class probabilities"
+        assert err.max() <= BRUTE_FLAT_TOL, (
+            f"on an image of one colour every window must get the probabilities of the whole "
+            f"image, {np.round(want, 4).tolist()}; an inner window got "
+            f"{np.round(worst, 4).tolist()}: {mistake}")
+
+
 def planted_image(height, width, cells, grid, margin=False):
     """A grey image with patches of colour filling some cells of a grid of windows (less
     1/8 of a cell on each side with margin)."""
@@ -488,7 +524,11 @@ def check_linearity(w, layout, base, kernel, bias, path):
     assert np.allclose(d, 0.0, atol=CONV_TOL * max(1.0, np.abs(pooled_logits).max())), (
         "the mean over the K*K regions of the classifier's scores must equal the scores of "
         f"the whole (pooled) image {np.round(pooled_logits, 3).tolist()}; they differ by "
-        f"{np.round(d, 4).tolist()}")
+        f"{np.round(d, 4).tolist()}"
+        + (" (each region's row sums to 1 nowhere: a softmax over the regions or over the whole "
+           "map instead of over the 3 classes?)" if np.all(out >= 0) and not is_probability(out)
+           else " (the base fed the resized_patch the given code prepares? the regions' "
+                "features kept apart by the reshape?)"))
 
 
 @pytest.mark.part("2.x", points=2)
