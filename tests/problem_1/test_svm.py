@@ -79,11 +79,19 @@ def test_loss_is_zero_outside_the_margin_without_regulariser():
 
 @pytest.mark.part("1.ii", points=1)
 def test_svm_separates_the_linear_data_set():
-    with explain("Problem 1 (ii): svm() must train an SVM that separates the linear data set."):
+    with explain("Problem 1 (ii): svm() must train an SVM (train_step: a gradient step of the "
+                 "loss) that separates the linear data set, whichever blob is labelled +1."):
         data, y_true = toy(utils.generate_data_lin)
-        y_pred = np.asarray(kit.part("1.ii").call(probes_p1.train_svm, data, 10)).reshape(-1, 1)
-        accuracy = 100.0 * np.mean(y_pred == y_true)
-        assert accuracy >= 97.0, f"accuracy {accuracy:.1f}% on the linear data set, expected at least 97%"
+        # The same data with the labels swapped as well: the untrained start separates at most
+        # one of the two, so only training passes both.
+        swapped = dict(data, y_train=-data["y_train"], y_eval=-data["y_eval"])
+        for name, d, truth in (("the linear data set", data, y_true),
+                               ("the linear data set with its labels swapped", swapped, -y_true)):
+            y_pred = np.asarray(kit.part("1.ii").call(probes_p1.train_svm, d, 10)).reshape(-1, 1)
+            accuracy = 100.0 * np.mean(y_pred == truth)
+            assert accuracy >= 97.0, (
+                f"accuracy {accuracy:.1f}% on {name}, expected at least 97% (is the optimizer's "
+                "step applied?)")
 
 
 @pytest.mark.part("1.vi", points=1)

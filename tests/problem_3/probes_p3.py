@@ -59,6 +59,21 @@ def constant_reward_values(seed, state, reward, steps):
     return train_on_constant_reward(new_critic(kit.module("A2C"), seed), state, reward, steps)
 
 
+def linear_value_step(seed, state, reward, state_next, kernel, lr):
+    """A new Critic whose value network is replaced by V(s) = s @ kernel (no bias) and whose
+    optimizer by plain SGD(lr), so that one train_step moves the kernel by -lr times the
+    gradient it followed: its TD errors and the kernel after the step."""
+    import keras
+
+    critic = new_critic(kit.module("A2C"), seed)
+    layer = keras.layers.Dense(1, use_bias=False)
+    critic.nn = keras.Sequential([keras.Input((STATE_DIM,)), layer])
+    layer.set_weights([kernel])
+    critic.optimizer = keras.optimizers.SGD(learning_rate=lr)
+    td_error = critic.train_step(state, reward, state_next)
+    return {"td_error": td_error, "kernel": layer.get_weights()[0]}
+
+
 # ---- 3.vi: short training runs of the given loop and Actor with the submitted Critic ---------
 
 class StepBudget:

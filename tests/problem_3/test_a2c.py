@@ -523,6 +523,38 @@ def test_critic_learns_the_value_of_a_constant_reward():
             f"not within {VALUE_TOLERANCE} of {target:g}")
 
 
+@pytest.mark.part("3.v", points=1)
+def test_critic_step_treats_the_next_value_as_a_label():
+    with kit.explain("Problem 3 (v): train_step must follow the gradient of the squared TD error "
+                     "with V(s') held fixed as a label (Eq. 15: no gradient through V(s'), "
+                     "tf.stop_gradient), only through V(s)."):
+        # With V(s) = s @ kernel and plain SGD, one step moves the kernel by -lr times the
+        # gradient followed; the two gradients below are computed here in closed form.
+        rng = np.random.default_rng(3)
+        state = rng.normal(size=(16, STATE_DIM)).astype(np.float32)
+        state_next = rng.normal(size=(16, STATE_DIM)).astype(np.float32)
+        reward = rng.choice([1., -10.], p=[.8, .2], size=(16, 1)).astype(np.float32)
+        kernel = rng.normal(0, .5, (STATE_DIM, 1)).astype(np.float32)
+        lr = 1e-3
+        got = kit.part("3.v").call(probes_p3.linear_value_step, 0, state, reward, state_next, kernel, lr)
+        s, s2, k = (np.asarray(a, np.float64) for a in (state, state_next, kernel))
+        td = reward + GAMMA * s2 @ k - s @ k
+        td_got = np.asarray(got["td_error"], np.float64).reshape(-1, 1)
+        assert np.allclose(td_got, td, atol=1e-4), (
+            f"TD errors {np.round(td_got[:3, 0], 4).tolist()}..., expected r + GAMMA V(s') - V(s) = "
+            f"{np.round(td[:3, 0], 4).tolist()}...")
+        followed = ((k - np.asarray(got["kernel"], np.float64)) / lr).ravel()
+        semi = (-2 * (td * s).mean(axis=0))                    # V(s') a label
+        full = (2 * (td * (GAMMA * s2 - s)).mean(axis=0))      # gradient through V(s') too
+        # A loss summed instead of averaged scales the gradient: compare directions.
+        scale = float(followed @ semi) / float(semi @ semi)
+        rel = np.linalg.norm(followed - scale * semi) / np.linalg.norm(semi) if scale > 0 else np.inf
+        assert rel < 1e-2, (
+            f"the step followed the gradient {np.round(followed, 3).tolist()}; with V(s') a label "
+            f"the gradient is {np.round(semi, 3).tolist()} (up to a positive scale), with the "
+            f"gradient flowing through V(s') too it would be {np.round(full, 3).tolist()}")
+
+
 SHORT_RUN_MARGIN = 30.  # 3.vi: trained - random mean test reward; sweep worst 62.6 (Adam 3e-3)
 
 
