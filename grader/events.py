@@ -19,6 +19,8 @@ import os
 import re
 import time
 
+from grader.feedback import without_rewrite_dumps
+
 _PATH = os.environ.get("GRADE_EVENTS")
 _handle = None
 
@@ -74,7 +76,7 @@ def _short(report):
         return str(longrepr[-1])
     crash = getattr(longrepr, "reprcrash", None)
     if crash is not None and getattr(crash, "message", None):
-        return _OUTCOME_PREFIX.sub("", crash.message)[-2000:]
+        return without_rewrite_dumps(_OUTCOME_PREFIX.sub("", crash.message))[-2000:]
     return str(longrepr).strip().splitlines()[-1][-2000:] if str(longrepr).strip() else ""
 
 

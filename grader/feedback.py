@@ -88,6 +88,20 @@ def what_it_did(exc: BaseException) -> str:
     return f"raised {type(exc).__name__}: {messages.clean_message(str(exc))}".strip()
 
 
+def without_rewrite_dumps(text: str) -> str:
+    """text without the "assert <expression>" lines pytest appends to an assertion's message,
+    and the "+  where ..." lines under them, wherever they stand (a message that quotes other
+    failures, one per model layout, holds several)."""
+    out, in_dump = [], False
+    for line in text.split("\n"):
+        if line.startswith("assert ") or (in_dump and re.match(r"\s*\+ |\s*where ", line)):
+            in_dump = True
+            continue
+        in_dump = False
+        out.append(line)
+    return "\n".join(out)
+
+
 def failure_text(exc: BaseException, sentence=None) -> str:
     """The short report of a failure: sentence, what the submission did, Keras 3 hint, where."""
     lines = [sentence] if sentence else []

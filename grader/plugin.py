@@ -194,7 +194,7 @@ def pytest_runtest_makereport(item, call):
         message = message.removeprefix("Skipped: ")
     record = {"part": props.get("part"), "points": props.get("points"), "e2e": bool(props.get("e2e")),
               "causes": list(e2e[1]) if e2e else [], "outcome": rep.outcome,
-              "sentence": sentence, "message": message[-6000:], "file": item.nodeid.split("::")[0],
+              "sentence": sentence, "message": feedback.without_rewrite_dumps(message)[-6000:], "file": item.nodeid.split("::")[0],
               "grader_error": grader_error}
     results_ = item.config._part_results
     # A test counts as passed only if setup, call and teardown all pass.

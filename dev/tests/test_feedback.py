@@ -108,3 +108,34 @@ def test_the_results_file_marks_a_grader_error(tmp_path):
     (record,) = json.loads(out.read_text()).values()
     assert record["outcome"] == "failed" and record["grader_error"] is True
     assert "the grader itself failed" in record["sentence"] and "not your code" in record["message"]
+
+
+def test_the_layouts_helper():
+    """Run by the test below (pytest rewrites this file's assertions): a failure that quotes
+    the rewritten assertions of several tries, as the per-layout checks of Problem 2 report."""
+    if os.environ.get("KIT_REWRITE_HELPER") != "1":
+        pytest.skip("run by test_no_results_message_holds_pytest_internals")
+    import numpy as np
+    errors = []
+    for layout in ("Sequential([base, classifier, softmax])", "Sequential([base, retrain_model])"):
+        try:
+            M = np.array([[0.5, -0.25], [0.0, 1.0]])
+            assert np.all(M >= 0), f"M is never negative; min(M) = {M.min():.3g}"
+        except AssertionError as exc:
+            errors.append(f"  with the full model {layout}: AssertionError: {exc}")
+    with feedback.explain("Problem 2 (xii): M_ij = max_c |w_ijc|."):
+        pytest.fail("wrong for every model layout:\n" + "\n".join(errors), pytrace=False)
+
+
+def test_no_results_message_holds_pytest_internals(tmp_path):
+    out = tmp_path / "r.json"
+    env = dict(os.environ, KIT_REWRITE_HELPER="1")
+    subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", f"--results-json={out}",
+                    f"{__file__}::test_the_layouts_helper"], env=env, capture_output=True, timeout=300,
+                   cwd=Path(__file__).resolve().parents[2])
+    (record,) = json.loads(out.read_text()).values()
+    assert record["outcome"] == "failed"
+    message = record["message"]
+    assert "np.False_" not in message and "<function" not in message and "where" not in message, message
+    # The failures' own messages stay, one per layout.
+    assert message.count("M is never negative; min(M) = -0.25") == 2, message
