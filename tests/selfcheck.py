@@ -127,14 +127,31 @@ def _name(label: str) -> str:
     return f"Problem {label.replace('.', ' (')})" if "." in label else label
 
 
+def _no_check_lines(wanted, code_parts) -> list:
+    """What to do instead, for asked-for parts that have no self-check."""
+    lines = []
+    for w in wanted:
+        if w in code_parts:
+            lines.append(f"no self-check for {_name(w)}: run the part's script and compare what it "
+                         "does with the handout (the course staff's tests check it)")
+        elif "." in w:
+            same = [p for p in code_parts if p.split(".")[0] == w.split(".")[0]]
+            lines.append(f"{_name(w)} asks for no code in the Problem files (a written answer, a "
+                         "plot or a run of a script): see the handout; nothing to check here. The "
+                         f"parts of Problem {w.split('.')[0]} with code: {', '.join(same)}")
+        else:
+            lines.append(f"no self-check ran for problem {w}")
+    return lines
+
+
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
     results = config._self_check
     tr = terminalreporter
     wanted = config.getoption("--part")
     if not results:
         if wanted:
-            tr.write_line(f"no self-check for {', '.join(wanted)}: the parts that ask for code are "
-                          f"{', '.join(_code_parts(config))}")
+            for line in _no_check_lines(wanted, _code_parts(config)):
+                tr.write_line(line)
         return
     tr.section("self-check, part by part")
     for label in sorted(results, key=lambda x: part_key(x) if x[0].isdigit() else (9, 0)):
@@ -142,10 +159,11 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
         if entry["failed"]:
             tr.write_line(f"FAILED  {_name(label)}: {len(entry['failed'])} of "
                           f"{_checks(len(entry['failed']) + entry['passed'])}")
-            for line in entry["failed"][0].splitlines():  # the first failure in full
-                tr.write_line(f"    {line}")
-            for text in entry["failed"][1:4]:              # the others: what they check
-                tr.write_line(f"    also: {text.splitlines()[0]}")
+            for k, text in enumerate(entry["failed"], 1):  # each failure in full: each says something else
+                if len(entry["failed"]) > 1:
+                    tr.write_line(f"  ({k}) of {len(entry['failed'])}:")
+                for line in text.splitlines():
+                    tr.write_line(f"    {line}")
         elif entry["passed"]:
             tr.write_line(f"passed  {_name(label)}: {_checks(entry['passed'])}")
         else:

@@ -64,7 +64,7 @@ def test_starter_fails_every_part_naming_it_from_the_root(starter):
         problem, roman = p.split(".")
         block = out.split(f"FAILED  Problem {problem} ({roman})", 1)[1].split("\nFAILED", 1)[0]
         assert re.search(rf"implement \w|Problem {problem} \({roman}\)", block), block[:1000]
-    assert "no self-check for" in out  # the parts without shipped checks are named
+    assert "no self-check for" not in out  # every part that asks for code has its checks
 
 
 @pytest.mark.parametrize("problem", [1, 2, 3])
@@ -75,11 +75,21 @@ def test_starter_problem_folder_checks_one_part(starter, problem):
     assert f"implement " in out and "Traceback" not in out
 
 
+def test_every_failing_check_of_a_part_is_explained_in_full(starter):
+    code, out = check(starter / "Problem_2", "vii")
+    assert code == 1 and verdicts(out) == {"2.vii": "FAILED"}, out[-3000:]
+    assert "(1) of 3:" in out and "(3) of 3:" in out and "also:" not in out, out[-3000:]
+    assert out.count("What your code did: raised NotImplementedError") == 3, out[-3000:]
+
+
 def test_unknown_part_and_missing_packages_say_so(starter, tmp_path):
     code, out = check(starter, "9")
     assert code == 2 and "parts look like 1.ii" in out
+    # A part that asks for no code: what to do instead, and no error.
     code, out = check(starter, "1.iv")
-    assert "no self-check for 1.iv" in out
+    assert code == 0 and "Problem 1 (iv) asks for no code" in out and "1.ii, 1.vi, 1.viii" in out, out[-3000:]
+    code, out = check(starter / "Problem_2", "iv")
+    assert code == 0 and "Problem 2 (iv) asks for no code" in out and "2.xii" in out and "1.ii" not in out, out[-3000:]
     # A Python without the kit's packages (the system one, say): one line, not a traceback.
     proc = subprocess.run([sys.executable, "-I", "-S", "check.py", "1.ii"], cwd=starter, capture_output=True,
                           text=True, timeout=120)

@@ -436,7 +436,9 @@ def test_hog_svm_end_to_end(tmp_path):
     target = 100.0 * np.mean(clf.predict(x_test) == y_test)
     assert accuracy >= target - HOG_MARGIN, \
         (f"Problem 1 (ix): the saved HOG + SVM model classifies {accuracy:.2f}% of the test images "
-         f"right, the bar is LinearSVC's {target:.2f}% - {HOG_MARGIN:g}")
+         f"right; the bar is {target - HOG_MARGIN:.2f}%: the {target:.2f}% that scikit-learn's "
+         f"LinearSVC reaches on the same HOG features, less a margin of {HOG_MARGIN:g} "
+         "percentage points")
     # What the script printed and saved must be what its model does (float32 against float64
     # arithmetic may move a test image that lies on the decision boundary).
     assert abs(printed - accuracy) <= E2E_AGREEMENT, \

@@ -29,13 +29,30 @@ def test_bottleneck_dataset_has_one_vector_and_label_per_image():
         w = kit.part("2.i")
         folder = w.new_dir("train")
         make_class_folders(folder, per_class=(2, 1, 2))
-        got = w.call(probes_p2.bottleneck_pairs, folder, filters=5)
-        assert int(got["n"]) == 5, "count: the number of images"
+        # Two images per forward pass: three batches, the last one short.
+        got = w.call(probes_p2.bottleneck_pairs, folder, filters=5, batch_size=2)
+        assert int(got["n"]) == 5, f"it returned the count {got['n']}, for 5 images"
         pairs = got["pairs"]
-        assert len(pairs) == 5
-        assert np.reshape(pairs[0][0], -1).shape == (5,), "bottleneck vectors: the base's outputs"
+        assert len(pairs) == 5, f"the data set holds {len(pairs)} pairs, for 5 images"
+        shape = np.shape(pairs[0][0])
+        assert np.reshape(pairs[0][0], -1).shape == (5,), (
+            f"the first bottleneck vector has shape {shape}; the check's base network gives "
+            "5 values per image")
         labels = [int(np.argmax(p[1])) for p in pairs]
-        assert labels == [0, 0, 1, 2, 2], "one-hot labels in the order of LABELS (cat, dog, neg)"
+        assert labels == [0, 0, 1, 2, 2], (
+            f"the labels' classes are {labels}, expected [0, 0, 1, 2, 2] (cat, cat, dog, neg, neg: "
+            "the order of LABELS and of the images)")
+        # Each vector is the base's output for its own image (computed here).
+        base = tiny_base(filters=5)
+        paths = [folder / label / f"{label}_{k:02d}.jpg" for label, n in zip(("cat", "dog", "neg"), (2, 1, 2))
+                 for k in range(n)]
+        want = np.asarray(base.predict_on_batch(np.stack([read_normalised(p) for p in paths])), np.float64)
+        vectors = np.stack([np.reshape(p[0], -1) for p in pairs]).astype(np.float64)
+        off = np.abs(vectors - want).max(axis=1)
+        assert off.max() < 1e-3, (
+            f"the vectors differ from the base's outputs for their images by up to "
+            f"{np.round(off, 4).tolist()} (image by image): images and labels from different "
+            "batches (next() called twice?)")
 
 
 @pytest.mark.part("2.vi", points=1)
@@ -48,9 +65,13 @@ def test_classify_prints_count_and_accuracy():
             write_image(folder / label / f"{label}_00.jpg", noise_image(50, 60, base=colour))
         w.call(probes_p2.classify_colour_folder, folder)
         out = w.printed
-        assert "Evaluated on 3 samples." in out
-        assert re.search(r"Accuracy: 6[67](\.\d+)?%", out), "2 of 3 images are right"
-        assert "dog_00.jpg" in out and "cat_00.jpg" not in out, "print the misclassified image"
+        shown = "\n".join(out.strip().splitlines()[-6:]) or "(nothing)"
+        assert "Evaluated on 3 samples." in out, (
+            f"for 3 test images it printed:\n{shown}\n(expected \"Evaluated on 3 samples.\")")
+        assert re.search(r"Accuracy: 6[67](\.\d+)?%", out), (
+            f"the model gets 2 of the 3 images right (66.7%); it printed:\n{shown}")
+        assert "dog_00.jpg" in out and "cat_00.jpg" not in out, (
+            f"only dog_00.jpg is misclassified (the model calls it a cat); it printed:\n{shown}")
 
 
 @pytest.mark.part("2.vii", points=1)
