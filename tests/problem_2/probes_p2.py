@@ -141,15 +141,17 @@ def classifier_loss_metric(x, y, kernel, xb, yb):
             "metrics": {str(k): np.asarray(v, np.float64) for k, v in metrics.items()}}
 
 
-def saved_full_model(x, y, images):
+def saved_full_model(x, y, images, whole=True):
     """retrain() to its end (untrained classifier) on the bottleneck set (x, y): the base's
     weight sum, the "classifier" weights, your classifier model's output on base(images) and
-    the output on images of the full model retrain() saved to trained_models/trained.keras."""
+    the output on images of the full model retrain() saved to trained_models/trained.keras.
+    whole: your whole retrain.py, your (ii) with your (iii) (when graded, whole=False puts the
+    course's (ii) beside your (iii))."""
     import keras
 
     folder = _fresh_folder("retrain")
-    seen, base = run_retrain(kit.module("retrain"), folder, x, y, 1, stop_after_fit=False,
-                             train=False)
+    seen, base = run_retrain(kit.module("retrain", whole=whole), folder, x, y, 1,
+                             stop_after_fit=False, train=False)
     classifier = find_classifier(seen["retrain_model"])
     saved = folder / "trained_models" / "trained.keras"
     return {"base_sum": weight_sum(base),

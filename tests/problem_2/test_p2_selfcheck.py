@@ -326,21 +326,33 @@ def test_full_model_is_your_classifier_on_the_base():
     with explain("Problem 2 (iii): the full model (saved by retrain()) must be the base model "
                  "followed by your trained classifier of part (ii), its activation included."):
         images = np.random.default_rng(4).uniform(-1, 1, (3, IMG_SIZE, IMG_SIZE, 3)).astype(np.float32)
-        got = kit.part("2.iii").call(probes_p2.saved_full_model, *bottleneck_set(), images)
+        w = kit.part("2.iii")
+        own_ii = True
+        try:  # your (iii) with your own (ii): the full model must end as your classifier does
+            got = w.call(probes_p2.saved_full_model, *bottleneck_set(), images)
+        except kit.SubmissionRaised as exc:
+            if getattr(exc, "import_error", True):  # here, in your process: your error as it is
+                raise
+            # Graded, with a (ii) that raises (graded there): (iii) beside the course's (ii).
+            own_ii = False
+            got = w.call(probes_p2.saved_full_model, *bottleneck_set(), images, whole=False)
         base = tiny_base()
         assert abs(got["base_sum"] - probes_p2.weight_sum(base)) <= 1e-6 * got["base_sum"], \
             "check setup: the probe's stand-in base differs from the check's"
         assert got["saved"] is not None, "retrain() saved no model at trained_models/trained.keras"
-        assert got["weights"] is not None, 'no layer named "classifier" in your classifier model'
-        kernel, bias = [np.asarray(v, np.float64) for v in got["weights"]]
-        logits = np.asarray(base(images), np.float64) @ kernel + bias
         saved, own = (np.asarray(got[k], np.float64) for k in ("saved", "own"))
-        assert saved.shape == (3, 3), f"3 images gave an output of shape {saved.shape}, expected (3, 3)"
-        assert np.allclose(saved, softmax(logits), atol=1e-5) or np.allclose(saved, logits, atol=1e-4), (
-            f"for the first image the full model gives {np.round(saved[0], 4).tolist()}; the "
-            f"trained classifier on the base's features gives the scores "
-            f"{np.round(logits[0], 4).tolist()}, probabilities {np.round(softmax(logits[:1])[0], 4).tolist()}")
-        assert np.allclose(saved, own, atol=1e-5), (
-            f"for the first image the full model gives {np.round(saved[0], 4).tolist()}, your "
-            f"classifier model of part (ii) gives {np.round(own[0], 4).tolist()} (its activation "
-            "left out or added?)")
+        if own_ii:
+            assert saved.shape == own.shape and np.allclose(saved, own, atol=1e-5), (
+                f"for the first image the full model gives {np.round(saved[0], 4).tolist()}, your "
+                f"classifier model of part (ii) on the base's features gives "
+                f"{np.round(own[0], 4).tolist()} (its activation left out or added? a new layer "
+                "instead of the trained one?)")
+        else:
+            assert got["weights"] is not None, 'no layer named "classifier"'
+            kernel, bias = [np.asarray(v, np.float64) for v in got["weights"]]
+            logits = np.asarray(base(images), np.float64) @ kernel + bias
+            assert saved.shape == (3, 3) and (np.allclose(saved, softmax(logits), atol=1e-5)
+                                              or np.allclose(saved, logits, atol=1e-4)), (
+                f"for the first image the full model gives {np.round(saved[0], 4).tolist()}; the "
+                f"trained classifier on the base's features gives the probabilities "
+                f"{np.round(softmax(logits[:1])[0], 4).tolist()}")
