@@ -424,7 +424,10 @@ def _input_inside(keras):
 ])
 def test_each_keras2_habit_gets_its_keras3_hint(habit, hint):
     keras = pytest.importorskip("keras")
-    text = explained(lambda: habit(keras))
+    # Called from a frame of a file outside the kit, as a submission's code is: an error whose
+    # frames are all the kit's own would be the grader's (feedback.grader_fault).
+    submission = compile("habit(keras)", "/submission/Problem_2/retrain.py", "eval")
+    text = explained(lambda: eval(submission, {"habit": habit, "keras": keras}))
     hints = [ln for ln in text.splitlines() if ln.startswith("Keras 3 way:")]
     assert len(hints) == 1 and hint in hints[0], text
 

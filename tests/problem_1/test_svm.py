@@ -9,12 +9,15 @@ everything the graders check.
 
 The probes that call your code (through kit.part) are in probes_p1.py; the checks are here.
 """
+import re
+
 import numpy as np
 import pytest
 
 import kit
 from kit import explain, load
 from problem_1 import probes_p1
+from problem_1.hog_numpy import numpy_hog_descriptor
 
 utils = load(1, "utils")
 
@@ -66,6 +69,12 @@ def test_loss_is_zero_outside_the_margin_without_regulariser():
             f"3 points outside the margin, lam = 0: loss {value:.4f}, expected 0"
         value = float(np.mean(w.call(probes_p1.loss_value, y_est, y, W, 0.5)))
         assert value > 0.0, f"lam = 0.5, ||W||^2 = 2: loss {value:.4f}, expected lam * ||W||^2 > 0"
+        # lam * ||W||^2 (Eq. (1); 0.5 * lam * ||W||^2 is the same problem rescaled).
+        W2 = np.array([[2.0], [-1.0]], dtype=np.float32)
+        value = float(np.mean(w.call(probes_p1.loss_value, y_est, y, W2, 0.5)))
+        assert min(abs(value - 2.5), abs(value - 1.25)) < 1e-4, \
+            (f"3 points outside the margin, lam = 0.5, W = (2, -1): loss {value:.4f}, expected "
+             "lam * ||W||^2 = 0.5 * 5 = 2.5")
         value = float(np.mean(w.call(probes_p1.loss_value, -y_est, y, W, 0.0)))
         assert value > 1.0, f"3 points on the wrong side: loss {value:.4f}, expected more than 1"
         # The hinge term itself, not just its sign: points inside the margin and on the wrong side.
@@ -94,6 +103,34 @@ def test_svm_separates_the_linear_data_set():
                 "step applied?)")
 
 
+EPOCH_RE = re.compile(r"Epoch (\d+), Loss: ([-\d.naninf]+), Accuracy: ([\d.]+)%, "
+                      r"Val Loss: ([-\d.naninf]+), Val Accuracy: ([\d.]+)%")
+
+
+@pytest.mark.part("1.ii", points=1)
+def test_printed_metrics_are_the_models():
+    """The linear data with the eval labels flipped: a right model scores about 100% in
+    training and about 0% in evaluation (metrics that mix the two land in between), and the
+    last epoch's validation accuracy is the accuracy of the model's own labels on the eval set."""
+    with explain("Problem 1 (ii): train_step must update the training metrics and eval_step the "
+                 "evaluation metrics (with the predicted labels, -1 or +1), each only its own."):
+        data, _ = toy(utils.generate_data_lin, 2000, 500, 1)
+        data["y_eval"] = -data["y_eval"]
+        data["x_pred"] = data["x_eval"]
+        w = kit.part("1.ii")
+        y_pred = np.asarray(w.call(probes_p1.train_svm, data, 5)).reshape(-1, 1)
+        epochs = [tuple(map(float, m.groups())) for m in EPOCH_RE.finditer(w.printed)]
+        assert len(epochs) == 5, f"expected one 'Epoch ...' line per epoch (5), got {len(epochs)}"
+        _, _, train_acc, _, val_acc = epochs[-1]
+        own = 100.0 * np.mean(y_pred == data["y_eval"])
+        assert abs(val_acc - own) <= 0.11, \
+            (f"epoch 5 prints validation accuracy {val_acc:.2f}%, but the model's labels of the eval "
+             f"points are {own:.2f}% right: eval_step must count the predicted labels")
+        assert train_acc >= 95.0 and val_acc <= 5.0, \
+            (f"with the eval labels flipped, epoch 5 prints training accuracy {train_acc:.2f}% "
+             f"(expected about 100%) and validation accuracy {val_acc:.2f}% (expected about 0%)")
+
+
 @pytest.mark.part("1.vi", points=1)
 @pytest.mark.parametrize("kind, phi", [("circle", "circle_phi"), ("inner_circle", "inner_circle_phi")])
 def test_custom_features_make_the_data_separable(kind, phi):
@@ -118,7 +155,7 @@ def test_custom_features_make_the_data_separable(kind, phi):
 @pytest.mark.part("1.viii", points=1)
 def test_get_hog_data_shapes_and_labels():
     keys = ("train_pos", "train_neg", "eval_pos", "eval_neg", "test_pos", "test_neg")
-    sizes = dict(zip(keys, (3, 2, 1, 2, 2, 1)))
+    sizes = dict(zip(keys, (3, 2, 1, 1, 2, 1)))  # every split of its own size
     rng = np.random.default_rng(0)
     arrays = {k: rng.integers(0, 256, (n, 128, 64, 3), dtype=np.uint8) for k, n in sizes.items()}
     with explain("Problem 1 (viii): get_hog_data must return (x, y) for train, eval and test: HOG "
@@ -136,3 +173,8 @@ def test_get_hog_data_shapes_and_labels():
             expected = [1.0] * n_pos + [-1.0] * n_neg
             assert y.shape == (n_pos + n_neg, 1) and y.ravel().tolist() == expected, \
                 f"{name}: labels {y.ravel().tolist()} of shape {y.shape}, expected {expected} of shape ({n_pos + n_neg}, 1)"
+            # The split's own images, through HOG.py's rule (in numpy: the given HOG.py agrees).
+            own = numpy_hog_descriptor(np.concatenate([arrays[name + "_pos"], arrays[name + "_neg"]]))
+            err = float(np.abs(x.astype(np.float64) - own).max())
+            assert err < 1e-4, \
+                f"{name}: the features are not the HOG descriptors of the {name} images (off by up to {err:.3g})"
