@@ -601,7 +601,7 @@ def main(argv=None) -> int:
           f"self-check, {time.time() - t_start:.0f} s")
     if args.json:
         Path(args.json).write_text(json.dumps({"cases": rows, "tests": tests}, indent=1))
-    return 1 if wrong else 0
+    return 1 if wrong or disagree else 0
 
 
 if __name__ == "__main__":

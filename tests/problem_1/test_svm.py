@@ -115,17 +115,20 @@ def test_printed_metrics_are_the_models():
     with explain("Problem 1 (ii): train_step must update the training metrics and eval_step the "
                  "evaluation metrics (with the predicted labels, -1 or +1), each only its own."):
         data, _ = toy(utils.generate_data_lin, 2000, 500, 1)
-        data["y_eval"] = -data["y_eval"]
         data["x_pred"] = data["x_eval"]
         w = kit.part("1.ii")
-        y_pred = np.asarray(w.call(probes_p1.train_svm, data, 5)).reshape(-1, 1)
-        epochs = [tuple(map(float, m.groups())) for m in EPOCH_RE.finditer(w.printed)]
-        assert len(epochs) == 5, f"expected one 'Epoch ...' line per epoch (5), got {len(epochs)}"
-        _, _, train_acc, _, val_acc = epochs[-1]
-        own = 100.0 * np.mean(y_pred == data["y_eval"])
-        assert abs(val_acc - own) <= 0.11, \
-            (f"epoch 5 prints validation accuracy {val_acc:.2f}%, but the model's labels of the eval "
-             f"points are {own:.2f}% right: eval_step must count the predicted labels")
+        for flipped in (False, True):
+            if flipped:
+                data["y_eval"] = -data["y_eval"]
+            y_pred = np.asarray(w.call(probes_p1.train_svm, data, 5)).reshape(-1, 1)
+            epochs = [tuple(map(float, m.groups())) for m in EPOCH_RE.finditer(w.printed)]
+            assert len(epochs) == 5, f"expected one 'Epoch ...' line per epoch (5), got {len(epochs)}"
+            _, _, train_acc, _, val_acc = epochs[-1]
+            own = 100.0 * np.mean(y_pred == data["y_eval"])
+            assert abs(val_acc - own) <= 0.11, \
+                (f"epoch 5 prints validation accuracy {val_acc:.2f}%, but the model's labels of the "
+                 f"eval points{' (labels flipped)' if flipped else ''} are {own:.2f}% right: "
+                 "eval_step must count the predicted labels")
         assert train_acc >= 95.0 and val_acc <= 5.0, \
             (f"with the eval labels flipped, epoch 5 prints training accuracy {train_acc:.2f}% "
              f"(expected about 100%) and validation accuracy {val_acc:.2f}% (expected about 0%)")
