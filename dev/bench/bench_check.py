@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-PARTS = ["1.ii", "1.vi", "1.viii", "2.i", "2.vi", "2.vii", "3.v", "3.vi"]
+PARTS = ["1.ii", "1.vi", "1.viii", "2.i", "2.ii", "2.iii", "2.vi", "2.vii", "2.x", "2.xii", "3.v", "3.vi"]
 
 
 def seconds(cmd, cwd) -> float:
