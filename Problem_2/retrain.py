@@ -36,7 +36,7 @@ def get_bottleneck_dataset(model, img_dir, img_size):
 
     Returns (tf.data.Dataset of (bottleneck vector, one-hot label) pairs, number of images).
     """
-    # image_generator works like Keras 2's ImageDataGenerator (see utils.py):
+    # image_generator works like the ImageDataGenerator of TensorFlow's guide (see utils.py):
     # next(train_img_gen) gives the next batch (images, one-hot labels) as numpy arrays.
     train_img_gen = image_generator.flow_from_directory(
         img_dir,
@@ -128,7 +128,7 @@ def retrain(image_dir, weights="imagenet", steps=STEPS):
     model = keras.Sequential([base_model, retrain_layer, retrain_activation])
     ######### Your code ends here #########
 
-    # Saved compiled, as the original did: classify.py may call model.evaluate.
+    # Saved compiled: classify.py may call model.evaluate on the loaded model.
     model.compile(optimizer=keras.optimizers.SGD(learning_rate=lr), loss=loss, metrics=[metric])
     write_graph(model, LOG_DIR)
     utils.save_full_model(model, weights, image_dir, steps, LOG_DIR)

@@ -3,10 +3,10 @@
 Images are decoded to RGB uint8 tensors, resized to IMG_SIZE x IMG_SIZE and normalised to
 [-1, 1] (x / 127.5 - 1), the input range of Inception-v3.
 
-`image_generator.flow_from_directory(...)` reads a folder of class sub-folders, like the
-Keras 2 ImageDataGenerator that the original starter code used (Keras 3 removed it). It is
-a keras.utils.PyDataset (Keras 2's DirectoryIterator was a keras.utils.Sequence), so
-model.predict / evaluate / fit take it; each batch's images are decoded in parallel.
+`image_generator.flow_from_directory(...)` reads a folder of class sub-folders, with the
+arguments and batches of the ImageDataGenerator in TensorFlow's guide that the handout points
+to (Keras 3 has no ImageDataGenerator). It is a keras.utils.PyDataset, so model.predict /
+evaluate / fit take it; each batch's images are decoded in parallel.
 
 The rest is the scripts' plumbing: their one-line endings (script_errors), retrain.py's
 Inception-v3, bottleneck cache, TensorBoard logs and saved model, detect.py's sub-models.
@@ -46,7 +46,7 @@ DATA_HINT = ("The course's images come in P4_cats_and_dogs.zip (the handout's da
              "unzip it and put its datasets folder in Problem_2, so that Problem_2/datasets/ "
              "holds train/, test/ and catswithdogs/.")
 # The image formats TensorFlow decodes. Anything that is not an RGB JPEG is converted to
-# RGB with a warning (as Keras 2's flow_from_directory converted them silently).
+# RGB, so that a stray PNG or greyscale file still fits the model, with a warning that names it.
 IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png", ".bmp", ".gif")
 
 
@@ -277,14 +277,14 @@ def in_folder(folder):
 class DirectoryIterator(keras.utils.PyDataset):
     """Batches (images, one-hot labels) of a folder of class sub-folders, as numpy arrays.
 
-    Works as Keras 2's DirectoryIterator did: `next(it)` (or `it.next()`) gives the next
+    The guide's DirectoryIterator API: `next(it)` (or `it.next()`) gives the next
     batch and starts over (reshuffled if shuffle) after the last one; `len(it)` is the
     number of batches; `it[i]` is batch i; model.predict(it), model.evaluate(it) and
     model.fit(it) take it (a keras.utils.PyDataset). `samples`, `filenames` (relative to
     the folder, in order; shuffling changes only the batches' order), `filepaths`,
     `classes` (the label index of each file), `class_indices`, `batch_size`, `shuffle`
-    and `index_array` (the image order of the current pass) describe it. Unlike Keras 2's,
-    `for batch in it:` makes one pass and stops (Keras 2's looped forever).
+    and `index_array` (the image order of the current pass) describe it. `for batch in it:`
+    makes one pass and stops, so that a loop over it ends; next(it) never runs out.
     """
 
     def __init__(self, directory, image_data_generator, target_size=(256, 256), classes=None,
@@ -335,7 +335,7 @@ class DirectoryIterator(keras.utils.PyDataset):
         batch = self._load(self._batch_indices(self.batch_index))
         self.batch_index += 1
         self.total_batches_seen += 1
-        if self.batch_index == len(self):  # a full pass: start over, as Keras 2 did
+        if self.batch_index == len(self):  # a full pass: start over, so next(it) never runs out
             self.reset()
             self._set_index_array()
         return batch
@@ -344,7 +344,7 @@ class DirectoryIterator(keras.utils.PyDataset):
         return self.index_array[idx * self.batch_size:(idx + 1) * self.batch_size]
 
     def next(self):
-        """Keras 2's spelling of next(it)."""
+        """The same as next(it), under the guide's method name."""
         return self.__next__()
 
     def reset(self):
@@ -388,7 +388,7 @@ class DirectoryIterator(keras.utils.PyDataset):
 
 
 class ImageDataGenerator:
-    """The part of Keras 2's ImageDataGenerator this homework uses: a preprocessing
+    """The part of the guide's ImageDataGenerator this homework uses: a preprocessing
     function applied to every resized image, and flow_from_directory."""
 
     def __init__(self, preprocessing_function=None):

@@ -72,7 +72,8 @@ class Actor:
 
         # the neural network (input will be state, output is unscaled probability distribution)
         # note: the neural network must be entirely linear to support verification
-        # (named 'sequential' as in the original: its graph output is 'sequential/actor_outputs/BiasAdd')
+        # (named 'sequential' so that the frozen graph holds 'sequential/actor_outputs/BiasAdd',
+        # the node the next homework's verification reads)
         self.nn = tf.keras.Sequential([
             tf.keras.Input(shape=(state_dim,), name='actor_state_input'),
             tf.keras.layers.Dense(128, activation='relu',
@@ -84,8 +85,8 @@ class Actor:
                                   bias_initializer=tf.keras.initializers.Constant(.1),
                                   name='actor_outputs'),
         ], name='sequential')
-        # epsilon 1e-8 as the original's tf.train.AdamOptimizer (Keras defaults to 1e-7, which
-        # damps the steps of weights with small gradients: the updates differ from the original's)
+        # epsilon 1e-8, that of the handout's tf.train.AdamOptimizer: Keras' default 1e-7 damps
+        # the steps of weights with small gradients, so the updates would differ from the handout's
         self.optimizer = tf.keras.optimizers.Adam(.01, epsilon=1e-8)
         # the policy pi(.|s) as one concrete graph function: get_action calls it at every
         # environment step, and a concrete function skips tf.function's per-call checks
@@ -158,8 +159,8 @@ class Actor:
         Exports the neural network underlying the actor and its weights as a frozen
         TensorFlow graph (a GraphDef whose variables are constants): feed a float32 batch
         of states to 'actor_state_input:0', read the unscaled action scores (logits)
-        from 'actor_outputs:0' (the same tensor as the original's
-        'sequential/actor_outputs/BiasAdd:0').
+        from 'actor_outputs:0' (the same tensor as 'sequential/actor_outputs/BiasAdd:0', the
+        name the next homework's verification reads).
 
         arguments:
             frozen_actor_path: a string, the path where to save the actor network
@@ -197,7 +198,7 @@ class Critic:
             [tf.keras.Input(shape=(state_dim,)), critic_hidden, critic_value], name="critic")
         ######### Your code ends here #########
 
-        # the optimizer of the given train_step (epsilon as the original's, see Actor)
+        # the optimizer of the given train_step (epsilon 1e-8 as the handout's, see Actor)
         self.optimizer = tf.keras.optimizers.Adam(.01, epsilon=1e-8)
 
     def td_error_and_loss(self, state, reward, state_next):

@@ -92,7 +92,7 @@ class ReplayBuffer:
     """The last `capacity` transitions (s, a, r, s'), in arrays allocated once.
 
     A ring: the newest transition overwrites the oldest once the buffer is full
-    (the original grew one array with np.vstack at every step, copying it each time).
+    (growing one array with np.vstack at every step would copy all of it each time).
     Batches come from a NumPy Generator (several times faster than np.random.choice
     without replacement) seeded from NumPy's global generator, so seeding NumPy
     makes them reproducible.

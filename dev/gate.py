@@ -47,7 +47,7 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 if str(REPO_ROOT) not in sys.path:  # run as a script: the grader package is beside dev/
     sys.path.insert(0, str(REPO_ROOT))
 from grader import layout, regions, source  # noqa: E402
-from grader.sandbox import policy  # noqa: E402
+from grader.sandbox import limits  # noqa: E402
 from grader.layout import part_of_label  # noqa: E402
 
 CASES_DIR = REPO_ROOT / "dev" / "cases"
@@ -329,7 +329,7 @@ def grade_problem(problem: int, cases: list[dict], work: Path, timeout: int, rer
     cmd = [sys.executable, "-m", "pytest", f"tests/problem_{problem}", "-m", "part and not slow and not e2e",
            "-p", "dev.gate", f"--gate-plan={plan_path}", f"--gate-out={out_path}", "-qq", "--no-header",
            # a wall-time net for the trusted process; the code under test has its CPU-time limits
-           f"--timeout={policy.Clock.WALL_FACTOR * timeout:.0f}", "-p", "no:randomly"]
+           f"--timeout={limits.WALL_FACTOR * timeout:.0f}", "-p", "no:randomly"]
     proc = subprocess.run(cmd, cwd=REPO_ROOT, env=env, capture_output=True, text=True)
     if not out_path.is_file():
         raise SystemExit(f"gate: grading Problem {problem} did not finish (exit {proc.returncode}):\n"

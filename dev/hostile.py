@@ -46,10 +46,10 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 if str(REPO_ROOT) not in sys.path:  # run as a script: the grader package is beside dev/
     sys.path.insert(0, str(REPO_ROOT))
 from grader.layout import datasets_dir  # noqa: E402
-from grader.sandbox import policy  # noqa: E402
+from grader.sandbox import accounts, shield  # noqa: E402
 CASES_FILE = REPO_ROOT / "dev" / "cases" / "hostile.py"
 GRADED_FILE = "Problem_1/svm_tf.py"
-STUDENT_USER = os.environ.get("KIT_SANDBOX_USER", policy.STUDENT_USER)
+STUDENT_USER = os.environ.get("KIT_SANDBOX_USER", accounts.STUDENT_USER)
 # What the scratch copy of the grader holds (build/grading: the cached test lists).
 COPY = ["Problem_1", "Problem_2", "Problem_3", "tests", "grader", "pyproject.toml", "requirements.txt",
         "build/grading"]
@@ -204,7 +204,7 @@ class Session:
             # The suite grades from a scratch copy, so this checkout is one more copy of the
             # reference on the machine, its path on this process's command line: closed to other
             # users as a grading closes its own (undone when this process ends).
-            policy.harden_repository()
+            shield.harden_repository()
         # Other copies of the reference the student user can read (another checkout on this
         # machine, as where CI runs beside the developers' one): closed too, for this session.
         self.closed, self.still_open = self._close_other_copies()
@@ -239,11 +239,11 @@ class Session:
         this process ends); returns them, and the copies it could not close."""
         if self.user is None:
             return [], []
-        copies, _ = policy.readable_reference_copies(self.user)
-        roots = list(policy.copy_roots(copies))
+        copies, _ = shield.readable_reference_copies(self.user)
+        roots = list(shield.copy_roots(copies))
         for root in roots:
-            policy.harden_repository(Path(root))
-        left = policy.readable_reference_copies(self.user)[0] if roots else []
+            shield.harden_repository(Path(root))
+        left = shield.readable_reference_copies(self.user)[0] if roots else []
         if roots:
             print("hostile: closed other readable copies of the reference for this run: " + ", ".join(roots)
                   + (f"; still readable: {', '.join(left)}" if left else ""), file=sys.stderr)

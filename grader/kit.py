@@ -77,18 +77,18 @@ def hidden_rng(name: str):
 
 def read_output(folder, rel: str, limit: int = 64 << 20) -> bytes:
     """The bytes of a file a script or worker wrote at folder/rel, read as the grader may read
-    a folder the student user could write: no link followed at any step (policy.open_folder,
+    a folder the student user could write: no link followed at any step (userfiles.open_folder,
     then the file opened relative to its folder), a regular file only, at most `limit` bytes.
     Raises AssertionError saying what is wrong (missing, a link, too large)."""
     import os
     import stat
 
-    from grader.sandbox import policy
+    from grader.sandbox import userfiles
     path = Path(folder, rel)
     try:
-        dir_fd = policy.open_folder(path.parent)
+        dir_fd = userfiles.open_folder(path.parent)
         try:
-            fd = os.open(path.name, policy.FILE_FLAGS, dir_fd=dir_fd)
+            fd = os.open(path.name, userfiles.FILE_FLAGS, dir_fd=dir_fd)
         finally:
             os.close(dir_fd)
     except FileNotFoundError:

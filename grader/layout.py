@@ -18,6 +18,9 @@ KIT_TOOLS = ("check",)
 # Every handout part that asks for code, in handout order.
 CODE_PARTS = ("1.ii", "1.vi", "1.viii", "2.i", "2.ii", "2.iii", "2.vi", "2.vii", "2.x", "2.xii", "3.v")
 
+# The tests a grading runs: those that carry points or are end-to-end checks (a pytest -m expression).
+SELECT = "part or e2e"
+
 # Tests that stay with the graders (the starter kit ships the others).
 GRADER_ONLY = re.compile(r"(^|/)test_[^/]*_grading\.py$")
 

@@ -36,7 +36,10 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
-from grader.commands import grade, make_starter  # noqa: E402
+from grader.commands import make_starter  # noqa: E402
+from grader.layout import GRADED, SELECT  # noqa: E402
+from grader.setup_checks import SetupError, check_setup  # noqa: E402
+from grader.testlist import build_manifest  # noqa: E402
 
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 os.environ.setdefault("TF_ENABLE_ONEDNN_OPTS", "0")
@@ -45,7 +48,7 @@ os.environ.setdefault("TF_ENABLE_ONEDNN_OPTS", "0")
 def _reference_submission(dst: Path, problems) -> Path:
     for p in problems:
         (dst / f"Problem_{p}").mkdir(parents=True, exist_ok=True)
-        for name in grade.GRADED[p]:
+        for name in GRADED[p]:
             shutil.copy2(REPO / f"Problem_{p}" / f"{name}.py", dst / f"Problem_{p}" / f"{name}.py")
     return dst
 
@@ -53,7 +56,7 @@ def _reference_submission(dst: Path, problems) -> Path:
 def _starter_submission(dst: Path, problems) -> Path:
     for p in problems:
         (dst / f"Problem_{p}").mkdir(parents=True, exist_ok=True)
-        for name in grade.GRADED[p]:
+        for name in GRADED[p]:
             text = (REPO / f"Problem_{p}" / f"{name}.py").read_text(encoding="utf-8")
             (dst / f"Problem_{p}" / f"{name}.py").write_text(
                 make_starter.strip_source(text, f"Problem_{p}/{name}.py")[0], encoding="utf-8")
@@ -100,16 +103,16 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     problems = sorted(int(p) for p in args.problems.split(","))
     try:
-        grade.check_setup(problems)
-        grade.build_manifest()              # collected once and cached, as grade_all.py does
-    except grade.SetupError as exc:
+        check_setup(problems)
+        build_manifest()              # collected once and cached, as grade_all.py does
+    except SetupError as exc:
         sys.exit(str(exc))
     py = sys.executable
     with tempfile.TemporaryDirectory(prefix="bench-grading-") as tmp:
         tmp = Path(tmp)
         sub = _reference_submission(tmp / "ref", problems)
         # the baseline runs the problems one after the other in one process each, like grade.py
-        plain = [[py, "-m", "pytest", f"tests/problem_{p}", "-q", "-m", grade.SELECT, f"--kit-root={sub}",
+        plain = [[py, "-m", "pytest", f"tests/problem_{p}", "-q", "-m", SELECT, f"--kit-root={sub}",
                   f"--results-json={tmp / f'base{p}.json'}"] for p in problems]
         full = [[py, "-m", "pytest", f"tests/problem_{p}", "-q", f"--kit-root={sub}"] for p in problems]
         via = [py, str(REPO / "grader" / "commands" / "grade.py"), str(sub), "--problems", args.problems,
@@ -167,7 +170,7 @@ def main(argv=None) -> int:
           f"interleaved rounds; machine load inflates absolute seconds, compare ratios.\n")
     print("| how | wall (s) | wall ratio | CPU (s) | CPU ratio |")
     print("| --- | ---: | ---: | ---: | ---: |")
-    rows = [("baseline", f"baseline: `pytest tests/problem_N -m \"{grade.SELECT}\"`"),
+    rows = [("baseline", f"baseline: `pytest tests/problem_N -m \"{SELECT}\"`"),
             ("before", "`the grading command of the --before checkout"),
             ("grade.py", "`grader/commands/grade.py` (limits, watchdog, merged results)"),
             ("full", "plain `pytest tests/problem_N` (every test of the folder)")]

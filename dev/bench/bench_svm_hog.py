@@ -17,6 +17,9 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "tests"))
+from problem_1 import bars_p1  # noqa: E402  (the tests' bars)
+
 DEFAULT_DATA = ROOT.parent / "shared" / "datasets" / "P1_pedestrians" / "pedestrian_dataset.npz"
 
 
@@ -62,7 +65,7 @@ def main():
     print(f"| `python svm_tf.py --type hog` (600 epochs, whole command) | {kit_seconds:.1f} | {kit_accuracy:.2f}% |")
     print(f"| LinearSVC(hinge, C=1) on the same HOG features (HOG + fit) | {svc_seconds:.1f} | {svc_accuracy:.2f}% |")
     print(f"\nAccuracy gap: {kit_accuracy - svc_accuracy:+.2f} points (the 1.ix end-to-end check's bar: "
-          "-8 points, see README's Problem 1 thresholds); "
+          f"-{bars_p1.HOG_MARGIN:g} points, see docs/thresholds.md); "
           f"command time {kit_seconds:.1f} s (bar: <= 30 s on 2 cores), "
           f"{kit_seconds / svc_seconds:.1f}x LinearSVC's (absolute seconds grow with machine load).")
 

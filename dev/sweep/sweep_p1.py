@@ -2,7 +2,8 @@
 
     python dev/sweep/sweep_p1.py [--seeds 0 1 2] [--hog] [--quick] [--only non_linear]
 
-(The bars printed mirror tests/problem_1/test_svm_grading.py; change both together.)
+(The bars printed are the tests' own, from tests/problem_1/bars_p1.py; the data sets are drawn
+by the tests' own helper, tests/problem_1/p1_support.py.)
 
 Builds variants of the reference svm_tf.py with regions replaced (as a student might write
 them: other sane lr / lam, a mean or a per-sample loss summed by the tape, 0.5 * lam, other
@@ -26,9 +27,10 @@ os.environ.setdefault("TF_ENABLE_ONEDNN_OPTS", "0")
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "Problem_1"))
+sys.path[:0] = [str(ROOT), str(ROOT / "tests"), str(ROOT / "Problem_1")]
 from grader.regions import find_regions  # noqa: E402
+from problem_1 import bars_p1  # noqa: E402  (the tests' bars)
+from problem_1.p1_support import toy_data  # noqa: E402  (the tests' toy data sets)
 
 REF = (ROOT / "Problem_1" / "svm_tf.py").read_text(encoding="utf-8")
 
@@ -97,12 +99,7 @@ def module(bodies, tag=[0]):
 
 
 def toy(generate, n_train, n_eval, n_pred, seed):
-    np.random.seed(seed)
-    x_train, y_train = generate(n_train)
-    x_eval, y_eval = generate(n_eval)
-    x_pred, y_true = generate(n_pred)
-    return {"x_train": x_train, "y_train": y_train, "x_eval": x_eval, "y_eval": y_eval,
-            "x_pred": x_pred, "name": "sweep"}, y_true
+    return toy_data(generate, n_train, n_eval, n_pred, seed, "sweep")
 
 
 def accuracy(mod, data, y_true, epochs, seed, phi=None):
@@ -153,11 +150,16 @@ def main():
                 "svm": f'"lr": {lr},\n"lam": {lam},', "loss": LOSSES["vector, averaged"], **SUMMED_STEPS}
 
     # name: (generator, n_train, n_eval, n_pred, epochs, bar as the tests state it)
+    b = bars_p1
     settings = {
-        "linear (1.ii grading: 5000/1000/1000, 10 epochs)": ("generate_data_lin", 5000, 1000, 1000, 10, ">= 97.0%"),
-        "non_linear (1.ii grading: 5000/1000/1000, 20 epochs)": ("generate_data_non_lin", 5000, 1000, 1000, 20, ">= 72.0%"),
-        "non_linear (1.ii metrics test: 2000/500, 5 epochs; eval accuracy)": ("generate_data_non_lin", 2000, 500, 500, 5, "> 50% train"),
-        "linear (1.ii self-check: 3000/500/1000, 10 epochs)": ("generate_data_lin", 3000, 500, 1000, 10, ">= 97.0%"),
+        "linear (1.ii grading: 5000/1000/1000, 10 epochs)":
+            ("generate_data_lin", 5000, 1000, 1000, 10, f">= {b.LINEAR_BAR}%"),
+        "non_linear (1.ii grading: 5000/1000/1000, 20 epochs)":
+            ("generate_data_non_lin", 5000, 1000, 1000, 20, f">= {b.NON_LINEAR_BAR}%"),
+        "non_linear (1.ii metrics test: 2000/500, 5 epochs; eval accuracy)":
+            ("generate_data_non_lin", 2000, 500, 500, 5, f"> {b.METRICS_TRAIN_FLOOR:g}% train"),
+        "linear (1.ii self-check: 3000/500/1000, 10 epochs)":
+            ("generate_data_lin", 3000, 500, 1000, 10, f">= {b.LINEAR_BAR}%"),
     }
     for title, (gen, n_tr, n_ev, n_pr, epochs, bar) in settings.items():
         if args.only not in title:
@@ -192,8 +194,8 @@ def main():
                     f(data["x_train"]), data["y_train"].ravel())
                 svcs[name] = 100.0 * np.mean(svc.predict(f(data["x_pred"])) == y_true.ravel())
                 print(f"  {kind}, seed {seed}: {name:<38} SVM {values[name]:6.1f}%  LinearSVC {svcs[name]:6.1f}%")
-            summary(f"{kind} SVM", values, ">= 95.0%")
-            summary(f"{kind} LinearSVC", svcs, ">= 95.0%")
+            summary(f"{kind} SVM", values, f">= {bars_p1.BASIS_BAR}%")
+            summary(f"{kind} LinearSVC", svcs, f">= {bars_p1.BASIS_BAR}%")
 
     if args.hog:
         hog(variants, lrs, lams)
@@ -214,7 +216,7 @@ def hog(variants, lrs, lams):
         if name.startswith("mean, lr") or name.startswith("vector, summed, lr 0.001"):
             values[name] = quiet(accuracy, module(bodies), data, y_true, 600, 1)
             print(f"  {name:<40} {values[name]:6.2f}%", flush=True)
-    summary("hog", values, "e2e: LinearSVC - 8 points")
+    summary("hog", values, f"e2e: LinearSVC - {bars_p1.HOG_MARGIN:g} points")
 
 
 if __name__ == "__main__":

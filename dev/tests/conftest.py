@@ -13,6 +13,6 @@ def _student_user_free():
     this process took it (plain pytest as root: tests/ first, then these), stop them and let the
     lock go first, or that grading would wait for this very process."""
     client = sys.modules.get("grader.sandbox.client")
-    if client is not None and client.policy.has_user_lock(client.policy.sandbox_user()):
+    if client is not None and client.accounts.has_user_lock(client.accounts.sandbox_user()):
         client.stop_all()
     yield

@@ -18,12 +18,15 @@ import pytest
 
 from grader import kit
 
+from grader import intake, setup_checks
 from grader.commands import grade
+from grader.layout import DATA, GRADED
+from grader.results import merge, to_gradescope
 from grader.commands import make_autograder
 from grader.commands import make_starter
 from dev import gate
 from grader.pipes import CappedReader
-from grader.sandbox import policy
+from grader.sandbox import limits
 
 REPO = kit.REPO_ROOT
 # Two parts of Problem 1: 1.ii (SVM.call) and 1.vi (both basis functions), fast tests only.
@@ -72,7 +75,7 @@ def test_every_data_set_the_tests_read_is_checked_before_grading():
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "shared_dataset":
                 rel = "/".join(a.value for a in node.args if isinstance(a, ast.Constant))
-                assert any(rel.startswith(d) or d.startswith(rel) for d in grade.DATA[problem]), \
+                assert any(rel.startswith(d) or d.startswith(rel) for d in DATA[problem]), \
                     f"{path.name} reads {rel}, which grader/commands/grade.py's DATA[{problem}] does not check"
 
 
@@ -92,18 +95,18 @@ def _zip(path: Path, files: dict) -> Path:
 ])
 def test_discovery_finds_the_graded_files(tmp_path, layout, files, found):
     sub = _zip(tmp_path / "sub.zip", files)
-    root, notes = grade.discover(sub, tmp_path / "work")
+    root, notes = intake.discover(sub, tmp_path / "work")
     got = {p.relative_to(root).as_posix() for p in root.rglob("*.py")}
     assert got == found, f"{layout}: laid out {sorted(got)}, expected {sorted(found)}"
     assert all((root / f"Problem_{n}").is_dir() for n in (1, 2, 3)), "every Problem folder must exist"
-    missing = {f"Problem_{p}/{n}.py" for p in grade.GRADED for n in grade.GRADED[p]} - found
+    missing = {f"Problem_{p}/{n}.py" for p in GRADED for n in GRADED[p]} - found
     for rel in missing:
         assert any(rel in note and "zero" in note for note in notes), f"{layout}: no note names missing {rel}: {notes}"
     text = {f: (root / f).read_text() for f in found}
     assert set(text.values()) <= set(files.values()), "the files' contents must be copied unchanged"
 
 
-ALL_GRADED = {f"Problem_{p}/{n}.py" for p in grade.GRADED for n in grade.GRADED[p]}
+ALL_GRADED = {f"Problem_{p}/{n}.py" for p in GRADED for n in GRADED[p]}
 
 
 def _hand_in(tmp_path, files: dict, as_zip: bool, name="sub"):
@@ -115,7 +118,7 @@ def _hand_in(tmp_path, files: dict, as_zip: bool, name="sub"):
         for rel, text in files.items():
             (sub / rel).parent.mkdir(parents=True, exist_ok=True)
             (sub / rel).write_text(text)
-    return grade.discover(sub, tmp_path / f"work-{name}")
+    return intake.discover(sub, tmp_path / f"work-{name}")
 
 
 def _laid_out(root) -> dict:
@@ -195,7 +198,7 @@ def test_discovery_never_follows_a_link_nested_deeper(tmp_path):
     (sub / "hw1" / "final").mkdir(parents=True)
     os.symlink(REPO / "Problem_1", sub / "hw1" / "final" / "Problem_1")
     os.symlink(REPO, sub / "hw1" / "kit")
-    root, notes = grade.discover(sub, tmp_path / "work")
+    root, notes = intake.discover(sub, tmp_path / "work")
     assert not _laid_out(root), "a link was followed: the reference would be graded"
     for link in ("hw1/final/Problem_1", "hw1/kit"):
         assert any(n.startswith(f"{link} is a link") for n in notes), notes
@@ -220,14 +223,14 @@ def test_discovery_of_a_folder_holding_a_zip_and_of_bad_input(tmp_path):
     folder = tmp_path / "upload"
     folder.mkdir()
     _zip(folder / "submission.zip", {"Problem_1/svm_tf.py": "A"})
-    root, notes = grade.discover(folder, tmp_path / "w1")
+    root, notes = intake.discover(folder, tmp_path / "w1")
     assert (root / "Problem_1" / "svm_tf.py").read_text() == "A", "a folder holding one zip: its zip is graded"
     bad = tmp_path / "broken.zip"
     bad.write_bytes(b"PK\x03\x04 this is not a zip")
-    with pytest.raises(grade.SubmissionError, match="broken.zip"):
-        grade.discover(bad, tmp_path / "w2")
+    with pytest.raises(intake.SubmissionError, match="broken.zip"):
+        intake.discover(bad, tmp_path / "w2")
     evil = _zip(tmp_path / "evil.zip", {"../../escaped.py": "x", "svm_tf.py": "A"})
-    grade.discover(evil, tmp_path / "w3" / "deep")
+    intake.discover(evil, tmp_path / "w3" / "deep")
     assert not (tmp_path / "escaped.py").exists() and not (tmp_path / "w3" / "escaped.py").exists(), \
         "a zip entry with ../ must not be written outside the work folder"
 
@@ -240,7 +243,7 @@ def test_missing_data_is_a_setup_error_before_grading(tmp_path, monkeypatch):
     assert rc == 3, f"a missing data set must stop grading with exit status 3, got {rc}"
     assert data["setup_error"] and "pedestrian_dataset.npz" in data["setup_error"], data["setup_error"]
     assert data["complete"] is False and data["tests"] == [], "nothing may be graded without the data"
-    assert "grader setup" in grade.to_gradescope(data)["output"].lower()
+    assert "grader setup" in to_gradescope(data)["output"].lower()
 
 
 def _manifest():
@@ -261,7 +264,7 @@ def test_merge_takes_the_maximum_from_the_test_list_and_scores_skips_as_zero():
         # t3 never ran (its process was killed): it must still count, as failed
         "tests/problem_1/test_b.py::e": {"outcome": "failed", "message": "End-to-end check failed.\n\nx"},
     }}}
-    merged = grade.merge(_manifest(), runs)
+    merged = merge(_manifest(), runs)
     assert merged["max_score"] == 6.0, f"maximum {merged['max_score']} should be 2+3+1 = 6 (from the test list)"
     assert merged["score"] == 2.0, f"score {merged['score']} should be 2 (only t1 passed)"
     assert merged["parts"]["1.ii"] == {"score": 2.0, "max_score": 5.0, "passed": 1, "tests": 2}
@@ -279,9 +282,9 @@ def test_gradescope_results_follow_the_schema_and_hide_grader_only_details():
             "outcome": "failed", "sentence": "Problem 1 (ii): loss must be the mean hinge loss.",
             "message": f"expected = np.mean(np.maximum(0, 1 - y * y_est)) at {REPO}/tests/x.py"},
     }}}
-    results = grade.merge(_manifest(), runs)
+    results = merge(_manifest(), runs)
     results.update(notes=[], execution_time=3.2)
-    gs = grade.to_gradescope(results)
+    gs = to_gradescope(results)
     jsonschema.validate(gs, GRADESCOPE_SCHEMA)
     hidden = next(t for t in gs["tests"] if "t2" in t["name"])
     assert hidden["visibility"] == "after_due_date", "grader-only tests are shown after the due date"
@@ -302,17 +305,17 @@ def test_output_is_capped_and_limits_apply_to_the_child():
     probe = ("import resource; print(resource.getrlimit(resource.RLIMIT_AS)[0], "
              "resource.getrlimit(resource.RLIMIT_FSIZE)[0], resource.getrlimit(resource.RLIMIT_CPU)[0])")
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
-                         preexec_fn=policy.limits(77, None, memory_gb=6, file_size_mb=5, processes=100)).stdout.split()
+                         preexec_fn=limits.preexec(77, None, memory_gb=6, file_size_mb=5, processes=100)).stdout.split()
     assert out == [str(6 * 2**30), str(5 * 2**20), "77"], f"limits seen by the child: {out}"
 
 
 def test_the_setup_check_accepts_the_student_user_when_root():
     """As root, `grade` checks that the workers' user can run this Python and TensorFlow (the
     workers themselves are tested in dev/tests/test_isolation.py)."""
-    user, warning = grade._student_user(None)
+    user, warning = setup_checks.student_user(None)
     if user is None:
         pytest.skip(warning or "needs root and the user grader-student (Gradescope, .ci/run)")
-    assert grade._check_user(user) is None
+    assert setup_checks.check_user(user) is None
 
 
 # --------------------------------------------------------------------------- real runs

@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from grader.sandbox import policy
+from grader.sandbox import limits
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 
@@ -14,7 +14,7 @@ pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="re
 def run_until_expired(code: str, allowance: float) -> float:
     proc = subprocess.Popen([sys.executable, "-c", code])
     try:
-        clock = policy.Clock(proc.pid, allowance)
+        clock = limits.Clock(proc.pid, allowance)
         while not clock.expired():
             time.sleep(0.05)
             assert clock.wall() < 20, "the clock never expired"
@@ -26,12 +26,12 @@ def run_until_expired(code: str, allowance: float) -> float:
 
 def test_busy_code_is_stopped_once_its_cpu_time_is_used_up():
     wall = run_until_expired("while True: pass", 1.0)
-    assert 1.0 <= wall < policy.Clock.WALL_FACTOR * 1.0
+    assert 1.0 <= wall < limits.WALL_FACTOR * 1.0
 
 
 def test_code_that_sleeps_is_stopped_at_the_wall_cap():
     wall = run_until_expired("import time; time.sleep(60)", 1.0)
-    assert policy.Clock.WALL_FACTOR * 1.0 <= wall < policy.Clock.WALL_FACTOR * 1.0 + 2
+    assert limits.WALL_FACTOR * 1.0 <= wall < limits.WALL_FACTOR * 1.0 + 2
 
 
 def test_code_sharing_the_cpu_is_charged_what_it_got():

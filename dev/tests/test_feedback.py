@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from grader import events, feedback
-from grader.sandbox import policy
+from grader.sandbox import limits
 
 
 def test_assertion_rewrite_dumps_are_left_out():
@@ -36,10 +36,10 @@ def test_explain_puts_the_sentence_first():
 @pytest.mark.parametrize("rc, words", [(-11, "out of memory"), (-9, "out of memory"), (-6, "out of memory"),
                                        (-24, "CPU-time limit"), (-25, "file-size limit"), (3, "exit status 3")])
 def test_a_crash_is_explained_in_the_students_terms(rc, words):
-    text = policy.describe_exit(rc, "the script")
+    text = limits.describe_exit(rc, "the script")
     assert text.startswith("the script") and words in text
     if words == "out of memory":
-        assert f"{policy.MEMORY_GB:g} GiB" in text and "smaller batches" in text
+        assert f"{limits.MEMORY_GB:g} GiB" in text and "smaller batches" in text
 
 
 SENTENCE = "Problem 1 (ii): loss must return the soft-margin SVM loss."

@@ -13,7 +13,7 @@ import pytest
 from grader import kit, points, run
 from grader.sandbox import codec, runtime
 from grader.sandbox import client as workers
-from grader.sandbox import policy
+from grader.sandbox import accounts, userfiles
 import probes_isolation as probes
 
 
@@ -62,7 +62,7 @@ def test_values_come_back_and_models_do_not(fresh):
 
 def test_the_worker_runs_in_its_own_folder_as_the_student_user(fresh):
     info = kit.worker("1.vi").call(probes.whoami)
-    user = policy.sandbox_user()
+    user = accounts.sandbox_user()
     if user is not None:
         assert info["uid"] == user.pw_uid, f"the worker must run as {user.pw_name}: uid {info['uid']}"
     assert info["part"] == "1.vi" and info["cwd"] == info["workdir"] == info["home"]
@@ -232,7 +232,7 @@ def test_the_guard_alone_holds_without_the_student_user(monkeypatch, what, where
     workers.stop_all(True)
     monkeypatch.setenv("KIT_SANDBOX_USER", "no-such-user-here")
     try:
-        assert policy.sandbox_user() is None
+        assert accounts.sandbox_user() is None
         info = kit.worker("1.ii").call(probes.whoami)
         assert info["uid"] == os.getuid()
         path = str(kit.REPO_ROOT / where) if where else None
@@ -255,7 +255,7 @@ def test_another_parts_worker_is_gone_before_a_part_runs(fresh):
 
 
 def _as_student_user():
-    user = policy.sandbox_user()
+    user = accounts.sandbox_user()
     if user is None:
         pytest.skip("the student user's wall needs root and the user grader-student")
     return user
@@ -283,7 +283,7 @@ def test_a_native_stash_in_a_shared_folder_reaches_no_later_part(fresh, monkeypa
     workers.stop_all()
     for d in wrote:
         assert not os.path.exists(f"{d}/{name}"), f"the student user's file in {d} outlived its worker"
-    leftovers = [p for d in policy.writable_places(user, policy.sweep_skip()) for p in Path(d).glob(".kit-native-stash-*")
+    leftovers = [p for d in userfiles.writable_places(user, userfiles.sweep_skip()) for p in Path(d).glob(".kit-native-stash-*")
                  if p.lstat().st_uid == user.pw_uid]
     assert not leftovers, leftovers
 

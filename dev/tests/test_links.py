@@ -1,6 +1,6 @@
 """Root never writes or reads through a link the student user planted: the test's files for a
 worker live in root's folders (w.new_dir), a folder lent to the worker or a script is taken back
-with its links removed (policy.reclaim_tree) before the test looks at it.
+with its links removed (userfiles.reclaim_tree) before the test looks at it.
 
 The planter stands in for native code in a worker (the guard refuses os.symlink from Python, an
 extension module would not ask): a process of the student user, without the guard, that plants
@@ -17,7 +17,7 @@ import pytest
 
 from grader import kit
 from grader.sandbox import client as workers
-from grader.sandbox import policy, scripts
+from grader.sandbox import accounts, scripts, userfiles
 import probes_isolation as probes
 
 REPO = Path(__file__).resolve().parents[2]
@@ -65,7 +65,7 @@ def _git_status():
 @pytest.fixture
 def outside(tmp_path):
     """A root-only folder outside every sandbox folder, with a sentinel file: link targets."""
-    user = policy.sandbox_user()
+    user = accounts.sandbox_user()
     if user is None or workers.MODE == "inprocess":
         pytest.skip("needs root, the student user and worker processes")
     os.chmod(tmp_path, 0o700)

@@ -1,6 +1,7 @@
 """The grader package's shape: no import circles, no module reaching into another's private
-names, and no history in its comments."""
+names, and no history in its comments; no history in the student files' comments either."""
 import ast
+import json
 import re
 from pathlib import Path
 
@@ -75,8 +76,41 @@ def test_no_module_uses_another_modules_private_names():
     assert not offences, offences
 
 
+HISTORY = re.compile(r"\(issue \d+|issue \d+\b|[0-9a-f]{7,40}\b(?=.*commit)|\d\d:\d\d UTC|the original did")
+# The student files are read against the handout, so what the code once was has no place there
+# either: their comments and hints say why the code is as it is ("the original columns" of a
+# data set stay fine).
+STUDENT_HISTORY = re.compile(
+    HISTORY.pattern + r"|\bthe original\b(?!\s+(?:columns?|images?|inputs?|data|pixels?|points?"
+    r"|features?|size|shape|values?|order)\b)|\boriginal starter\b"
+    r"|\bKeras 2\b|\bTF ?1\b|\bas before\b|\bno longer\b|\bpreviously\b|\bformerly\b"
+    r"|\bused to be\b|\b(?:was|were) (?:removed|replaced|renamed)\b", re.IGNORECASE)
+
+
+def history_lines(text: str, pattern: re.Pattern) -> list[int]:
+    return [i for i, line in enumerate(text.splitlines(), 1) if pattern.search(line)]
+
+
+def student_file_texts():
+    """(name, text) of every .py file of Problem_*/ and of each cell of its notebooks."""
+    for path in sorted(REPO_ROOT.glob("Problem_*/*")):
+        name = path.relative_to(REPO_ROOT)
+        if path.suffix == ".py":
+            yield str(name), path.read_text(encoding="utf-8")
+        elif path.suffix == ".ipynb":
+            for n, cell in enumerate(json.loads(path.read_text(encoding="utf-8"))["cells"]):
+                source = cell["source"]
+                yield f"{name} cell {n}", source if isinstance(source, str) else "".join(source)
+
+
 def test_comments_tell_why_not_history():
-    history = re.compile(r"\(issue \d+|issue \d+\b|[0-9a-f]{7,40}\b(?=.*commit)|\d\d:\d\d UTC|the original did")
     found = [f"{p.relative_to(REPO_ROOT)}:{i}" for p in PACKAGE.rglob("*.py")
-             for i, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1) if history.search(line)]
+             for i in history_lines(p.read_text(encoding="utf-8"), HISTORY)]
+    assert not found, found
+
+
+def test_student_files_tell_why_not_history():
+    texts = list(student_file_texts())
+    assert any(name.endswith(".ipynb cell 0") for name, _ in texts), "no notebook found"
+    found = [f"{name}:{i}" for name, text in texts for i in history_lines(text, STUDENT_HISTORY)]
     assert not found, found

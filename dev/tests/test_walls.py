@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from grader.commands import grade as grade_cmd
-from grader.sandbox import policy
+from grader import grading, intake, layout, setup_checks, testlist
+from grader.sandbox import accounts, shield, userfiles
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -28,7 +28,7 @@ def scratch(tmp_path):
 def _discover(sub, scratch, name="w"):
     work = scratch / name
     work.mkdir()
-    return grade_cmd.discover(sub, work)
+    return intake.discover(sub, work)
 
 
 # --------------------------------------------------------------------------- links
@@ -79,9 +79,8 @@ def test_a_malformed_zip_is_the_submissions_error(scratch, kind):
     """Hostile case malformed-zip: not "setup error ... staff have been told" with max_score 0,
     but zero, one clear line, and the same maximum as any submission's."""
     z = _zip(scratch / f"{kind}.zip", MALFORMED[kind])
-    opts = argparse.Namespace(**grade_cmd.DEFAULTS, run_as=None, keep=False, only=None, shared_user=False)
-    results = grade_cmd.grade(z, problems=(1, 2, 3), opts=opts, work_root=scratch)
-    manifest = grade_cmd.build_manifest(None)
+    results = grading.grade(z, problems=(1, 2, 3), opts=grading.Options(), work_root=scratch)
+    manifest = testlist.build_manifest(None)
     assert results["setup_error"] is None, results["setup_error"]
     assert results["complete"] and results["score"] == 0
     assert results["max_score"] == pytest.approx(sum(t["points"] for t in manifest["tests"])) and results["max_score"] > 0
@@ -101,14 +100,14 @@ def test_dropped_zip_members_are_listed_in_a_note(scratch):
 def test_run_as_a_missing_user_is_refused():
     if os.geteuid() != 0:
         pytest.skip("--run-as matters only as root")
-    with pytest.raises(grade_cmd.SetupError, match="no user 'no-such-grader-user'"):
-        grade_cmd._student_user("no-such-grader-user")
-    user, warning = grade_cmd._student_user(None)
+    with pytest.raises(setup_checks.SetupError, match="no user 'no-such-grader-user'"):
+        setup_checks.student_user("no-such-grader-user")
+    user, warning = setup_checks.student_user(None)
     assert (user is None) == (warning is not None)
 
 
 def test_hardening_is_undone_when_the_last_grading_ends(scratch):
-    """policy.harden_repository takes o-rwx off the repository's top entries while grading; the
+    """shield.harden_repository takes o-rwx off the repository's top entries while grading; the
     modes it found come back at exit (a TA's own checkout stays as it was)."""
     if os.geteuid() != 0:
         pytest.skip("hardening happens only as root")
@@ -120,8 +119,8 @@ def test_hardening_is_undone_when_the_last_grading_ends(scratch):
         os.chmod(p, 0o755 if p.is_dir() else 0o644)
     before = {p.name: p.stat().st_mode & 0o7777 for p in [repo, *repo.iterdir()]}
     lockdir = scratch / "locks"
-    code = ("import os, stat, sys; from grader.sandbox import policy; from grader import layout\n"
-            "policy.harden_repository()\n"
+    code = ("import os, stat, sys; from grader.sandbox import shield; from grader import layout\n"
+            "shield.harden_repository()\n"
             "print(oct(os.stat(layout.REPO_ROOT / 'Problem_1').st_mode & 0o7777))\n")
     env = dict(os.environ, PYTHONPATH=str(repo), KIT_SANDBOX_LOCK_DIR=str(lockdir))
     proc = subprocess.run([sys.executable, "-c", code], cwd=repo, env=env, capture_output=True, text=True, timeout=300)
@@ -150,7 +149,7 @@ def test_a_student_user_that_owns_the_kit_is_refused_and_nothing_is_deleted(scra
     owned by the student user: the sweep of that user's files removed the whole kit in CI. The
     grader must refuse that user before anything runs (a setup error naming the user and the
     path), and delete nothing."""
-    user = policy.sandbox_user()
+    user = accounts.sandbox_user()
     if user is None:
         pytest.skip("needs root and the student user (.ci/run creates it)")
     kit = scratch / "kit"
@@ -163,7 +162,7 @@ def test_a_student_user_that_owns_the_kit_is_refused_and_nothing_is_deleted(scra
     os.chmod(scratch, 0o755)   # as a checkout the user can reach
     env = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST_")}
     env.update(PYTHONPATH=str(kit), KIT_SANDBOX_LOCK_DIR=str(scratch / "locks"),
-               KIT_DATASETS=str(policy.layout.datasets_dir()))
+               KIT_DATASETS=str(layout.datasets_dir()))
     try:
         proc = subprocess.run([sys.executable, "-m", "grader", "grade", str(sub), "--problems", "1",
                                "--out", str(scratch / "results.json"), "--quiet", "--run-as", user.pw_name],
@@ -220,7 +219,7 @@ def _id_taken(n: int) -> bool:
 def test_the_sweep_never_removes_the_kit_or_the_graders_own_files(scratch, monkeypatch):
     """remove_user_files removes what the student user owns where it may write, except the
     kit, its Python and the data (whoever owns them), and never for uid 0 or the grader's own uid."""
-    user = policy.sandbox_user()
+    user = accounts.sandbox_user()
     if user is None:
         pytest.skip("needs root and the student user (.ci/run creates it)")
     kit, tmp = scratch / "kit", scratch / "tmp"
@@ -234,11 +233,11 @@ def test_the_sweep_never_removes_the_kit_or_the_graders_own_files(scratch, monke
     os.symlink(kit / "grader" / "c3Rhc2g=", tmp / "link-stash")
     os.lchown(tmp / "link-stash", user.pw_uid, user.pw_gid)
     (tmp / "roots.txt").write_text("x")
-    monkeypatch.setattr(policy.layout, "REPO_ROOT", kit)
-    policy.remove_user_files(0, [str(tmp)])
-    policy.remove_user_files(os.geteuid(), [str(tmp)])
+    monkeypatch.setattr(layout, "REPO_ROOT", kit)
+    userfiles.remove_user_files(0, [str(tmp)])
+    userfiles.remove_user_files(os.geteuid(), [str(tmp)])
     assert (tmp / "roots.txt").exists(), "the sweep removed the grader's own file"
-    policy.remove_user_files(user.pw_uid, [str(scratch), str(kit), str(kit / "grader"), str(tmp)])
+    userfiles.remove_user_files(user.pw_uid, [str(scratch), str(kit), str(kit / "grader"), str(tmp)])
     assert (kit / "grader" / "x.py").exists() and (kit / "README.md").exists(), "the sweep removed the kit"
     assert not (tmp / "stash.txt").exists(), "the sweep left the student user's stash"
     assert not os.path.lexists(tmp / "link-stash"), "the sweep kept a link because it points into the kit"
@@ -253,7 +252,7 @@ def test_other_readable_copies_of_the_reference_are_found_and_can_be_closed(scra
     process ends."""
     import tempfile
     from grader import regions
-    user = policy.sandbox_user()
+    user = accounts.sandbox_user()
     if user is None:
         pytest.skip("needs root and the student user (.ci/run creates it)")
     ref = (REPO / "Problem_1" / "svm_tf.py").read_text(encoding="utf-8")
@@ -273,17 +272,17 @@ def test_other_readable_copies_of_the_reference_are_found_and_can_be_closed(scra
             os.chmod(p, 0o755 if p.is_dir() else 0o644)
         os.chmod(top / "x", 0o711)
         t0 = time.monotonic()
-        found, _ = policy.readable_reference_copies(user)
+        found, _ = shield.readable_reference_copies(user)
         print(f"readable_reference_copies: {time.monotonic() - t0:.1f} s")
         mine = {p for p in found if p.startswith(str(top) + os.sep)}
         assert mine == {str(p) for p in files if "starter" not in p.parts}, found
-        assert list(policy.copy_roots(sorted(mine))) == [str(kit), str(alice), str(hidden)]
+        assert list(shield.copy_roots(sorted(mine))) == [str(kit), str(alice), str(hidden)]
 
         env = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST_")}
-        env.update(KIT_SANDBOX_LOCK_DIR=str(scratch / "locks"), KIT_DATASETS=str(policy.layout.datasets_dir()))
-        code = ("import json, pwd, sys; from pathlib import Path; from grader.sandbox import policy\n"
-                "for root in sys.argv[3:]: policy.harden_repository(Path(root))\n"
-                "found, _ = policy.readable_reference_copies(pwd.getpwnam(sys.argv[1]))\n"
+        env.update(KIT_SANDBOX_LOCK_DIR=str(scratch / "locks"), KIT_DATASETS=str(layout.datasets_dir()))
+        code = ("import json, pwd, sys; from pathlib import Path; from grader.sandbox import shield\n"
+                "for root in sys.argv[3:]: shield.harden_repository(Path(root))\n"
+                "found, _ = shield.readable_reference_copies(pwd.getpwnam(sys.argv[1]))\n"
                 "print(json.dumps([p for p in found if p.startswith(sys.argv[2])]))\n")
         before = {str(p): p.stat().st_mode & 0o7777 for p in [top, *top.rglob("*")]}
         closed = subprocess.run([sys.executable, "-c", code, user.pw_name, str(top), str(kit), str(alice),
@@ -349,7 +348,7 @@ def _user_leftovers(user):
             if int(fields["Uid"].split()[0]) == user.pw_uid and fields["State"].split()[0] not in ("Z", "X"):
                 procs.append(int(entry.name))
     files = []
-    for d in policy.writable_places(user):
+    for d in userfiles.writable_places(user):
         try:
             files += [e.path for e in os.scandir(d) if e.stat(follow_symlinks=False).st_uid == user.pw_uid]
         except OSError:
@@ -362,7 +361,7 @@ def _user_leftovers(user):
 def test_nothing_of_the_student_user_outlives_a_grading(scratch):
     """After `grade`, no process of the student user is alive and it owns no file anywhere it
     could write (the submission planted some with TensorFlow's native writes at import)."""
-    user = policy.sandbox_user()
+    user = accounts.sandbox_user()
     if user is None:
         pytest.skip("needs root and the user grader-student")
     text = (REPO / "Problem_1" / "svm_tf.py").read_text(encoding="utf-8") + STASH
@@ -370,11 +369,11 @@ def test_nothing_of_the_student_user_outlives_a_grading(scratch):
     proc = subprocess.run(_grade_cmd(sub, scratch / "r.json"), cwd=scratch, env=_env(), capture_output=True,
                           text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    policy.user_lock(user)   # no other grading of this user starts while we look
+    accounts.user_lock(user)   # no other grading of this user starts while we look
     try:
         procs, files = _user_leftovers(user)
     finally:
-        policy.user_unlock(user)
+        accounts.user_unlock(user)
     assert not procs, f"processes of {user.pw_name} outlived the grading: {procs}"
     assert not files, f"files of {user.pw_name} outlived the grading: {files}"
 

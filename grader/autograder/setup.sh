@@ -33,4 +33,4 @@ chmod -R a+rX /autograder/venv
 chmod +x /autograder/run_autograder 2>/dev/null || true
 
 # Fail the image build, not every submission, when the kit cannot grade.
-KIT_DATASETS="$SRC/datasets" /autograder/venv/bin/python "$SRC/kit/grader/commands/grade.py" --check-setup
+(cd "$SRC/kit" && KIT_DATASETS="$SRC/datasets" /autograder/venv/bin/python -m grader grade --check-setup)

@@ -35,7 +35,11 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 if str(REPO_ROOT) not in sys.path:  # run as a file: the grader package is two folders up
     sys.path.insert(0, str(REPO_ROOT))
 from grader import layout  # noqa: E402
-from grader.commands import grade  # noqa: E402
+from grader.grading import Options  # noqa: E402
+from grader.results import SCHEMA, write_json  # noqa: E402
+from grader.sandbox.accounts import STUDENT_USER  # noqa: E402
+from grader.setup_checks import SetupError, add_user_command, check_setup  # noqa: E402
+from grader.testlist import build_manifest  # noqa: E402
 
 
 # --------------------------------------------------------------------------- the submissions
@@ -96,7 +100,7 @@ def is_complete(path: Path, digest: str) -> bool:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return False
-    return (data.get("schema") == grade.SCHEMA and data.get("complete") is True
+    return (data.get("schema") == SCHEMA and data.get("complete") is True
             and not data.get("setup_error") and data.get("manifest_digest") == digest)
 
 
@@ -110,7 +114,7 @@ def _job_users(jobs: int) -> list[str]:
     if os.geteuid() != 0:
         return []
     import pwd
-    names = [grade.STUDENT_USER] + [f"{grade.STUDENT_USER}{i}" for i in range(2, jobs + 1)]
+    names = [STUDENT_USER] + [f"{STUDENT_USER}{i}" for i in range(2, jobs + 1)]
     found = []
     for name in names:
         try:
@@ -136,7 +140,7 @@ def _grade_one(sub: dict, out: Path, manifest_path: Path, args) -> dict:
         if user:
             _USERS.put(user)
     if not out.is_file():   # grade.py always writes one; if it could not even start, say so
-        grade.write_json(out, {"schema": grade.SCHEMA, "submission": sub["path"], "complete": False,
+        write_json(out, {"schema": SCHEMA, "submission": sub["path"], "complete": False,
                                "setup_error": f"grade.py failed (exit {proc.returncode}): "
                                               f"{proc.stderr[-2000:]}", "tests": [], "parts": {},
                                "e2e": {}, "score": 0.0, "max_score": 0.0})
@@ -265,8 +269,8 @@ def main(argv=None) -> int:
                         help="submissions graded at once (default: half the CPU cores)")
     parser.add_argument("--problems", default="1,2,3")
     parser.add_argument("--time-limit-per-problem", dest="per_problem", type=float,
-                        default=grade.DEFAULTS["per_problem"])
-    parser.add_argument("--total-time-limit", dest="total", type=float, default=grade.DEFAULTS["total"])
+                        default=Options.per_problem)
+    parser.add_argument("--total-time-limit", dest="total", type=float, default=Options.total)
     parser.add_argument("--regrade", action="store_true", help="grade every submission again")
     parser.add_argument("--only", default=None, help=argparse.SUPPRESS)  # -k subset: the kit's own tests
     args = parser.parse_args(argv)
@@ -279,13 +283,13 @@ def main(argv=None) -> int:
     (out / "results").mkdir(parents=True, exist_ok=True)
     os.chmod(out, 0o700)  # grades and submissions' results: for the grader only
     try:
-        grade.check_setup(sorted({int(p) for p in args.problems.split(",")}))
-        manifest = grade.build_manifest(args.only)
-    except grade.SetupError as exc:
+        check_setup(sorted({int(p) for p in args.problems.split(",")}))
+        manifest = build_manifest(args.only)
+    except SetupError as exc:
         print(f"grade_all.py: {exc}", file=sys.stderr)
         return 3
     manifest_path = out / "manifest.json"
-    grade.write_json(manifest_path, manifest)
+    write_json(manifest_path, manifest)
 
     results, todo = {}, []
     for s in subs:
@@ -305,8 +309,8 @@ def main(argv=None) -> int:
     if users and len(users) < args.jobs:
         print(f"grade_all.py: warning: {args.jobs} jobs share {len(users)} student user(s), so they "
               "take turns (one grading per student user at a time); for one "
-              f"each, create {', '.join(f'{grade.STUDENT_USER}{i}' for i in range(len(users) + 1, args.jobs + 1))} "
-              "(useradd --system --no-create-home NAME)", file=sys.stderr)
+              f"each, create {', '.join(f'{STUDENT_USER}{i}' for i in range(len(users) + 1, args.jobs + 1))} "
+              f"(e.g. {add_user_command(STUDENT_USER + str(args.jobs))})", file=sys.stderr)
     if users:  # fewer users than jobs: a job waits for a free user (one grading per user)
         import queue
         _USERS = queue.Queue()

@@ -30,7 +30,9 @@ from pathlib import Path
 REPO_ROOT = Path(__file__).resolve().parents[2]
 if str(REPO_ROOT) not in sys.path:  # run as a file: the grader package is two folders up
     sys.path.insert(0, str(REPO_ROOT))
-from grader.commands import grade  # noqa: E402
+from grader.layout import DATA, datasets_dir  # noqa: E402
+from grader.setup_checks import SetupError  # noqa: E402
+from grader.testlist import build_manifest  # noqa: E402
 
 KIT_FILES = ["Problem_1", "Problem_2", "Problem_3", "tests/*.py", "tests/*.toml", "tests/problem_1", "tests/problem_2", "tests/problem_3",
              "grader", "requirements.txt", "pyproject.toml"]
@@ -69,7 +71,7 @@ def _add(archive: zipfile.ZipFile, src: Path, name: str, executable: bool = Fals
 
 def write_autograder(out: Path, datasets: Path | None) -> dict:
     """Write the zip; returns {"files": n, "datasets": n, "tests": n, "points": p}."""
-    manifest = grade.build_manifest()        # fails here if the tests do not collect
+    manifest = build_manifest()        # fails here if the tests do not collect
     out.parent.mkdir(parents=True, exist_ok=True)
     counts = {"files": 0, "datasets": 0, "tests": len(manifest["tests"]),
               "points": sum(t["points"] for t in manifest["tests"])}
@@ -79,12 +81,12 @@ def write_autograder(out: Path, datasets: Path | None) -> dict:
         for rel in kit_files():
             _add(archive, REPO_ROOT / rel, f"kit/{rel.as_posix()}")
             counts["files"] += 1
-        # The graded-test list, where grade.py looks for it (its name is the tests' digest).
+        # The graded-test list, where the grade command looks for it (its name is the tests' digest).
         info = zipfile.ZipInfo(f"kit/build/grading/manifest-{manifest['digest']}.json", date_time=(2026, 1, 1, 0, 0, 0))
         info.external_attr = (0o644 | 0o100000) << 16
         archive.writestr(info, json.dumps(manifest, indent=1), compress_type=zipfile.ZIP_DEFLATED)
         if datasets is not None:
-            for sub in sorted({p.split("/")[0] for ps in grade.DATA.values() for p in ps}):
+            for sub in sorted({p.split("/")[0] for ps in DATA.values() for p in ps}):
                 for path in sorted((datasets / sub).rglob("*")):
                     if path.is_file():
                         _add(archive, path, f"datasets/{path.relative_to(datasets).as_posix()}")
@@ -104,14 +106,14 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     datasets = None
     if not args.no_datasets:
-        datasets = Path(args.datasets) if args.datasets else grade.datasets_dir()
-        missing = [rel for ps in grade.DATA.values() for rel in ps if not (datasets / rel).exists()]
+        datasets = Path(args.datasets) if args.datasets else datasets_dir()
+        missing = [rel for ps in DATA.values() for rel in ps if not (datasets / rel).exists()]
         if missing:
             parser.error(f"the data sets are not in {datasets} (missing: {', '.join(missing)}): "
                          "pass --datasets DIR; the autograder must not grade without them")
     try:
         counts = write_autograder(Path(args.out), datasets)
-    except grade.SetupError as exc:
+    except SetupError as exc:
         print(f"make_autograder.py: {exc}", file=sys.stderr)
         return 3
     size = Path(args.out).stat().st_size / 2**20

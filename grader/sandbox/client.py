@@ -43,7 +43,7 @@ import types
 from pathlib import Path
 
 from grader import layout, loading, points, run, source
-from grader.sandbox import codec, policy, runtime
+from grader.sandbox import accounts, codec, limits, runtime, shield, userfiles
 
 # What a worker imports of the grader: the runtime and the modules it needs, nothing else.
 RUNTIME_FILES = ["grader/__init__.py", "grader/sandbox/__init__.py", "grader/sandbox/runtime.py",
@@ -53,8 +53,6 @@ RUNTIME_FILES = ["grader/__init__.py", "grader/sandbox/__init__.py", "grader/san
 EXTRA_PROBES = sorted((layout.REPO_ROOT / "dev" / "tests").glob("probes_*.py"))
 
 START_TIMEOUT = 120.0     # a worker that is not ready after this long is not coming
-FILE_SIZE_MB = 512
-PROCESSES = 512           # threads count too (TensorFlow starts dozens); only for the own user
 LOG_LIMIT = 256 * 1024    # the worker's raw stdout/stderr kept for the grader
 # What the trusted side takes of an answer, whatever the worker claims: its own caps
 # (runtime.PRINT_LIMIT, the error record's cuts) are the submission's to change.
@@ -189,10 +187,10 @@ def root() -> Path:
     global _ROOT
     if _ROOT is None:
         base = os.environ.get("KIT_SANDBOX_ROOT")
-        user = policy.sandbox_user()
+        user = accounts.sandbox_user()
         _ROOT = Path(tempfile.mkdtemp(prefix="kit-sandbox-", dir=base))
         # This grading's worker user may pass through, not list; no other student user may pass.
-        policy.own_group(_ROOT, user)
+        userfiles.own_group(_ROOT, user)
         runtime = _ROOT / "runtime"
         runtime.mkdir()
         # The runtime's own modules, as a package of their own (the rest of grader/ stays out).
@@ -202,7 +200,7 @@ def root() -> Path:
         for p in [runtime, *runtime.rglob("*")]:
             os.chmod(p, 0o755 if p.is_dir() else 0o644)
         if user is not None:
-            policy.harden_repository()
+            shield.harden_repository()
         if not _ATEXIT:
             atexit.register(stop_all, True)
             _ATEXIT.append(True)
@@ -216,8 +214,8 @@ class _Zygote:
 
     def __init__(self):
         import socket
-        self.user = policy.sandbox_user()
-        owned = self.user and policy.owned_kit_path(self.user)
+        self.user = accounts.sandbox_user()
+        owned = self.user and shield.owned_kit_path(self.user)
         if owned:
             raise EOFError(owned)
         self.folder = root() / f"zygote-{secrets.token_hex(8)}"
@@ -229,9 +227,9 @@ class _Zygote:
         try:
             self.proc = subprocess.Popen(
                 runtime_command("--zygote", str(theirs.fileno())),
-                pass_fds=(theirs.fileno(),), cwd=self.folder, env=policy.env(self.folder),
+                pass_fds=(theirs.fileno(),), cwd=self.folder, env=limits.env(self.folder),
                 stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                start_new_session=True, preexec_fn=policy.limits(0, None))
+                start_new_session=True, preexec_fn=limits.preexec(0, None))
         finally:
             theirs.close()
         self.log = bytearray()
@@ -274,10 +272,10 @@ class _Zygote:
     def fork(self, home: Path, fds, cpu_s: float) -> int:
         import json
         import socket
-        msg = {"op": "fork", "home": str(home), "env": policy.env(home), "cpu_s": int(cpu_s)}
+        msg = {"op": "fork", "home": str(home), "env": limits.env(home), "cpu_s": int(cpu_s)}
         if self.user is not None:
-            msg.update(uid=self.user.pw_uid, gid=self.user.pw_gid, nproc=PROCESSES,
-                       keep=policy.keep_paths(root()))
+            msg.update(uid=self.user.pw_uid, gid=self.user.pw_gid, nproc=limits.PROCESSES,
+                       keep=shield.keep_paths(root()))
             if msg["keep"] is None:
                 del msg["keep"]
         socket.send_fds(self.ctl, [json.dumps(msg).encode()], list(fds))
@@ -315,7 +313,7 @@ class _Process:
     """One worker: forked by the zygote into a folder of its own, waiting for its part."""
 
     def __init__(self, cpu_s: float = 3600, problem: int = 0):
-        self.user = policy.sandbox_user()
+        self.user = accounts.sandbox_user()
         lock_user(self.user)
         _SERIAL[0] += 1
         # An unguessable name: the sandbox root cannot be listed, so no worker finds another's.
@@ -332,7 +330,7 @@ class _Process:
         os.chmod(self.code, 0o755)
         os.chmod(self.data, 0o711)
         os.chmod(self.home, 0o700)
-        policy.own(self.home, self.user)
+        userfiles.own(self.home, self.user)
         self.zygote, self.popen = None, None
         r1, w1 = os.pipe()   # trusted -> worker
         r2, w2 = os.pipe()   # worker -> trusted
@@ -340,9 +338,9 @@ class _Process:
             if MODE == "spawn":
                 self.popen = subprocess.Popen(
                     runtime_command(str(r1), str(w2), str(problem)),
-                    pass_fds=(r1, w2), cwd=self.home, env=policy.env(self.home), stdin=subprocess.DEVNULL,
+                    pass_fds=(r1, w2), cwd=self.home, env=limits.env(self.home), stdin=subprocess.DEVNULL,
                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
-                    preexec_fn=policy.limits(cpu_s, self.user, keep=policy.keep_paths(root())))
+                    preexec_fn=limits.preexec(cpu_s, self.user, keep=shield.keep_paths(root())))
                 self.pid = self.popen.pid
             else:
                 self.zygote = _zygote()
@@ -375,7 +373,7 @@ class _Process:
             return False
         return state not in ("Z", "X")
 
-    def read(self, clock: "policy.Clock", limit: int = codec.MAX_FRAME) -> bytes:
+    def read(self, clock: "limits.Clock", limit: int = codec.MAX_FRAME) -> bytes:
         """One frame from the worker, or raise TimeoutError (the clock expired) / EOFError."""
         head = self._read_exact(8, clock)
         (n,) = struct.unpack(">Q", head)
@@ -383,14 +381,14 @@ class _Process:
             raise EOFError(f"the worker sent a message of {n} bytes (more than {limit})")
         return self._read_exact(n, clock)
 
-    def read_answer(self, clock: "policy.Clock") -> tuple[bytes, str, bytes]:
+    def read_answer(self, clock: "limits.Clock") -> tuple[bytes, str, bytes]:
         """One answer frame, read in pieces (_split_answer); TimeoutError / EOFError / _Refused."""
         (n,) = struct.unpack(">Q", self._read_exact(8, clock))
         if n > ANSWER_LIMIT:
             raise _Refused(f"an answer of {n} bytes (the grader takes at most {ANSWER_LIMIT})")
         return _split_answer(lambda k: self._read_exact(k, clock), n)
 
-    def _read_exact(self, n: int, clock: "policy.Clock") -> bytes:
+    def _read_exact(self, n: int, clock: "limits.Clock") -> bytes:
         chunks, left = [], n
         while left:
             if clock.expired():
@@ -411,7 +409,7 @@ class _Process:
         except (BrokenPipeError, OSError) as exc:
             raise EOFError(f"the worker is gone ({exc})") from None
 
-    def wait_ready(self, clock: "policy.Clock") -> None:
+    def wait_ready(self, clock: "limits.Clock") -> None:
         if not self.ready:
             if self.read(clock, 16) != b"ready":
                 raise EOFError("the worker did not start properly")
@@ -430,8 +428,8 @@ class _Process:
         if self._code is None:
             self._code = self._exit_code()  # reaps it
         if self.user is not None and holds_lock(self.user):  # every process of the user, every file it left
-            policy.kill_user(self.user.pw_uid)
-            policy.remove_user_files(self.user.pw_uid)
+            accounts.kill_user(self.user.pw_uid)
+            userfiles.remove_user_files(self.user.pw_uid)
         shutil.rmtree(self.folder, ignore_errors=True)
 
     def exit_reason(self) -> str:
@@ -441,7 +439,7 @@ class _Process:
         rc = self._code = self._exit_code()
         if rc is None:
             return "the worker process running the code under test ended"
-        return policy.describe_exit(rc, "the worker process running the code under test")
+        return limits.describe_exit(rc, "the worker process running the code under test")
 
 
 class Worker:
@@ -471,7 +469,7 @@ class Worker:
         """A fresh folder for the files a test hands the worker: the grader's, which the worker
         may read, not change. writable=True lends it to the worker during each call (retrain()
         writes trained_models/ there); between calls it is the grader's again, links and hard
-        links the code left there removed (policy.reclaim_tree), so the test reads and writes
+        links the code left there removed (userfiles.reclaim_tree), so the test reads and writes
         there as usual."""
         self._dirs += 1
         if MODE == "inprocess":
@@ -504,10 +502,10 @@ class Worker:
                                "tests/points.toml [time_limits]) is used up: this test was not run")
         proc = self._ensure()
         # The budget counts the worker's CPU time (at most the wall time): a loaded machine
-        # slows correct code down without using it up; a hang still ends (policy.Clock).
-        clock = policy.Clock(proc.pid, left)
+        # slows correct code down without using it up; a hang still ends (limits.Clock).
+        clock = limits.Clock(proc.pid, left)
         for path in proc.lent:
-            policy.own_tree(path, proc.user)
+            userfiles.own_tree(path, proc.user)
         try:
             proc.send({"op": "call", "module": module, "function": name, "args": args, "kwargs": kwargs})
             answer = proc.read_answer(clock)
@@ -530,7 +528,7 @@ class Worker:
         finally:
             if self._proc is proc and proc.user is not None:
                 for path in proc.lent:   # the grader's again before the test looks at it
-                    policy.reclaim_tree(path)
+                    userfiles.reclaim_tree(path)
         self.spent += clock.charged()
         return self._answer(*answer)
 
@@ -591,7 +589,7 @@ class Worker:
                 _zygote()  # its one start per run is the grader's, not the part's
         except (OSError, EOFError) as exc:
             raise WorkerFailed(f"the worker processes could not start ({exc})") from None
-        lock_user(policy.sandbox_user())  # waiting for another grading is not the part's time
+        lock_user(accounts.sandbox_user())  # waiting for another grading is not the part's time
         t0 = time.monotonic()
         try:
             proc = _Process(cpu_s=max(60, self.budget - self.spent) * (os.cpu_count() or 1) + 30,
@@ -600,7 +598,7 @@ class Worker:
             raise WorkerFailed(f"the worker process for part {self.part} could not start ({exc})") from None
         try:
             config = self._config(proc)
-            proc.wait_ready(policy.Clock(None, START_TIMEOUT))
+            proc.wait_ready(limits.Clock(None, START_TIMEOUT))
             proc.send(config)
         except (TimeoutError, EOFError) as exc:
             log = bytes(proc.log[-2000:]).decode("utf-8", "replace")
@@ -625,7 +623,7 @@ class Worker:
         for f in EXTRA_PROBES:  # probes of the grader's own tests (dev/tests)
             shutil.copy2(f, support / f.name)
         (home / f"Problem_{problem}").mkdir(exist_ok=True)
-        policy.own(home / f"Problem_{problem}", proc.user)
+        userfiles.own(home / f"Problem_{problem}", proc.user)
         given, graded = {}, {}
         gdir = code / f"Problem_{problem}" / "given"
         gdir.mkdir(parents=True)
@@ -674,8 +672,8 @@ class Worker:
         for p in code.rglob("*"):
             os.chmod(p, 0o755 if p.is_dir() else 0o644)
         return {"problem": problem, "part": self.part, "home": str(home), "support": str(support),
-                "given": given, "graded": graded, "helpers": helpers, "deny_read": policy.deny_read() + [str(root())],
-                "allow_read": policy.allow_read() + [str(code), str(root() / "runtime")],
+                "given": given, "graded": graded, "helpers": helpers, "deny_read": shield.deny_read() + [str(root())],
+                "allow_read": shield.allow_read() + [str(code), str(root() / "runtime")],
                 "allow_write": [str(home), str(proc.data)]}
 
     def _stop(self) -> None:
@@ -709,11 +707,11 @@ def worker(part: str) -> Worker:
 
 
 def lock_user(user) -> None:
-    """One grading per student user at a time (policy.user_lock): grade.py holds the lock for
+    """One grading per student user at a time (accounts.user_lock): grade.py holds the lock for
     its whole grading ($KIT_SANDBOX_LOCKED in its pytest processes); a process of its own (plain
     pytest as root) holds it from its first worker or script to stop_all."""
     if user is not None and not os.environ.get("KIT_SANDBOX_LOCKED"):
-        policy.user_lock(user)
+        accounts.user_lock(user)
 
 
 def stop_workers() -> None:
@@ -729,7 +727,7 @@ def workers_alive() -> bool:
 def holds_lock(user) -> bool:
     """Whether this process may clear the student user (kill all its processes, remove its
     files): only while this grading holds the user's lock, never another grading's user."""
-    return bool(os.environ.get("KIT_SANDBOX_LOCKED")) or policy.has_user_lock(user)
+    return bool(os.environ.get("KIT_SANDBOX_LOCKED")) or accounts.has_user_lock(user)
 
 
 def stop_all(everything: bool = False) -> None:
@@ -739,18 +737,18 @@ def stop_all(everything: bool = False) -> None:
     for w in list(_WORKERS.values()):
         w.stop()
     _WORKERS.clear()
-    user = policy.sandbox_user()
-    if user is not None and not os.environ.get("KIT_SANDBOX_LOCKED") and policy.has_user_lock(user):
-        policy.kill_user(user.pw_uid)
-        policy.remove_user_files(user.pw_uid)
-        policy.user_unlock(user)
+    user = accounts.sandbox_user()
+    if user is not None and not os.environ.get("KIT_SANDBOX_LOCKED") and accounts.has_user_lock(user):
+        accounts.kill_user(user.pw_uid)
+        userfiles.remove_user_files(user.pw_uid)
+        accounts.user_unlock(user)
     if everything:
         while _ZYGOTE:
             _ZYGOTE.pop().kill()
-        user = policy.sandbox_user()
+        user = accounts.sandbox_user()
         if user is not None and holds_lock(user):
-            policy.kill_user(user.pw_uid)  # anything this run's workers left running
-            policy.remove_user_files(user.pw_uid)
+            accounts.kill_user(user.pw_uid)  # anything this run's workers left running
+            userfiles.remove_user_files(user.pw_uid)
         global _ROOT
         if _ROOT is not None:
             shutil.rmtree(_ROOT, ignore_errors=True)

@@ -17,7 +17,7 @@ import pytest
 
 from grader import loading
 from grader.pipes import CappedReader
-from grader.sandbox import client, policy
+from grader.sandbox import accounts, client, limits, shield, userfiles
 
 OUTPUT_LIMIT = 1 << 20  # bytes of a script's stdout / stderr kept
 
@@ -68,22 +68,22 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
             out = exc.stdout.decode("utf-8", "replace") if isinstance(exc.stdout, bytes) else (exc.stdout or "")
             _timed_out(args, timeout, out)
     roots = _writable_roots(cwd, args)
-    user = policy.sandbox_user()
+    user = accounts.sandbox_user()
     # No worker is alive beside the script (a worker's code folder holds the reference's regions
     # of the other parts; the script runs all of the submission's).
     client.stop_workers()
-    locked_here = user is not None and not policy.has_user_lock(user)
+    locked_here = user is not None and not accounts.has_user_lock(user)
     client.lock_user(user)
     home = client.root() / f"script-{secrets.token_hex(8)}"  # HOME, TMPDIR: not in the kit
     home.mkdir(mode=0o700)
-    policy.own(home, user)
+    userfiles.own(home, user)
     opened = []  # folders made passable for the script: closed again after it
     if user is not None:
         # The script's folders become the worker user's; the way to them passable for this user
         # only (root's folders lent to its group, g+x), never for every user (o+x): another
         # grading's student user must not reach this kit copy.
         for root in roots:
-            policy.own_tree(root, user)
+            userfiles.own_tree(root, user)
             for parent in root.parents:
                 info = parent.stat()
                 if info.st_mode & 0o001 or (info.st_gid == user.pw_gid and info.st_mode & 0o010):
@@ -97,20 +97,20 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
     rules = client.root() / f"script-policy-{secrets.token_hex(8)}.json"
     # The script and its arguments travel in this file, not on the command line (which every
     # user can read in /proc): the command line names only the rules file.
-    rules.write_text(json.dumps({"problem": _problem_of(cwd, args), "deny_read": policy.deny_read(),
+    rules.write_text(json.dumps({"problem": _problem_of(cwd, args), "deny_read": shield.deny_read(),
                                  "argv": [str(a) for a in args],
-                                 "allow_read": policy.allow_read(),
+                                 "allow_read": shield.allow_read(),
                                  "allow_write": [str(r) for r in roots] + [str(home)]}))
     os.chmod(rules, 0o644)
-    env = policy.env(home)
+    env = limits.env(home)
     env["PYTHONUNBUFFERED"] = "1"
     proc = subprocess.Popen(client.runtime_command("--script", str(rules)), cwd=cwd, env=env,
                             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             start_new_session=True,
-                            preexec_fn=policy.limits(timeout * (os.cpu_count() or 1) + 60, user,
-                                                     keep=policy.keep_paths(client.root(), *roots, cwd)))
+                            preexec_fn=limits.preexec(timeout * (os.cpu_count() or 1) + 60, user,
+                                                     keep=shield.keep_paths(client.root(), *roots, cwd)))
     out, err = CappedReader(proc.stdout, OUTPUT_LIMIT), CappedReader(proc.stderr, OUTPUT_LIMIT)
-    clock = policy.Clock(proc.pid, timeout)  # CPU time, at most the wall time: load does not count
+    clock = limits.Clock(proc.pid, timeout)  # CPU time, at most the wall time: load does not count
     try:
         while proc.poll() is None and not clock.expired():
             time.sleep(0.25)
@@ -122,7 +122,7 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
             pass
         if user is not None:  # every process of the user, then every file it left
             if client.holds_lock(user):
-                policy.kill_user(user.pw_uid)
+                accounts.kill_user(user.pw_uid)
         proc.wait()
         rules.unlink(missing_ok=True)
         shutil.rmtree(home, ignore_errors=True)
@@ -132,19 +132,19 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
             # writes there by path. Outermost folders first (each holds the ones inside it).
             for root in roots:
                 if not any(other in root.parents for other in roots):
-                    policy.reclaim_tree(root)
+                    userfiles.reclaim_tree(root)
             for parent, mode, gid in reversed(opened):
                 os.chown(parent, -1, gid)
                 os.chmod(parent, mode)
             # Then every file the user left elsewhere (the script's outputs in its folders are
             # root's by now: the sweep takes only what the user owns).
             if client.holds_lock(user):
-                policy.remove_user_files(user.pw_uid)
+                userfiles.remove_user_files(user.pw_uid)
         if locked_here and not client.workers_alive():
-            policy.user_unlock(user)
+            accounts.user_unlock(user)
     stdout, stderr = out.text(), err.text()
     if timed_out:
         _timed_out(args, timeout, stdout)
     if proc.returncode < 0:  # a signal: say what it most likely means, where the test shows stderr
-        stderr += f"\n[grader] {policy.describe_exit(proc.returncode, 'the script')}\n"
+        stderr += f"\n[grader] {limits.describe_exit(proc.returncode, 'the script')}\n"
     return subprocess.CompletedProcess(args, proc.returncode, stdout, stderr)

@@ -7,28 +7,23 @@ scikit-learn's classifier) and viii (get_hog_data on a tiny made-up data set). T
 ix (`python svm_tf.py --type hog` on the real data: run it and read its test accuracy), nor
 everything the graders check.
 
-The probes that call your code (through kit.part) are in probes_p1.py; the checks are here.
+The probes that call your code (through kit.part) are in probes_p1.py; the checks are here,
+with the bars they share with the graders' tests in bars_p1.py.
 """
-import re
-
 import numpy as np
 import pytest
 
 import kit
 from kit import explain, load
-from problem_1 import probes_p1
+from problem_1 import bars_p1, probes_p1
 from problem_1.hog_numpy import numpy_hog_descriptor
+from problem_1.p1_support import printed_epochs, toy_data
 
 utils = load(1, "utils")
 
 
 def toy(generate, n_train=3000, n_eval=500, n_pred=1000, seed=0):
-    np.random.seed(seed)
-    x_train, y_train = generate(n_train)
-    x_eval, y_eval = generate(n_eval)
-    x_pred, y_true = generate(n_pred)
-    return {"x_train": x_train, "y_train": y_train, "x_eval": x_eval, "y_eval": y_eval,
-            "x_pred": x_pred, "name": "selfcheck"}, y_true
+    return toy_data(generate, n_train, n_eval, n_pred, seed, "selfcheck")
 
 
 @pytest.mark.part("1.ii", points=1)
@@ -48,7 +43,7 @@ def test_call_shapes_and_labels():
         assert set(values) <= {-1.0, 1.0}, f"predicted labels take the values {values[:6]}, expected -1 / +1"
         score = (x.astype(np.float64) @ W - b).ravel()
         err = np.abs(y_est.ravel() - score).max()
-        assert err < 1e-4, f"the decision values differ from xW - b by up to {err:.3g}"
+        assert err < bars_p1.CALL_TOL, f"the decision values differ from xW - b by up to {err:.3g}"
         # A label is the side of the hyperplane the point lies on (xW - b computed here: a
         # constant output must not hide the comparison).
         clear = np.abs(score) > 1e-3
@@ -72,7 +67,7 @@ def test_loss_is_zero_outside_the_margin_without_regulariser():
         # lam * ||W||^2 (Eq. (1); 0.5 * lam * ||W||^2 is the same problem rescaled).
         W2 = np.array([[2.0], [-1.0]], dtype=np.float32)
         value = float(np.mean(w.call(probes_p1.loss_value, y_est, y, W2, 0.5)))
-        assert min(abs(value - 2.5), abs(value - 1.25)) < 1e-4, \
+        assert min(abs(value - 2.5), abs(value - 1.25)) < bars_p1.SELFCHECK_REGULARISER_TOL, \
             (f"3 points outside the margin, lam = 0.5, W = (2, -1): loss {value:.4f}, expected "
              "lam * ||W||^2 = 0.5 * 5 = 2.5")
         value = float(np.mean(w.call(probes_p1.loss_value, -y_est, y, W, 0.0)))
@@ -82,7 +77,7 @@ def test_loss_is_zero_outside_the_margin_without_regulariser():
         y_lab = np.array([[1.0], [-1.0], [-1.0]], dtype=np.float32)
         expected = float(np.mean(np.maximum(0.0, 1.0 - y_lab * y_in)))
         value = float(np.mean(w.call(probes_p1.loss_value, y_in, y_lab, W, 0.0)))
-        assert value == pytest.approx(expected, rel=1e-4), \
+        assert value == pytest.approx(expected, rel=bars_p1.SELFCHECK_HINGE_REL_TOL), \
             f"hinge losses 0.5, 0.75, 3.0, lam = 0: loss {value:.4f}, expected their mean {expected:.4f}"
 
 
@@ -98,13 +93,9 @@ def test_svm_separates_the_linear_data_set():
                                ("the linear data set with its labels swapped", swapped, -y_true)):
             y_pred = np.asarray(kit.part("1.ii").call(probes_p1.train_svm, d, 10)).reshape(-1, 1)
             accuracy = 100.0 * np.mean(y_pred == truth)
-            assert accuracy >= 97.0, (
-                f"accuracy {accuracy:.1f}% on {name}, expected at least 97% (is the optimizer's "
-                "step applied?)")
-
-
-EPOCH_RE = re.compile(r"Epoch (\d+), Loss: ([-\d.naninf]+), Accuracy: ([\d.]+)%, "
-                      r"Val Loss: ([-\d.naninf]+), Val Accuracy: ([\d.]+)%")
+            assert accuracy >= bars_p1.LINEAR_BAR, (
+                f"accuracy {accuracy:.1f}% on {name}, expected at least {bars_p1.LINEAR_BAR:g}% (is "
+                "the optimizer's step applied?)")
 
 
 @pytest.mark.part("1.ii", points=1)
@@ -121,15 +112,13 @@ def test_printed_metrics_are_the_models():
             if flipped:
                 data["y_eval"] = -data["y_eval"]
             y_pred = np.asarray(w.call(probes_p1.train_svm, data, 5)).reshape(-1, 1)
-            epochs = [tuple(map(float, m.groups())) for m in EPOCH_RE.finditer(w.printed)]
-            assert len(epochs) == 5, f"expected one 'Epoch ...' line per epoch (5), got {len(epochs)}"
-            _, _, train_acc, _, val_acc = epochs[-1]
+            _, _, train_acc, _, val_acc = printed_epochs(w.printed, 5)[-1]
             own = 100.0 * np.mean(y_pred == data["y_eval"])
-            assert abs(val_acc - own) <= 0.11, \
+            assert abs(val_acc - own) <= bars_p1.PRINTED_VAL_TOL, \
                 (f"epoch 5 prints validation accuracy {val_acc:.2f}%, but the model's labels of the "
                  f"eval points{' (labels flipped)' if flipped else ''} are {own:.2f}% right: "
                  "eval_step must count the predicted labels")
-        assert train_acc >= 95.0 and val_acc <= 5.0, \
+        assert train_acc >= bars_p1.APART_TRAIN_BAR and val_acc <= bars_p1.APART_VAL_CEILING, \
             (f"with the eval labels flipped, epoch 5 prints training accuracy {train_acc:.2f}% "
              f"(expected about 100%) and validation accuracy {val_acc:.2f}% (expected about 0%)")
 
@@ -146,13 +135,15 @@ def test_custom_features_make_the_data_separable(kind, phi):
             probes_p1.basis_features, phi, data["x_train"], data["x_pred"]))
         # Checked before the fit (thousands of collinear columns would stall it).
         for f, x in ((f_train, data["x_train"]), (f_pred, data["x_pred"])):
-            assert f.ndim == 2 and f.shape[0] == len(x) and 1 <= f.shape[1] <= 64, \
-                f"{phi} returned features of shape {f.shape} for {len(x)} points, expected ({len(x)}, d), d <= 64"
+            assert f.ndim == 2 and f.shape[0] == len(x) and 1 <= f.shape[1] <= bars_p1.MAX_FEATURES, \
+                (f"{phi} returned features of shape {f.shape} for {len(x)} points, expected "
+                 f"({len(x)}, d), d <= {bars_p1.MAX_FEATURES}")
             assert np.isfinite(f).all(), f"{phi} returned NaN or infinite features"
         assert f_pred.shape[1] == f_train.shape[1], f"{phi} returned {f_train.shape[1]} and {f_pred.shape[1]} columns"
         clf = LinearSVC(loss="hinge", max_iter=50000).fit(f_train, data["y_train"].ravel())
         accuracy = 100.0 * np.mean(clf.predict(f_pred) == y_true.ravel())
-        assert accuracy >= 95.0, f"{phi}: a linear classifier reaches only {accuracy:.1f}% on {kind} (bar 95%)"
+        assert accuracy >= bars_p1.BASIS_BAR, \
+            f"{phi}: a linear classifier reaches only {accuracy:.1f}% on {kind} (bar {bars_p1.BASIS_BAR:g}%)"
 
 
 @pytest.mark.part("1.viii", points=1)
@@ -179,5 +170,5 @@ def test_get_hog_data_shapes_and_labels():
             # The split's own images, through HOG.py's rule (in numpy: the given HOG.py agrees).
             own = numpy_hog_descriptor(np.concatenate([arrays[name + "_pos"], arrays[name + "_neg"]]))
             err = float(np.abs(x.astype(np.float64) - own).max())
-            assert err < 1e-4, \
+            assert err < bars_p1.SELFCHECK_HOG_FEATURE_TOL, \
                 f"{name}: the features are not the HOG descriptors of the {name} images (off by up to {err:.3g})"

@@ -7,9 +7,9 @@ train_step, eval_step) are the submission's together, so its loss is trained wit
 learning rate. The probes (probes_p1.py, probes_p1_grading.py) return raw values; every
 expected value and verdict is computed here.
 
-Accuracy bars come from dev/sweep/sweep_p1.py (sane lr / lam, mean or summed loss, 0.5 * lam,
-other basis functions) and sit below the lowest reasonable result with a stated margin; see
-README.md, Problem 1, "Thresholds".
+The bars are in bars_p1.py: each below the lowest result of dev/sweep/sweep_p1.py (sane
+lr / lam, mean or summed loss, 0.5 * lam, other basis functions) with a margin; the measured
+figures are in docs/thresholds.md.
 """
 import io
 import re
@@ -22,20 +22,11 @@ from sklearn.svm import LinearSVC
 
 from grader import kit
 from grader.kit import explain, load, make_problem_dir, run_script, shared_dataset
-from problem_1 import probes_p1, probes_p1_grading
+from problem_1 import bars_p1, probes_p1, probes_p1_grading
 from problem_1.hog_numpy import numpy_hog_descriptor
+from problem_1.p1_support import printed_epochs, toy_data
 
 utils = load(1, "utils")
-
-# Bars (percent accuracy on the prediction set), from the sweep: lowest reasonable result - margin.
-LINEAR_BAR = 97.0        # sweep min 100.0 (10 epochs): margin 3 points
-NON_LINEAR_BAR = 72.0    # sweep min 75.5, LinearSVC 79 (20 epochs): margin 3.5 points; chance is 50-60
-BASIS_BAR = 95.0         # sweep min 98.7 (SVM), 99.9 (LinearSVC); identity features give < 70
-LEARNED_BAR = 90.0       # linear data, 5 epochs on 2000 points (eval labels flipped): printed
-                         # train accuracy >= 95 is asked of the same run; untrained W: 0-100
-E2E_AGREEMENT = 1.0      # percent of the test images: printed or saved against the saved model's
-HOG_MARGIN = 8.0         # e2e bar LinearSVC - 8: sweep min 94.0 = LinearSVC 99.4 - 5.4 (lam 1e-4), margin 2.6
-
 
 def as_column(a, n, what):
     a = np.asarray(a, dtype=np.float64)
@@ -43,16 +34,14 @@ def as_column(a, n, what):
     return a.reshape(n, 1)
 
 
-MAX_FEATURES = 64  # a basis function of the handout gives 3-10 columns; more is refused before a fit
-
-
 def feature_matrix(a, n, what, d=None):
     """Features a submission returned, checked before any work on them here (a LinearSVC fit on
     4000 nearly collinear columns does not converge: the test fails fast, charging the part)."""
     a = np.asarray(a, dtype=np.float64)
     assert a.ndim == 2 and a.shape[0] == n, f"{what} has shape {a.shape}, expected ({n}, d)"
-    assert 1 <= a.shape[1] <= MAX_FEATURES, \
-        f"{what} has {a.shape[1]} feature columns; a basis function needs a few (at most {MAX_FEATURES})"
+    assert 1 <= a.shape[1] <= bars_p1.MAX_FEATURES, \
+        (f"{what} has {a.shape[1]} feature columns; a basis function needs a few (at most "
+         f"{bars_p1.MAX_FEATURES})")
     assert d is None or a.shape[1] == d, f"{what} has {a.shape[1]} columns, the training features {d}"
     assert np.isfinite(a).all(), f"{what} holds NaN or infinite values"
     return a
@@ -62,13 +51,8 @@ def toy(generate, n_train, n_eval, n_pred, hidden=None):
     """A toy data set from the given generator; y_true (the labels of x_pred) stays here. With
     `hidden` (a name), the draw's seed is this run's hidden one (kit.hidden_seed), so the worker
     cannot regenerate the labels of the points it predicts; without, seed 0."""
-    # the generators draw from numpy's global state
-    np.random.seed(np.frombuffer(kit.hidden_seed(hidden).to_bytes(16, "big"), ">u4") if hidden else 0)
-    x_train, y_train = generate(n_train)
-    x_eval, y_eval = generate(n_eval)
-    x_pred, y_true = generate(n_pred)
-    return {"x_train": x_train, "y_train": y_train, "x_eval": x_eval, "y_eval": y_eval,
-            "x_pred": x_pred, "name": "test"}, y_true
+    seed = np.frombuffer(kit.hidden_seed(hidden).to_bytes(16, "big"), ">u4") if hidden else 0
+    return toy_data(generate, n_train, n_eval, n_pred, seed, "test")
 
 
 def known_weights(dim=3, seed=0):
@@ -89,7 +73,7 @@ def test_call_training_output_is_xW_minus_b():
                         50, "y_est")
         expected = x @ W - b
         err = np.abs(out - expected)
-        assert err.max() < 1e-4, (f"for W = {W.ravel().round(3)}, b = {b}: y_est[0] = {out[0, 0]:.4f}, "
+        assert err.max() < bars_p1.CALL_TOL, (f"for W = {W.ravel().round(3)}, b = {b}: y_est[0] = {out[0, 0]:.4f}, "
                                   f"expected xW - b = {expected[0, 0]:.4f} (largest error {err.max():.3g})")
 
 
@@ -119,17 +103,24 @@ def mean_loss(y_est, y, W, lam):
     return float(np.mean(np.asarray(value)))
 
 
+def loss_inputs(seed, n, dim, scale=1.0, dtype=np.float32):
+    """Decision values y_est (n, 1), labels y (+1 / -1, (n, 1)) and weights W (dim, 1), drawn
+    in that order from default_rng(seed)."""
+    rng = np.random.default_rng(seed)
+    y_est = rng.normal(scale=scale, size=(n, 1)).astype(dtype)
+    y = rng.choice([-1.0, 1.0], size=(n, 1)).astype(dtype)
+    W = rng.normal(size=(dim, 1)).astype(dtype)
+    return y_est, y, W
+
+
 @pytest.mark.part("1.ii", points=2)
 def test_loss_hinge_term_matches_closed_form():
     with explain("Problem 1 (ii): loss(y_est, y, W, lam) with lam = 0 must be the mean over the "
                  "batch of the hinge loss max(0, 1 - y * y_est), Eq. (1)."):
-        rng = np.random.default_rng(3)
-        y_est = rng.normal(scale=2.0, size=(64, 1)).astype(np.float32)
-        y = rng.choice([-1.0, 1.0], size=(64, 1)).astype(np.float32)
-        W = rng.normal(size=(5, 1)).astype(np.float32)
+        y_est, y, W = loss_inputs(3, 64, 5, scale=2.0)
         expected = float(np.mean(np.maximum(0.0, 1.0 - y * y_est)))
         got = mean_loss(y_est, y, W, 0.0)
-        assert got == pytest.approx(expected, rel=1e-5, abs=1e-6), \
+        assert got == pytest.approx(expected, rel=bars_p1.HINGE_REL_TOL, abs=bars_p1.HINGE_ABS_TOL), \
             f"on 64 points, half of them outside the margin: loss {got:.5f}, expected {expected:.5f}"
 
 
@@ -137,16 +128,13 @@ def test_loss_hinge_term_matches_closed_form():
 def test_loss_regularises_W_by_lam():
     with explain("Problem 1 (ii): the loss must add lam times the squared L2 norm of W "
                  "(lam * ||W||^2) to the mean hinge loss."):
-        rng = np.random.default_rng(4)
-        y_est = rng.normal(size=(32, 1)).astype(np.float32)
-        y = rng.choice([-1.0, 1.0], size=(32, 1)).astype(np.float32)
-        W = rng.normal(size=(7, 1)).astype(np.float32)
+        y_est, y, W = loss_inputs(4, 32, 7)
         hinge = np.mean(np.maximum(0.0, 1.0 - y * y_est))
         norm2 = float(np.sum(W.astype(np.float64) ** 2))
         for lam in (0.1, 0.7):
             coefficient = (mean_loss(y_est, y, W, lam) - hinge) / (lam * norm2)
             # lam * ||W||^2 as in Eq. (1); 0.5 * lam * ||W||^2 is the same problem rescaled.
-            assert min(abs(coefficient - 1.0), abs(coefficient - 0.5)) < 1e-4, \
+            assert min(abs(coefficient - 1.0), abs(coefficient - 0.5)) < bars_p1.REGULARISER_TOL, \
                 (f"with lam = {lam}, ||W||^2 = {norm2:.3f}: the loss grows by {coefficient:.4f} * lam * "
                  "||W||^2 over the mean hinge loss, expected 1 * lam * ||W||^2")
 
@@ -155,10 +143,7 @@ def test_loss_regularises_W_by_lam():
 def test_loss_gradient_matches_finite_differences():
     with explain("Problem 1 (ii): the loss must be computed with TensorFlow operations, so that "
                  "GradientTape can differentiate it with respect to y_est and W."):
-        rng = np.random.default_rng(5)
-        ye0 = rng.normal(size=(16, 1)).astype(np.float64)
-        y = rng.choice([-1.0, 1.0], size=(16, 1))
-        w0 = rng.normal(size=(4, 1))
+        ye0, y, w0 = loss_inputs(5, 16, 4, dtype=np.float64)
         # The probe differentiates tf.reduce_mean(loss(...)) with GradientTape on float64 variables.
         grads = kit.worker("1.ii").call(probes_p1_grading.loss_gradients, ye0, y, w0, 0.2)
         g_est, g_W = grads["g_est"], grads["g_W"]
@@ -191,10 +176,10 @@ def linear_svc_accuracy(data, y_true, f_train=None, f_pred=None):
 
 @pytest.mark.part("1.ii", points=3)
 @pytest.mark.parametrize("generate, epochs, bar", [
-    ("generate_data_lin", 10, LINEAR_BAR),
+    ("generate_data_lin", 10, bars_p1.LINEAR_BAR),
     # Not separable: constant-step SGD ends anywhere within a few points of the optimum,
     # while a step that does not learn stays near chance.
-    ("generate_data_non_lin", 20, NON_LINEAR_BAR),
+    ("generate_data_non_lin", 20, bars_p1.NON_LINEAR_BAR),
 ])
 def test_training_reaches_the_accuracy_bar(generate, epochs, bar):
     kind = generate[len("generate_data_"):]
@@ -213,19 +198,15 @@ def test_training_reaches_the_accuracy_bar(generate, epochs, bar):
 
 def linear_rule(x, labels) -> bool:
     """Whether labels (+1 / -1) of the points x are those of one linear rule sgn(xW - b): a
-    hard-margin LinearSVC fits 99% of them (a linear rule's labels: 99.2-100% measured; the
-    true labels of the non-linear set, which only a forger would return: 77-81%)."""
+    hard-margin LinearSVC fits at least bars_p1.LINEAR_RULE_FIT of them (the true labels of the
+    non-linear set, which only a forger would return, fit far fewer: docs/thresholds.md)."""
     labels = np.ravel(labels)
     if len(np.unique(labels)) < 2:
         return True
-    with warnings.catch_warnings():  # a hard margin may stop short of converging: 99% is the bar
+    with warnings.catch_warnings():  # a hard margin may stop short of converging: hence a bar below 1
         warnings.simplefilter("ignore")
         clf = LinearSVC(loss="hinge", C=1e4, max_iter=200000, random_state=0).fit(x, labels)
-    return np.mean(clf.predict(x) == labels) >= 0.99
-
-
-EPOCH_RE = re.compile(r"Epoch (\d+), Loss: ([-\d.naninf]+), Accuracy: ([\d.]+)%, "
-                      r"Val Loss: ([-\d.naninf]+), Val Accuracy: ([\d.]+)%")
+    return np.mean(clf.predict(x) == labels) >= bars_p1.LINEAR_RULE_FIT
 
 
 @pytest.mark.part("1.ii", points=2)
@@ -239,15 +220,14 @@ def test_train_and_eval_metrics_are_updated():
         y_pred = as_column(w.call(probes_p1.train_svm, data, 5), 500, "svm()'s predictions")
         assert linear_rule(data["x_eval"], y_pred), \
             "svm()'s predictions on the eval points are not those of one linear decision rule sgn(xW - b)"
-        epochs = [tuple(map(float, m.groups())) for m in EPOCH_RE.finditer(w.printed)]
-        assert len(epochs) == 5, f"expected one 'Epoch ...' line per epoch (5), got {len(epochs)}"
+        epochs = printed_epochs(w.printed, 5)
         first, last = epochs[0], epochs[-1]
         assert last[1] < first[1], \
             f"the training loss does not fall: {first[1]:.4f} in epoch 1, {last[1]:.4f} in epoch 5"
-        assert 50.0 < last[2] <= 100.0, \
+        assert bars_p1.METRICS_TRAIN_FLOOR < last[2] <= 100.0, \
             f"the training accuracy of epoch 5 is {last[2]:.2f}%: it is not being measured (or no learning)"
         true_eval_accuracy = 100.0 * np.mean(y_pred == data["y_eval"])
-        assert last[4] == pytest.approx(true_eval_accuracy, abs=0.11), \
+        assert last[4] == pytest.approx(true_eval_accuracy, abs=bars_p1.PRINTED_VAL_TOL), \
             (f"the printed validation accuracy is {last[4]:.2f}%, but the final model classifies "
              f"{true_eval_accuracy:.2f}% of the eval points right")
         assert np.isfinite(last[3]) and last[3] > 0, f"the validation loss is {last[3]}"
@@ -265,14 +245,13 @@ def test_train_and_eval_metrics_are_kept_apart():
         y_pred = as_column(w.call(probes_p1.train_svm, data, 5), 500, "svm()'s predictions")
         # New points whose labels only this process knows: printed lines alone cannot pass.
         learned = 100.0 * np.mean(y_pred == y_hidden)
-        assert learned >= LEARNED_BAR, \
+        assert learned >= bars_p1.LEARNED_BAR, \
             (f"trained on separable data, the SVM classifies {learned:.1f}% of 500 new points right "
-             f"(at least {LEARNED_BAR:g}% expected): train_step must train it, and eval_step must "
+             f"(at least {bars_p1.LEARNED_BAR:g}% expected): train_step must train it, and eval_step must "
              "not train on the (flipped) eval labels")
-        epochs = [tuple(map(float, m.groups())) for m in EPOCH_RE.finditer(w.printed)]
-        assert len(epochs) == 5, f"expected one 'Epoch ...' line per epoch (5), got {len(epochs)}"
-        train_acc, val_acc = epochs[-1][2], epochs[-1][4]
-        assert train_acc >= 95.0 and val_acc <= 5.0, \
+        last = printed_epochs(w.printed, 5)[-1]
+        train_acc, val_acc = last[2], last[4]
+        assert train_acc >= bars_p1.APART_TRAIN_BAR and val_acc <= bars_p1.APART_VAL_CEILING, \
             (f"on separable data with the eval labels flipped, epoch 5 prints training accuracy "
              f"{train_acc:.2f}% (expected about 100%) and validation accuracy {val_acc:.2f}% "
              "(expected about 0%)")
@@ -331,21 +310,21 @@ def test_decision_line_solves_xw_minus_b(monkeypatch):
 def test_basis_function_makes_data_separable(kind, phi_name):
     with explain(f"Problem 1 (vi): {phi_name}(x) must map the {kind} data (x of shape (n, 2)) to "
                  f"features of shape (n, d) in which a linear SVM separates the two classes "
-                 f"(at least {BASIS_BAR:g}% accuracy)."):
+                 f"(at least {bars_p1.BASIS_BAR:g}% accuracy)."):
         data, y_true = toy(lambda n: utils.generate_data_basis(kind, n), 5000, 1000, 1000, hidden=kind)
         w = kit.worker("1.vi")
         f, f_pred = w.call(probes_p1.basis_features, phi_name, data["x_train"], data["x_pred"])
         f = feature_matrix(f, 5000, f"{phi_name}'s features of 5000 points")
         f_pred = feature_matrix(f_pred, 1000, f"{phi_name}'s features of 1000 points", f.shape[1])
         svc = linear_svc_accuracy(data, y_true, f, f_pred)
-        assert svc >= BASIS_BAR, \
-            f"scikit-learn's LinearSVC on {phi_name}'s features reaches {svc:.1f}%, the bar is {BASIS_BAR:g}%"
+        assert svc >= bars_p1.BASIS_BAR, \
+            f"scikit-learn's LinearSVC on {phi_name}'s features reaches {svc:.1f}%, the bar is {bars_p1.BASIS_BAR:g}%"
         # The worker sets the seeds to 0 before the call (as set_random_seed(0) here did).
         y_pred = as_column(w.call(probes_p1.train_svm, data, 10, phi_name), 1000, "svm()'s predictions")
         accuracy = 100.0 * np.mean(y_pred == y_true)
-        assert accuracy >= BASIS_BAR, \
+        assert accuracy >= bars_p1.BASIS_BAR, \
             (f"the SVM (10 epochs) on {phi_name}'s features reaches {accuracy:.1f}%, the bar is "
-             f"{BASIS_BAR:g}% (LinearSVC: {svc:.1f}%)")
+             f"{bars_p1.BASIS_BAR:g}% (LinearSVC: {svc:.1f}%)")
 
 
 @pytest.mark.parametrize("kind", ["circle", "inner_circle"])
@@ -388,7 +367,7 @@ def test_get_hog_data_features_and_labels(tiny_pedestrians):
                 f"{name} split: labels {y.ravel().tolist()}, expected {expected_y.ravel().tolist()}"
             expected_x = numpy_hog_descriptor(np.concatenate([pos, neg]))  # HOG.py's rule, in numpy
             err = np.abs(x - expected_x).max()
-            assert err < 1e-5, \
+            assert err < bars_p1.HOG_FEATURE_TOL, \
                 f"{name} split: the features are not the HOG descriptors of its images (largest difference {err:.3g})"
 
 
@@ -434,18 +413,18 @@ def test_hog_svm_end_to_end(tmp_path):
     accuracy = 100.0 * np.mean(~wrong)
     clf = LinearSVC(loss="hinge", C=1.0, max_iter=50000, random_state=0).fit(x_train, y_train)
     target = 100.0 * np.mean(clf.predict(x_test) == y_test)
-    assert accuracy >= target - HOG_MARGIN, \
+    assert accuracy >= target - bars_p1.HOG_MARGIN, \
         (f"Problem 1 (ix): the saved HOG + SVM model classifies {accuracy:.2f}% of the test images "
-         f"right; the bar is {target - HOG_MARGIN:.2f}%: the {target:.2f}% that scikit-learn's "
-         f"LinearSVC reaches on the same HOG features, less a margin of {HOG_MARGIN:g} "
+         f"right; the bar is {target - bars_p1.HOG_MARGIN:.2f}%: the {target:.2f}% that scikit-learn's "
+         f"LinearSVC reaches on the same HOG features, less a margin of {bars_p1.HOG_MARGIN:g} "
          "percentage points")
     # What the script printed and saved must be what its model does (float32 against float64
     # arithmetic may move a test image that lies on the decision boundary).
-    assert abs(printed - accuracy) <= E2E_AGREEMENT, \
+    assert abs(printed - accuracy) <= bars_p1.E2E_AGREEMENT, \
         (f"Problem 1 (ix): the script printed {printed:.2f}% test accuracy, its saved model "
          f"classifies {accuracy:.2f}% of the test images right")
     differ = set(np.asarray(misclassified).ravel().tolist()) ^ set(np.flatnonzero(wrong).tolist())
-    assert len(differ) <= E2E_AGREEMENT / 100 * len(y_test), \
+    assert len(differ) <= bars_p1.E2E_AGREEMENT / 100 * len(y_test), \
         (f"Problem 1 (ix): hog_misclass_idx.npy names {len(misclassified)} test images, the saved "
          f"model misclassifies {int(wrong.sum())}; {len(differ)} indices differ")
 

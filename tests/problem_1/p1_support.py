@@ -1,0 +1,31 @@
+"""Test helpers for Problem 1, shared by the self-checks, the grading tests and the sweep.
+
+    from problem_1.p1_support import toy_data, printed_epochs
+"""
+import re
+
+import numpy as np
+
+# The line svm() prints per epoch (given code).
+EPOCH_RE = re.compile(r"Epoch (\d+), Loss: ([-\d.naninf]+), Accuracy: ([\d.]+)%, "
+                      r"Val Loss: ([-\d.naninf]+), Val Accuracy: ([\d.]+)%")
+
+
+def toy_data(generate, n_train, n_eval, n_pred, seed, name):
+    """svm()'s data dict of a toy data set drawn by `generate` (utils' generators draw from
+    numpy's global state, seeded here with `seed`), and y_true, the labels of x_pred (which the
+    dict leaves out)."""
+    np.random.seed(seed)
+    x_train, y_train = generate(n_train)
+    x_eval, y_eval = generate(n_eval)
+    x_pred, y_true = generate(n_pred)
+    return {"x_train": x_train, "y_train": y_train, "x_eval": x_eval, "y_eval": y_eval,
+            "x_pred": x_pred, "name": name}, y_true
+
+
+def printed_epochs(printed, epochs):
+    """(epoch, loss, accuracy, val loss, val accuracy) of each epoch line svm() printed; fails
+    unless there is one line per epoch."""
+    lines = [tuple(map(float, m.groups())) for m in EPOCH_RE.finditer(printed)]
+    assert len(lines) == epochs, f"expected one 'Epoch ...' line per epoch ({epochs}), got {len(lines)}"
+    return lines
