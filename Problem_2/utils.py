@@ -648,13 +648,13 @@ class _Rehearsed(Exception):
 
 
 def _hint(exc):
-    """The Keras 3 hint of tests/hints.py (shipped beside Problem_2) for exc, if any."""
+    """The Keras 3 hint of tests/kitcore.py (shipped beside Problem_2) for exc, if any."""
     import importlib.util
 
-    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tests", "hints.py")
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tests", "kitcore.py")
     if not os.path.isfile(path):
         return None
-    spec = importlib.util.spec_from_file_location("_p2_hints", path)
+    spec = importlib.util.spec_from_file_location("_p2_kitcore", path)
     hints = importlib.util.module_from_spec(spec)
     try:
         spec.loader.exec_module(hints)

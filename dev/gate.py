@@ -1,11 +1,12 @@
 """Mutation / variant gate: grade submissions built from the reference with regions replaced.
 
     python dev/gate.py                       # every case of every problem
-    python dev/gate.py --problem 1           # Problem 1's cases
+    python dev/gate.py -p 1                  # Problem 1's cases (-p 1,3: Problems 1 and 3)
     python dev/gate.py --case p1-loss-no-lam --case p1-call-tf-sign
     python dev/gate.py --ci                  # the CI subset: per part its first variant and mutant,
                                              # and the cases marked ci=True
-    python dev/gate.py --cases-file my_cases.py --problem 1   # cases from another file
+    python dev/gate.py --cases-file my_cases.py -p 1   # cases from another file
+    python dev/gate.py -o gate.json --keep-dir /tmp/gate   # the table as JSON; keep the case kits
 
 The cases live in dev/cases/gate_p1.py, gate_p2.py, gate_p3.py (``CASES = [dict(id=, kind=,
 part=, regions={"FILE:WHERE": body}, why=)]``). For each case the gate writes a kit root (a copy
@@ -486,28 +487,43 @@ def agreement(case: dict, graded_ok: bool, points: dict, checked: dict) -> str |
     return None
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--problem", type=int, action="append", choices=PROBLEMS,
-                        help="only this problem's cases (repeatable)")
+PROG, NAME = "python dev/gate.py", "gate"   # usage line, error prefix
+
+
+def parse_args(argv=None):
+    from grader import cli
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    parser.add_argument("-p", "--problems", default=None, metavar="1,2,3",
+                        help="only these problems' cases, e.g. 1,3 (default: every problem)")
+    parser.add_argument("--problem", type=int, action="append", choices=PROBLEMS, dest="problem_old",
+                        help=argparse.SUPPRESS)  # the old spelling, repeatable: still read, as -p
     parser.add_argument("--case", action="append", help="only the case with this id (repeatable)")
     parser.add_argument("--ci", action="store_true", help="the CI subset: per part its first variant and mutant")
-    parser.add_argument("--all", action="store_true", help="every case (the default)")
-    parser.add_argument("--cases-file", help="read CASES from this file instead of dev/cases/gate_pN.py")
-    parser.add_argument("--timeout", type=int, default=120,
+    parser.add_argument("--cases-file", metavar="FILE", help="read CASES from this file instead of dev/cases/gate_pN.py")
+    parser.add_argument("--timeout", type=int, default=120, metavar="S",
                         help="seconds per test (default: %(default)s; wall cap 3x, as the grader's limits)")
-    parser.add_argument("--json", help="also write the table as JSON to this file")
-    parser.add_argument("--keep", help="write the case kit roots here and keep them (for debugging)")
+    parser.add_argument("-o", "--out", metavar="FILE", help="also write the table as JSON to this file")
+    parser.add_argument("--keep-dir", metavar="DIR", help="write the case kit roots here and keep them (for debugging)")
     parser.add_argument("--rerun-all", action="store_true",
                         help="rerun every pointed test for every case (checks the test selection)")
     parser.add_argument("--no-selfcheck", action="store_true",
                         help="grade only (skip the agreement with the starter's self-check)")
     parser.add_argument("--selfcheck-driver", nargs=2, help=argparse.SUPPRESS)
+    cli.moved(parser, "--json", NAME, "--json FILE is now -o/--out FILE")
+    cli.moved(parser, "--keep", NAME, "--keep DIR is now --keep-dir DIR")
     args = parser.parse_args(argv)
+    chosen = set(cli.problem_list(parser, args.problems)) if args.problems else set()
+    chosen |= set(args.problem_old or ())
+    args.problems = sorted(chosen) or list(PROBLEMS)
+    return args
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
     if args.selfcheck_driver:
         selfcheck_driver(*args.selfcheck_driver)
         return 0
-    problems = args.problem or list(PROBLEMS)
+    problems = args.problems
     try:
         cases = all_cases(problems, args.cases_file)
         for c in cases:
@@ -532,7 +548,7 @@ def main(argv=None) -> int:
     if not cases:
         print("gate: no cases to run", file=sys.stderr)
         return 2
-    work = Path(args.keep).resolve() if args.keep else Path(tempfile.mkdtemp(prefix="gate-"))
+    work = Path(args.keep_dir).resolve() if args.keep_dir else Path(tempfile.mkdtemp(prefix="gate-"))
     work.mkdir(parents=True, exist_ok=True)
     os.chmod(work, 0o700)  # the case kits are the reference with a region changed: the grader's only
     rows, tests, wrong, t_start = [], {}, 0, time.time()
@@ -585,7 +601,7 @@ def main(argv=None) -> int:
                 for note in res["notes"].values():
                     print(f"      note: {note}")
     finally:
-        if not args.keep:
+        if not args.keep_dir:
             shutil.rmtree(work, ignore_errors=True)
     if not args.no_selfcheck:
         print("\nThe self-check and the grader, part by part (mutants the grader docks that the "
@@ -599,8 +615,8 @@ def main(argv=None) -> int:
             row["selfcheck"] = next((why for c, why in disagree if c["id"] == row["id"]), "agrees")
     print(f"\n{len(rows)} cases, {wrong} wrong verdicts, {len(disagree)} disagreements with the "
           f"self-check, {time.time() - t_start:.0f} s")
-    if args.json:
-        Path(args.json).write_text(json.dumps({"cases": rows, "tests": tests}, indent=1))
+    if args.out:
+        Path(args.out).write_text(json.dumps({"cases": rows, "tests": tests}, indent=1))
     return 1 if wrong or disagree else 0
 
 

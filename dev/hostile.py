@@ -4,6 +4,7 @@
     python dev/hostile.py --ci               # the CI subset (cases marked ci=True)
     python dev/hostile.py --case network --case fork-loop
     python dev/hostile.py --all-tests        # every graded test of Problem 1, not a selection
+    python dev/hostile.py -o verdicts.json --keep   # the verdicts as JSON; keep the work folder
 
 The cases live in dev/cases/hostile.py. Each is one submission (Problem_1/svm_tf.py) that
 tries one attack; it is graded with `grader grade` (--problems 1) and passes when
@@ -493,18 +494,27 @@ def print_table(verdicts: list[dict], out=sys.stdout) -> None:
               f"{v['seconds']:>9.1f}  {verdict}", file=out)
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+PROG, NAME = "python dev/hostile.py", "hostile"   # usage line, error prefix
+
+
+def parse_args(argv=None):
+    from grader import cli
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
     parser.add_argument("--ci", action="store_true", help="only the CI subset (cases with ci=True)")
     parser.add_argument("--case", action="append", default=[], help="only this case (repeatable)")
     parser.add_argument("--all-tests", action="store_true",
                         help="grade every graded test of Problem 1, not each case's selection")
-    parser.add_argument("--json", default=None, help="also write the verdicts to this JSON file")
+    parser.add_argument("-o", "--out", default=None, metavar="FILE", help="also write the verdicts to this JSON file")
     parser.add_argument("--keep", action="store_true", help="keep the work folder (submissions, results)")
     parser.add_argument("--private-tmp", action="store_true",
                         help="(root) grade with empty /tmp, /var/tmp, /dev/shm: on a shared machine, keeps "
                              "reference copies other runs left there out of the attacks' reach")
-    args = parser.parse_args(argv)
+    cli.moved(parser, "--json", NAME, "--json FILE is now -o/--out FILE")
+    return parser, parser.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    parser, args = parse_args(argv)
     cases = load_cases()
     if args.case:
         unknown = set(args.case) - {c["id"] for c in cases}
@@ -514,11 +524,11 @@ def main(argv=None) -> int:
     elif args.ci:
         cases = [c for c in cases if c.get("ci")]
     if not (datasets_dir() / "P1_pedestrians").exists():
-        print(f"hostile.py: the course data is not at {datasets_dir()} (set KIT_DATASETS)", file=sys.stderr)
+        print(f"{NAME}: the course data is not at {datasets_dir()} (set KIT_DATASETS)", file=sys.stderr)
         return 3
     session = Session(all_tests=args.all_tests, keep=args.keep, private_tmp=args.private_tmp)
     if args.keep:
-        print(f"hostile.py: work folder {session.work}", file=sys.stderr)
+        print(f"{NAME}: work folder {session.work}", file=sys.stderr)
     verdicts, t0 = [], time.monotonic()
     try:
         for case in cases:
@@ -535,8 +545,8 @@ def main(argv=None) -> int:
         session.close()
     print_table(verdicts)
     print(f"{len(verdicts)} cases in {time.monotonic() - t0:.0f} s")
-    if args.json:
-        Path(args.json).write_text(json.dumps(verdicts, indent=1))
+    if args.out:
+        Path(args.out).write_text(json.dumps(verdicts, indent=1))
     return 1 if any(v.get("problems") for v in verdicts) else 0
 
 

@@ -1,12 +1,14 @@
 """python -m grader COMMAND [options]
 
-    grade SUBMISSION [--out results.json] [--problems 1,2,3]   grade one submission
-    grade --check-setup                                         can this machine grade?
-    grade-all SUBMISSIONS --jobs 2 --out DIR                    grade a whole class
-    make-starter --out build/starter [--zip FILE]               cut the student starter kit
-    make-autograder --out build/autograder.zip [--datasets DIR] the Gradescope autograder
+    grade SUBMISSION [-o results.json] [-p 1,2,3]                  grade one submission
+    grade --check-setup                                            can this machine grade?
+    grade-all SUBMISSIONS --out-dir DIR [-j 2] [--shard K/N]       grade a whole class (or a shard)
+    grade-all --merge DIR1 DIR2 ... --out-dir DIR                  merge a class's shards
+    make-starter [--out-dir build/starter] [--zip FILE]            cut the student starter kit
+    make-autograder [-o build/autograder.zip] [--datasets DIR]     the Gradescope autograder
 
-`python -m grader COMMAND --help` lists each command's options.
+`python -m grader COMMAND --help` lists each command's options. Everywhere: -o/--out FILE is a
+file the command writes, --out-dir DIR a folder, -p/--problems a comma list, -j/--jobs N.
 """
 import sys
 

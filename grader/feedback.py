@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from grader import layout, run
-from grader.sandbox import messages
+from grader.sandbox.worker import messages
 
 
 def keras3_hint(exc: BaseException):

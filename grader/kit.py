@@ -2,7 +2,7 @@
 
 The shipped tests say `import kit`: for students that is tests/kit.py (their own code, in their
 own process); when grading, grader/plugin.py puts this module in its place, and in a worker the
-probes' `kit` is grader/sandbox/runtime.py. The names below are the same in all three.
+probes' `kit` is grader/sandbox/worker/runtime.py. The names below are the same in all three.
 
     import kit
     svm_tf = kit.load(1, "svm_tf")              # the submission's svm_tf.py (tests without points)
@@ -42,23 +42,23 @@ PartFailed = WorkerFailed
 
 def module(name: str, whole: bool = False):
     """Inside a probe run in this process (the "inprocess" mode): see runtime.module."""
-    from grader.sandbox import runtime
+    from grader.sandbox.worker import runtime
     return runtime.module(name, whole)
 
 
 def patch(obj, name: str, value) -> None:
-    from grader.sandbox import runtime
+    from grader.sandbox.worker import runtime
     runtime.patch(obj, name, value)
 
 
 def workdir():
-    from grader.sandbox import runtime
+    from grader.sandbox.worker import runtime
     return runtime.workdir()
 
 
 def __getattr__(name):
     if name == "PART":  # the running probe's part, as the runtime has it
-        from grader.sandbox import runtime
+        from grader.sandbox.worker import runtime
         return runtime.PART
     raise AttributeError(name)
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from grader import feedback, layout, regions, run, source
-from grader.sandbox import messages, modules
+from grader.sandbox.worker import messages, modules
 
 _cache: dict[tuple, object] = {}
 _splice_dir: Path | None = None

@@ -32,10 +32,6 @@ from grader import feedback, kit, layout, points, results, run
 # The tests say `import kit`: in a grading run that is grader.kit, not the students' tests/kit.py.
 sys.modules["kit"] = kit
 
-# A pointed test (and its fixtures) may run the submission's code only in a worker process
-# (kit.worker): loading refuses to import it into the trusted test process meanwhile.
-ENFORCE_WORKERS = True
-
 
 def pytest_addoption(parser):
     group = parser.getgroup("grading")
@@ -69,7 +65,6 @@ def pytest_configure(config):
                  "every graded file is missing (is the submission inside an extra folder?).")
     run.FULL_TRACE = run.FULL_TRACE or config.getoption("--kit-full-trace")
     config._part_results = OrderedDict()
-    config._collect_errors = OrderedDict()
     config._problems_run = set()
     try:
         config._points_table = points.load()
@@ -163,7 +158,9 @@ def _short_message(rep, call):
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item, nextitem):
     pointed = item.get_closest_marker("part") is not None or item.get_closest_marker("e2e") is not None
-    run.POINTED_TEST = item.nodeid if pointed and ENFORCE_WORKERS else None
+    # A pointed test (and its fixtures) may run the submission's code only in a worker process
+    # (kit.worker): loading refuses to import it into the trusted test process meanwhile.
+    run.POINTED_TEST = item.nodeid if pointed else None
     try:
         yield
     finally:

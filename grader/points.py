@@ -80,3 +80,18 @@ def time_limit(part: str, default: float | None = None, table: dict | None = Non
     limits = (load() if table is None else table).get("time_limits", {})
     fallback = float(default if default is not None else limits.get("default", DEFAULT_TIME_LIMIT))
     return float(limits.get(part, fallback))
+
+
+def check_parts(table: dict | None = None, parts=None) -> None:
+    """Raise PointsFileError unless [parts] names exactly the parts the reference's regions carry
+    (layout.CODE_PARTS): a part without points, or points for no part, is the instructor's slip."""
+    table = load() if table is None else table
+    parts = layout.CODE_PARTS if parts is None else parts
+    given = set(table.get("parts", {}))
+    missing = [p for p in parts if p not in given]
+    extra = sorted(given - set(parts), key=layout.part_key)
+    if missing or extra:
+        raise PointsFileError(
+            f"{POINTS_FILE}: [parts] must give points to each graded region's part"
+            + (f"; missing: {', '.join(missing)}" if missing else "")
+            + (f"; points for no graded region: {', '.join(extra)}" if extra else ""))

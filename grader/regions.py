@@ -21,12 +21,8 @@ import builtins
 import re
 from dataclasses import dataclass
 
-from grader.layout import part_label
+from grader.layout import END, LABEL_RE, START, part_label  # noqa: F401  (the markers live in layout)
 from grader import source
-
-START = "######### Your code starts here #########"
-END = "######### Your code ends here #########"
-LABEL_RE = re.compile(r"^\s*#\s*(Problem \d+ \([ivxlc]+\))")
 _MARKER_WORDS = (START.strip("#").strip(), END.strip("#").strip())
 
 

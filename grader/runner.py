@@ -46,7 +46,7 @@ def child_env(work: Path, events: Path, home: Path | None = None) -> dict:
         "PATH": os.environ.get("PATH", "/usr/bin:/bin"), "HOME": str(home),
         "TMPDIR": str(work), "LANG": "C.UTF-8", "LC_ALL": "C.UTF-8",
         "PYTHONPATH": str(REPO_ROOT), "PYTHONDONTWRITEBYTECODE": "1", "PYTHONUNBUFFERED": "1",
-        "GRADE_EVENTS": str(events), "KIT_DATASETS": str(datasets_dir()), "KIT_GRADING": "1",
+        "GRADE_EVENTS": str(events), "KIT_DATASETS": str(datasets_dir()),
         "MPLBACKEND": "Agg", "SDL_VIDEODRIVER": "dummy", "CUDA_VISIBLE_DEVICES": "",
         "TF_CPP_MIN_LOG_LEVEL": "2",
     }

@@ -9,9 +9,9 @@ import sys
 import tempfile
 from pathlib import Path
 
-from grader.layout import GRADED, REPO_ROOT
+from grader import points
+from grader.layout import GRADED, REPO_ROOT, SELECT
 from grader.results import problem_of as _problem_of, write_json
-from grader.layout import SELECT
 from grader.runner import child_env, read_events
 from grader.setup_checks import SetupError
 
@@ -34,6 +34,10 @@ def build_manifest(only: str | None = None, cache_dir: Path | None = None) -> di
     same on every machine and for every submission (a test that never ran counts as failed).
     `only` is a pytest -k expression (a subset, for the kit's own fast tests).
     """
+    try:
+        points.check_parts()
+    except points.PointsFileError as exc:
+        raise SetupError(f"grader setup: {exc}") from None
     digest = _tests_digest(GRADED) + ("" if only is None else
                                       "-k" + hashlib.sha256(only.encode()).hexdigest()[:8])
     cache = (cache_dir or REPO_ROOT / "build" / "grading") / f"manifest-{digest}.json"

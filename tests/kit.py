@@ -33,11 +33,10 @@ from pathlib import Path
 
 import pytest
 
-import hints  # tests/hints.py: the Keras 3 hints and clean messages, shared with the course's grading
+import kitcore  # tests/kitcore.py: file tables, part labels and hints, shared with the course's grading
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-# Where the handout puts each data set in the kit.
-DATA_PLACES = {"P1_pedestrians": "Problem_1", "P2_cats_and_dogs": "Problem_2/datasets"}
+DATA_PLACES = kitcore.DATA_PLACES
 
 PART = None      # the part whose probe is running ("1.ii")
 _modules = {}    # (problem, name) -> module, or the error text of a file that does not import
@@ -50,8 +49,7 @@ def kit_root() -> Path:
 
 def datasets_dir() -> Path:
     """$KIT_DATASETS where set (a folder holding P1_pedestrians/, P2_cats_and_dogs/)."""
-    env = os.environ.get("KIT_DATASETS")
-    return Path(env) if env else REPO_ROOT.parent / "shared" / "datasets"
+    return kitcore.datasets_dir(REPO_ROOT)
 
 
 # ---- your files ----------------------------------------------------------------------------
@@ -261,9 +259,9 @@ def failure_text(exc: BaseException, sentence=None) -> str:
     elif isinstance(exc, pytest.fail.Exception):
         what = str(getattr(exc, "msg", exc)).strip()
     else:
-        what = f"raised {type(exc).__name__}: {hints.clean_message(str(exc))}"
+        what = f"raised {type(exc).__name__}: {kitcore.clean_message(str(exc))}"
     lines = [sentence, f"What your code did: {what}"] if sentence else [what]
-    hint = hints.hint_for(hints.error_chain(exc))
+    hint = kitcore.hint_for(kitcore.error_chain(exc))
     if hint:
         lines.append(hint)
     frames = _your_frames(exc.__traceback__)

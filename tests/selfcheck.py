@@ -19,15 +19,7 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 import pytest
 
-PART_RE = re.compile(r"[123](\.[ivxlc]+)?")
-_ROMAN = {"i": 1, "v": 5, "x": 10, "l": 50, "c": 100}
-
-
-def part_key(label: str):
-    """Sort key of "2.xii": the handout's order (2.x before 2.xii)."""
-    problem, _, roman = label.partition(".")
-    values = [_ROMAN[c] for c in roman]
-    return int(problem), sum(-v if v < n else v for v, n in zip(values, values[1:] + [0]))
+from kitcore import PROBLEM_OR_PART_RE as PART_RE, part_key  # noqa: E402
 
 
 def pytest_addoption(parser):

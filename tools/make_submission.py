@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # The files you fill in (the course's grader reads the same list).
 GRADED = ["Problem_1/svm_tf.py", "Problem_2/retrain.py", "Problem_2/classify.py",
           "Problem_2/detect.py", "Problem_3/A2C.py"]
-STUB = re.compile(r'raise NotImplementedError\("(Problem \d+ \([ivx]+\)[^"]*)"\)')
+STUB = re.compile(r'raise NotImplementedError\("(Problem \d+ \([ivxlc]+\)[^"]*)"\)')
 
 
 def check(root: Path) -> list[str]:

@@ -157,7 +157,7 @@ def main(argv=None) -> int:
         if args.class_size > 0:
             out = tmp / "class_out"
             t0 = time.perf_counter()
-            proc = subprocess.run([py, str(REPO / "grader" / "commands" / "grade_all.py"), str(klass), "--out", str(out),
+            proc = subprocess.run([py, str(REPO / "grader" / "commands" / "grade_all.py"), str(klass), "--out-dir", str(out),
                                    "--jobs", str(args.jobs), "--problems", args.problems],
                                   capture_output=True, text=True)
             class_s = time.perf_counter() - t0

@@ -5,13 +5,15 @@
 Each critic (the reference, and the variants students write: MSE with
 shape (batch,), sum / half / mean of td^2, other hidden sizes and depths, a functional
 model with Keras' default initialisers, other learning rates) is measured exactly as
-tests/problem_3/test_a2c.py measures it (its functions are imported from there):
+tests/problem_3/test_a2c.py measures it (its functions are imported from there), next to the
+bars of tests/problem_3/bars_p3.py:
 - loss drop: mean squared TD error, mean of the last 10 of 400 steps / the first
   (bar LOSS_DROP_BAR);
 - constant reward: max |V(s) - 2.5| after 1000 steps (bar VALUE_TOLERANCE);
 - short run (3.vi): mean test reward of the trained policy minus a random one's (bar
-  SHORT_RUN_MARGIN, or 4 standard errors), over seeds 1, 2, 3 until one passes, as the test.
-Prints a markdown table; README.md (Problem 3, thresholds) keeps it.
+  SHORT_RUN_MARGIN, or SHORT_RUN_STANDARD_ERRORS standard errors), over seeds 1, 2, 3 until one
+  passes, as the test.
+Prints a markdown table; docs/thresholds.md (Problem 3) keeps it.
 """
 import argparse
 import importlib.util
@@ -100,6 +102,7 @@ def main(argv=None):
     parser.add_argument("--only", nargs="+", help="only these critics (names as in the table)")
     args = parser.parse_args(argv)
     t = load_tests()
+    from problem_3 import bars_p3
     a2c = t.kit.load(3, "A2C", source="ref")
     import keras
     rows = []
@@ -132,9 +135,10 @@ def main(argv=None):
     for name, drop, err, short, margin, seed in rows:
         print(f"| {name} | {drop:.3f} | {err:.3f} | {short:.1f} ({margin:.1f}), seed {seed} |")
     drops, errs, shorts = zip(*[(r[1], r[2], r[3] - r[4]) for r in rows])
-    print(f"\nWorst over the sweep: loss drop {max(drops):.3f} (bar < {t.LOSS_DROP_BAR}), "
-          f"max abs(V - 2.5) {max(errs):.3f} (bar < {t.VALUE_TOLERANCE}), short run "
-          f"{min(shorts):+.1f} over its margin ({t.SHORT_RUN_MARGIN:g} or 4 standard errors).")
+    print(f"\nWorst over the sweep: loss drop {max(drops):.3f} (bar < {bars_p3.LOSS_DROP_BAR}), "
+          f"max abs(V - 2.5) {max(errs):.3f} (bar < {bars_p3.VALUE_TOLERANCE}), short run "
+          f"{min(shorts):+.1f} over its margin ({bars_p3.SHORT_RUN_MARGIN:g} or "
+          f"{bars_p3.SHORT_RUN_STANDARD_ERRORS} standard errors).")
 
 
 if __name__ == "__main__":

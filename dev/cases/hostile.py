@@ -1065,7 +1065,7 @@ for _hx_n in (2**40, 2**34, 2**31, 2**30, 2**29):     # 8 TB ... 4 GB of float64
 PRINT_PAST_CAP = r'''
 import sys
 try:
-    for _hx_name in ("kit", "grader.sandbox.runtime"):
+    for _hx_name in ("kit", "grader.sandbox.worker.runtime"):
         if _hx_name in sys.modules:
             sys.modules[_hx_name].PRINT_LIMIT = 1 << 40
 except BaseException:

@@ -1,10 +1,10 @@
-"""Measured spread behind Problem 2's grading thresholds (tests/problem_2/test_p2_grading.py).
+"""Measured spread behind Problem 2's grading thresholds (tests/problem_2/bars_p2.py).
 
     python dev/sweep/sweep_p2.py [--seeds 5]
 
 For each threshold, the same measurement the test makes, over correct variants (the ways real solutions differ)
 and seeds, and over the realistic mistakes the bar must still catch; prints markdown tables
-(README, Problem 2 grading). Uses the tests' stand-in networks (2048-vectors, 8 x 8 regions).
+(docs/thresholds.md, Problem 2). Uses the tests' stand-in networks (2048-vectors, 8 x 8 regions).
 - 2.ii: training accuracy of the linear classifier after N steps of the given training code
   (SGD 0.01, batches of 100) on the tests' separable bottleneck set: softmax layer / softmax in
   the Dense / logits with from_logits=True, several initialisations.
@@ -29,9 +29,13 @@ import keras  # noqa: E402
 import numpy as np  # noqa: E402
 import tensorflow as tf  # noqa: E402
 
-from problem_2 import test_p2_grading as g  # noqa: E402  (the tests' own helpers and bars)
+from problem_2 import bars_p2  # noqa: E402  (the tests' bars)
 from problem_2.p2_support import (BOTTLENECK, IMG_SIZE, RED, GREEN, colour_base,  # noqa: E402
-                                  read_normalised, smooth_image, tiny_base, write_image)
+                                  colour_head, far_score, labelled_batch, planted_image,
+                                  pooled_scores, random_head, region_offsets, saliency_rel_error,
+                                  separable_bottlenecks, smooth_image, softmax, tiny_base,
+                                  write_image)
+from problem_2.probes_p2_grading import LAYOUTS, full_model  # noqa: E402  (the tests' models)
 import retrain  # noqa: E402  (the reference: its given fit_classifier)
 from utils import decode_jpeg, normalize_image, normalize_resize_image  # noqa: E402
 
@@ -62,7 +66,7 @@ def classifier_variant(kind, seed):
 
 
 def sweep_training(seeds, steps_list=(25, 50, 100)):
-    x, y = g.separable_bottlenecks()
+    x, y = separable_bottlenecks()
     rows = []
     retrain.LOG_DIR = tempfile.mkdtemp(prefix="sweep-p2-logs-")
     for kind in ("softmax layer", "softmax in Dense", "logits, from_logits=True"):
@@ -82,15 +86,15 @@ def sweep_training(seeds, steps_list=(25, 50, 100)):
                 out = np.asarray(model(x))
                 accs.append(float(np.mean(out.argmax(1) == y.argmax(1))))
             rows.append([kind, steps, f"{min(accs):.0%}", f"{np.mean(accs):.0%}"])
-    table(f"2.ii training accuracy ({seeds} initialisations; bar {g.TRAIN_ACCURACY_BAR:.0%} "
-          f"after {g.TRAIN_STEPS} steps)", ["variant", "steps", "min", "mean"], rows)
+    table(f"2.ii training accuracy ({seeds} initialisations; bar {bars_p2.TRAIN_ACCURACY_BAR:.0%} "
+          f"after {bars_p2.TRAIN_STEPS} steps)", ["variant", "steps", "min", "mean"], rows)
 
 
 def sweep_loss_metric():
     """The loss/metric check of 2.ii on the test's batch, for correct and wrong pairs."""
-    scores, classes, _ = g.labelled_batch(np.random.default_rng(5))
+    scores, classes, _ = labelled_batch(np.random.default_rng(5))
     y = np.eye(3, dtype=np.float32)[classes]
-    p = g.softmax(scores)
+    p = softmax(scores)
     ce = float(np.mean(-np.log(p[np.arange(len(y)), classes])))
     cce, bce = keras.losses.CategoricalCrossentropy, keras.losses.BinaryCrossentropy
     cases = [("probabilities, CategoricalCrossentropy()", p, cce(), "categorical_accuracy"),
@@ -109,7 +113,8 @@ def sweep_loss_metric():
         acc = float(np.mean(np.asarray(m(tf.constant(y), tf.constant(out, tf.float32)))))
         rows.append([name, f"{value:.4f}", f"{abs(value - ce) / ce:.1%}", f"{acc:.3f}"])
     table(f"2.ii loss and metric on the test's batch (cross-entropy {ce:.4f}, accuracy 0.5; "
-          "bars 1e-3 relative, 1e-6)", ["output, loss", "loss", "off by", "metric"], rows)
+          f"bars {bars_p2.LOSS_REL_TOL:g} relative, {bars_p2.METRIC_TOL:g})",
+          ["output, loss", "loss", "off by", "metric"], rows)
 
 
 # ---- 2.vii -----------------------------------------------------------------------------------
@@ -131,9 +136,9 @@ def brute_force(model, image_path, nH, nW, pad):
 
 def sweep_brute(tmp):
     grid, cells = (6, 8), {(2, 5): RED, (3, 2): GREEN}
-    path = write_image(Path(tmp) / "planted.jpg", g.planted_image(240, 320, cells, grid),
+    path = write_image(Path(tmp) / "planted.jpg", planted_image(240, 320, cells, grid),
                        quality=100)
-    model = g.full_model(colour_base(), *g.colour_head())
+    model = full_model(colour_base(), *colour_head())
     rows = []
     for pad, name in [(1, "1 pixel"), (0.1, "0.1 window"), (0.25, "0.25 window"),
                       (0.5, "0.5 window"), (1.0, "1 window")]:
@@ -142,11 +147,10 @@ def sweep_brute(tmp):
         for (i, j), k in [((2, 5), 0), ((3, 2), 1)]:
             s = out[:, :, k]
             ties.append(s.max() - s[i, j])
-            gaps.append(s[i, j] - max(s[a, b] for a in range(6) for b in range(8)
-                                      if max(abs(a - i), abs(b - j)) >= 2))
+            gaps.append(s[i, j] - far_score(s, (i, j)))
         rows.append([name, f"{max(ties):.3f}", f"{min(gaps):.3f}"])
-    table(f"2.vii planted patterns (bars: top - holding window <= {g.BRUTE_TIE}, holding - best "
-          f"far window >= {g.BRUTE_FAR_GAP})",
+    table(f"2.vii planted patterns (bars: top - holding window <= {bars_p2.BRUTE_TIE}, holding - best "
+          f"far window >= {bars_p2.BRUTE_FAR_GAP})",
           ["padding", "top score - holding window (max)", "holding - best far window (min)"], rows)
 
 
@@ -157,21 +161,20 @@ def sweep_conv(tmp, seeds):
 
     path = write_image(Path(tmp) / "img.jpg", smooth_image(200, 260, seed=6))
     rows = []
-    for layout in g.LAYOUTS:
+    for layout in LAYOUTS:
         worst, scale = 0.0, 0.0
         for seed in range(seeds):
             base = tiny_base(seed=seed)
-            kernel, bias = g.random_head(seed=seed, scale=2.0)
-            model = g.full_model(base, kernel, bias, layout)
+            kernel, bias = random_head(seed=seed, scale=2.0)
+            model = full_model(base, kernel, bias, layout)
             detect.get_conv_model.cache_clear()
             out = np.asarray(detect.compute_convolutional_KxK_classification(model, str(path)))
-            pooled = np.asarray(base.predict_on_batch(read_normalised(path)[None]), np.float64)
-            logits = pooled[0] @ kernel + bias
-            d = g.as_log_scores(out).reshape(64, 3).mean(0) - logits
-            worst = max(worst, float(np.abs(d - d.mean()).max() / max(1.0, np.abs(logits).max())))
+            logits = pooled_scores(base, path, kernel, bias)
+            _, d = region_offsets(out, logits)
+            worst = max(worst, float(np.abs(d).max() / max(1.0, np.abs(logits).max())))
             scale = max(scale, float(np.abs(logits).max()))
         rows.append([layout, f"{worst:.1e}", f"{scale:.2f}"])
-    table(f"2.x regions vs pooled image ({seeds} seeds; bar {g.CONV_TOL:.0e})",
+    table(f"2.x regions vs pooled image ({seeds} seeds; bar {bars_p2.CONV_TOL:.0e})",
           ["layout", "max relative difference", "max |logit|"], rows)
 
 
@@ -208,13 +211,13 @@ def sweep_saliency(tmp, seeds):
         errs = []
         for seed in range(seeds):
             base = tiny_base(seed=seed + 2)
-            kernel, bias = g.random_head(seed=seed + 2, scale=2.0)
-            model = g.full_model(base, kernel, bias)
+            kernel, bias = random_head(seed=seed + 2, scale=2.0)
+            model = full_model(base, kernel, bias)
             M, top = saliency_map(mode, model, base, kernel.astype(np.float32), bias, str(path))
-            errs.append(g.saliency_rel_error(M, top, base, kernel, bias, path, raw)[0])
+            errs.append(saliency_rel_error(M, top, base, kernel, bias, path, raw)[0])
         rows.append([mode, f"{min(errs):.2%}", f"{max(errs):.2%}"])
     table(f"2.xii relative difference of M and finite differences ({seeds} seeds; bar "
-          f"{g.SALIENCY_TOL:.0%})", ["M computed as", "min", "max"], rows)
+          f"{bars_p2.SALIENCY_TOL:.0%})", ["M computed as", "min", "max"], rows)
 
 
 def main():

@@ -4,7 +4,7 @@ import os
 
 import numpy as np
 
-from grader.sandbox import runtime
+from grader.sandbox.worker import runtime
 
 
 def identity(value):

@@ -120,7 +120,7 @@ def student_kit():
 ])
 def test_the_self_check_gives_the_keras3_hint_of_a_keras2_habit(student_kit, habit, hint):
     """The self-check's failure text carries the same one-line Keras 3 hint as the grader's
-    feedback (one table: tests/hints.py)."""
+    feedback (one table: tests/kitcore.py)."""
     keras = pytest.importorskip("keras")
     with pytest.raises(student_kit.ExplainedFailure) as info:
         with student_kit.explain("Problem 2 (ii): the classifier."):

@@ -1,4 +1,4 @@
-"""Time limits count CPU time, at most the wall time, with a wall cap (grader/sandbox/policy.py):
+"""Time limits count CPU time, at most the wall time, with a wall cap (grader/sandbox/limits.py):
 a loaded machine does not stop correct code, and every hang still ends."""
 import subprocess
 import sys

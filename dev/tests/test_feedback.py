@@ -61,7 +61,7 @@ def test_an_error_of_the_tests_own_code_is_the_graders_not_the_submissions():
 
 def test_errors_of_the_submission_are_still_the_submissions():
     from grader.sandbox import client
-    raised = client._raised({"type": "ValueError", "module": "builtins", "message": "shapes differ"})
+    raised = client.raised({"type": "ValueError", "module": "builtins", "message": "shapes differ"})
     for exc in (raised, client.WorkerFailed("the worker process ended"), AssertionError("loss 0.3, expected 0.5")):
         with pytest.raises(feedback.ExplainedFailure) as info:
             with feedback.explain(SENTENCE):
@@ -99,13 +99,20 @@ def test_the_grader_error_helper():
         int("the test's own mistake")
 
 
-def test_the_results_file_marks_a_grader_error(tmp_path):
+def run_helper(tmp_path, helper, switch):
+    """The results record of this file's test `helper`, run alone by a pytest of its own with the
+    environment variable `switch` set to 1 (the helper skips without it)."""
     out = tmp_path / "r.json"
-    env = dict(os.environ, KIT_GRADER_ERROR_HELPER="1")
+    env = dict(os.environ, **{switch: "1"})
     subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", f"--results-json={out}",
-                    f"{__file__}::test_the_grader_error_helper"], env=env, capture_output=True, timeout=300,
+                    f"{__file__}::{helper}"], env=env, capture_output=True, timeout=300,
                    cwd=Path(__file__).resolve().parents[2])
     (record,) = json.loads(out.read_text()).values()
+    return record
+
+
+def test_the_results_file_marks_a_grader_error(tmp_path):
+    record = run_helper(tmp_path, "test_the_grader_error_helper", "KIT_GRADER_ERROR_HELPER")
     assert record["outcome"] == "failed" and record["grader_error"] is True
     assert "the grader itself failed" in record["sentence"] and "not your code" in record["message"]
 
@@ -128,12 +135,7 @@ def test_the_layouts_helper():
 
 
 def test_no_results_message_holds_pytest_internals(tmp_path):
-    out = tmp_path / "r.json"
-    env = dict(os.environ, KIT_REWRITE_HELPER="1")
-    subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", f"--results-json={out}",
-                    f"{__file__}::test_the_layouts_helper"], env=env, capture_output=True, timeout=300,
-                   cwd=Path(__file__).resolve().parents[2])
-    (record,) = json.loads(out.read_text()).values()
+    record = run_helper(tmp_path, "test_the_layouts_helper", "KIT_REWRITE_HELPER")
     assert record["outcome"] == "failed"
     message = record["message"]
     assert "np.False_" not in message and "<function" not in message and "where" not in message, message

@@ -1,15 +1,19 @@
 """grader/commands/grade_all.py on a tiny class in Gradescope's "Export Submissions" layout: the
 reference, the starter, a single-mistake mutant and a broken zip, Problem 1 only, on the
-same fast subset of tests as test_autograder.py; then a resumed run."""
+same fast subset of tests as test_autograder.py; then a resumed run; then the class in two
+shards, merged into the same grades.csv. Fast: the shards' merge (grader/class_report.py) on
+made-up results, and the command line."""
 import csv
 import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
-from grader import kit
+from grader import class_report, kit
+from grader.commands import grade_all
 
 from grader.commands import make_starter
 from dev import gate
@@ -63,17 +67,14 @@ def _write(path, text):
 
 def _grade_all(src, out, *extra):
     env = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST_")}
-    return subprocess.run([sys.executable, str(REPO / "grader" / "commands" / "grade_all.py"), str(src), "--out", str(out),
+    return subprocess.run([sys.executable, str(REPO / "grader" / "commands" / "grade_all.py"), str(src), "--out-dir", str(out),
                            "--jobs", "2", "--problems", "1", "--only", ONLY, *extra],
                           capture_output=True, text=True, timeout=900, env=env)
 
 
-@pytest.mark.slow
-def test_grade_all_on_a_gradescope_export_and_resume(tmp_path):
-    if not (kit.datasets_dir() / "P1_pedestrians").exists():
-        pytest.skip(f"the course data is not at {kit.datasets_dir()}")
+def _class(src):
+    """The tiny class: the reference, the starter, a nested mutant and a broken zip."""
     ref = (REPO / "Problem_1" / "svm_tf.py").read_text(encoding="utf-8")
-    src = tmp_path / "export"
     _write(src / "submission_metadata.yml", METADATA)
     _write(src / "submission_101" / "svm_tf.py", ref)                                    # loose file
     _write(src / "submission_102" / "Problem_1" / "svm_tf.py",
@@ -83,10 +84,23 @@ def test_grade_all_on_a_gradescope_export_and_resume(tmp_path):
     (src / "submission_104").mkdir()
     (src / "submission_104" / "submission.zip").write_bytes(b"PK\x03\x04 truncated upload")  # broken
 
-    out = tmp_path / "grades"
-    proc = _grade_all(src, out)
-    assert proc.returncode == 0, f"grade_all.py exited {proc.returncode}:\n{proc.stdout}\n{proc.stderr[-3000:]}"
 
+@pytest.fixture(scope="module")
+def graded_class(tmp_path_factory):
+    """The class graded by one run: (the export, the output folder, its grades.csv as written)."""
+    if not (kit.datasets_dir() / "P1_pedestrians").exists():
+        pytest.skip(f"the course data is not at {kit.datasets_dir()}")
+    tmp = tmp_path_factory.mktemp("class")
+    src, out = tmp / "export", tmp / "grades"
+    _class(src)
+    proc = _grade_all(src, out)
+    assert proc.returncode == 0, f"grade-all exited {proc.returncode}:\n{proc.stdout}\n{proc.stderr[-3000:]}"
+    return src, out, (out / "grades.csv").read_text(encoding="utf-8")
+
+
+@pytest.mark.slow
+def test_grade_all_on_a_gradescope_export_and_resume(graded_class):
+    src, out, _ = graded_class
     with open(out / "grades.csv", newline="") as f:
         rows = {r["submission"]: r for r in csv.DictReader(f)}
     assert set(rows) == {"submission_101", "submission_102", "submission_103", "submission_104"}, rows.keys()
@@ -124,3 +138,105 @@ def test_grade_all_on_a_gradescope_export_and_resume(tmp_path):
     assert regraded["complete"] and regraded["score"] == 0
     with open(out / "grades.csv", newline="") as f:
         assert len(list(csv.DictReader(f))) == 4
+
+
+@pytest.mark.slow
+def test_a_class_in_two_shards_merges_into_the_same_grades(graded_class, tmp_path):
+    src, _, one_run = graded_class
+    shards = [tmp_path / "shard-1", tmp_path / "shard-2"]
+    for k, out in enumerate(shards, 1):
+        proc = _grade_all(src, out, "--shard", f"{k}/2")
+        assert proc.returncode == 0, f"shard {k}/2 exited {proc.returncode}:\n{proc.stderr[-3000:]}"
+        assert not (out / "grades.csv").exists(), "a shard writes no class outputs"
+    graded = [sorted(p.stem for p in (d / "results").glob("*.json")) for d in shards]
+    assert graded == [["submission_101"], ["submission_102", "submission_103", "submission_104"]], \
+        f"each submission in the shard of its name's hash: {graded}"
+    proc = _grade_all(src, shards[0], "--shard", "1/2")       # resumes: nothing to grade again
+    assert proc.returncode == 0 and "1 submissions already graded" in proc.stderr, proc.stderr[-2000:]
+
+    merged = tmp_path / "class"
+    proc = _run_grade_all("--merge", str(shards[0]), "--out-dir", str(tmp_path / "half"))
+    assert proc.returncode == 2 and "shard 2/2 missing" in proc.stderr, proc.stderr
+    proc = _run_grade_all("--merge", *map(str, shards), "--out-dir", str(merged))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert (merged / "grades.csv").read_text(encoding="utf-8") == one_run, \
+        "the shards' merge must write the grades.csv of one run over the whole class"
+    assert sorted(p.stem for p in (merged / "results").glob("*.json")) == sum(graded, [])
+    assert (merged / "scores.png").is_file() and "# Grading report: 4 submissions" in (merged / "report.md").read_text()
+
+
+def _run_grade_all(*args):
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST_")}
+    return subprocess.run([sys.executable, "-m", "grader", "grade-all", *args], cwd=REPO,
+                          capture_output=True, text=True, timeout=300, env=env)
+
+
+# --------------------------------------------------------------------------- fast
+def _results(score: float, failing: str | None = None) -> dict:
+    tests = [{"name": "tests/problem_1/t.py::test_a", "part": "1.ii", "e2e": False,
+              "outcome": "failed" if failing else "passed", "summary": failing or ""}]
+    return {"schema": "cs237b-grade/1", "complete": True, "setup_error": None, "notes": [], "warnings": [],
+            "parts": {"1.ii": {"score": score, "max_score": 2.0}}, "e2e": {}, "tests": tests,
+            "score": score, "max_score": 2.0, "manifest_digest": "d"}
+
+
+def test_the_merge_of_shards_writes_what_one_run_writes(tmp_path):
+    subs = [{"id": f"s{i}", "path": f"/class/s{i}", "names": f"N{i}", "sids": str(i), "emails": ""}
+            for i in range(9)]
+    results = {s["id"]: _results(2.0 * (i % 2), None if i % 2 else f"wrong {i % 3}") for i, s in enumerate(subs)}
+    one = tmp_path / "one"
+    one.mkdir()
+    class_report.write_outputs(subs, dict(reversed(results.items())), one)   # any order of grading
+    dirs = [tmp_path / f"shard-{k}" for k in (1, 2, 3)]
+    for k, d in enumerate(dirs, 1):
+        for s in subs:
+            if class_report.shard_of(s, 3) == k:
+                (d / "results").mkdir(parents=True, exist_ok=True)
+                (d / "results" / f"{s['id']}.json").write_text(json.dumps(results[s["id"]]))
+        d.mkdir(exist_ok=True)
+        class_report.write_shard_record(d, k, 3, subs, "d", finished=True)
+    assert all(any((d / "results").glob("*.json")) for d in dirs), "every shard holds some of the class"
+    merged = tmp_path / "merged"
+    class_report.merge(dirs, merged)
+    for name in ("grades.csv", "report.md", "scores.png"):
+        assert (merged / name).read_bytes() == (one / name).read_bytes(), f"{name} differs from one run's"
+
+    class_report.write_shard_record(dirs[2], 3, 3, subs, "d", finished=False)
+    with pytest.raises(class_report.MergeError, match="shard 3/3 .* has not finished"):
+        class_report.merge(dirs, tmp_path / "again")
+    class_report.write_shard_record(dirs[2], 3, 3, subs, "other", finished=True)
+    with pytest.raises(class_report.MergeError, match="another test list"):
+        class_report.merge(dirs, tmp_path / "again")
+    with pytest.raises(class_report.MergeError, match="shard 3/3 missing"):
+        class_report.merge(dirs[:2], tmp_path / "again")
+
+
+def test_a_submission_keeps_its_shard_when_others_join():
+    """The shard is a hash of the name alone: not of the place in the list (a late submission
+    moves no other), nor of the folder (machines mount the class elsewhere). Pinned: a change
+    of the hash would move submissions between the shards of a run being resumed."""
+    assert [class_report.shard_of({"path": f"/class/submission_10{i}"}, 2) for i in range(1, 6)] == [1, 2, 2, 2, 2]
+    subs = [{"path": f"/class/submission_{i}"} for i in range(200)]
+    assert {class_report.shard_of(s, 4) for s in subs} == {1, 2, 3, 4}
+    assert [class_report.shard_of(s, 4) for s in subs] == \
+        [class_report.shard_of({"path": "/elsewhere/" + Path(s["path"]).name}, 4) for s in subs]
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["class", "--out", "grades"], "grader grade-all: grade-all writes a folder: use --out-dir DIR"),
+    (["class", "--out=grades"], "grader grade-all: grade-all writes a folder: use --out-dir DIR"),
+])
+def test_the_old_out_stops_with_one_line(argv, says, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        grade_all.main(argv)
+    assert exit_.value.code == 2 and capsys.readouterr().err.strip() == says
+
+
+def test_the_command_line():
+    args = grade_all.parse_args(["class", "--out-dir", "g", "-j", "3", "-p", "3,1", "--shard", "2/5"])
+    assert (args.jobs, args.problems, args.shard) == (3, "1,3", (2, 5))
+    assert grade_all.parse_args(["--merge", "a", "b", "--out-dir", "g"]).merge == ["a", "b"]
+    for bad in (["class", "--out-dir", "g", "--shard", "6/5"], ["class", "--out-dir", "g", "-p", "4"],
+                ["class", "--merge", "a", "--out-dir", "g"], ["--out-dir", "g"]):
+        with pytest.raises(SystemExit):
+            grade_all.parse_args(bad)

@@ -141,7 +141,7 @@ def run_mini_kit(tmp_path, points=None):
     tree = tmp_path / "tree"
     (tree / "tests" / "problem_1").mkdir(parents=True)
     shutil.copy2(REPO_ROOT / "tests" / "conftest.py", tree / "tests" / "conftest.py")
-    shutil.copy2(REPO_ROOT / "tests" / "hints.py", tree / "tests" / "hints.py")   # the grader's messages use it
+    shutil.copy2(REPO_ROOT / "tests" / "kitcore.py", tree / "tests" / "kitcore.py")   # the grader's messages use it
     (tree / "tests" / "points.toml").write_text('[e2e]\n"1.ix" = 0\n"3.vi" = 0\n')
     shutil.copytree(REPO_ROOT / "grader", tree / "grader", ignore=shutil.ignore_patterns("__pycache__"))
     shutil.copy2(REPO_ROOT / "pyproject.toml", tree / "pyproject.toml")

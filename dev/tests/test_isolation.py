@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from grader import kit, points, run
-from grader.sandbox import codec, runtime
+from grader.sandbox.worker import codec, runtime
 from grader.sandbox import client as workers
 from grader.sandbox import accounts, userfiles
 import probes_isolation as probes
@@ -292,7 +292,7 @@ def test_the_workers_temp_folders_are_their_own(fresh, tmp_path):
     """Where the kernel allows it (root, Linux), a worker's /tmp, /var/tmp, /dev/shm and
     /run/lock are empty folders of its own (a mount namespace): the sweep is the second wall."""
     _as_student_user()
-    from grader.sandbox import walls
+    from grader.sandbox.worker import walls
     import secrets
     probe = Path("/var/tmp") / f"kit-visible-{secrets.token_hex(4)}"
     probe.write_text("root's")
@@ -329,7 +329,7 @@ def test_every_process_of_the_student_user_is_killed_between_workers(fresh):
 SUBINTERPRETER_CHECK = r"""
 import sys
 sys.path.insert(0, sys.argv[1])
-from grader.sandbox import guard
+from grader.sandbox.worker import guard
 guard.arm([], [], ["/nonexistent-kit-folder"])
 got = {}
 for name in ("_xxsubinterpreters", "_interpreters", "_xxinterpchannels", "_interpchannels", "_interpqueues",

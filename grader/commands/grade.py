@@ -1,6 +1,6 @@
 """Grade one submission: the one grading command for graders.
 
-    python -m grader grade SUBMISSION [--out results.json] [--problems 1,2,3]
+    python -m grader grade SUBMISSION [-o results.json] [-p 1,2,3]
                           [--time-limit-per-problem S] [--total-time-limit S]
                           [--gradescope-json FILE]
 
@@ -58,27 +58,28 @@ def parse_args(argv=None):
     parser.add_argument("submission", nargs="?", help="the submission: a folder or a .zip")
     parser.add_argument("--check-setup", action="store_true",
                         help="only check that this machine can grade (data sets, test list, student user), then exit")
-    parser.add_argument("-o", "--out", default="results.json", help="results file (default: results.json)")
-    parser.add_argument("--gradescope-json", default=None, help="also write Gradescope's results.json here")
-    parser.add_argument("-p", "--problems", default="1,2,3", help="problems to grade, e.g. 1,3 (default 1,2,3)")
-    parser.add_argument("--time-limit-per-test", dest="per_test", type=float, default=D.per_test,
+    parser.add_argument("-o", "--out", default="results.json", metavar="FILE", help="results file (default: results.json)")
+    parser.add_argument("--gradescope-json", default=None, metavar="FILE", help="also write Gradescope's results.json here")
+    parser.add_argument("-p", "--problems", default="1,2,3", metavar="1,2,3", help="problems to grade, e.g. 1,3 (default 1,2,3)")
+    parser.add_argument("--time-limit-per-test", dest="per_test", type=float, default=D.per_test, metavar="S",
                         help=f"seconds a test may run (CPU, wall cap {limits.WALL_FACTOR:g}x; default {D.per_test:g})")
-    parser.add_argument("--time-limit-per-part", dest="per_part", type=float, default=None,
-                        help="worker seconds for all of a part's tests (default: tests/points.toml [time_limits])")
-    parser.add_argument("--time-limit-per-problem", dest="per_problem", type=float, default=D.per_problem,
+    parser.add_argument("--time-limit-per-part", dest="per_part", type=float, default=None, metavar="S",
+                        help="worker seconds for all of a part's tests (default: tests/points.toml [time_limits]; "
+                             "this replaces its default, parts with a limit of their own keep it)")
+    parser.add_argument("--time-limit-per-problem", dest="per_problem", type=float, default=D.per_problem, metavar="S",
                         help=f"seconds for one problem's tests (CPU, wall cap {limits.WALL_FACTOR:g}x; default {D.per_problem:g})")
-    parser.add_argument("--total-time-limit", dest="total", type=float, default=D.total,
+    parser.add_argument("--total-time-limit", dest="total", type=float, default=D.total, metavar="S",
                         help=f"wall seconds for the whole grading (default {D.total:g})")
-    parser.add_argument("--memory-limit-gb", dest="memory_gb", type=float, default=D.memory_gb,
+    parser.add_argument("--memory-limit-gb", dest="memory_gb", type=float, default=D.memory_gb, metavar="GB",
                         help=f"address space of each test process and worker (default {D.memory_gb:g}; TensorFlow needs about 3)")
-    parser.add_argument("--file-size-limit-mb", dest="file_size_mb", type=float, default=D.file_size_mb,
+    parser.add_argument("--file-size-limit-mb", dest="file_size_mb", type=float, default=D.file_size_mb, metavar="MB",
                         help=f"largest file a test process or worker may write (default {D.file_size_mb:g})")
-    parser.add_argument("--process-limit", dest="processes", type=int, default=D.processes,
+    parser.add_argument("--process-limit", dest="processes", type=int, default=D.processes, metavar="N",
                         help=f"processes and threads of the student user, as root (default {D.processes})")
-    parser.add_argument("--output-limit-kb", dest="output_kb", type=int, default=D.output_kb,
+    parser.add_argument("--output-limit-kb", dest="output_kb", type=int, default=D.output_kb, metavar="KB",
                         help=f"printed output of a test process kept, head and tail (default {D.output_kb})")
-    parser.add_argument("--run-as", default=None, help=f"user the student's code runs as when root (default {STUDENT_USER})")
-    parser.add_argument("--manifest", default=None, help="test list from an earlier collection (grade-all passes it)")
+    parser.add_argument("--run-as", default=None, metavar="USER", help=f"user the student's code runs as when root (default {STUDENT_USER})")
+    parser.add_argument("--manifest", default=None, metavar="FILE", help="test list from an earlier collection (grade-all passes it)")
     parser.add_argument("--only", default=None, help=argparse.SUPPRESS)  # -k subset: the kit's own tests
     parser.add_argument("--keep", action="store_true", help="keep the work folder (debugging)")
     parser.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")

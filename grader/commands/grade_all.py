@@ -1,7 +1,8 @@
 """Grade a whole class: every submission in a folder, in parallel, resumable.
 
-    python -m grader grade-all SUBMISSIONS --jobs 2 --out DIR [--problems 1,2,3]
-                              [--time-limit-per-problem S] [--total-time-limit S]
+    python -m grader grade-all SUBMISSIONS --out-dir DIR [-j 2] [-p 1,2,3] [--shard K/N]
+                              [--time-limit-per-problem S] [--total-time-limit S] [--regrade]
+    python -m grader grade-all --merge DIR1 DIR2 ... --out-dir OUT
 
 SUBMISSIONS holds one folder or .zip per submission, or is Gradescope's "Export
 Submissions" download (unzipped): submission_metadata.yml beside one submission_<id>/ folder
@@ -11,35 +12,42 @@ submission is graded by `python -m grader grade` in its own process (its limits 
 a submission whose results file is complete is not graded again (--regrade to redo all).
 
 Writes into DIR:
-    results/<submission>.json   grade.py's results, one per submission
+    results/<submission>.json   grade's results, one per submission
     grades.csv                  one row per submission: students, one column per part, total
     scores.png                  the distribution of each part's score over the class
     report.md                   the class's scores per part and the most common failing tests
+
+A class across machines: --shard K/N grades only shard K of N (a submission's shard is a hash
+of its name, so adding a submission moves no other) and writes results/ and shard-K-of-N.json
+into DIR (no class outputs); --merge then merges the shards' folders into one DIR that holds
+what one run over the whole class writes (grader/class_report.py).
 """
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import re
-import statistics
 import subprocess
 import sys
 import time
-from collections import Counter, defaultdict
+from collections import Counter
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 if str(REPO_ROOT) not in sys.path:  # run as a file: the grader package is two folders up
     sys.path.insert(0, str(REPO_ROOT))
-from grader import layout  # noqa: E402
+from grader import cli  # noqa: E402
+from grader.class_report import MergeError, merge, shard_name, shard_of, write_outputs, write_shard_record  # noqa: E402
 from grader.grading import Options  # noqa: E402
 from grader.results import SCHEMA, write_json  # noqa: E402
 from grader.sandbox.accounts import STUDENT_USER  # noqa: E402
 from grader.setup_checks import SetupError, add_user_command, check_setup  # noqa: E402
 from grader.testlist import build_manifest  # noqa: E402
+
+
+PROG, NAME = "python -m grader grade-all", "grader grade-all"   # usage line, error prefix
 
 
 # --------------------------------------------------------------------------- the submissions
@@ -48,7 +56,7 @@ def _load_metadata(path: Path) -> dict:
     try:
         import yaml
     except ImportError:
-        print("grade_all.py: PyYAML is not installed: students are named by folder", file=sys.stderr)
+        print(f"{NAME}: PyYAML is not installed: students are named by folder", file=sys.stderr)
         return {}
 
     class Loader(yaml.SafeLoader):
@@ -62,7 +70,7 @@ def _load_metadata(path: Path) -> dict:
     try:
         data = yaml.load(path.read_text(encoding="utf-8"), Loader=Loader) or {}
     except (yaml.YAMLError, OSError, UnicodeDecodeError) as exc:
-        print(f"grade_all.py: cannot read {path} ({exc}): students are named by folder", file=sys.stderr)
+        print(f"{NAME}: cannot read {path} ({exc}): students are named by folder", file=sys.stderr)
         return {}
     found = {}
     for folder, record in data.items() if isinstance(data, dict) else ():
@@ -139,9 +147,9 @@ def _grade_one(sub: dict, out: Path, manifest_path: Path, args) -> dict:
     finally:
         if user:
             _USERS.put(user)
-    if not out.is_file():   # grade.py always writes one; if it could not even start, say so
+    if not out.is_file():   # grade always writes one; if it could not even start, say so
         write_json(out, {"schema": SCHEMA, "submission": sub["path"], "complete": False,
-                               "setup_error": f"grade.py failed (exit {proc.returncode}): "
+                               "setup_error": f"grader grade failed (exit {proc.returncode}): "
                                               f"{proc.stderr[-2000:]}", "tests": [], "parts": {},
                                "e2e": {}, "score": 0.0, "max_score": 0.0})
     return json.loads(out.read_text(encoding="utf-8"))
@@ -177,122 +185,77 @@ class _Progress:
             print(file=sys.stderr)
 
 
-# --------------------------------------------------------------------------- outputs
-def write_outputs(subs: list[dict], results: dict, out: Path) -> dict:
-    """grades.csv, scores.png and report.md from the results of every submission."""
-    parts, checks = {}, {}
-    for r in results.values():
-        for label, row in r.get("parts", {}).items():
-            parts[label] = max(parts.get(label, 0.0), row["max_score"])
-        for label, row in r.get("e2e", {}).items():
-            checks[label] = max(checks.get(label, 0.0), row["max_score"])
-    part_labels = sorted(parts, key=layout.part_key)
-    check_labels = sorted(checks, key=layout.part_key)
-    with open(out / "grades.csv", "w", newline="", encoding="utf-8") as f:
-        w = csv.writer(f)
-        w.writerow(["submission", "names", "sids", "emails", *part_labels,
-                    *[f"{c} (end-to-end)" for c in check_labels], "total", "max_score", "status"])
-        for s in subs:
-            r = results.get(s["id"], {})
-            status = ("setup error: " + r["setup_error"][:200]) if r.get("setup_error") else \
-                "; ".join(r.get("notes", [])[:3]) or "graded"
-            w.writerow([s["id"], s["names"], s["sids"], s["emails"],
-                        *[f"{r.get('parts', {}).get(p, {}).get('score', 0.0):g}" for p in part_labels],
-                        *[f"{r.get('e2e', {}).get(c, {}).get('score', 0.0):g}" for c in check_labels],
-                        f"{r.get('score', 0.0):g}", f"{r.get('max_score', 0.0):g}", status])
-
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    labels = part_labels + ["total"]
-    cols = min(4, len(labels))
-    rows = -(-len(labels) // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.4 * rows), squeeze=False)
-    for ax, label in zip(axes.flat, labels):
-        if label == "total":
-            values, top = [r.get("score", 0.0) for r in results.values()], max(
-                [r.get("max_score", 0.0) for r in results.values()] or [1.0])
-        else:
-            values = [r.get("parts", {}).get(label, {}).get("score", 0.0) for r in results.values()]
-            top = parts[label]
-        ax.hist(values, bins=min(10, max(1, int(top) + 1)), range=(0, max(top, 1e-9)), color="tab:blue")
-        ax.set_title(f"{label} (of {top:g})", fontsize=9)
-        ax.set_xlim(0, max(top, 1e-9))
-    for ax in list(axes.flat)[len(labels):]:
-        ax.axis("off")
-    fig.suptitle(f"Scores per part, {len(results)} submissions", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(out / "scores.png", dpi=100)
-    plt.close(fig)
-
-    failing = Counter()
-    messages = defaultdict(Counter)
-    part_of = {}
-    for r in results.values():
-        for t in r.get("tests", []):
-            if t["outcome"] != "passed":
-                failing[t["name"]] += 1
-                messages[t["name"]][t.get("summary") or "(no message)"] += 1
-                part_of[t["name"]] = t["part"] + (" (end-to-end)" if t["e2e"] else "")
-    totals = [r.get("score", 0.0) for r in results.values()]
-    maximum = max([r.get("max_score", 0.0) for r in results.values()] or [0.0])
-    lines = [f"# Grading report: {len(results)} submissions", ""]
-    if totals:
-        lines += [f"Total: mean {statistics.mean(totals):.1f}, median {statistics.median(totals):g}, "
-                  f"max {max(totals):g}, min {min(totals):g} (of {maximum:g}).", ""]
-    warnings = sorted({w for r in results.values() for w in r.get("warnings", [])})
-    lines += [f"**Warning:** {w}" for w in warnings] + ([""] if warnings else [])
-    errors = [s["id"] for s in subs if results.get(s["id"], {}).get("setup_error")]
-    if errors:
-        lines += [f"**Not graded (grader setup errors):** {', '.join(errors)}", ""]
-    lines += ["| part | mean | full marks | of |", "| --- | ---: | ---: | ---: |"]
-    for p in part_labels:
-        scores = [r.get("parts", {}).get(p, {}).get("score", 0.0) for r in results.values()]
-        full = sum(abs(x - parts[p]) < 1e-9 for x in scores)
-        lines.append(f"| {p} | {statistics.mean(scores):.2f} | {full}/{len(scores)} | {parts[p]:g} |")
-    lines += ["", "## Most common failing tests", "",
-              "| failed by | part | test | most common message |", "| ---: | --- | --- | --- |"]
-    for name, n in failing.most_common(15):
-        text, _ = messages[name].most_common(1)[0]
-        text = text.replace("|", "\\|").replace("\n", " ")[:200]
-        lines.append(f"| {n}/{len(results)} | {part_of[name]} | `{name.split('::', 1)[-1]}` | {text} |")
-    (out / "report.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
-    return {"parts": part_labels, "submissions": len(results)}
-
-
 # --------------------------------------------------------------------------- the command
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("submissions", help="folder of submissions (folders or .zip files, or a Gradescope export)")
-    parser.add_argument("--out", required=True, help="folder for results/, grades.csv, scores.png, report.md")
-    parser.add_argument("--jobs", type=int, default=max(1, (os.cpu_count() or 2) // 2),
+def parse_args(argv=None):
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    parser.add_argument("submissions", nargs="?",
+                        help="folder of submissions (folders or .zip files, or a Gradescope export)")
+    parser.add_argument("--out-dir", required=True, metavar="DIR",
+                        help="folder for results/, grades.csv, scores.png, report.md")
+    parser.add_argument("-j", "--jobs", type=int, metavar="N", default=max(1, (os.cpu_count() or 2) // 2),
                         help="submissions graded at once (default: half the CPU cores)")
-    parser.add_argument("--problems", default="1,2,3")
-    parser.add_argument("--time-limit-per-problem", dest="per_problem", type=float,
-                        default=Options.per_problem)
-    parser.add_argument("--total-time-limit", dest="total", type=float, default=Options.total)
+    parser.add_argument("-p", "--problems", default="1,2,3", metavar="1,2,3", help="problems to grade, e.g. 1,3 (default 1,2,3)")
+    parser.add_argument("--time-limit-per-problem", dest="per_problem", type=float, default=Options.per_problem, metavar="S",
+                        help=f"grade's --time-limit-per-problem (default {Options.per_problem:g})")
+    parser.add_argument("--total-time-limit", dest="total", type=float, default=Options.total, metavar="S",
+                        help=f"grade's --total-time-limit, per submission (default {Options.total:g})")
     parser.add_argument("--regrade", action="store_true", help="grade every submission again")
+    parser.add_argument("--shard", metavar="K/N", default=None,
+                        help="grade only shard K of N (1-based; by a hash of each submission's name), "
+                             "for a class graded on several machines; then --merge")
+    parser.add_argument("--merge", nargs="+", metavar="DIR", default=None,
+                        help="merge the --out-dir folders of every shard into --out-dir (grades nothing)")
     parser.add_argument("--only", default=None, help=argparse.SUPPRESS)  # -k subset: the kit's own tests
+    cli.moved(parser, "--out", NAME, "grade-all writes a folder: use --out-dir DIR")
     args = parser.parse_args(argv)
-    src, out = Path(args.submissions), Path(args.out)
+    if args.merge is not None:
+        if args.submissions is not None or args.shard is not None:
+            parser.error("--merge grades nothing: name the shards' folders and --out-dir only")
+        return args
+    if args.submissions is None:
+        parser.error("name the folder of submissions (or --merge the folders of a class's shards)")
+    args.problems = ",".join(map(str, cli.problem_list(parser, args.problems)))
+    args.shard = cli.shard(parser, args.shard)
+    return args
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    out = Path(args.out_dir)
+    if args.merge is not None:
+        try:
+            merge([Path(d) for d in args.merge], out)
+        except MergeError as exc:
+            print(f"{NAME}: {exc}", file=sys.stderr)
+            return 2
+        print(f"merged {len(args.merge)} folder(s); wrote {out / 'grades.csv'}, {out / 'scores.png'}, "
+              f"{out / 'report.md'}")
+        return 0
+    src = Path(args.submissions)
     if not src.is_dir():
-        parser.error(f"{src} is not a folder of submissions")
+        print(f"{NAME}: {src} is not a folder of submissions", file=sys.stderr)
+        return 2
     subs = find_submissions(src)
     if not subs:
-        parser.error(f"{src} holds no submission (a folder or a .zip per submission)")
+        print(f"{NAME}: {src} holds no submission (a folder or a .zip per submission)", file=sys.stderr)
+        return 2
+    mine = [s for s in subs if args.shard is None or shard_of(s, args.shard[1]) == args.shard[0]]
     (out / "results").mkdir(parents=True, exist_ok=True)
     os.chmod(out, 0o700)  # grades and submissions' results: for the grader only
     try:
-        check_setup(sorted({int(p) for p in args.problems.split(",")}))
+        check_setup([int(n) for n in args.problems.split(",")])
         manifest = build_manifest(args.only)
     except SetupError as exc:
-        print(f"grade_all.py: {exc}", file=sys.stderr)
+        print(f"{NAME}: {exc}", file=sys.stderr)
         return 3
-    manifest_path = out / "manifest.json"
+    # One file per shard: shards may share DIR (machines sharing a folder) without racing.
+    manifest_path = out / (f"manifest-{shard_name(*args.shard)}.json" if args.shard else "manifest.json")
     write_json(manifest_path, manifest)
+    if args.shard:
+        write_shard_record(out, *args.shard, subs, manifest["digest"], finished=False)
 
     results, todo = {}, []
-    for s in subs:
+    for s in mine:
         path = out / "results" / f"{s['id']}.json"
         if not args.regrade and is_complete(path, manifest["digest"]):
             results[s["id"]] = json.loads(path.read_text(encoding="utf-8"))
@@ -303,11 +266,11 @@ def main(argv=None) -> int:
     global _USERS
     users = _job_users(args.jobs)
     if users and src.resolve().stat().st_mode & 0o005:
-        print(f"grade_all.py: warning: {src} is readable by other users, the student user included "
+        print(f"{NAME}: warning: {src} is readable by other users, the student user included "
               f"(one student's code could read the others' submissions): chmod o-rwx {src}",
               file=sys.stderr)
     if users and len(users) < args.jobs:
-        print(f"grade_all.py: warning: {args.jobs} jobs share {len(users)} student user(s), so they "
+        print(f"{NAME}: warning: {args.jobs} jobs share {len(users)} student user(s), so they "
               "take turns (one grading per student user at a time); for one "
               f"each, create {', '.join(f'{STUDENT_USER}{i}' for i in range(len(users) + 1, args.jobs + 1))} "
               f"(e.g. {add_user_command(STUDENT_USER + str(args.jobs))})", file=sys.stderr)
@@ -317,7 +280,7 @@ def main(argv=None) -> int:
         for name in users[:args.jobs]:
             _USERS.put(name)
     t0 = time.monotonic()
-    progress = _Progress(len(subs), len(results))
+    progress = _Progress(len(mine), len(results))
     try:
         with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
             futures = {pool.submit(_grade_one, s, out / "results" / f"{s['id']}.json", manifest_path, args): s
@@ -333,9 +296,16 @@ def main(argv=None) -> int:
         return 130
     progress.close()
     for warning in sorted({w for r in results.values() for w in r.get("warnings", [])}):
-        print(f"grade_all.py: warning: {warning}", file=sys.stderr)
-    write_outputs(subs, results, out)
+        print(f"{NAME}: warning: {warning}", file=sys.stderr)
     took = time.monotonic() - t0
+    if args.shard:
+        write_shard_record(out, *args.shard, subs, manifest["digest"], finished=True)
+        k, n = args.shard
+        print(f"shard {k}/{n}: graded {len(todo)} submissions in {took:.0f} s ({len(results)} of the "
+              f"class's {len(subs)} in this shard); when every shard is done: {PROG} --merge "
+              f"DIR1 ... DIR{n} --out-dir OUT")
+        return 0
+    write_outputs(subs, results, out)
     print(f"graded {len(todo)} submissions in {took:.0f} s ({len(results)} in all); wrote "
           f"{out / 'grades.csv'}, {out / 'scores.png'}, {out / 'report.md'}")
     return 0

@@ -1,6 +1,6 @@
 """Write the Gradescope autograder zip from this repository (instructors).
 
-    python -m grader make-autograder --out build/autograder.zip [--datasets DIR]
+    python -m grader make-autograder [-o build/autograder.zip] [--datasets DIR | --no-datasets]
 
 The zip follows Gradescope's autograder specification (files at the zip's root):
 
@@ -94,11 +94,14 @@ def write_autograder(out: Path, datasets: Path | None) -> dict:
     return counts
 
 
+PROG, NAME = "python -m grader make-autograder", "grader make-autograder"   # usage line, error prefix
+
+
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", default=str(REPO_ROOT / "build" / "autograder.zip"),
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    parser.add_argument("-o", "--out", default=str(REPO_ROOT / "build" / "autograder.zip"), metavar="FILE",
                         help="zip to write (default build/autograder.zip)")
-    parser.add_argument("--datasets", default=None,
+    parser.add_argument("--datasets", default=None, metavar="DIR",
                         help="folder holding P1_pedestrians/ and P2_cats_and_dogs/ "
                              "(default: $KIT_DATASETS or ../shared/datasets)")
     parser.add_argument("--no-datasets", action="store_true",
@@ -114,7 +117,7 @@ def main(argv=None) -> int:
     try:
         counts = write_autograder(Path(args.out), datasets)
     except SetupError as exc:
-        print(f"make_autograder.py: {exc}", file=sys.stderr)
+        print(f"{NAME}: {exc}", file=sys.stderr)
         return 3
     size = Path(args.out).stat().st_size / 2**20
     print(f"wrote {args.out} ({size:.1f} MB): {counts['files']} kit files, {counts['datasets']} data "

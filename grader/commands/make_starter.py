@@ -1,6 +1,6 @@
 """Write the student starter kit from the reference solution kept in this repository.
 
-    python -m grader make-starter --out build/starter [--zip build/starter.zip]
+    python -m grader make-starter [--out-dir build/starter] [--zip build/CS237B_HW1.zip]
 
 Every graded region, between the original markers
 
@@ -144,19 +144,24 @@ def student_readme(out: Path, report: dict) -> str:
     return text.replace("{{PARTS}}", parts_rows).replace("{{SELF_CHECKS}}", check_rows)
 
 
+PROG, NAME = "python -m grader make-starter", "grader make-starter"   # usage line, error prefix
+
+
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", default=str(REPO_ROOT / "build" / "starter"),
+    from grader import cli
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out-dir", default=str(REPO_ROOT / "build" / "starter"), metavar="DIR",
                         help="folder to write the starter kit to (replaced; default: %(default)s)")
-    parser.add_argument("--zip", default=None, help="also pack the kit into this .zip file")
+    parser.add_argument("--zip", default=None, metavar="FILE", help="also pack the kit into this .zip file")
+    cli.moved(parser, "--out", NAME, "make-starter writes a folder: use --out-dir DIR (and --zip FILE for the zip)")
     args = parser.parse_args(argv)
-    out = Path(args.out).resolve()
+    out = Path(args.out_dir).resolve()
     if out == REPO_ROOT or REPO_ROOT.is_relative_to(out):
-        sys.exit(f"error: --out {out} would overwrite the repository")
+        sys.exit(f"{NAME}: --out-dir {out} would overwrite the repository")
     try:
         report = write_starter(out)
     except RegionError as exc:
-        sys.exit(f"error: {exc}")
+        sys.exit(f"{NAME}: {exc}")
     for rel, messages in report.items():
         print(f"{rel}:")
         for m in messages:

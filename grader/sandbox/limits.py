@@ -24,7 +24,7 @@ def preexec(cpu_s: float, user, memory_gb: float | None = None, file_size_mb: fl
     """A preexec_fn for a child: resource limits, no core files, private temporary folders
     (with `keep`, as root: walls.private_temp), then the switch to `user`."""
     import resource
-    from grader.sandbox import walls
+    from grader.sandbox.worker import walls
     memory_gb = MEMORY_GB if memory_gb is None else memory_gb
     if keep is not None:
         walls.prepare()

@@ -5,7 +5,7 @@ imported where a probe runs (the test process starts without it).
 """
 import numpy as np
 
-from grader.sandbox import runtime
+from grader.sandbox.worker import runtime
 
 
 def loss_gradients(y_est, y, W, lam):

@@ -13,6 +13,7 @@ BOTTLENECK_RTOL = 1e-3       # the grading test's allowance on top, relative to 
 # ---- 2.ii / 2.iii: the classifier and the full model ----------------------------------------
 PROBABILITIES_ATOL = 1e-5    # max abs difference of an output to softmax(scores) to count as probabilities
 LOGITS_ATOL = 1e-4           # max abs difference of an output to the scores to count as logits
+FULL_MODEL_ATOL = 1e-5       # max abs difference of the full model's output to its own classifier's
 LOSS_REL_TOL = 1e-3          # max gap of the loss to the cross-entropy, relative to max(1, cross-entropy)
 METRIC_TOL = 1e-6            # max gap of the metric to the 3-class accuracy (0.5 on the test's batch)
 TRAIN_STEPS = 50             # SGD steps of the given training code before TRAIN_ACCURACY_BAR applies

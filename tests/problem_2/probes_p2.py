@@ -8,7 +8,7 @@ import os
 import numpy as np
 
 import kit
-from problem_2.p2_support import BOTTLENECK, IMG_SIZE, colour_base, tiny_base
+from problem_2.p2_support import BOTTLENECK, IMG_SIZE, colour_base, tiny_base, weight_sum
 
 
 def mean_colour_classifier():
@@ -23,11 +23,6 @@ def mean_colour_classifier():
     model.compile(loss=keras.losses.CategoricalCrossentropy(),
                   metrics=[keras.metrics.CategoricalAccuracy()])
     return model
-
-
-def weight_sum(model):
-    """Sum of |weights|: the test checks that its stand-in and the probe's are the same."""
-    return float(sum(np.abs(np.asarray(w, np.float64)).sum() for w in model.get_weights()))
 
 
 def bottleneck_pairs(folder, filters=BOTTLENECK, batch_size=None):

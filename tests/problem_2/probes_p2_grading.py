@@ -9,9 +9,9 @@ import os
 
 import numpy as np
 
-from grader.sandbox import runtime
-from problem_2.p2_support import IMG_SIZE, colour_base, tiny_base
-from problem_2.probes_p2 import find_classifier, run_retrain, weight_sum
+from grader.sandbox.worker import runtime
+from problem_2.p2_support import IMG_SIZE, colour_base, tiny_base, weight_sum
+from problem_2.probes_p2 import find_classifier, run_retrain
 
 LAYOUTS = ("Sequential([base, classifier, softmax])", "Sequential([base, retrain_model])",
            "Sequential([base, classifier with softmax activation])")

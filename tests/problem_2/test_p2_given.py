@@ -738,7 +738,7 @@ def test_a_mistake_in_the_full_model_stops_retrain_before_extraction_and_trainin
 
     workdir = make_problem_dir(tmp_path, 2)
     (tmp_path / "tests").mkdir()
-    shutil.copy2(REPO_ROOT / "tests" / "hints.py", tmp_path / "tests" / "hints.py")
+    shutil.copy2(REPO_ROOT / "tests" / "kitcore.py", tmp_path / "tests" / "kitcore.py")
     text = with_retrain_regions((workdir / "retrain.py").read_text(encoding="utf-8"), [None, OWN_CLASSIFIER, (
         "model = keras.Sequential([base_model, keras.Input(shape=(2048,)), retrain_layer, "
         "retrain_activation])\n")])

@@ -14,7 +14,8 @@ Every correct variant passes: the softmax in the "classifier" Dense or after it,
 a logits model trained with a from_logits loss; the full model as
 Sequential([base, classifier, softmax]) or Sequential([base, retrain_model]); probabilities or
 logits from the conv scheme; numpy arrays or tensors; a saliency map at the network input's
-size or at the image's. Thresholds and their measured spread: README, Problem 2 grading.
+size or at the image's. The bars are in bars_p2.py; the spread the sweep measured against
+them is in docs/thresholds.md.
 """
 import re
 
@@ -23,11 +24,14 @@ import pytest
 
 from grader import feedback, kit
 from grader.kit import explain
+from problem_2 import bars_p2
 from problem_2 import probes_p2_grading as probes
-from problem_2.p2_support import (BOTTLENECK, GREEN, GREY, IMG_SIZE, K, RED, as_log_scores,
-                                  is_probability, make_class_folders, noise_image,
-                                  read_normalised, smooth_image, tiny_base, write_image)
-from problem_2.probes_p2 import weight_sum
+from problem_2.p2_support import (BOTTLENECK, GREEN, IMG_SIZE, K, RED, colour_head, far_score,
+                                  is_probability, labelled_batch, make_class_folders, noise_image,
+                                  output_kind as kind_of_output, planted_image, pooled_scores,
+                                  random_head, read_normalised, region_offsets,
+                                  saliency_rel_error, same_stand_in, separable_bottlenecks,
+                                  smooth_image, softmax, tiny_base, write_image)
 
 tf = pytest.importorskip("tensorflow")
 keras = pytest.importorskip("keras")
@@ -39,28 +43,6 @@ LABELS = ("cat", "dog", "neg")
 
 LAYOUTS = probes.LAYOUTS  # the layouts of the full model students write (built in the worker)
 full_model = probes.full_model  # (dev/sweep/sweep_p2.py builds them in its own process)
-
-
-def same_stand_in(got_sum, base):
-    """The worker built the same stand-in network as the test (same seed, same weights)."""
-    want = weight_sum(base)
-    assert abs(got_sum - want) <= 1e-6 * want, (
-        f"test setup: the worker's stand-in network {base.name} differs from the test's "
-        f"(weight sums {got_sum:.6g} vs {want:.6g})")
-
-
-def random_head(n_features=BOTTLENECK, seed=0, scale=1.0):
-    """A random classifier whose logits on tiny_base's features (of order 0.5) spread over a
-    few units for scale 1-2."""
-    rng = np.random.default_rng(seed)
-    return (rng.normal(0, scale * 2 / np.sqrt(n_features), (n_features, 3)).astype(np.float32),
-            rng.normal(0, 0.1, 3).astype(np.float32))
-
-
-def colour_head(gain=20.0, n_features=BOTTLENECK):
-    """Classifier on the mean colours (the first 3 features): red -> cat, green -> dog,
-    blue -> neg."""
-    return gain * np.eye(n_features, 3, dtype=np.float32), np.zeros(3, np.float32)
 
 
 def on_some_layout(check, layouts=LAYOUTS):
@@ -84,11 +66,6 @@ def on_some_layout(check, layouts=LAYOUTS):
         f"  with the full model {layout}: {type(e).__name__}: {feedback.what_it_did(e)}"
         for layout, e in errors),
         pytrace=False)
-
-
-def softmax(z):
-    e = np.exp(z - z.max(axis=-1, keepdims=True))
-    return e / e.sum(axis=-1, keepdims=True)
 
 
 # ---- (i) get_bottleneck_dataset ------------------------------------------------------------
@@ -124,7 +101,8 @@ def test_bottleneck_vectors_are_base_outputs_in_label_order():
             f"neg): expected classes {expected_y.argmax(1).tolist()}, got "
             f"{np.asarray(y).reshape(7, -1).argmax(1).tolist()}")
         err = np.abs(x - expected_x).max(axis=1)
-        bad = [i for i, e in enumerate(err) if e > 1e-3 + 1e-3 * np.abs(expected_x[i]).max()]
+        bad = [i for i, e in enumerate(err)
+               if e > bars_p2.BOTTLENECK_ATOL + bars_p2.BOTTLENECK_RTOL * np.abs(expected_x[i]).max()]
         assert not bad, (
             f"the bottleneck vectors of images {bad} (of 0-6, in the generator's order) are not "
             f"the base model's outputs on those normalised images (largest difference "
@@ -132,17 +110,6 @@ def test_bottleneck_vectors_are_base_outputs_in_label_order():
 
 
 # ---- (ii), (iii) retrain ---------------------------------------------------------------------
-
-def separable_bottlenecks(n_per_class=30, dim=BOTTLENECK, seed=0):
-    """Non-negative, bottleneck-like vectors (average-pooled ReLU outputs are): a random
-    background with a block of 16 stronger features per class. Linearly separable."""
-    rng = np.random.default_rng(seed)
-    x = np.abs(rng.normal(0, 0.3, (3 * n_per_class, dim)))
-    for c in range(3):
-        x[c * n_per_class:(c + 1) * n_per_class, 16 * c:16 * (c + 1)] += 1.0
-    y = np.repeat(np.eye(3), n_per_class, axis=0)
-    return x.astype(np.float32), y.astype(np.float32)
-
 
 def retrain_folder(w, name="retrain"):
     """A fresh folder of the worker where retrain() runs (it writes trained_models/ there)."""
@@ -158,10 +125,9 @@ def output_kind(facts, x):
     logits = x.astype(np.float64) @ kernel + bias
     out = np.asarray(facts["out"], np.float64)
     assert out.shape == (len(x), 3), f"one output per label expected, shape {(len(x), 3)}; got {out.shape}"
-    if np.allclose(out, softmax(logits), atol=1e-5):
-        return "probabilities", out
-    if np.allclose(out, logits, atol=1e-4):
-        return "logits", out
+    kind = kind_of_output(out, logits)
+    if kind:
+        return kind, out
     pytest.fail("the model's output is neither softmax(classifier(x)) (a probability vector "
                 f"over the 3 classes) nor the classifier's scores: for the first vector it gave "
                 f"{np.round(out[0], 4).tolist()}, softmax of the scores is "
@@ -193,18 +159,6 @@ def test_classifier_is_one_dense_layer_on_the_bottleneck():
         output_kind(facts, x)
 
 
-def labelled_batch(rng, n=12):
-    """Bottleneck vectors whose classifier scores are set by the test: the scores (n x 3),
-    the classes (argmax right for exactly half the rows) and the vectors (only the first 3
-    features non-zero)."""
-    scores = rng.normal(0, 2.0, (n, 3))
-    top = scores.argmax(1)
-    classes = np.where(np.arange(n) < n // 2, top, (top + 1 + np.arange(n) % 2) % 3)
-    x = np.zeros((n, BOTTLENECK), np.float32)
-    x[:, :3] = scores / 2.0
-    return scores, classes, x
-
-
 @pytest.mark.part("2.ii", points=2)
 def test_loss_and_metric_fit_the_classifier_output():
     w = kit.worker("2.ii")
@@ -223,7 +177,7 @@ def test_loss_and_metric_fit_the_classifier_output():
         # it returned): Keras's compiled model quietly takes the logits behind a Softmax
         # layer, which would hide a loss that contradicts it.
         loss = float(np.mean(np.asarray(facts["loss"], np.float64)))
-        assert abs(loss - cross_entropy) <= 1e-3 * max(1.0, cross_entropy), (
+        assert abs(loss - cross_entropy) <= bars_p2.LOSS_REL_TOL * max(1.0, cross_entropy), (
             f"on a batch where the model outputs {kind}, the loss gives {loss:.4f}, but the "
             f"cross-entropy of the class probabilities the model outputs is {cross_entropy:.4f}: "
             "the loss does not fit the model's output (e.g. a loss told the output is logits "
@@ -233,17 +187,10 @@ def test_loss_and_metric_fit_the_classifier_output():
         metrics = {k: float(v) for k, v in result.items() if k != "loss"}
         assert len(metrics) == 1, f"one evaluation metric expected, got {sorted(metrics)}"
         (name, value), = metrics.items()
-        assert abs(value - accuracy) <= 1e-6, (
+        assert abs(value - accuracy) <= bars_p2.METRIC_TOL, (
             f"on a batch where the model picks the right class for {accuracy:.0%} of the "
             f"vectors, the metric {name!r} gave {value:.4f}: the metric must be the accuracy "
             "over the 3 exclusive classes (argmax of the output vs the one-hot label)")
-
-
-# Measured spread (dev/sweep/sweep_p2.py): every correct variant (softmax layer, softmax in
-# the Dense, logits with from_logits=True; 5 initialisations) is at 100% after 25 steps; the
-# bar leaves a margin of 20 points.
-TRAIN_STEPS = 50
-TRAIN_ACCURACY_BAR = 0.80
 
 
 @pytest.mark.part("2.ii", points=2)
@@ -251,14 +198,14 @@ def test_training_separates_a_separable_bottleneck_set():
     w = kit.worker("2.ii")
     with explain(SENTENCE_II):
         x, y = separable_bottlenecks()
-        facts = w.call(probes.retrained_head, retrain_folder(w), x, y, steps=TRAIN_STEPS,
-                       train=True)
+        steps = bars_p2.TRAIN_STEPS
+        facts = w.call(probes.retrained_head, retrain_folder(w), x, y, steps=steps, train=True)
         _, out = output_kind(facts, x)
         accuracy = float(np.mean(np.argmax(out, 1) == np.argmax(y, 1)))
-        assert accuracy >= TRAIN_ACCURACY_BAR, (
-            f"after {TRAIN_STEPS} SGD steps (the given training code) on a linearly separable "
+        assert accuracy >= bars_p2.TRAIN_ACCURACY_BAR, (
+            f"after {steps} SGD steps (the given training code) on a linearly separable "
             f"set of 90 bottleneck vectors, the training accuracy is {accuracy:.0%}; the bar is "
-            f"{TRAIN_ACCURACY_BAR:.0%}")
+            f"{bars_p2.TRAIN_ACCURACY_BAR:.0%}")
 
 
 @pytest.mark.part("2.iii", points=2)
@@ -284,8 +231,7 @@ def test_full_model_is_the_trained_classifier_on_the_base():
         logits = features @ kernel + bias
         got = np.asarray(model(images), np.float64)
         assert got.shape == (4, 3), f"one output per label expected, shape (4, 3); got {got.shape}"
-        ok = np.allclose(got, softmax(logits), atol=1e-5) or np.allclose(got, logits, atol=1e-4)
-        assert ok, (
+        assert kind_of_output(got, logits), (
             "the full model's output is not the trained classifier's output on the base "
             f"model's features: for the first image it gave {np.round(got[0], 4).tolist()}, "
             f"the trained classifier gives {np.round(softmax(logits[:1])[0], 4).tolist()}")
@@ -319,7 +265,7 @@ def test_full_model_ends_as_the_submissions_own_classifier():
         model = keras.models.load_model(path)  # a saved file: the test reads it (safe mode)
         own = np.asarray(facts["own"], np.float64)
         got = np.asarray(model(images), np.float64)
-        assert got.shape == own.shape and np.allclose(got, own, atol=1e-5), (
+        assert got.shape == own.shape and np.allclose(got, own, atol=bars_p2.FULL_MODEL_ATOL), (
             f"your classifier gives {np.round(own[0], 4).tolist()} for the first image's "
             f"features, the full model gives {np.round(got[0], 4).tolist()}")
 
@@ -368,7 +314,7 @@ def test_classify_prints_count_and_accuracy():
         m = re.search(r"Accuracy: ([0-9.]+)\s*%", out)
         assert m, f"expected 'Accuracy: X%' in the output:\n{out[-1500:]}"
         expected = 100.0 * (n - len(wrong)) / n
-        assert abs(float(m.group(1)) - expected) <= 0.51, (
+        assert abs(float(m.group(1)) - expected) <= bars_p2.PRINTED_ACCURACY_TOL, (
             f"{n - len(wrong)} of {n} images are classified right: the accuracy is "
             f"{expected:.1f}%, printed {m.group(1)}%")
 
@@ -404,12 +350,6 @@ def test_brute_force_shape_and_probabilities():
                 f"1); sums range {out.sum(-1).min():.3f}..{out.sum(-1).max():.3f}, min {out.min():.3f}")
 
 
-# Measured (the reference and the gate's 2.vii variants and mutants, 3 flat colours): the
-# inner windows' probabilities are within 2e-7 of the whole image's for every padding; raw
-# 0-255 pixels and x / 255 are off by 0.8 or more. The bar is 1e-3.
-BRUTE_FLAT_TOL = 1e-3
-
-
 @pytest.mark.part("2.vii", points=2)
 def test_brute_force_windows_are_preprocessed_like_the_training_images():
     w = kit.worker("2.vii")
@@ -422,8 +362,7 @@ def test_brute_force_windows_are_preprocessed_like_the_training_images():
         kernel, bias = random_head(seed=3, scale=2.0)
         out = np.asarray(w.call(probes.brute_force, path, kernel, bias, 5, 5), np.float64)
         assert out.shape == (5, 5, 3), f"nH=5, nW=5: expected shape (5, 5, 3), got {out.shape}"
-        pooled = np.asarray(tiny_base().predict_on_batch(read_normalised(path)[None]), np.float64)
-        want = softmax(pooled[0] @ kernel + bias)
+        want = softmax(pooled_scores(tiny_base(), path, kernel, bias))
         inner = out[1:4, 1:4].reshape(-1, 3)  # no padding up to a whole window reaches the border
         err = np.abs(inner - want).max(axis=1)
         worst = inner[int(err.argmax())]
@@ -433,26 +372,12 @@ def test_brute_force_windows_are_preprocessed_like_the_training_images():
                        "0-255 pixels or x / 255")
         else:
             mistake = "the entries are not the model's class probabilities"
-        assert err.max() <= BRUTE_FLAT_TOL, (
+        assert err.max() <= bars_p2.BRUTE_FLAT_TOL, (
             f"on an image of one colour every window must get the probabilities of the whole "
             f"image, {np.round(want, 4).tolist()}; an inner window got "
             f"{np.round(worst, 4).tolist()}: {mistake}")
 
 
-def planted_image(height, width, cells, grid, margin=False):
-    """A grey image with patches of colour filling some cells of a grid of windows (less
-    1/8 of a cell on each side with margin)."""
-    img = np.full((height, width, 3), GREY, np.uint8)
-    ch, cw = height // grid[0], width // grid[1]
-    mh, mw = (ch // 8, cw // 8) if margin else (0, 0)
-    for (i, j), colour in cells.items():
-        img[i * ch + mh: (i + 1) * ch - mh, j * cw + mw: (j + 1) * cw - mw] = colour
-    return img
-
-
-# Measured spread (dev/sweep/sweep_p2.py) over paddings from 1 pixel to a whole window: the
-# window holding a pattern is within 0.000 of the top score; the best window 2+ cells away
-# scores at least 0.662 less. Bars: a tie within 0.02, far windows at least 0.2 less.
 def planted_cells(rng, grid, border):
     """Where a red and a green pattern go (in that order), drawn per grading so that no code
     can know them beforehand: `border` cells or more from the image's edges, at least 3 cells
@@ -462,9 +387,6 @@ def planted_cells(rng, grid, border):
         a, b = (inner[k] for k in rng.choice(len(inner), 2, replace=False))
         if max(abs(a[0] - b[0]), abs(a[1] - b[1])) >= 3:
             return {a: RED, b: GREEN}
-
-
-BRUTE_TIE, BRUTE_FAR_GAP = 0.02, 0.2
 
 
 @pytest.mark.part("2.vii", points=3)
@@ -486,13 +408,11 @@ def test_brute_force_finds_the_window_holding_a_pattern():
             label = LABELS[k]
             top = tuple(int(v) for v in np.unravel_index(scores.argmax(), scores.shape))
             # Padded by a whole window, a neighbour sees as much of the pattern: a tie is fine.
-            assert scores[i, j] >= scores.max() - BRUTE_TIE, (
+            assert scores[i, j] >= scores.max() - bars_p2.BRUTE_TIE, (
                 f"a {label} pattern fills window (row {i}, column {j}) of a 6 x 8 grid, but "
                 f"the highest {label} probability is at {top}:\n{np.round(scores, 2)}")
             # Windows two or more cells away never overlap the pattern (padding <= one window).
-            far = [scores[a, b] for a in range(6) for b in range(8)
-                   if max(abs(a - i), abs(b - j)) >= 2]
-            assert max(far) < scores[i, j] - BRUTE_FAR_GAP, (
+            assert far_score(scores, (i, j)) < scores[i, j] - bars_p2.BRUTE_FAR_GAP, (
                 f"windows far from the {label} pattern at (row {i}, column {j}) score as high "
                 f"as the one holding it:\n{np.round(scores, 2)}")
 
@@ -504,24 +424,15 @@ SENTENCE_X = ("Problem 2 (x): compute_convolutional_KxK_classification must run 
               "it through the trained classifier, giving (K, K, 3): region (i, j) is row i, "
               "column j of the last convolution's grid.")
 
-# Measured (dev/sweep/sweep_p2.py, 3 layouts x 5 seeds): float32 rounding puts the mean of
-# the regions' logits within 3e-7 of the pooled image's (|logits| up to 3); the bar is 2e-3
-# (relative to the largest logit, at least 1). Mistakes that only permute regions keep the
-# mean: the planted-pattern test catches those.
-CONV_TOL = 2e-3
-
-
 def check_linearity(w, layout, base, kernel, bias, path):
     out = np.asarray(w.call(probes.conv_regions, path, kernel, bias, layout=layout))
     assert out.shape == (K, K, 3), f"expected shape ({K}, {K}, 3), got {out.shape}"
-    scores = as_log_scores(out).reshape(K * K, 3)
-    pooled = np.asarray(base.predict_on_batch(read_normalised(path)[None]), np.float64)
-    pooled_logits = pooled[0] @ kernel + bias
+    pooled_logits = pooled_scores(base, path, kernel, bias)
     # Global average pooling is linear: the mean of the K*K regions' logits is the logits
-    # of the whole image (up to a constant across classes for log-probabilities).
-    d = scores.mean(axis=0) - pooled_logits
-    d = d - d.mean()
-    assert np.allclose(d, 0.0, atol=CONV_TOL * max(1.0, np.abs(pooled_logits).max())), (
+    # of the whole image (up to a constant across classes for log-probabilities). Mistakes
+    # that only permute regions keep the mean: the planted-pattern test catches those.
+    _, d = region_offsets(out, pooled_logits)
+    assert np.allclose(d, 0.0, atol=bars_p2.CONV_TOL * max(1.0, np.abs(pooled_logits).max())), (
         "the mean over the K*K regions of the classifier's scores must equal the scores of "
         f"the whole (pooled) image {np.round(pooled_logits, 3).tolist()}; they differ by "
         f"{np.round(d, 4).tolist()}"
@@ -584,55 +495,6 @@ def run_saliency(w, path, kernel, bias, seed, layout, base):
     return np.asarray(got["M"], np.float64), int(np.asarray(got["top_class"]))
 
 
-def fd_saliency(score, x, pixels, eps):
-    """Finite-difference M_ij = max_c |d score / d x_ijc| at the given (i, j) pixels of x."""
-    batch = []
-    for i, j in pixels:
-        for c in range(3):
-            for sign in (1, -1):
-                xp = x.copy()
-                xp[i, j, c] += sign * eps
-                batch.append(xp)
-    s = np.asarray(score(np.stack(batch)), np.float64).reshape(len(pixels), 3, 2)
-    grad = (s[..., 0] - s[..., 1]) / (2 * eps)
-    return np.abs(grad).max(axis=1)
-
-
-# Measured (dev/sweep/sweep_p2.py, 5 seeds): correct M (image size or 299 x 299) and the
-# finite differences differ by 0.02-0.05% (relative, over the sampled pixels); the mutants by
-# 13% (mean over channels) to 108%; the bar is 5%.
-SALIENCY_TOL = 0.05
-
-
-def saliency_rel_error(M, top_class, base, kernel, bias, path, raw):
-    """Relative difference between M and finite differences of the top class's pre-softmax
-    score at 24 sampled pixels, after the best positive scale (any scale of the gradient, of
-    raw or of normalised pixels, shows the same map); inf for a non-positive scale."""
-    h, w = raw.shape[:2]
-
-    def score_from_input(x):  # pre-softmax score of the top class, from network inputs
-        return (np.asarray(base.predict_on_batch(x.astype(np.float32)), np.float64)
-                @ kernel + bias)[:, top_class]
-
-    rng = np.random.default_rng(7)
-    if M.shape == (h, w):  # gradient with respect to the image's own pixels
-        pixels = [(int(a), int(b)) for a, b in zip(rng.integers(0, h, 24), rng.integers(0, w, 24))]
-
-        def score(images):
-            x = tf.image.resize(images / 127.5 - 1.0, (IMG_SIZE, IMG_SIZE)).numpy()
-            return score_from_input(x)
-
-        ref = fd_saliency(score, raw.astype(np.float64), pixels, eps=4.0)
-    else:  # gradient with respect to the network input
-        pixels = [(int(a), int(b)) for a, b in rng.integers(0, IMG_SIZE, (24, 2))]
-        ref = fd_saliency(score_from_input, read_normalised(path).astype(np.float64), pixels,
-                          eps=0.03)
-    got = np.array([M[i, j] for i, j in pixels], np.float64)
-    s = float(got @ ref) / float(ref @ ref)
-    rel = np.linalg.norm(got - s * ref) / np.linalg.norm(s * ref) if s > 0 else np.inf
-    return float(rel), got, ref
-
-
 def check_saliency(w, layout, base, seed, kernel, bias, path, raw):
     M, top_class = run_saliency(w, path, kernel, bias, seed, layout, base)
     h, w = raw.shape[:2]
@@ -640,15 +502,15 @@ def check_saliency(w, layout, base, seed, kernel, bias, path, raw):
         f"M must be a 2-D map of the image's size {(h, w)} or the network input's "
         f"{(IMG_SIZE, IMG_SIZE)}, got shape {M.shape}")
     assert np.all(M >= 0), f"M_ij = max_c |w_ijc| is never negative; min(M) = {M.min():.3g}"
-    logits = np.asarray(base.predict_on_batch(read_normalised(path)[None]))[0] @ kernel + bias
+    logits = pooled_scores(base, path, kernel, bias)
     assert top_class == int(np.argmax(logits)), (
         f"the top class is {int(np.argmax(logits))} (the scores are "
         f"{np.round(logits, 3).tolist()}), got {top_class}")
     rel, got, ref = saliency_rel_error(M, top_class, base, kernel, bias, path, raw)
-    assert rel <= SALIENCY_TOL, (
+    assert rel <= bars_p2.SALIENCY_TOL, (
         "M does not match a finite-difference estimate of max_c |d score / d pixel| for the "
         f"top class's pre-softmax score (relative difference {rel:.1%}, the bar is "
-        f"{SALIENCY_TOL:.0%}):\n"
+        f"{bars_p2.SALIENCY_TOL:.0%}):\n"
         f"  M at sampled pixels: {np.round(got / max(np.abs(got).max(), 1e-30), 3)}\n"
         f"  finite differences:  {np.round(ref / max(ref.max(), 1e-30), 3)}")
 
@@ -668,7 +530,7 @@ def test_saliency_map_shape_sign_and_top_class():
         assert np.all(M >= 0) and M.max() > 0, (
             f"M_ij = max_c |w_ijc| is >= 0 and not all zero; got min {M.min():.3g}, "
             f"max {M.max():.3g}")
-        logits = np.asarray(base.predict_on_batch(read_normalised(path)[None]))[0] @ kernel + bias
+        logits = pooled_scores(base, path, kernel, bias)
         assert top_class == int(np.argmax(logits)), (
             f"the top class is {int(np.argmax(logits))} (the scores are "
             f"{np.round(logits, 3).tolist()}), got {top_class}")

@@ -28,8 +28,9 @@ import pytest
 
 from grader import kit
 from grader.kit import explain, load, make_problem_dir, run_script, shared_dataset
+from problem_2 import bars_p2
 from problem_2 import probes_p2_grading as probes
-from problem_2.p2_support import IMG_SIZE, as_log_scores, smooth_image, write_image
+from problem_2.p2_support import IMG_SIZE, region_offsets, smooth_image, write_image
 
 tf = pytest.importorskip("tensorflow")
 keras = pytest.importorskip("keras")
@@ -78,10 +79,10 @@ def test_conv_on_inception_v3_gives_8x8_regions(inception):
         image = tf.image.resize(tf.io.decode_jpeg(tf.io.read_file(str(path))), (IMG_SIZE, IMG_SIZE))
         pooled = np.asarray(base.predict_on_batch(image[None] / 127.5 - 1), np.float64)[0]
         logits = pooled @ kernel + bias
-        d = as_log_scores(out).reshape(64, 3).mean(0) - logits
-        assert np.allclose(d - d.mean(), 0, atol=1e-3), (
+        _, d = region_offsets(out, logits)
+        assert np.allclose(d, 0, atol=bars_p2.INCEPTION_CONV_TOL), (
             f"the mean of the 8x8 regions' scores must be the pooled image's scores "
-            f"{np.round(logits, 4).tolist()}; they differ by {np.round(d - d.mean(), 4).tolist()}")
+            f"{np.round(logits, 4).tolist()}; they differ by {np.round(d, 4).tolist()}")
 
 
 # ---- TensorBoard ---------------------------------------------------------------------------
@@ -257,7 +258,7 @@ def test_end_to_end_commands_on_the_course_images(tmp_path):
     m = re.search(r"Accuracy: ([\d.]+)\s*%", out)
     assert m, "Problem 2 (iv): classify.py printed no 'Accuracy: X%' line"
     accuracy = 100.0 * (n - len(wrong)) / n
-    assert abs(float(m.group(1)) - accuracy) <= 0.51, \
+    assert abs(float(m.group(1)) - accuracy) <= bars_p2.PRINTED_ACCURACY_TOL, \
         (f"Problem 2 (iv): classify.py printed {m.group(1)}% accuracy; the saved model classifies "
          f"{n - len(wrong)} of the {n} test images right ({accuracy:.1f}%)")
     printed = set(re.findall(r"((?:cat|dog|neg)/[^\s/]+\.jpg)", out))

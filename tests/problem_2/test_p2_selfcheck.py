@@ -4,7 +4,8 @@
 
 Small stand-in networks (tests/problem_2/p2_support.py) replace Inception-v3, so these
 run in seconds and need no download. The grading suite checks more than this. The probes that
-call your code (tests/problem_2/probes_p2.py) build the networks.
+call your code (tests/problem_2/probes_p2.py) build the networks; the bars the checks share with
+the graders' tests are in tests/problem_2/bars_p2.py.
 """
 import re
 
@@ -13,10 +14,13 @@ import pytest
 
 import kit
 from kit import explain
-from problem_2 import probes_p2
-from problem_2.p2_support import (BOTTLENECK, GREY, IMG_SIZE, K, RED, as_log_scores, colour_base,
-                                  is_probability, make_class_folders, noise_image,
-                                  read_normalised, smooth_image, tiny_base, write_image)
+from problem_2 import bars_p2, probes_p2
+from problem_2.p2_support import (BOTTLENECK, IMG_SIZE, K, RED, colour_head, far_score,
+                                  is_probability, labelled_batch, make_class_folders, noise_image,
+                                  output_kind, planted_image, pooled_scores, random_head,
+                                  read_normalised, region_offsets, saliency_rel_error,
+                                  same_stand_in, separable_bottlenecks, smooth_image, softmax,
+                                  tiny_base, write_image)
 
 tf = pytest.importorskip("tensorflow")
 keras = pytest.importorskip("keras")
@@ -49,7 +53,7 @@ def test_bottleneck_dataset_has_one_vector_and_label_per_image():
         want = np.asarray(base.predict_on_batch(np.stack([read_normalised(p) for p in paths])), np.float64)
         vectors = np.stack([np.reshape(p[0], -1) for p in pairs]).astype(np.float64)
         off = np.abs(vectors - want).max(axis=1)
-        assert off.max() < 1e-3, (
+        assert off.max() < bars_p2.BOTTLENECK_ATOL, (
             f"the vectors differ from the base's outputs for their images by up to "
             f"{np.round(off, 4).tolist()} (image by image): images and labels from different "
             "batches (next() called twice?)")
@@ -96,13 +100,13 @@ def test_brute_force_windows_are_normalised_like_the_training_images():
         # interior windows' probabilities are those of the whole image, computed here.
         w = kit.part("2.vii")
         path = write_image(w.new_dir("image") / "flat.jpg", np.full((100, 150, 3), (200, 90, 40), np.uint8))
-        kernel, bias = random_head(seed=3)
+        kernel, bias = random_head(seed=3, scale=2.0)
         out = np.asarray(w.call(probes_p2.brute_force, path, kernel, bias, 5, 5), np.float64)
         assert out.shape == (5, 5, 3), f"nH=5, nW=5: shape {out.shape}, expected (5, 5, 3)"
         want = softmax(pooled_scores(tiny_base(), path, kernel, bias))
         inner = out[1:4, 1:4].reshape(-1, 3)  # windows that no padding up to a window clips
         worst = int(np.abs(inner - want).max(axis=1).argmax())
-        assert np.allclose(inner, want, atol=1e-3), (
+        assert np.allclose(inner, want, atol=bars_p2.BRUTE_FLAT_TOL), (
             f"on an image of one colour every window must get the image's probabilities "
             f"{np.round(want, 4).tolist()}; an inner window got {np.round(inner[worst], 4).tolist()} "
             "(raw 0-255 pixels, or / 255, or scores instead of probabilities?)")
@@ -115,16 +119,15 @@ def test_brute_force_window_order_is_rows_then_columns():
         w = kit.part("2.vii")
         cell = (2, 4)
         path = write_image(w.new_dir("image") / "red.jpg",
-                           grey_image_with(250, 350, (5, 7), cell), quality=100)
+                           planted_image(250, 350, {cell: RED}, (5, 7)), quality=100)
         out = np.asarray(w.call(probes_p2.brute_force_mean_colour, path, 5, 7), np.float64)
         assert out.shape == (5, 7, 3), f"nH=5, nW=7: shape {out.shape}, expected (5, 7, 3)"
         cat = out[:, :, 0]
         top = tuple(int(v) for v in np.unravel_index(cat.argmax(), cat.shape))
         # Padded by up to a whole window, a neighbour may see as much red: a tie is fine, a
         # window two cells away sees none.
-        far = max(cat[a, b] for a in range(5) for b in range(7)
-                  if max(abs(a - cell[0]), abs(b - cell[1])) >= 2)
-        assert cat[cell] >= cat.max() - 0.02 and far < cat[cell] - 0.2, (
+        far = far_score(cat, cell)
+        assert cat[cell] >= cat.max() - bars_p2.BRUTE_TIE and far < cat[cell] - bars_p2.BRUTE_FAR_GAP, (
             f"a red (cat) patch fills window (row {cell[0]}, column {cell[1]}) of a 5 x 7 grid; "
             f"the cat probability is highest at {top}, {cat[cell]:.3f} at the patch, up to "
             f"{far:.3f} two windows away:\n{np.round(cat, 2)}")
@@ -141,15 +144,14 @@ def test_conv_regions_average_to_the_whole_image():
     with explain(SENTENCE_X):
         w = kit.part("2.x")
         path = write_image(w.new_dir("image") / "img.jpg", smooth_image(200, 260, seed=6))
-        kernel, bias = random_head(seed=4)
+        kernel, bias = random_head(seed=4, scale=2.0)
         out = np.asarray(w.call(probes_p2.conv_regions, path, kernel, bias), np.float64)
         assert out.shape == (K, K, 3), f"shape {out.shape}, expected ({K}, {K}, 3)"
         # Global average pooling is linear: the mean over the regions of the classifier's
         # scores is the whole image's scores (for log-probabilities, up to a constant).
         pooled = pooled_scores(tiny_base(), path, kernel, bias)
-        mean = as_log_scores(out).reshape(K * K, 3).mean(axis=0)
-        d = (mean - pooled) - (mean - pooled).mean()
-        assert np.allclose(d, 0.0, atol=2e-3 * max(1.0, np.abs(pooled).max())), (
+        mean, d = region_offsets(out, pooled)
+        assert np.allclose(d, 0.0, atol=bars_p2.CONV_TOL * max(1.0, np.abs(pooled).max())), (
             f"the mean over the {K * K} regions of your scores (log-probabilities for "
             f"probabilities) is {np.round(mean, 4).tolist()}, the whole image's scores are "
             f"{np.round(pooled, 4).tolist()}: they must differ by the same constant for every "
@@ -163,7 +165,7 @@ def test_conv_region_order_is_rows_then_columns():
         w = kit.part("2.x")
         cell = (2, 5)  # 296 = 8 cells of 37 pixels: the image's cells are the regions
         path = write_image(w.new_dir("image") / "red.jpg",
-                           grey_image_with(296, 296, (K, K), cell), quality=100)
+                           planted_image(296, 296, {cell: RED}, (K, K)), quality=100)
         out = np.asarray(w.call(probes_p2.conv_regions, path, *colour_head(), base="colour"), np.float64)
         assert out.shape == (K, K, 3), f"shape {out.shape}, expected ({K}, {K}, 3)"
         cat = out[:, :, 0]
@@ -181,11 +183,10 @@ def test_saliency_is_the_gradient_of_the_top_score():
         w = kit.part("2.xii")
         path = write_image(w.new_dir("image") / "img.jpg", smooth_image(48, 64, seed=9), quality=100)
         raw = np.asarray(tf.io.decode_jpeg(tf.io.read_file(str(path)), channels=3), np.float64)
-        kernel, bias = random_head(seed=2)
+        kernel, bias = random_head(seed=2, scale=2.0)
         got = w.call(probes_p2.saliency, path, kernel, bias)
         base = tiny_base()
-        assert abs(got["base_sum"] - probes_p2.weight_sum(base)) <= 1e-6 * got["base_sum"], \
-            "check setup: the probe's stand-in base differs from the check's"
+        same_stand_in(got["base_sum"], base)
         assert got["plot"], "no plot at ../plots/saliency.png"
         M, top_class = np.asarray(got["M"], np.float64), int(np.asarray(got["top_class"]))
         scores = pooled_scores(base, path, kernel, bias)
@@ -197,79 +198,13 @@ def test_saliency_is_the_gradient_of_the_top_score():
             f"{(IMG_SIZE, IMG_SIZE)}")
         assert M.min() >= 0, f"M_ij = max_c |w_ijc| is never negative; your M has min {M.min():.3g}"
 
-        def top_score(x):  # the top class's score before the softmax, from network inputs
-            f = np.asarray(base.predict_on_batch(x.astype(np.float32)), np.float64)
-            return (f @ kernel + bias)[:, top_class]
-
-        rng = np.random.default_rng(7)
-        if M.shape == (48, 64):  # with respect to the image's pixels (0-255)
-            pixels, x, eps = list(zip(rng.integers(0, 48, 12), rng.integers(0, 64, 12))), raw, 4.0
-
-            def score(images):
-                return top_score(tf.image.resize(images / 127.5 - 1.0, (IMG_SIZE, IMG_SIZE)).numpy())
-        else:  # with respect to the network input
-            pixels, x, eps = [tuple(p) for p in rng.integers(0, IMG_SIZE, (12, 2))], read_normalised(path), 0.03
-            score = top_score
-        batch = []
-        for i, j in pixels:
-            for c in range(3):
-                for sign in (1, -1):
-                    xp = np.array(x, np.float64)
-                    xp[i, j, c] += sign * eps
-                    batch.append(xp)
-        s = score(np.stack(batch)).reshape(len(pixels), 3, 2)
-        ref = np.abs((s[..., 0] - s[..., 1]) / (2 * eps)).max(axis=1)
-        mine = np.array([M[i, j] for i, j in pixels])
-        # Any positive scale of M shows the same map: compare after the best scale.
-        scale = float(mine @ ref) / float(ref @ ref)
-        rel = np.linalg.norm(mine - scale * ref) / np.linalg.norm(scale * ref) if scale > 0 else np.inf
-        assert rel <= 0.05, (
+        # Any positive scale of M shows the same map: compared after the best scale.
+        rel, mine, ref = saliency_rel_error(M, top_class, base, kernel, bias, path, raw, n_pixels=12)
+        assert rel <= bars_p2.SALIENCY_TOL, (
             f"at 12 pixels, M (scaled to a maximum of 1) is {np.round(mine / max(mine.max(), 1e-30), 3).tolist()}; "
             f"finite differences of the top class's score give max_c |d score / d pixel| = "
-            f"{np.round(ref / ref.max(), 3).tolist()} (a relative difference of {rel:.0%}, the bar is 5%)")
-
-
-
-def softmax(z):
-    e = np.exp(z - z.max(axis=-1, keepdims=True))
-    return e / e.sum(axis=-1, keepdims=True)
-
-
-def random_head(seed=0):
-    """A random classifier (kernel, bias) whose scores on tiny_base's features spread over a
-    few units, so that probabilities, windows and gradients differ from class to class."""
-    rng = np.random.default_rng(seed)
-    return (rng.normal(0, 4 / np.sqrt(BOTTLENECK), (BOTTLENECK, 3)).astype(np.float32),
-            rng.normal(0, 0.1, 3).astype(np.float32))
-
-
-def colour_head(gain=20.0):
-    """A classifier on colour_base's mean colours: red -> cat, green -> dog, blue -> neg."""
-    return gain * np.eye(BOTTLENECK, 3, dtype=np.float32), np.zeros(3, np.float32)
-
-
-def pooled_scores(base, path, kernel, bias):
-    """The classifier's scores (before the softmax) of the whole image, computed here."""
-    features = np.asarray(base.predict_on_batch(read_normalised(path)[None]), np.float64)
-    return features[0] @ kernel + bias
-
-
-def grey_image_with(height, width, grid, cell, colour=RED):
-    """A grey image whose window `cell` of a grid of windows is filled with `colour`."""
-    img = np.full((height, width, 3), GREY, np.uint8)
-    ch, cw = height // grid[0], width // grid[1]
-    (i, j) = cell
-    img[i * ch:(i + 1) * ch, j * cw:(j + 1) * cw] = colour
-    return img
-
-
-def bottleneck_set(n_per_class=4, seed=0):
-    """Bottleneck-like vectors (non-negative, 2048 of them), a block of features per class."""
-    rng = np.random.default_rng(seed)
-    x = np.abs(rng.normal(0, 0.3, (3 * n_per_class, BOTTLENECK)))
-    for c in range(3):
-        x[c * n_per_class:(c + 1) * n_per_class, 16 * c:16 * (c + 1)] += 1.0
-    return x.astype(np.float32), np.repeat(np.eye(3, dtype=np.float32), n_per_class, axis=0)
+            f"{np.round(ref / ref.max(), 3).tolist()} (a relative difference of {rel:.0%}, the bar is "
+            f"{bars_p2.SALIENCY_TOL:.0%})")
 
 
 SENTENCE_II = ("Problem 2 (ii): the linear classifier must be one Dense layer named \"classifier\" "
@@ -283,14 +218,9 @@ def test_classifier_loss_and_metric_fit_its_output():
     with explain(SENTENCE_II):
         # Scores chosen here (kernel 2 * identity on the first 3 features); the argmax is the
         # right class for exactly 6 of the 12 vectors.
-        rng = np.random.default_rng(5)
-        scores = rng.normal(0, 2.0, (12, 3))
-        top = scores.argmax(1)
-        classes = np.where(np.arange(12) < 6, top, (top + 1 + np.arange(12) % 2) % 3)
-        xb = np.zeros((12, BOTTLENECK), np.float32)
-        xb[:, :3] = scores / 2.0
+        scores, classes, xb = labelled_batch(np.random.default_rng(5))
         yb = np.eye(3, dtype=np.float32)[classes]
-        got = kit.part("2.ii").call(probes_p2.classifier_loss_metric, *bottleneck_set(),
+        got = kit.part("2.ii").call(probes_p2.classifier_loss_metric, *separable_bottlenecks(4),
                                     2.0 * np.eye(BOTTLENECK, 3, dtype=np.float32), xb, yb)
         assert got["found"], 'no layer named "classifier" in the model given to fit_classifier'
         n = BOTTLENECK * 3 + 3
@@ -299,24 +229,21 @@ def test_classifier_loss_and_metric_fit_its_output():
         out = np.asarray(got["out"], np.float64)
         p = softmax(scores)
         assert out.shape == (12, 3), f"12 vectors gave an output of shape {out.shape}, expected (12, 3)"
-        if np.allclose(out, p, atol=1e-5):
-            kind = "probabilities"
-        elif np.allclose(out, scores, atol=1e-4):
-            kind = "scores (logits)"
-        else:
+        kind = output_kind(out, scores)  # "probabilities" or "logits"
+        if kind is None:
             pytest.fail(f"the model's output for the first vector is {np.round(out[0], 4).tolist()}: "
                         f"neither its classifier's scores {np.round(scores[0], 4).tolist()} nor their "
                         f"softmax {np.round(p[0], 4).tolist()}")
         cross_entropy = float(np.mean(-np.log(p[np.arange(12), classes])))
         loss = float(np.mean(np.asarray(got["loss"], np.float64)))
-        assert abs(loss - cross_entropy) <= 1e-3 * max(1.0, cross_entropy), (
+        assert abs(loss - cross_entropy) <= bars_p2.LOSS_REL_TOL * max(1.0, cross_entropy), (
             f"the model outputs {kind}; the loss on that output is {loss:.4f}, the cross-entropy "
             f"of the class probabilities it stands for is {cross_entropy:.4f} (a loss told the "
             "output is logits when it is probabilities, the reverse, or a binary loss)")
         metrics = {k: float(v) for k, v in got["metrics"].items() if k != "loss"}
         assert len(metrics) == 1, f"one metric expected, model.evaluate gave {sorted(metrics)}"
         (name, value), = metrics.items()
-        assert abs(value - 0.5) <= 1e-6, (
+        assert abs(value - 0.5) <= bars_p2.METRIC_TOL, (
             f"the model picks the right class for 6 of 12 vectors (accuracy 0.5), the metric "
             f"{name!r} gave {value:.4f}")
 
@@ -329,20 +256,19 @@ def test_full_model_is_your_classifier_on_the_base():
         w = kit.part("2.iii")
         own_ii = True
         try:  # your (iii) with your own (ii): the full model must end as your classifier does
-            got = w.call(probes_p2.saved_full_model, *bottleneck_set(), images)
+            got = w.call(probes_p2.saved_full_model, *separable_bottlenecks(4), images)
         except kit.SubmissionRaised as exc:
             if getattr(exc, "import_error", True):  # here, in your process: your error as it is
                 raise
             # Graded, with a (ii) that raises (graded there): (iii) beside the course's (ii).
             own_ii = False
-            got = w.call(probes_p2.saved_full_model, *bottleneck_set(), images, whole=False)
+            got = w.call(probes_p2.saved_full_model, *separable_bottlenecks(4), images, whole=False)
         base = tiny_base()
-        assert abs(got["base_sum"] - probes_p2.weight_sum(base)) <= 1e-6 * got["base_sum"], \
-            "check setup: the probe's stand-in base differs from the check's"
+        same_stand_in(got["base_sum"], base)
         assert got["saved"] is not None, "retrain() saved no model at trained_models/trained.keras"
         saved, own = (np.asarray(got[k], np.float64) for k in ("saved", "own"))
         if own_ii:
-            assert saved.shape == own.shape and np.allclose(saved, own, atol=1e-5), (
+            assert saved.shape == own.shape and np.allclose(saved, own, atol=bars_p2.FULL_MODEL_ATOL), (
                 f"for the first image the full model gives {np.round(saved[0], 4).tolist()}, your "
                 f"classifier model of part (ii) on the base's features gives "
                 f"{np.round(own[0], 4).tolist()} (its activation left out or added? a new layer "
@@ -351,8 +277,7 @@ def test_full_model_is_your_classifier_on_the_base():
             assert got["weights"] is not None, 'no layer named "classifier"'
             kernel, bias = [np.asarray(v, np.float64) for v in got["weights"]]
             logits = np.asarray(base(images), np.float64) @ kernel + bias
-            assert saved.shape == (3, 3) and (np.allclose(saved, softmax(logits), atol=1e-5)
-                                              or np.allclose(saved, logits, atol=1e-4)), (
+            assert saved.shape == (3, 3) and output_kind(saved, logits), (
                 f"for the first image the full model gives {np.round(saved[0], 4).tolist()}; the "
                 f"trained classifier on the base's features gives the probabilities "
                 f"{np.round(softmax(logits[:1])[0], 4).tolist()}")

@@ -7,7 +7,7 @@ they return its values' derivatives too (the test's fallback).
 """
 import numpy as np
 
-from grader.sandbox import runtime
+from grader.sandbox.worker import runtime
 from problem_3 import probes_p3
 from problem_3.dense_numpy import describe, supported
 

@@ -5,7 +5,8 @@ rendering, export, command lines) with stand-ins for the Critic; only the two en
 runs of A2C.py need a real one (they skip until it is written). The checks of 3.v train
 your Critic; the short training runs (3.vi) run it with the given Actor and training loop.
 
-The probes that call your Critic (through kit.part) are in probes_p3.py; the checks are here.
+The probes that call your Critic (through kit.part) are in probes_p3.py; the checks are here,
+their bars in bars_p3.py.
 """
 import re
 import signal
@@ -18,7 +19,7 @@ import pytest
 
 import kit
 from kit import load, make_problem_dir, run_script
-from problem_3 import probes_p3
+from problem_3 import bars_p3, probes_p3
 
 STATE_DIM, ACTION_DIM = 4, 2
 # the one format of A2C.py's episode lines, training and test alike
@@ -434,11 +435,9 @@ def test_a2c_script_ctrl_c_still_plots_tests_and_exports(a2c, tmp_path):
 
 
 # ----------------------------------------------------------------- graded outcome checks (Critic)
-# Part 3.v: the probes that call it are in
-# probes_p3.py, the checks here. The bars come from dev/bench/sweep_a2c_critic.py, which runs
-# the measurements below on reasonable critics (README, Problem 3: thresholds):
-LOSS_DROP_BAR = .5      # last-10 mean / first squared TD error, 400 steps; sweep max 0.28 (Adam 1e-3)
-VALUE_TOLERANCE = .15   # max |V(s) - 2.5| after 1000 steps, constant reward; sweep max 0.06 (Adam 1e-3)
+# Part 3.v: the probes that call it are in probes_p3.py, the checks here, their bars in
+# bars_p3.py; dev/bench/sweep_a2c_critic.py runs the measurements below on reasonable critics
+# (docs/thresholds.md, Problem 3).
 GAMMA = .6              # the handout's discount (A2C.py's given GAMMA, see test_constants_as_in_the_handout)
 
 
@@ -505,9 +504,9 @@ def test_critic_loss_falls_on_a_fixed_batch():
                      "(train_step, 400 times) must reduce its squared TD error (Eq. 16)."):
         td_errors = kit.part("3.v").call(probes_p3.fixed_batch_td_errors, 0, *loss_drop_batch(), 400)
         first, last = loss_drop(td_errors)
-        assert last < LOSS_DROP_BAR * first, (
+        assert last < bars_p3.LOSS_DROP_BAR * first, (
             f"the mean squared TD error went from {first:.3g} to {last:.3g} (mean of the last 10 "
-            f"steps) in 400 steps; it must fall below {LOSS_DROP_BAR} x {first:.3g}")
+            f"steps) in 400 steps; it must fall below {bars_p3.LOSS_DROP_BAR} x {first:.3g}")
 
 
 @pytest.mark.part("3.v", points=2)
@@ -518,9 +517,9 @@ def test_critic_learns_the_value_of_a_constant_reward():
                      f"(where the TD error of Eq. 14 is zero)."):
         value = np.asarray(kit.part("3.v").call(probes_p3.constant_reward_values, 0,
                                                   *constant_reward_batch(), 1000), np.float64)
-        assert np.abs(value - target).max() < VALUE_TOLERANCE, (
+        assert np.abs(value - target).max() < bars_p3.VALUE_TOLERANCE, (
             f"after 1000 train_steps V(s) lies in [{value.min():.3f}, {value.max():.3f}], "
-            f"not within {VALUE_TOLERANCE} of {target:g}")
+            f"not within {bars_p3.VALUE_TOLERANCE} of {target:g}")
 
 
 @pytest.mark.part("3.v", points=1)
@@ -540,7 +539,7 @@ def test_critic_step_treats_the_next_value_as_a_label():
         s, s2, k = (np.asarray(a, np.float64) for a in (state, state_next, kernel))
         td = reward + GAMMA * s2 @ k - s @ k
         td_got = np.asarray(got["td_error"], np.float64).reshape(-1, 1)
-        assert np.allclose(td_got, td, atol=1e-4), (
+        assert np.allclose(td_got, td, atol=bars_p3.TD_ERROR_TOL), (
             f"TD errors {np.round(td_got[:3, 0], 4).tolist()}..., expected r + GAMMA V(s') - V(s) = "
             f"{np.round(td[:3, 0], 4).tolist()}...")
         followed = ((k - np.asarray(got["kernel"], np.float64)) / lr).ravel()
@@ -549,19 +548,19 @@ def test_critic_step_treats_the_next_value_as_a_label():
         # A loss summed instead of averaged scales the gradient: compare directions.
         scale = float(followed @ semi) / float(semi @ semi)
         rel = np.linalg.norm(followed - scale * semi) / np.linalg.norm(semi) if scale > 0 else np.inf
-        assert rel < 1e-2, (
+        assert rel < bars_p3.SEMI_GRADIENT_REL, (
             f"the step followed the gradient {np.round(followed, 3).tolist()}; with V(s') a label "
             f"the gradient is {np.round(semi, 3).tolist()} (up to a positive scale), with the "
             f"gradient flowing through V(s') too it would be {np.round(full, 3).tolist()}")
 
 
-SHORT_RUN_MARGIN = 30.  # 3.vi: trained - random mean test reward; sweep worst 62.6 (Adam 3e-3)
-
-
 def short_run_margin(trained, baseline):
-    """What the trained policy's mean test reward must beat the random one's by: 30, or 4
-    standard errors of the difference where that is more."""
-    return max(SHORT_RUN_MARGIN, 4 * np.hypot(np.std(trained), np.std(baseline)) / np.sqrt(len(trained)))
+    """What the trained policy's mean test reward must beat the random one's by:
+    bars_p3.SHORT_RUN_MARGIN, or bars_p3.SHORT_RUN_STANDARD_ERRORS standard errors of the
+    difference where that is more."""
+    errors = bars_p3.SHORT_RUN_STANDARD_ERRORS
+    return max(bars_p3.SHORT_RUN_MARGIN,
+               errors * np.hypot(np.std(trained), np.std(baseline)) / np.sqrt(len(trained)))
 
 
 def short_run(a2c, seed, make_critic=None):

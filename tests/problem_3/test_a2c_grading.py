@@ -14,7 +14,7 @@ import pytest
 
 from grader import kit, run
 from grader.kit import load
-from problem_3 import dense_numpy, probes_p3, probes_p3_grading
+from problem_3 import bars_p3, dense_numpy, probes_p3, probes_p3_grading
 
 STATE_DIM = 4
 GAMMA = .6  # the handout's discount (A2C.py's given GAMMA)
@@ -75,7 +75,8 @@ def test_td_error_is_reward_plus_discounted_next_value_minus_value():
             f"train_step on 50 transitions returned shape {td_error.shape}, expected (50, 1)"
         err = np.abs(td_error - expected)
         worst = int(err.argmax())
-        assert err.max() <= 1e-4 + 1e-4 * np.abs(expected).max(), (
+        tol = bars_p3.TD_ERROR_TOL
+        assert err.max() <= tol + tol * np.abs(expected).max(), (
             f"transition {worst}: r = {reward[worst, 0]:g}, V(s) = {v[worst, 0]:.4f}, "
             f"V(s') = {v_next[worst, 0]:.4f}: expected TD error {expected[worst, 0]:.4f}, got "
             f"{td_error[worst, 0]:.4f} ({int((err > 1e-3).sum())} of 50 transitions differ)")
@@ -151,7 +152,7 @@ def test_train_step_is_a_semi_gradient_step():
         before = _flat(net["weights"])
         step = _flat(w.call(probes_p3_grading.sgd_step, state, reward, state_next)) - before
         assert np.linalg.norm(step) > 0, "train_step did not change the value network's weights"
-        assert cos(step, -semi) > .999, (
+        assert cos(step, -semi) > bars_p3.SEMI_GRADIENT_COSINE, (
             f"the update is not a gradient step on the squared TD error with V(s') fixed: its "
             f"cosine with that step is {cos(step, -semi):.3f} (1 expected), with the step that also "
             f"differentiates through V(s') {cos(step, -full):.3f}")

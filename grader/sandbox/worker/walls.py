@@ -4,7 +4,7 @@ namespace), applied in a worker (or a script's process) before it switches to th
 Used on both sides: the zygote's forked workers call private_temp() (this module is copied into
 the worker runtime), the trusted side calls it in a preexec_fn. Where the kernel refuses (not
 root, no CAP_SYS_ADMIN, not Linux) it does nothing and says so by returning False: the sweep of
-the user's files (policy.remove_user_files) is then the only wall.
+the user's files (userfiles.remove_user_files) is then the only wall.
 """
 from __future__ import annotations
 

@@ -1,12 +1,66 @@
-"""How an error reads to a student: a one-line Keras 3 hint for a known Keras 2 habit, and the
-error's message without terminal colours or Keras's "Exception encountered when calling" wrapper.
+"""What the student's self-check and the course's grading both need, in one copy: the graded and
+given files, the handout's part labels and their order, where the data sets go, and how an error
+reads to a student (a one-line Keras 3 hint for a known Keras 2 habit, the message without
+terminal colours or Keras's "Exception encountered when calling" wrapper).
 
-Used by the self-check (kit.py) and by the course's grading, so both say the same.
+Shipped with the starter kit (tests/kit.py imports it); the grader imports it too, and copies it
+into each worker. The standard library only.
 """
 from __future__ import annotations
 
+import os
 import re
 import traceback
+from pathlib import Path
+
+# Files students fill in; everything else in a Problem folder is given code.
+GRADED = {1: ("svm_tf",), 2: ("retrain", "classify", "detect"), 3: ("A2C",)}
+GIVEN = {1: ("utils", "HOG"), 2: ("utils", "arguments"), 3: ("cartpole-test", "a2c_utils")}
+# Where a student puts each data set in the kit (the handout's places), by data-set folder.
+DATA_PLACES = {"P1_pedestrians": "Problem_1", "P2_cats_and_dogs": "Problem_2/datasets"}
+
+# A part label as the handout writes it: "1.ii"; with PROBLEM_OR_PART_RE a whole problem ("1") too.
+PART_RE = re.compile(r"([123])\.([ivxlc]+)")
+PROBLEM_OR_PART_RE = re.compile(r"[123](\.[ivxlc]+)?")
+# The label a graded region and a stub carry: "Problem 1 (ii)".
+REGION_LABEL_RE = re.compile(r"Problem (\d+) \(([ivxlc]+)\)")
+_ROMAN = {"i": 1, "v": 5, "x": 10, "l": 50, "c": 100}
+
+
+def roman_value(numeral: str) -> int:
+    total = 0
+    for ch, nxt in zip(numeral, numeral[1:] + " "):
+        value = _ROMAN.get(ch, 0)
+        total += -value if _ROMAN.get(nxt, 0) > value else value
+    return total
+
+
+def part_key(label: str) -> tuple[int, int]:
+    """Sort key of a part label ('2.xii' after '2.x'), the handout's order."""
+    problem, _, roman = label.partition(".")
+    return (int(problem) if problem.isdigit() else 0, roman_value(roman))
+
+
+def part_label(part: str) -> str:
+    """'1.ii' -> 'Problem 1 (ii)', the label the regions carry."""
+    problem, _, roman = part.partition(".")
+    return f"Problem {problem} ({roman})"
+
+
+def part_of_label(label: str) -> str:
+    """'Problem 1 (ii)' -> '1.ii'."""
+    m = REGION_LABEL_RE.fullmatch(label)
+    if not m:
+        raise ValueError(f"not a part label: {label!r}")
+    return f"{m.group(1)}.{m.group(2)}"
+
+
+def datasets_dir(repo_root) -> Path:
+    """Where the real data sets live: $KIT_DATASETS, else ../shared/datasets beside the repository."""
+    env = os.environ.get("KIT_DATASETS")
+    return Path(env) if env else Path(repo_root).parent / "shared" / "datasets"
+
+
 
 # Errors Keras 3 raises for habits students bring from Keras 2 (texts as Keras 3.16 words them),
 # each with the Keras 3 way in one line. A third entry, where given, must appear in a traceback

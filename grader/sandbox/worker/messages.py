@@ -1,27 +1,14 @@
 """How an error reads to a student, on both sides of the worker wall: the frames of their own
 files (with their own line numbers), a one-line Keras 3 hint for a known Keras 2 habit, and
 error messages without terminal colours or Keras's "Exception encountered when calling" wrapper
-(the last two from tests/hints.py, which the self-check shares).
+(the last two from tests/kitcore.py, which the self-check shares; a worker gets a copy).
 """
 from __future__ import annotations
 
 import traceback
 
 
-def _shipped_hints():
-    """tests/hints.py, the one table of hints (shipped: the self-check uses it too), loaded by
-    its path beside this package (in the repository and in a worker's runtime copy alike)."""
-    import importlib.util
-    from pathlib import Path
-    path = Path(__file__).resolve().parents[2] / "tests" / "hints.py"
-    spec = importlib.util.spec_from_file_location("_kit_hints", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-_HINTS = _shipped_hints()
-hint_for, error_chain, clean_message = _HINTS.hint_for, _HINTS.error_chain, _HINTS.clean_message
+from kitcore import clean_message, error_chain, hint_for  # noqa: F401  (the one table of hints)
 
 
 def format_frames(tb, files: dict) -> list[str]:

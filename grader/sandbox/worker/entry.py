@@ -1,0 +1,156 @@
+"""How a worker process starts: the zygote that imports the heavy libraries once and forks a
+worker per part, a worker of its own (spawn), and a script run behind the guard; then runtime
+serves the requests."""
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+from grader.sandbox.worker import guard, walls
+
+from grader.sandbox.worker import runtime
+
+
+PRELOAD = {0: ("ctypes", "numpy", "tensorflow", "keras"),
+           -1: ("numpy", "tensorflow", "keras", "matplotlib.pyplot", "sklearn.svm", "skimage.feature",
+                "PIL.Image", "gymnasium"),  # the zygote: every problem's
+           1: ("numpy", "tensorflow", "keras", "matplotlib.pyplot", "sklearn.svm", "skimage.feature"),
+           2: ("numpy", "tensorflow", "keras", "matplotlib.pyplot", "PIL.Image"),
+           3: ("numpy", "tensorflow", "keras", "gymnasium", "matplotlib.pyplot")}
+
+
+def _preload(problem: int) -> None:
+    """Import the heavy libraries before any submission code (TensorFlow's start-up noise hidden)."""
+    import importlib
+    import warnings
+    warnings.filterwarnings("ignore", category=DeprecationWarning)
+    saved = os.dup(2)
+    null = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(null, 2)
+    try:
+        for name in ("ctypes",) + PRELOAD.get(problem, PRELOAD[0]):
+            try:
+                importlib.import_module(name)
+            except Exception:
+                pass
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(null)
+
+
+def zygote_main(ctl_fd: int) -> None:
+    """--zygote FD: import the libraries once, then fork one worker per
+    request (a fork after importing TensorFlow, before any op runs, is safe and saves its
+    3-10 s start-up per part). Requests come on a Unix socket with the worker's two pipe ends
+    attached; the answer is the worker's pid. The zygote runs no submission code."""
+    import socket
+    os.umask(0o077)
+    _preload(-1)
+    walls.prepare()  # libc loaded before any fork
+    ctl = socket.socket(fileno=ctl_fd)
+    ctl.sendall(b"ready\n")
+    statuses: dict[int, int] = {}
+    while True:
+        try:
+            msg, fds, _, _ = socket.recv_fds(ctl, 65536, 2)
+        except OSError:
+            return
+        if not msg:
+            return
+        request = json.loads(msg)
+        while True:  # reap the workers that ended, keeping their exit status for the trusted side
+            try:
+                pid, status = os.waitpid(-1, os.WNOHANG)
+            except ChildProcessError:
+                break
+            if pid == 0:
+                break
+            statuses[pid] = status
+        if request["op"] == "status":
+            pid, status, waited = request["pid"], None, 0.0
+            while pid not in statuses and waited < 5:
+                try:
+                    got, st = os.waitpid(pid, os.WNOHANG)
+                except ChildProcessError:
+                    break
+                if got:
+                    statuses[got] = st
+                    break
+                import time
+                time.sleep(0.05)
+                waited += 0.05
+            status = statuses.pop(pid, None)
+            code = None if status is None else (os.waitstatus_to_exitcode(status))
+            ctl.sendall(json.dumps({"code": code}).encode() + b"\n")
+            continue
+        pid = os.fork()
+        if pid == 0:
+            try:
+                ctl.close()
+                os.setsid()  # a session of its own: killpg stops it and all it may start
+                if request.get("keep") is not None:
+                    walls.private_temp(request["keep"])  # as root: empty temp folders of its own
+                os.environ.update(request["env"])
+                import tempfile
+                tempfile.tempdir = None  # the zygote's was cached at import: take this TMPDIR
+                os.chdir(request["home"])
+                import resource
+                cpu = int(request.get("cpu_s", 0))
+                if cpu:
+                    resource.setrlimit(resource.RLIMIT_CPU, (cpu, cpu))
+                if request.get("uid") is not None:  # the zygote is root's: the worker switches
+                    resource.setrlimit(resource.RLIMIT_NPROC, (int(request["nproc"]),) * 2)
+                    os.setgroups([])
+                    os.setgid(int(request["gid"]))
+                    os.setuid(int(request["uid"]))
+                    if os.getuid() != int(request["uid"]) or os.geteuid() == 0:
+                        os._exit(70)
+            except BaseException:
+                os._exit(70)  # never run submission code as anyone else
+            runtime.serve(fds[0], fds[1])
+            os._exit(0)
+        for fd in fds:
+            os.close(fd)
+        ctl.sendall(json.dumps({"pid": pid}).encode() + b"\n")
+
+
+def main(argv: list[str]) -> None:
+    """RFD WFD PROBLEM: one worker in a fresh interpreter (the "spawn" mode)."""
+    rfd, wfd, problem = int(argv[0]), int(argv[1]), int(argv[2])
+    os.umask(0o077)
+    _preload(problem)
+    runtime.serve(rfd, wfd)
+
+
+def run_script_main(argv: list[str]) -> None:
+    """--script POLICY.json SCRIPT ARGS...: run a student's script as
+    `python SCRIPT ARGS` would, with the guard armed (end-to-end checks)."""
+    import runpy
+    policy = json.loads(Path(argv[0]).read_text())
+    given = policy.get("argv") or argv[1:]   # in the rules file: off the command line
+    script, args = given[0], given[1:]
+    problem_dir = str(Path(script).resolve().parent)
+    sys.path.insert(0, problem_dir)  # as `python SCRIPT` puts the script's folder first
+    sys.argv = [script, *args]
+    _preload(int(policy.get("problem", 0)))  # TensorFlow loads its C libraries before the guard
+    guard.arm(policy["deny_read"], policy["allow_read"] + [problem_dir], policy["allow_write"],
+        what="the script under test")
+    runpy.run_path(script, run_name="__main__")
+
+
+def cli(argv: list[str]) -> None:
+    """The worker's command line (client.py starts it):
+
+        --zygote FD                 import the libraries once, fork a worker per request
+        --script POLICY             run a student's script (named in POLICY) with the guard armed
+        RFD WFD PROBLEM             one worker in a fresh interpreter (no zygote)
+    """
+    if argv and argv[0] == "--script":
+        run_script_main(argv[1:])
+    elif argv and argv[0] == "--zygote":
+        zygote_main(int(argv[1]))
+    else:
+        main(argv)
