@@ -16,10 +16,11 @@ import tempfile
 import traceback
 from pathlib import Path
 
+import kitcore
 import pytest
 
 from grader import feedback, layout, regions, run, source
-from grader.sandbox.worker import messages, modules
+from grader.sandbox.worker import messages
 
 _cache: dict[tuple, object] = {}
 _splice_dir: Path | None = None
@@ -42,7 +43,7 @@ def _root_for(problem: int, name: str, origin: str) -> Path:
     return run.KIT_ROOT if layout.is_graded(problem, name) else layout.REPO_ROOT
 
 
-class LazyModule:
+class LazyModule(kitcore.LazyModule):
     """Stands for a kit module and imports it on first use, inside the test that uses it.
 
     Test files say `svm_tf = load(1, "svm_tf")` at module level; a submission that does not
@@ -70,22 +71,6 @@ class LazyModule:
         if origin != "ref":
             run.log_access(problem, name, part)
         return _load_now(problem, name, origin, part)
-
-    def __getattr__(self, attr):
-        # pytest's collection probes every module-level object for markers and dunders:
-        # those probes must not import the submission.
-        if attr.startswith("_") or attr == "pytestmark":
-            raise AttributeError(attr)
-        return getattr(self._module(), attr)
-
-    def __setattr__(self, attr, value):
-        setattr(self._module(), attr, value)
-
-    def __delattr__(self, attr):
-        delattr(self._module(), attr)
-
-    def __dir__(self):
-        return dir(self._module())
 
     def __repr__(self):
         problem, name, origin, part = object.__getattribute__(self, "_spec")
@@ -197,7 +182,7 @@ def _import(problem: int, name: str, path: Path, modname: str, origin: str, part
             run.DEPENDS.setdefault((problem, name, part), set()).add((problem, sib, part))
         siblings[sib] = _load_now(problem, sib, origin if layout.is_graded(problem, sib) else "auto", part)
     try:
-        return modules.exec_file(modname, path, siblings, file_as=file_as)
+        return kitcore.exec_file(modname, path, siblings, file_as=file_as)
     except KeyboardInterrupt:
         raise
     except BaseException as exc:  # a broken or hanging submission fails only its own tests

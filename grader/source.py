@@ -8,11 +8,12 @@ grader writes has. Its lines are split at "\n" only (lines()), as Python counts 
 """
 from __future__ import annotations
 
-import ast
 import io
 import re
 import tokenize
 from pathlib import Path
+
+from kitcore import imports  # noqa: F401  (one rule for sibling imports, shared with the self-check)
 
 _COOKIE = re.compile(r"^([ \t\f]*#.*?coding[:=][ \t]*)([-\w.]+)")
 
@@ -48,22 +49,3 @@ def lines(text: str) -> list[str]:
 
 def read(path) -> str:
     return decode(Path(path).read_bytes())
-
-
-def imports(text: str, candidates) -> list[str]:
-    """The names among `candidates` that the code imports at top level or anywhere inside
-    (`import utils`, `from HOG import ...`), in order of first appearance."""
-    try:
-        tree = ast.parse(text)
-    except SyntaxError:
-        return []  # the import itself reports the syntax error
-    found = []
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            names = [a.name.split(".")[0] for a in node.names]
-        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            names = [node.module.split(".")[0]]
-        else:
-            continue
-        found += [n for n in names if n in candidates and n not in found]
-    return found

@@ -19,11 +19,9 @@ from __future__ import annotations
 import atexit
 import contextlib
 import hashlib
-import importlib.util
 import io
 import os
 import random
-import re
 import shutil
 import subprocess
 import sys
@@ -34,6 +32,7 @@ from pathlib import Path
 import pytest
 
 import kitcore  # tests/kitcore.py: file tables, part labels and hints, shared with the course's grading
+
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DATA_PLACES = kitcore.DATA_PLACES
@@ -69,35 +68,23 @@ def _import(problem: int, name: str):
     if name not in files:
         raise FileNotFoundError(f"Problem_{problem}/{name}.py is missing")
     text = files[name].read_text(encoding="utf-8-sig", errors="replace")
-    siblings = {s: _import(problem, s) for s in re.findall(r"^\s*(?:from|import)\s+([\w-]+)", text, re.M)
-                if s in files and s != name}
+    siblings = {s: _import(problem, s) for s in kitcore.imports(text, set(files) - {name})}
     broken = [m for m in siblings.values() if isinstance(m, str)]
     if broken:
         _modules[key] = broken[0]
         return broken[0]
-    module = importlib.util.module_from_spec(
-        importlib.util.spec_from_file_location(f"p{problem}_{name.replace('-', '_')}", files[name]))
-    saved = {n: sys.modules.get(n) for n in siblings}
-    sys.modules.update(siblings)
-    sys.modules[module.__name__] = module  # dataclasses, pickling and tf.function look it up
-    try:
-        module.__spec__.loader.exec_module(module)
-        _modules[key] = module
+    try:  # dataclasses, pickling and tf.function look the module up in sys.modules: it stays there
+        _modules[key] = kitcore.exec_file(f"p{problem}_{name.replace('-', '_')}", files[name], siblings)
     except BaseException as exc:  # SystemExit too: this file fails its checks, the others go on
         _modules[key] = (f"Could not import Problem_{problem}/{name}.py: {type(exc).__name__}: {exc}\n"
                          + "".join(_your_frames(exc.__traceback__)))
-    finally:
-        for n, old in saved.items():
-            if old is None:
-                sys.modules.pop(n, None)
-            else:
-                sys.modules[n] = old
     return _modules[key]
 
 
-class _Lazy:
-    """A Problem file, imported on first use: a file that does not import fails the checks that
-    use it, not all of them."""
+class _Lazy(kitcore.LazyModule):
+    """A Problem file, imported on first use."""
+
+    __slots__ = ("_where",)
 
     def __init__(self, problem, name):
         object.__setattr__(self, "_where", (problem, name))
@@ -107,17 +94,6 @@ class _Lazy:
         if isinstance(module, str):
             pytest.fail(module, pytrace=False)
         return module
-
-    def __getattr__(self, attr):
-        if attr.startswith("_") or attr == "pytestmark":  # pytest's collection looks for these
-            raise AttributeError(attr)
-        return getattr(self._module(), attr)
-
-    def __setattr__(self, attr, value):
-        setattr(self._module(), attr, value)
-
-    def __delattr__(self, attr):
-        delattr(self._module(), attr)
 
     @property
     def __dict__(self):  # monkeypatch restores attributes through it

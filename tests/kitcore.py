@@ -8,8 +8,11 @@ into each worker. The standard library only.
 """
 from __future__ import annotations
 
+import ast
+import importlib.util
 import os
 import re
+import sys
 import traceback
 from pathlib import Path
 
@@ -120,3 +123,75 @@ def clean_message(text: str) -> str:
             return inner
         return f"{inner} (in {m.group('where')}())"
     return text
+
+
+# ---- a problem's files as modules ------------------------------------------------------------
+
+def imports(text: str, candidates) -> list[str]:
+    """The names among `candidates` that the code imports at top level or anywhere inside
+    (`import utils`, `from HOG import ...`), in order of first appearance."""
+    try:
+        tree = ast.parse(text)
+    except SyntaxError:
+        return []  # the import itself reports the syntax error
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names = [a.name.split(".")[0] for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names = [node.module.split(".")[0]]
+        else:
+            continue
+        found += [n for n in names if n in candidates and n not in found]
+    return found
+
+
+def exec_file(modname: str, path, siblings: dict, file_as=None):
+    """The module `modname` made from the file at `path`, with `siblings` in sys.modules while
+    it runs (restored afterwards). Raises whatever the file's code raises; the bytes are
+    compiled as the interpreter would (PEP 263: a BOM or an encoding cookie is honoured)."""
+    module = importlib.util.module_from_spec(importlib.util.spec_from_file_location(modname, path))
+    if file_as is not None:
+        module.__file__ = str(file_as)  # paths relative to the file land where the student's file is
+    saved = {s: sys.modules.get(s) for s in siblings}
+    sys.modules.update(siblings)
+    sys.modules[modname] = module
+    try:
+        exec(compile(Path(path).read_bytes(), str(path), "exec"), module.__dict__)
+    except BaseException:
+        sys.modules.pop(modname, None)
+        raise
+    finally:
+        for s, old in saved.items():
+            if old is None:
+                sys.modules.pop(s, None)
+            else:
+                sys.modules[s] = old
+    return module
+
+
+class LazyModule:
+    """Stands for a Problem file's module and imports it on first use (`_module`, given by the
+    self-check and the grader each): a file that does not import fails the checks that use it,
+    not the collection of all of them. Attribute reads and writes (monkeypatch) go to the module."""
+
+    __slots__ = ()
+
+    def _module(self):
+        raise NotImplementedError
+
+    def __getattr__(self, attr):
+        # pytest's collection probes every module-level object for markers and dunders:
+        # those probes must not import the file.
+        if attr.startswith("_") or attr == "pytestmark":
+            raise AttributeError(attr)
+        return getattr(self._module(), attr)
+
+    def __setattr__(self, attr, value):
+        setattr(self._module(), attr, value)
+
+    def __delattr__(self, attr):
+        delattr(self._module(), attr)
+
+    def __dir__(self):
+        return dir(self._module())

@@ -29,7 +29,9 @@ import sys
 import types
 from pathlib import Path
 
-from grader.sandbox.worker import codec, guard, messages, modules
+import kitcore  # tests/kitcore.py's copy (grader/__init__ puts its folder on the path)
+
+from grader.sandbox.worker import codec, guard, messages
 
 
 PART = None          # "1.ii": set when the worker is given its part
@@ -127,7 +129,7 @@ def _import(name: str, whole: bool):
             return str(exc)
     modname = f"p{PROBLEM}_{name.replace('-', '_')}_{'whole' if whole else 'part'}"
     try:
-        return modules.exec_file(modname, path, siblings, file_as=info.get("file_as"))
+        return kitcore.exec_file(modname, path, siblings, file_as=info.get("file_as"))
     except SubmissionMissing as exc:
         return str(exc)
     except BaseException as exc:  # SystemExit at import too: this module fails, the worker lives
@@ -256,7 +258,7 @@ def seal(support: str) -> tuple:
         kept[mod.__name__] = mod
         for fn in _functions(vars(mod), mod.__name__):
             probes[(mod.__name__, fn.__name__)] = fn
-    for name in (__name__, codec.__name__, modules.__name__, messages.__name__, "numpy"):
+    for name in (__name__, codec.__name__, kitcore.__name__, messages.__name__, "numpy"):
         if name in sys.modules:
             kept[name] = sys.modules[name]
     ops = []
