@@ -103,7 +103,7 @@ def merge(dirs: list[Path], out: Path) -> dict:
     if unplaced:
         raise MergeError(f"no shard graded {', '.join(unplaced[:5])}")
     manifest = shards[1][0] / f"manifest-{shard_name(1, n)}.json"
-    if manifest.is_file() and not (out / "manifest.json").exists():
+    if manifest.is_file():
         shutil.copyfile(manifest, out / "manifest.json")
     return write_outputs(first["submissions"], results, out)
 

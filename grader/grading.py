@@ -70,6 +70,9 @@ def grade(submission, problems=(1, 2, 3), opts=None, manifest=None, work_root=No
         results["setup_error"] = str(exc)
         results["execution_time"] = round(time.monotonic() - t0, 1)
         return results
+    if sys.platform != "linux":
+        warning = "; ".join(filter(None, [warning, f"grading on {sys.platform} is untested (supported: Linux); "
+                                                   "time limits count wall time there (no /proc)"]))
     if warning:
         results["warnings"].append(warning)
         print(f"grader: warning: {warning}", file=sys.stderr)

@@ -23,6 +23,9 @@ ACCESS_LOG: set | None = None
 DEPENDS: dict[tuple, set] = {}  # such an entry -> the entries of the graded files it imports
 # The node id of the running pointed test: the submission may then run only in a worker.
 POINTED_TEST: str | None = None
+# Probe modules besides tests/problem_N's, put beside each worker's probes: a suite of tests
+# registers its own (dev/tests/conftest.py); a grading has none.
+EXTRA_PROBES: list = []
 FULL_TRACE = bool(os.environ.get("KIT_FULL_TRACE"))
 # Drawn here, on the trusted side, once per run: the seeds of the hidden inputs. No worker sees
 # it, so none can regenerate what it is tested on. KIT_HIDDEN_SEED fixes it (to replay a grading).

@@ -3,8 +3,8 @@ given files, the handout's part labels and their order, where the data sets go, 
 reads to a student (a one-line Keras 3 hint for a known Keras 2 habit, the message without
 terminal colours or Keras's "Exception encountered when calling" wrapper).
 
-Shipped with the starter kit (tests/kit.py imports it); the grader imports it too, and copies it
-into each worker. The standard library only.
+Shipped with the starter kit (tests/kit.py imports it); the course's grading uses this same
+file. The standard library only.
 """
 from __future__ import annotations
 

@@ -8,7 +8,6 @@ import sys
 import pytest
 
 from grader import layout
-from grader.commands import make_starter
 from grader.kit import REPO_ROOT
 
 # The parts whose self-checks ship (tests/problem_N/test_*.py carry their part markers).
@@ -32,13 +31,6 @@ def verdicts(out: str) -> dict:
     """{'1.ii': 'passed' | 'FAILED' | 'skipped'} from the summary's lines."""
     return {f"{p}.{r}": v for v, p, r in re.findall(r"^(passed|FAILED|skipped) +Problem (\d) \(([ivxlc]+)\)",
                                                      out, re.M)}
-
-
-@pytest.fixture(scope="module")
-def starter(tmp_path_factory):
-    out = tmp_path_factory.mktemp("starter") / "kit"
-    make_starter.write_starter(out)
-    return out
 
 
 def test_every_shipped_check_names_a_code_part():

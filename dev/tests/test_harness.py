@@ -12,6 +12,9 @@ import pytest
 from grader import kit, loading, run
 from grader import regions
 from grader.kit import REPO_ROOT, load
+from grader.layout import GRADED, rel_path
+
+GRADED_FILES = [rel_path(p, n) for p in GRADED for n in GRADED[p]]
 
 
 def test_the_two_utils_modules_stay_apart():
@@ -148,6 +151,10 @@ def run_mini_kit(tmp_path, points=None):
     if points is not None:
         (tree / "tests" / "points.toml").write_text(points)
     (tree / "tests" / "problem_1" / "test_mini.py").write_text(MINI_TESTS)
+    # The reference's regions name the parts (the score table lists each, tested or not).
+    for rel in GRADED_FILES:
+        (tree / rel).parent.mkdir(exist_ok=True)
+        shutil.copy2(REPO_ROOT / rel, tree / rel)
     results, gs = tmp_path / "results.json", tmp_path / "gs.json"
     proc = subprocess.run([sys.executable, "-m", "pytest", "tests/problem_1", f"--results-json={results}",
                            f"--gradescope-json={gs}", f"--kit-root={tree}"], cwd=tree,

@@ -11,7 +11,6 @@ import re
 import subprocess
 import sys
 import textwrap
-from pathlib import Path
 
 import pytest
 
@@ -100,13 +99,6 @@ def test_grader_only_files_and_instructor_tools_stay_behind():
     assert {"Problem_1/svm_tf.py", "tests/kit.py", "tests/selfcheck.py", "check.py"} <= files
     assert not [f for f in files if f.endswith("_grading.py") or f in ("tests/points.toml", "tests/conftest.py")]
     assert not [f for f in files if f.startswith(("dev/", "grader/"))]
-
-
-@pytest.fixture(scope="module")
-def starter(tmp_path_factory):
-    out = tmp_path_factory.mktemp("starter") / "kit"
-    make_starter.write_starter(out)
-    return out
 
 
 def graded_files():

@@ -48,13 +48,6 @@ def module_names(text: str) -> set[str]:
     return names
 
 
-@pytest.fixture(scope="module")
-def starter(tmp_path_factory):
-    out = tmp_path_factory.mktemp("starter") / "kit"
-    make_starter.write_starter(out)
-    return out
-
-
 def test_every_graded_file_is_listed():
     graded = {str(p.relative_to(REPO_ROOT)) for p in REPO_ROOT.glob("Problem_*/*.py")
               if make_starter.START in p.read_text()}

@@ -48,13 +48,6 @@ INSTALL = "-m pip install -r requirements.txt"
 
 
 @pytest.fixture(scope="module")
-def starter(tmp_path_factory):
-    out = tmp_path_factory.mktemp("setup") / "kit"
-    make_starter.write_starter(out)
-    return out
-
-
-@pytest.fixture(scope="module")
 def blocks(starter):
     """{name: (fence language, [command lines])} of the starter README's set-up blocks."""
     text = (starter / "README.md").read_text(encoding="utf-8")

@@ -301,8 +301,8 @@ def main(argv=None) -> int:
     if args.shard:
         write_shard_record(out, *args.shard, subs, manifest["digest"], finished=True)
         k, n = args.shard
-        print(f"shard {k}/{n}: graded {len(todo)} submissions in {took:.0f} s ({len(results)} of the "
-              f"class's {len(subs)} in this shard); when every shard is done: {PROG} --merge "
+        print(f"shard {k}/{n}: graded {len(todo)} submissions in {took:.0f} s; {len(results)} of the "
+              f"class's {len(subs)} are in this shard; when every shard is done: {PROG} --merge "
               f"DIR1 ... DIR{n} --out-dir OUT")
         return 0
     write_outputs(subs, results, out)

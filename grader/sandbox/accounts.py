@@ -158,7 +158,11 @@ def kill_user(uid: int, tag: str | None = None) -> None:
     except (OSError, subprocess.SubprocessError):
         pass
     # Belt and braces (and where the helper could not start): what /proc still shows.
-    for entry in Path("/proc").iterdir():
+    try:
+        entries = list(Path("/proc").iterdir())
+    except OSError:  # no /proc (macOS): the helper's kill(-1) is all there is
+        entries = []
+    for entry in entries:
         if entry.name.isdigit():
             try:
                 if entry.stat().st_uid == uid and int(entry.name) != os.getpid():

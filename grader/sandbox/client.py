@@ -46,7 +46,6 @@ from grader.sandbox.worker import codec, runtime
 
 
 # Probe modules of the grader's own tests, put beside each worker's probes.
-EXTRA_PROBES = sorted((layout.REPO_ROOT / "dev" / "tests").glob("probes_*.py"))
 
 
 _WORKERS: dict[tuple, "Worker"] = {}
@@ -234,7 +233,7 @@ class Worker:
         for f in src.glob("*.py"):
             if not f.name.startswith("test_") and f.name != "conftest.py":
                 shutil.copy2(f, support / f"problem_{problem}" / f.name)
-        for f in EXTRA_PROBES:  # probes of the grader's own tests (dev/tests)
+        for f in run.EXTRA_PROBES:  # probe modules a test suite registered (the grader's own)
             shutil.copy2(f, support / f.name)
         (home / f"Problem_{problem}").mkdir(exist_ok=True)
         userfiles.own(home / f"Problem_{problem}", proc.user)

@@ -95,9 +95,6 @@ def restore_repository() -> None:
 def deny_read() -> list[str]:
     deny = [str(layout.REPO_ROOT), str(run.KIT_ROOT)]
     deny += [p for p in os.environ.get("KIT_SANDBOX_DENY", "").split(os.pathsep) if p]
-    basetemp = os.environ.get("KIT_BASETEMP")
-    if basetemp:
-        deny.append(basetemp)
     return deny
 
 
@@ -155,9 +152,10 @@ def owned_kit_path(user) -> str | None:
         if why:
             return (f"the student user '{user.pw_name}' (uid {uid}) {why} {path}: its code could change "
                     "the kit or read the reference, and clearing its files between parts would delete "
-                    "them. Grade with a user that owns nothing there (a uid and group of its own, e.g. "
-                    f"groupadd --system --gid 60999 {user.pw_name}; useradd --system --no-create-home "
-                    f"--uid 60999 --gid 60999 {user.pw_name}), or give the kit to root (chown -R root:root).")
+                    "them. Grade with a user that owns nothing there (a uid and group of its own: "
+                    f"bash {layout.REPO_ROOT}/grader/autograder/add_student_user.sh {user.pw_name}2 "
+                    f"{layout.REPO_ROOT} {sys.prefix} {layout.datasets_dir()}, then --run-as {user.pw_name}2), "
+                    "or give the kit to root (chown -R root:root).")
     return None
 
 

@@ -73,8 +73,9 @@ def test_call_training_output_is_xW_minus_b():
                         50, "y_est")
         expected = x @ W - b
         err = np.abs(out - expected)
-        assert err.max() < bars_p1.CALL_TOL, (f"for W = {W.ravel().round(3)}, b = {b}: y_est[0] = {out[0, 0]:.4f}, "
-                                  f"expected xW - b = {expected[0, 0]:.4f} (largest error {err.max():.3g})")
+        assert err.max() < bars_p1.CALL_TOL, (
+            f"for W = {W.ravel().round(3)}, b = {b}: y_est[0] = {out[0, 0]:.4f}, "
+            f"expected xW - b = {expected[0, 0]:.4f} (largest error {err.max():.3g})")
 
 
 @pytest.mark.part("1.ii", points=2)

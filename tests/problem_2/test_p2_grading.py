@@ -28,10 +28,10 @@ from problem_2 import bars_p2
 from problem_2 import probes_p2_grading as probes
 from problem_2.p2_support import (BOTTLENECK, GREEN, IMG_SIZE, K, RED, colour_head, far_score,
                                   is_probability, labelled_batch, make_class_folders, noise_image,
-                                  output_kind as kind_of_output, planted_image, pooled_scores,
-                                  random_head, read_normalised, region_offsets,
-                                  saliency_rel_error, same_stand_in, separable_bottlenecks,
-                                  smooth_image, softmax, tiny_base, write_image)
+                                  output_kind, planted_image, pooled_scores, random_head,
+                                  read_normalised, region_offsets, saliency_rel_error,
+                                  same_stand_in, separable_bottlenecks, smooth_image, softmax,
+                                  tiny_base, write_image)
 
 tf = pytest.importorskip("tensorflow")
 keras = pytest.importorskip("keras")
@@ -116,7 +116,7 @@ def retrain_folder(w, name="retrain"):
     return w.new_dir(name, writable=True)
 
 
-def output_kind(facts, x):
+def head_output_kind(facts, x):
     """'probabilities' if the model outputs softmax(x W + b) of its "classifier" (the softmax
     after or inside the Dense), 'logits' if it outputs x W + b; fails otherwise. facts: what
     probes.head_facts returned for the model on x."""
@@ -125,7 +125,7 @@ def output_kind(facts, x):
     logits = x.astype(np.float64) @ kernel + bias
     out = np.asarray(facts["out"], np.float64)
     assert out.shape == (len(x), 3), f"one output per label expected, shape {(len(x), 3)}; got {out.shape}"
-    kind = kind_of_output(out, logits)
+    kind = output_kind(out, logits)
     if kind:
         return kind, out
     pytest.fail("the model's output is neither softmax(classifier(x)) (a probability vector "
@@ -156,7 +156,7 @@ def test_classifier_is_one_dense_layer_on_the_bottleneck():
         assert facts["model_params"] == n, (
             f"the model must train only the classifier's {n} parameters, it has "
             f"{facts['model_params']}")
-        output_kind(facts, x)
+        head_output_kind(facts, x)
 
 
 @pytest.mark.part("2.ii", points=2)
@@ -169,7 +169,7 @@ def test_loss_and_metric_fit_the_classifier_output():
         facts = w.call(probes.loss_and_metric, retrain_folder(w), *separable_bottlenecks(),
                        2.0 * np.eye(BOTTLENECK, 3, dtype=np.float32), x, y)
         assert facts["found"], 'no layer named "classifier" in the model'
-        kind, out = output_kind(facts, x)
+        kind, out = head_output_kind(facts, x)
         p = softmax(scores)
         cross_entropy = float(np.mean(-np.log(p[np.arange(len(y)), classes])))
         accuracy = float(np.mean(p.argmax(1) == classes))  # 0.5 by construction
@@ -200,7 +200,7 @@ def test_training_separates_a_separable_bottleneck_set():
         x, y = separable_bottlenecks()
         steps = bars_p2.TRAIN_STEPS
         facts = w.call(probes.retrained_head, retrain_folder(w), x, y, steps=steps, train=True)
-        _, out = output_kind(facts, x)
+        _, out = head_output_kind(facts, x)
         accuracy = float(np.mean(np.argmax(out, 1) == np.argmax(y, 1)))
         assert accuracy >= bars_p2.TRAIN_ACCURACY_BAR, (
             f"after {steps} SGD steps (the given training code) on a linearly separable "
@@ -231,7 +231,7 @@ def test_full_model_is_the_trained_classifier_on_the_base():
         logits = features @ kernel + bias
         got = np.asarray(model(images), np.float64)
         assert got.shape == (4, 3), f"one output per label expected, shape (4, 3); got {got.shape}"
-        assert kind_of_output(got, logits), (
+        assert output_kind(got, logits), (
             "the full model's output is not the trained classifier's output on the base "
             f"model's features: for the first image it gave {np.round(got[0], 4).tolist()}, "
             f"the trained classifier gives {np.round(softmax(logits[:1])[0], 4).tolist()}")
