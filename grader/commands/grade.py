@@ -50,6 +50,19 @@ from grader.setup_checks import SetupError, check_setup, check_user, student_use
 from grader.testlist import build_manifest  # noqa: E402
 
 PROG = "python -m grader grade"
+# The grading's limits: (option, Options field, type, metavar, help); see docs/grading.md#limits.
+LIMIT_OPTIONS = [
+    ("--time-limit-per-test", "per_test", float, "S", "seconds a test may run (CPU, wall cap {wall}x; default {default})"),
+    ("--time-limit-per-part", "per_part", float, "S", "worker seconds for all of a part's tests (default: tests/points.toml "
+     "[time_limits]; this replaces its default, parts with a limit of their own keep it)"),
+    ("--time-limit-per-problem", "per_problem", float, "S", "seconds for one problem's tests (CPU, wall cap {wall}x; default {default})"),
+    ("--total-time-limit", "total", float, "S", "wall seconds for the whole grading (default {default})"),
+    ("--memory-limit-gb", "memory_gb", float, "GB", "address space of each test process and worker (default {default}; "
+     "TensorFlow needs about 3)"),
+    ("--file-size-limit-mb", "file_size_mb", float, "MB", "largest file a test process or worker may write (default {default})"),
+    ("--process-limit", "processes", int, "N", "processes and threads of the student user, as root (default {default})"),
+    ("--output-limit-kb", "output_kb", int, "KB", "printed output of a test process kept, head and tail (default {default})"),
+]
 D = Options()   # the defaults
 
 
@@ -61,23 +74,10 @@ def parse_args(argv=None):
     parser.add_argument("-o", "--out", default="results.json", metavar="FILE", help="results file (default: results.json)")
     parser.add_argument("--gradescope-json", default=None, metavar="FILE", help="also write Gradescope's results.json here")
     parser.add_argument("-p", "--problems", default="1,2,3", metavar="1,2,3", help="problems to grade, e.g. 1,3 (default 1,2,3)")
-    parser.add_argument("--time-limit-per-test", dest="per_test", type=float, default=D.per_test, metavar="S",
-                        help=f"seconds a test may run (CPU, wall cap {limits.WALL_FACTOR:g}x; default {D.per_test:g})")
-    parser.add_argument("--time-limit-per-part", dest="per_part", type=float, default=None, metavar="S",
-                        help="worker seconds for all of a part's tests (default: tests/points.toml [time_limits]; "
-                             "this replaces its default, parts with a limit of their own keep it)")
-    parser.add_argument("--time-limit-per-problem", dest="per_problem", type=float, default=D.per_problem, metavar="S",
-                        help=f"seconds for one problem's tests (CPU, wall cap {limits.WALL_FACTOR:g}x; default {D.per_problem:g})")
-    parser.add_argument("--total-time-limit", dest="total", type=float, default=D.total, metavar="S",
-                        help=f"wall seconds for the whole grading (default {D.total:g})")
-    parser.add_argument("--memory-limit-gb", dest="memory_gb", type=float, default=D.memory_gb, metavar="GB",
-                        help=f"address space of each test process and worker (default {D.memory_gb:g}; TensorFlow needs about 3)")
-    parser.add_argument("--file-size-limit-mb", dest="file_size_mb", type=float, default=D.file_size_mb, metavar="MB",
-                        help=f"largest file a test process or worker may write (default {D.file_size_mb:g})")
-    parser.add_argument("--process-limit", dest="processes", type=int, default=D.processes, metavar="N",
-                        help=f"processes and threads of the student user, as root (default {D.processes})")
-    parser.add_argument("--output-limit-kb", dest="output_kb", type=int, default=D.output_kb, metavar="KB",
-                        help=f"printed output of a test process kept, head and tail (default {D.output_kb})")
+    for flag, dest, kind, metavar, text in LIMIT_OPTIONS:
+        default = getattr(D, dest)
+        parser.add_argument(flag, dest=dest, type=kind, default=default, metavar=metavar,
+                            help=text.format(wall=f"{limits.WALL_FACTOR:g}", default=f"{default:g}" if default else "-"))
     parser.add_argument("--run-as", default=None, metavar="USER", help=f"user the student's code runs as when root (default {STUDENT_USER})")
     parser.add_argument("--manifest", default=None, metavar="FILE", help="test list from an earlier collection (grade-all passes it)")
     parser.add_argument("--only", default=None, help=argparse.SUPPRESS)  # -k subset: the kit's own tests
