@@ -23,7 +23,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import tensorflow as tf
 
-from utils import (DATASET_KEYS, STUB_RE, DataSetError, DataSetNotFound,  # noqa: F401
+from utils import (DATASET_KEYS, DataSetError, DataSetNotFound,  # noqa: F401
                    generate_data_basis, generate_data_lin, generate_data_non_lin, maybe_makedirs,
                    plot_results, read_pedestrian_dataset, shown, stub_error, toy_data)
 from utils import make_circles, make_moons  # noqa: F401  (regions may use what utils offers)
@@ -194,10 +194,7 @@ def svm(data, basis_function=identity_phi, epochs=10, ret_dec_p=False):
         try:
             run_epoch()
         except NotImplementedError as exc:  # a stub traced inside run_epoch: drop TF's wrapping
-            stub = STUB_RE.search(str(exc))
-            if stub is None:
-                raise
-            raise NotImplementedError(stub.group(0)) from None
+            raise stub_error(exc) from None
         print(template.format(epoch + 1, float(train_loss.result()),
                               100 * float(train_accuracy.result()),
                               float(eval_loss.result()), 100 * float(eval_accuracy.result())))
@@ -265,10 +262,10 @@ def main(argv=None):
         # A part still to do (the starter's stub, also when TensorFlow wraps it while tracing
         # train_step): say which, not a traceback. Any other NotImplementedError (TensorFlow's
         # own, e.g. a numpy call on a tensor inside loss) keeps its traceback: file and line.
-        stub = STUB_RE.search(str(exc))
-        if stub is None:
+        stub = stub_error(exc)
+        if stub is exc:
             raise
-        sys.exit(f"svm_tf.py: {stub.group(0)} (fill in its region in svm_tf.py)")
+        sys.exit(f"svm_tf.py: {stub} (fill in its region in svm_tf.py)")
 
 
 def run(args):

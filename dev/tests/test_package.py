@@ -52,6 +52,34 @@ def test_no_import_circles():
     assert not cycles, cycles
 
 
+def test_the_worker_folder_stands_alone():
+    """grader/sandbox/worker/ is copied into each worker as a folder (with tests/kitcore.py) and
+    imported there on its own: the standard library, numpy, kitcore and itself, nothing else; and
+    every module there is what the worker gets (the copy lists the folder, no list kept by hand)."""
+    import sys
+
+    from grader.sandbox import processes
+    folder = PACKAGE / "sandbox" / "worker"
+    allowed = set(sys.stdlib_module_names) | {"numpy", "kitcore", "grader", "__future__"}
+    offences = []
+    for path in sorted(folder.glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names = [node.module]
+            else:
+                continue
+            for name in names:
+                inside = name == "grader.sandbox.worker" or name.startswith("grader.sandbox.worker.")
+                if name.split(".")[0] not in allowed or (name.startswith("grader") and not inside):
+                    offences.append(f"{path.name}:{node.lineno} imports {name}")
+    assert not offences, offences
+    copied = {rel for rel in processes.RUNTIME_FILES if rel.startswith("grader/sandbox/worker/")}
+    assert copied == {p.relative_to(REPO_ROOT).as_posix() for p in folder.glob("*.py")}
+    assert "tests/kitcore.py" in processes.RUNTIME_FILES
+
+
 def test_no_module_uses_another_modules_private_names():
     mods = modules()
     aliases_of = {}

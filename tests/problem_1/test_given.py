@@ -214,7 +214,7 @@ def test_svm_reports_a_stub_traced_in_its_training_loop_in_one_line(monkeypatch)
         svm_tf.svm(data, epochs=1)
     message = str(exc.value)
     # The starter stops earlier, at SVM.call (then loss, then its empty params): one line as well.
-    assert svm_tf.STUB_RE.fullmatch(message), f"not one clean line: {message[:300]!r}"
+    assert utils.STUB_RE.fullmatch(message), f"not one clean line: {message[:300]!r}"
 
 
 @pytest.mark.slow  # a fresh process (TensorFlow start-up)
