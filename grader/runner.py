@@ -94,20 +94,25 @@ def _watch(proc, events_path: Path, watch: dict, clock: "_ProblemClock", opts, p
     Limits follow limits.exceeded: CPU time, with a wall cap.
     """
     offset, test_wall0, test_cpu0 = 0, None, None
+    costs = watch["costs"]
+    mark = costs.mark(proc.pid)
     while True:
         rc = proc.poll()
         new, offset = read_events(events_path, offset)
         for e in new:
             if e["event"] == "start":
                 watch["current"], test_wall0, test_cpu0 = e["nodeid"], time.monotonic(), clock.cpu()
+                mark = costs.add("start-up" if "start-up" not in costs.spent else "between tests", mark, proc.pid)
             elif e["event"] == "report":
                 watch["reports"].setdefault(e["nodeid"], []).append(e)
                 if e["when"] == "teardown":
                     watch["current"] = None
+                    mark = costs.add(e["nodeid"], mark, proc.pid)
             elif e["event"] == "finished":
                 watch["finished"], watch["memory"] = True, e.get("memory_mib", {})
                 watch["notes"] += [n for n in e.get("notes") or () if isinstance(n, str) and n not in watch["notes"]]
         if rc is not None:
+            costs.add("ending", mark, proc.pid)
             return None
         stop = None
         if clock.over_problem():
@@ -120,6 +125,26 @@ def _watch(proc, events_path: Path, watch: dict, clock: "_ProblemClock", opts, p
             proc.wait()
             return stop
         time.sleep(0.2)
+
+
+class Costs:
+    """Where a problem's grading time goes, for the cost table (dev/bench/bench_phases.py): wall
+    and CPU seconds of each phase (start-up, each test, the ending), the CPU of the whole process
+    tree (the test process and its workers) and of the test process alone (the trusted side)."""
+
+    def __init__(self, tag: str):
+        self.tree, self.spent = limits.TaggedCPU(tag), {}
+
+    def mark(self, pid: int) -> tuple:
+        return time.monotonic(), self.tree.total(), limits.cpu_seconds(pid)
+
+    def add(self, phase: str, since: tuple, pid: int) -> tuple:
+        now = self.mark(pid)
+        wall, cpu, trusted = (None if a is None or b is None else round(a - b, 2) for a, b in zip(now, since))
+        row = self.spent.setdefault(phase, {"wall": 0.0, "cpu": 0.0, "trusted_cpu": 0.0})
+        for key, value in (("wall", wall), ("cpu", cpu), ("trusted_cpu", trusted)):
+            row[key] = None if value is None or row[key] is None else round(row[key] + value, 2)
+        return now
 
 
 class _ProblemClock:
@@ -168,6 +193,7 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
     # the work folder, so that lending its parents to a script's user never opens the work folder.
     scratch = Path(tempfile.mkdtemp(prefix=f"grade-tmp-p{problem}-"))
     clock = _ProblemClock(tag, opts.per_problem, deadline)
+    costs = Costs(tag)
     limit = opts.per_problem
     while pending:
         attempts += 1
@@ -216,7 +242,8 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
             status, reason = "crashed", f"Problem {problem}'s tests could not be started ({exc})"
             break
         output = CappedReader(proc.stdout, opts.output_kb * 1024, opts.output_kb * 1024)
-        watch = {"reports": {}, "current": None, "finished": False, "memory": {}, "notes": notes}
+        watch = {"reports": {}, "current": None, "finished": False, "memory": {}, "notes": notes,
+                 "costs": costs}
         try:
             stop = _watch(proc, events_path, watch, clock, opts, problem)
         except BaseException:                  # Ctrl+C, SIGTERM: never leave the child running
@@ -279,4 +306,4 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
     shutil.rmtree(scratch, ignore_errors=True)
     return {"status": status, "seconds": round(time.monotonic() - started, 1), "attempts": attempts,
             "memory_mib": memory, "output_tail": "\n".join(outputs)[-20000:], "results": done,
-            "notes": notes}
+            "notes": notes, "costs": costs.spent}
