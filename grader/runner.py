@@ -95,24 +95,24 @@ def _watch(proc, events_path: Path, watch: dict, clock: "_ProblemClock", opts, p
     """
     offset, test_wall0, test_cpu0 = 0, None, None
     costs = watch["costs"]
-    mark = costs.mark(proc.pid)
+    costs.begin(proc.pid)
     while True:
         rc = proc.poll()
         new, offset = read_events(events_path, offset)
         for e in new:
             if e["event"] == "start":
                 watch["current"], test_wall0, test_cpu0 = e["nodeid"], time.monotonic(), clock.cpu()
-                mark = costs.add("start-up" if "start-up" not in costs.spent else "between tests", mark, proc.pid)
+                costs.now_in(e["nodeid"])
             elif e["event"] == "report":
                 watch["reports"].setdefault(e["nodeid"], []).append(e)
                 if e["when"] == "teardown":
                     watch["current"] = None
-                    mark = costs.add(e["nodeid"], mark, proc.pid)
+                    costs.now_in("between and after tests")
             elif e["event"] == "finished":
                 watch["finished"], watch["memory"] = True, e.get("memory_mib", {})
                 watch["notes"] += [n for n in e.get("notes") or () if isinstance(n, str) and n not in watch["notes"]]
+        costs.sample()
         if rc is not None:
-            costs.add("ending", mark, proc.pid)
             return None
         stop = None
         if clock.over_problem():
@@ -129,22 +129,31 @@ def _watch(proc, events_path: Path, watch: dict, clock: "_ProblemClock", opts, p
 
 class Costs:
     """Where a problem's grading time goes, for the cost table (dev/bench/bench_phases.py): wall
-    and CPU seconds of each phase (start-up, each test, the ending), the CPU of the whole process
-    tree (the test process and its workers) and of the test process alone (the trusted side)."""
+    and CPU seconds of each phase (start-up to the first test, each test, between and after
+    tests), the CPU of every process of the grading (the test process, its workers, the scripts
+    it runs) and of the test process alone (the trusted side). Sampled at each look of the
+    watchdog (a /proc scan, about 1 ms): a process that lives less than one look is missed."""
 
     def __init__(self, tag: str):
-        self.tree, self.spent = limits.TaggedCPU(tag), {}
+        self.tree, self.spent, self.phase, self.pid, self.last = limits.TaggedCPU(tag), {}, "start-up", None, None
 
-    def mark(self, pid: int) -> tuple:
-        return time.monotonic(), self.tree.total(), limits.cpu_seconds(pid)
+    def begin(self, pid: int) -> None:
+        self.pid, self.phase, self.last = pid, "start-up", None
+        self.sample()
 
-    def add(self, phase: str, since: tuple, pid: int) -> tuple:
-        now = self.mark(pid)
-        wall, cpu, trusted = (None if a is None or b is None else round(a - b, 2) for a, b in zip(now, since))
-        row = self.spent.setdefault(phase, {"wall": 0.0, "cpu": 0.0, "trusted_cpu": 0.0})
-        for key, value in (("wall", wall), ("cpu", cpu), ("trusted_cpu", trusted)):
-            row[key] = None if value is None or row[key] is None else round(row[key] + value, 2)
-        return now
+    def now_in(self, phase: str) -> None:
+        self.sample()
+        self.phase = phase
+
+    def sample(self) -> None:
+        now = (time.monotonic(), self.tree.total(), limits.cpu_seconds(self.pid))
+        if self.last is not None:
+            row = self.spent.setdefault(self.phase, {"wall": 0.0, "cpu": 0.0, "trusted_cpu": 0.0})
+            for key, a, b in zip(("wall", "cpu", "trusted_cpu"), now, self.last):
+                # an ended test process reads None: keep what it had
+                row[key] = round(row[key] + max(0.0, a - b), 3) if a is not None and b is not None else row[key]
+        if all(v is not None for v in now):
+            self.last = now
 
 
 class _ProblemClock:

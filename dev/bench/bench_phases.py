@@ -67,7 +67,7 @@ def phase_rows(results: dict) -> list[tuple[str, str, dict]]:
             name = label.get(phase, phase)
             for key in ("wall", "cpu", "trusted_cpu"):
                 grouped[name][key] += spent.get(key) or 0.0
-        order = sorted(grouped, key=lambda n: (n != "start-up", n in ("between tests", "ending"),
+        order = sorted(grouped, key=lambda n: (n != "start-up", n == "between and after tests",
                                                part_key(n.split()[0]) if n[0].isdigit() else (0, 0), n))
         rows += [(problem, name, grouped[name]) for name in order]
     return rows
@@ -101,6 +101,8 @@ def main(argv=None) -> int:
     parser.add_argument("--gradescope", action="store_true", help="also time a Gradescope run")
     args = parser.parse_args(argv)
     problems = sorted(int(p) for p in args.problems.split(","))
+    # The test list is collected once per version of the tests and cached (as for a class): not timed.
+    subprocess.run([sys.executable, "-m", "grader", "grade", "--check-setup"], cwd=REPO, capture_output=True)
     with tempfile.TemporaryDirectory(prefix="bench-phases-") as tmp:
         tmp = Path(tmp)
         sub = reference_submission(tmp / "ref", problems)
