@@ -35,6 +35,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 from grader.layout import GRADED, datasets_dir, part_key  # noqa: E402
+from grader.testlist import build_manifest  # noqa: E402
 
 
 def timed(cmd, cwd=REPO, env=None) -> tuple[float, float, subprocess.CompletedProcess]:
@@ -102,7 +103,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     problems = sorted(int(p) for p in args.problems.split(","))
     # The test list is collected once per version of the tests and cached (as for a class): not timed.
-    subprocess.run([sys.executable, "-m", "grader", "grade", "--check-setup"], cwd=REPO, capture_output=True)
+    build_manifest()
     with tempfile.TemporaryDirectory(prefix="bench-phases-") as tmp:
         tmp = Path(tmp)
         sub = reference_submission(tmp / "ref", problems)
