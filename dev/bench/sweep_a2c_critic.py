@@ -103,7 +103,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     t = load_tests()
     from problem_3 import bars_p3
-    a2c = t.kit.load(3, "A2C", source="ref")
+    a2c = t.kit.load(3, "A2C")  # this checkout's Problem_3/A2C.py: the reference
     import keras
     rows = []
     for name, cls in critic_classes(a2c).items():

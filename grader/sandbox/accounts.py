@@ -58,7 +58,7 @@ def user_lock(user, wait: bool = True):
     user at a time: between workers every process of the user is killed and its files removed,
     which must not hit another grading). Returns the open file or None where locks cannot be
     taken (not root); user_unlock releases it. Waits for another grading of the same user.
-    Held by grade.py for a whole grading; by a process with workers (plain pytest as root)
+    Held by the grade command for a whole grading; by a process with workers (plain pytest as root)
     from its first worker to client.stop_all."""
     import fcntl
     if user is None or os.geteuid() != 0:

@@ -40,7 +40,7 @@ LOG_LIMIT = 256 * 1024    # the worker's raw stdout/stderr kept for the grader
 # How workers start: "fork" (Linux: forked from a zygote that imported TensorFlow once),
 # "spawn" (a fresh interpreter per worker: macOS, where forking after TensorFlow is unsafe), or
 # "inprocess" (Windows, which has neither fork nor fd passing: no isolation, for a student's own
-# self-checks only; grade.py refuses to grade that way).
+# self-checks only; the grade command refuses to grade that way).
 MODE = os.environ.get("KIT_SANDBOX") or (
     "inprocess" if os.name == "nt" else "fork" if sys.platform.startswith("linux") else "spawn")
 
@@ -343,7 +343,7 @@ class WorkerProcess:
 
 
 def lock_user(user) -> None:
-    """One grading per student user at a time (accounts.user_lock): grade.py holds the lock for
+    """One grading per student user at a time (accounts.user_lock): the grade command holds the lock for
     its whole grading ($KIT_SANDBOX_LOCKED in its pytest processes); a process of its own (plain
     pytest as root) holds it from its first worker or script to stop_all."""
     if user is not None and not os.environ.get("KIT_SANDBOX_LOCKED"):

@@ -130,7 +130,7 @@ NOT_FILES = {"proc", "sysfs", "cgroup", "cgroup2", "devpts", "mqueue", "debugfs"
 _PLACES: dict = {}
 
 
-GRADER_FOLDERS = ("kit-sandbox-", "grade-sandbox-")   # client.root(), grade.py's sandbox base
+GRADER_FOLDERS = ("kit-sandbox-", "grade-sandbox-")   # processes.root(), the runner's sandbox base
 
 
 def mounts() -> list[tuple[str, str]]:
@@ -199,7 +199,7 @@ def writable_places(user, skip=()) -> list[str]:
 
 
 def sweep_places(user) -> list[str]:
-    """The folders remove_user_files clears, found once per grading: grade.py finds them and
+    """The folders remove_user_files clears, found once per grading: the grading finds them and
     hands them down ($KIT_SANDBOX_SWEEP); a process without them finds them on first use."""
     if user.pw_uid not in _PLACES:
         given = os.environ.get("KIT_SANDBOX_SWEEP")
