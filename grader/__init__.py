@@ -26,7 +26,7 @@ Modules, by job:
                 shield (the reference out of its reach), limits, userfiles, processes (the
                 zygote, worker processes), answers, client (kit.worker), scripts;
                 sandbox/worker/: what is copied into each worker (runtime, entry, codec,
-                guard, walls, messages, modules)
+                guard, walls, messages)
     commands/   grade, grade_all, make_starter, make_autograder (python -m grader ...)
 
 Nothing here imports TensorFlow at module level: a worker imports it, the tests do. What the

@@ -1,14 +1,15 @@
 """Where a submission's code runs: worker processes behind a user switch, limits and a guard.
 
-    policy    the student user, resource limits, environment, killing what a worker left
-    client    the trusted side: starts one worker per handout part and calls probes in it
-    runtime   inside a worker: imports the submission, runs probe calls, answers with values
-    codec     the wire format (JSON and .npy blobs, never pickle on the way back)
-    guard     the audit hook that narrows what code in a worker may do
-    messages  how an error reads to a student (both sides of the wall)
-    modules   run a problem's file as a module with its sibling imports (both sides)
-    scripts   run a student's whole script in the same sandbox (end-to-end checks)
+The trusted side:
+    accounts   the student user, one grading per user at a time, ending its processes
+    shield     the reference out of its reach: the repository hardened, what a worker may read
+    limits     resource limits, the small environment, the one clock rule, how a crash reads
+    userfiles  lending folders and taking them back, removing what the user left
+    processes  the sandbox root, the zygote, one worker process and its pipes
+    answers    what a worker sends back, read under the trusted side's own caps
+    client     kit.worker: one worker per handout part, probe calls into it
+    scripts    a student's whole script in the same sandbox (end-to-end checks)
 
-runtime, codec, guard, messages and modules are copied into the sandbox and imported there without the
-rest of the package: they import only the standard library, numpy, and each other.
+worker/ is copied into each sandbox as a folder (with tests/kitcore.py) and imported there without
+the rest of the package: runtime, entry, codec, guard, walls, messages (see its __init__).
 """
