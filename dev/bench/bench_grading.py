@@ -45,7 +45,7 @@ os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 os.environ.setdefault("TF_ENABLE_ONEDNN_OPTS", "0")
 
 
-def _reference_submission(dst: Path, problems) -> Path:
+def reference_submission(dst: Path, problems) -> Path:
     for p in problems:
         (dst / f"Problem_{p}").mkdir(parents=True, exist_ok=True)
         for name in GRADED[p]:
@@ -65,7 +65,7 @@ def _starter_submission(dst: Path, problems) -> Path:
 
 def _mutant_submission(dst: Path, problems) -> Path:
     """The reference with circle_phi (1.vi) returning its input: one mistake."""
-    _reference_submission(dst, problems)
+    reference_submission(dst, problems)
     if 1 in problems:
         path = dst / "Problem_1" / "svm_tf.py"
         text = path.read_text(encoding="utf-8")
@@ -110,7 +110,7 @@ def main(argv=None) -> int:
     py = sys.executable
     with tempfile.TemporaryDirectory(prefix="bench-grading-") as tmp:
         tmp = Path(tmp)
-        sub = _reference_submission(tmp / "ref", problems)
+        sub = reference_submission(tmp / "ref", problems)
         # the baseline runs the problems one after the other in one process each, like grade.py
         plain = [[py, "-m", "pytest", f"tests/problem_{p}", "-q", "-m", SELECT, f"--kit-root={sub}",
                   f"--results-json={tmp / f'base{p}.json'}"] for p in problems]
@@ -151,7 +151,7 @@ def main(argv=None) -> int:
         if args.class_size < 1:
             class_s = None
         klass = tmp / "class"
-        makers = [_reference_submission, _starter_submission, _mutant_submission]
+        makers = [reference_submission, _starter_submission, _mutant_submission]
         for i in range(args.class_size):
             makers[i % 3](klass / f"student_{i:02d}", problems)
         if args.class_size > 0:

@@ -34,8 +34,11 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
-from grader.layout import GRADED, datasets_dir, part_key  # noqa: E402
+from grader.layout import datasets_dir, part_key  # noqa: E402
 from grader.testlist import build_manifest  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_grading import reference_submission  # noqa: E402  (the reference in the kit's layout)
 
 
 def timed(cmd, cwd=REPO, env=None) -> tuple[float, float, subprocess.CompletedProcess]:
@@ -46,14 +49,6 @@ def timed(cmd, cwd=REPO, env=None) -> tuple[float, float, subprocess.CompletedPr
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return wall, after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime, proc
-
-
-def reference_submission(dst: Path, problems) -> Path:
-    for p in problems:
-        (dst / f"Problem_{p}").mkdir(parents=True, exist_ok=True)
-        for name in GRADED[p]:
-            shutil.copy2(REPO / f"Problem_{p}" / f"{name}.py", dst / f"Problem_{p}" / f"{name}.py")
-    return dst
 
 
 def phase_rows(results: dict) -> list[tuple[str, str, dict]]:
