@@ -147,9 +147,11 @@ def test_printed_output_is_captured_and_capped(fresh):
 HUGE_ANSWERS = r"""
 import json, sys
 sys.path[:0] = [sys.argv[1], sys.argv[1] + "/dev/tests"]
-from grader import kit
+from grader import kit, run
 from grader.sandbox import client
 import probes_isolation as probes
+from pathlib import Path
+run.EXTRA_PROBES[:] = [Path(probes.__file__)]   # as dev/tests/conftest.py does for pytest runs
 
 def peak():
     for line in open("/proc/self/status"):
