@@ -113,9 +113,11 @@ def test_hardening_is_undone_when_the_last_grading_ends(scratch):
         pytest.skip("hardening happens only as root")
     repo = scratch / "repo"
     shutil.copytree(REPO / "grader", repo / "grader", ignore=shutil.ignore_patterns("__pycache__"))
+    (repo / "tests").mkdir()
+    shutil.copy2(REPO / "tests" / "kitcore.py", repo / "tests" / "kitcore.py")   # the grader imports it
     (repo / "Problem_1").mkdir()
     (repo / "notes.txt").write_text("x")
-    for p in (repo, repo / "Problem_1", repo / "notes.txt", repo / "grader"):
+    for p in (repo, repo / "Problem_1", repo / "notes.txt", repo / "grader", repo / "tests"):
         os.chmod(p, 0o755 if p.is_dir() else 0o644)
     before = {p.name: p.stat().st_mode & 0o7777 for p in [repo, *repo.iterdir()]}
     lockdir = scratch / "locks"
