@@ -18,7 +18,9 @@ def retrain_args(argv=None):
                              "in the Problem_2 folder)")
     parser.add_argument("--weights", type=str, default="imagenet",
                         help="'imagenet' (default, downloaded once), the path of a local "
-                             f"{WEIGHTS_FILE}, or 'none' (untrained backbone, smoke runs only)")
+                             f"{WEIGHTS_FILE}, 'none' (untrained backbone, smoke runs only) or "
+                             "'stand-in' (a small random CNN with Inception-v3's interface: "
+                             "checks that the scripts work together, in seconds)")
     parser.add_argument("--steps", type=int, default=STEPS,
                         help="training steps of the classifier (%(default)s)")
     flags = parser.parse_args(argv)

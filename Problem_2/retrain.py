@@ -6,7 +6,8 @@
 Writes the full model to trained_models/trained.keras (classify.py and detect.py load it),
 TensorBoard logs to retrain_logs/ and the bottleneck vectors to bottlenecks/ (a second run
 skips their extraction), in this script's folder; see utils.py. Offline: --weights PATH (Keras's
-Inception-v3 .h5 file), or --weights none for a smoke run (random features, near chance).
+Inception-v3 .h5 file), or --weights none for a smoke run (random features, near chance);
+--weights stand-in swaps Inception-v3 for a small random CNN with its interface (seconds).
 """
 import os
 
@@ -136,15 +137,15 @@ def retrain(image_dir, weights="imagenet", steps=STEPS):
 
 def main(argv=None):
     flags = retrain_args(argv)
-    weights = None if flags.weights.lower() == "none" else flags.weights
-    if weights not in (None, "imagenet"):
+    weights = {"none": None, utils.STAND_IN: utils.STAND_IN}.get(flags.weights.lower(), flags.weights)
+    if weights not in (None, "imagenet", utils.STAND_IN):
         weights = os.path.abspath(weights)  # user-given paths are relative to the cwd
     # The handout's paths (datasets/train, trained_models/, retrain_logs/, bottlenecks/) are
     # relative to this script's folder, wherever it is run from.
     image_dir = flags.image_dir or os.path.relpath(os.path.join(PROBLEM_DIR, "datasets", "train"))
     with utils.script_errors("retrain.py"):
         check_image_folder(image_dir, "--image_dir", "train")  # before Inception-v3 is built
-        if weights not in (None, "imagenet") and not os.path.isfile(weights):
+        if weights not in (None, "imagenet", utils.STAND_IN) and not os.path.isfile(weights):
             raise InputError(f"weights file not found: {flags.weights}")
         image_dir = os.path.abspath(image_dir)  # before changing folders
         # Parts (ii) and (iii) run first on a stand-in bottleneck set (seconds): a mistake there

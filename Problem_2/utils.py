@@ -176,7 +176,8 @@ def untrained_note(model_path=MODEL_PATH):
     """A one-line warning if the model was retrained on an untrained backbone, else None."""
     if not read_model_info(model_path).get("untrained_backbone"):
         return None
-    return ("UNTRAINED BACKBONE (retrain.py --weights none): random features, results near "
+    weights = read_model_info(model_path).get("weights", "none")
+    return (f"UNTRAINED BACKBONE (retrain.py --weights {weights}): random features, results near "
             "chance -- a smoke run, not a result")
 
 
@@ -441,14 +442,20 @@ WEIGHTS_URL = ("https://storage.googleapis.com/tensorflow/keras-applications/inc
 BOTTLENECK_DIR = "bottlenecks"
 
 
+STAND_IN = "stand-in"  # --weights stand-in: stand_in_base_model
+
+
 def create_base_model(weights="imagenet"):
     """Inception-v3 without its top layer, average-pooled: a 2048-vector per image.
 
     weights: "imagenet" (downloaded once, then cached in ~/.keras/models/), the path of a
-    local weights file, or None for an untrained backbone (smoke runs only).
+    local weights file, None for an untrained backbone (smoke runs only), or STAND_IN for
+    stand_in_base_model (a pipeline check in seconds).
     """
     import socket
 
+    if weights == STAND_IN:
+        return stand_in_base_model()
     if weights not in ("imagenet", None) and not os.path.isfile(weights):
         raise InputError(f"weights file not found: {weights}")
     if weights is None:  # the same random backbone every run (and so its cached bottlenecks)
@@ -477,6 +484,25 @@ def create_base_model(weights="imagenet"):
     if weights is None:
         warn("untrained Inception-v3 backbone (--weights none): its features are random, so "
              "the classifier's accuracy will be near chance (about 33%). Smoke run only.")
+    return model
+
+
+def stand_in_base_model():
+    """A small untrained CNN with Inception-v3's interface where the scripts rely on it: a
+    299 x 299 x 3 input, a last convolution "mixed10" of 8 x 8 x 2048 (detect.py's K x K
+    regions, layers[-2]) and its average pooling last (the 2048-vector bottleneck). It checks
+    that retrain.py, classify.py and detect.py work together in seconds rather than minutes;
+    its features are random (accuracy near chance)."""
+    keras.utils.set_random_seed(0)  # the same stand-in every run (and so its cached bottlenecks)
+    layers = keras.layers
+    images = keras.Input(shape=IMG_SHAPE)
+    x = layers.Conv2D(8, 3, strides=4, activation="tanh")(images)                # 299 -> 75
+    x = layers.Conv2D(16, 3, strides=3, activation="tanh")(x)                    # 75 -> 25
+    x = layers.Conv2D(2048, 3, strides=3, activation="tanh", name="mixed10")(x)  # 25 -> 8
+    model = keras.Model(images, layers.GlobalAveragePooling2D(name="avg_pool")(x),
+                        name="stand_in_inception_v3")
+    warn("stand-in backbone (--weights stand-in): a small random CNN with Inception-v3's "
+         "interface; results near chance. A check that the scripts work together, not a result.")
     return model
 
 
@@ -760,9 +786,9 @@ def save_full_model(model, weights, image_dir, steps, log_dir="retrain_logs", pa
     model.save(path)
     with open(info_path, "w") as f:
         json.dump({"weights": "none" if weights is None else weights,
-                   "untrained_backbone": weights is None,
+                   "untrained_backbone": weights in (None, STAND_IN),
                    "image_dir": os.path.abspath(image_dir), "steps": steps}, f, indent=1)
-    if weights is None:
+    if weights in (None, STAND_IN):
         warn("model retrained on an untrained backbone: expect accuracy near chance")
     print(f"Saved the full model to {os.path.abspath(path)}; TensorBoard logs in "
           f"{os.path.abspath(log_dir)}")

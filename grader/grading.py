@@ -14,7 +14,7 @@ from grader.layout import REPO_ROOT
 from grader.results import merge, problem_of as _problem_of
 from grader.sandbox import accounts, limits, shield, userfiles
 from grader.intake import SubmissionError, discover
-from grader.runner import run_problem
+from grader.runner import run_problems
 from grader.setup_checks import SetupError, check_setup, check_user, student_user
 from grader.testlist import build_manifest
 
@@ -105,18 +105,14 @@ def grade(submission, problems=(1, 2, 3), opts=None, manifest=None, work_root=No
         except SubmissionError as exc:
             results["notes"] = [f"the submission could not be read: {exc}; every part gets zero"]
             kit = None
-        for problem in problems:
-            mine = [t for t in tests if _problem_of(t) == problem]
-            if kit is None:
+        if kit is None:
+            for problem in problems:
                 runs[problem] = {"status": "not graded", "results": {
-                    t["nodeid"]: {"outcome": "failed", "message": results["notes"][0]} for t in mine}}
-            elif time.monotonic() >= deadline:
-                runs[problem] = {"status": "time limit", "results": {
-                    t["nodeid"]: {"outcome": "failed", "message":
-                                  f"the whole grading's time limit ({opts.total:.0f} s) was reached "
-                                  f"before Problem {problem} ran"} for t in mine}}
-            else:
-                runs[problem] = run_problem(problem, kit, work, mine, opts, deadline, user, sweep)
+                    t["nodeid"]: {"outcome": "failed", "message": results["notes"][0]}
+                    for t in tests if _problem_of(t) == problem}}
+        else:
+            runs = run_problems(problems, kit, work, tests, opts, deadline, user, sweep)
+        for problem in problems:
             results["problems"][str(problem)] = {
                 k: (_scrub(v, work) if isinstance(v, str) else v)
                 for k, v in runs[problem].items() if k not in ("results", "notes")}

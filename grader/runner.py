@@ -1,6 +1,6 @@
-"""One problem's graded tests in a child pytest process: its environment and limits, the watchdog
-that follows its events and stops it at a time limit, and the restart without the test that
-killed it."""
+"""The graded tests of a grading in one child pytest process: its environment and limits, the
+watchdog that follows its events and stops it at a time limit (per test, per problem, for the
+whole grading), and the restart without the test that killed it."""
 from __future__ import annotations
 
 import json
@@ -19,7 +19,7 @@ from grader.sandbox import accounts, limits, userfiles
 from grader.layout import SELECT
 
 
-MAX_ATTEMPTS = 4                 # runs of one problem's tests (1 + restarts after a kill)
+MAX_ATTEMPTS = 4                 # runs per problem graded (1 + restarts after a kill)
 
 
 def read_events(path: Path, offset: int = 0) -> tuple[list[dict], int]:
@@ -86,40 +86,45 @@ def _combine(reports: list[dict]) -> tuple[str, str]:
     return outcome or "failed", message
 
 
-def _watch(proc, events_path: Path, watch: dict, clock: "_ProblemClock", opts, problem) -> tuple | None:
+def _watch(proc, events_path: Path, watch: dict, clocks: "_Clocks", opts) -> tuple | None:
     """Follow the child's events until it ends or a time limit passes (then kill it).
 
-    Returns None when the child ended by itself, else (kind, reason) with kind "test" (one
-    test ran past the per-test limit) or "problem" (the problem's or the whole grading's limit).
-    Limits follow limits.exceeded: CPU time, with a wall cap.
+    Returns None when the child ended by itself, else (kind, reason, problem) with kind "test"
+    (one test ran past the per-test limit), "problem" (the current problem's limit) or "total"
+    (the whole grading's). Limits follow limits.exceeded: CPU time, with a wall cap.
     """
     offset, test_wall0, test_cpu0 = 0, None, None
     costs = watch["costs"]
-    costs.begin(proc.pid)
+    costs.begin(proc.pid, clocks.current)
     while True:
         rc = proc.poll()
         new, offset = read_events(events_path, offset)
         for e in new:
             if e["event"] == "start":
-                watch["current"], test_wall0, test_cpu0 = e["nodeid"], time.monotonic(), clock.cpu()
-                costs.now_in(e["nodeid"])
+                watch["current"] = e["nodeid"]
+                costs.now_in(e["nodeid"], clocks.enter(e["nodeid"]))
+                test_wall0, test_cpu0 = time.monotonic(), costs.cpu
             elif e["event"] == "report":
                 watch["reports"].setdefault(e["nodeid"], []).append(e)
                 if e["when"] == "teardown":
                     watch["current"] = None
-                    costs.now_in("between and after tests")
+                    costs.now_in("between and after tests", clocks.current)
             elif e["event"] == "finished":
                 watch["finished"], watch["memory"] = True, e.get("memory_mib", {})
                 watch["notes"] += [n for n in e.get("notes") or () if isinstance(n, str) and n not in watch["notes"]]
         costs.sample()
         if rc is not None:
             return None
-        stop = None
-        if clock.over_problem():
-            stop = ("problem", f"Problem {problem}'s grading was stopped at its time limit ({clock.limit:.0f} s)")
-        elif watch["current"] is not None and clock.over(test_wall0, test_cpu0, opts.per_test):
+        problem, stop = clocks.current, None
+        if time.monotonic() >= clocks.hard:
+            stop = ("total", f"the whole grading's time limit ({opts.total:.0f} s) was reached", problem)
+        elif clocks.over_problem(costs.cpu):
+            stop = ("problem", f"Problem {problem}'s grading was stopped at its time limit "
+                    f"({opts.per_problem:.0f} s)", problem)
+        elif watch["current"] is not None and limits.exceeded(
+                time.monotonic() - test_wall0, lambda: _used(costs.cpu, test_cpu0), opts.per_test):
             stop = ("test", f"this test did not finish in {opts.per_test:.0f} s and was stopped "
-                    "(an endless loop, or far too slow)")
+                    "(an endless loop, or far too slow)", problem)
         if stop:
             _kill_group(proc)
             proc.wait()
@@ -127,28 +132,37 @@ def _watch(proc, events_path: Path, watch: dict, clock: "_ProblemClock", opts, p
         time.sleep(0.2)
 
 
+def _used(now, then):
+    return None if now is None or then is None else now - then
+
+
 class Costs:
-    """Where a problem's grading time goes, for the cost table (dev/bench/bench_phases.py): wall
-    and CPU seconds of each phase (start-up to the first test, each test, between and after
+    """Where the grading time goes, for the cost table (dev/bench/bench_phases.py): wall and CPU
+    seconds of each problem's phases (start-up to the first test, each test, between and after
     tests), the CPU of every process of the grading (the test process, its workers, the scripts
     it runs) and of the test process alone (the trusted side). Sampled at each look of the
-    watchdog (a /proc scan, about 1 ms): a process that lives less than one look is missed."""
+    watchdog (a /proc scan, about 1 ms): a process that lives less than one look is missed.
+    `cpu` is the latest sample of the whole tree: the time limits read it too."""
 
     def __init__(self, tag: str):
-        self.tree, self.spent, self.phase, self.pid, self.last = limits.TaggedCPU(tag), {}, "start-up", None, None
+        self.tree, self.spent, self.pid, self.last = limits.TaggedCPU(tag), {}, None, None
+        self.phase, self.problem = "start-up", 0
+        self.cpu = self.tree.total()
 
-    def begin(self, pid: int) -> None:
-        self.pid, self.phase, self.last = pid, "start-up", None
+    def begin(self, pid: int, problem: int) -> None:
+        self.pid, self.phase, self.problem, self.last = pid, "start-up", problem, None
         self.sample()
 
-    def now_in(self, phase: str) -> None:
+    def now_in(self, phase: str, problem: int) -> None:
         self.sample()
-        self.phase = phase
+        self.phase, self.problem = phase, problem
 
     def sample(self) -> None:
-        now = (time.monotonic(), self.tree.total(), limits.cpu_seconds(self.pid))
+        self.cpu = self.tree.total()
+        now = (time.monotonic(), self.cpu, limits.cpu_seconds(self.pid))
         if self.last is not None:
-            row = self.spent.setdefault(self.phase, {"wall": 0.0, "cpu": 0.0, "trusted_cpu": 0.0})
+            rows = self.spent.setdefault(self.problem, {})
+            row = rows.setdefault(self.phase, {"wall": 0.0, "cpu": 0.0, "trusted_cpu": 0.0})
             for key, a, b in zip(("wall", "cpu", "trusted_cpu"), now, self.last):
                 # an ended test process reads None: keep what it had
                 row[key] = round(row[key] + max(0.0, a - b), 3) if a is not None and b is not None else row[key]
@@ -156,62 +170,75 @@ class Costs:
             self.last = now
 
 
-class _ProblemClock:
-    """Time charged to one problem's grading and to its current test: CPU time of the grading
-    process and its workers, by limits.exceeded's rule; the whole grading's deadline is a hard
-    wall limit."""
+class _Clocks:
+    """The time charged to each problem: from its first test on (the first problem from the
+    start), the CPU time of the grading process and its workers, by limits.exceeded's rule; the
+    whole grading's deadline is a hard wall limit."""
 
-    def __init__(self, tag: str, limit: float, hard_deadline: float):
-        self.tree, self.limit, self.hard = limits.TaggedCPU(tag), limit, hard_deadline
-        self.wall0, self.cpu0 = time.monotonic(), self.tree.total()
-        self._cpu, self._at = self.cpu0, 0.0
+    def __init__(self, problem_of: dict, limit: float, hard_deadline: float):
+        self.problem_of, self.limit, self.hard = problem_of, limit, hard_deadline
+        self.started: dict[int, tuple[float, float | None]] = {}
+        self.current = 0
 
-    def cpu(self) -> float | None:
-        if time.monotonic() - self._at >= 2.0:  # a /proc scan every 2 s is plenty
-            self._cpu, self._at = self.tree.total(), time.monotonic()
-        return self._cpu
+    def enter(self, nodeid: str, cpu: float | None = None) -> int:
+        """The problem of `nodeid` is now the one running (its clock starts on its first entry)."""
+        self.current = self.problem_of.get(nodeid, self.current)
+        if self.current not in self.started:
+            self.started[self.current] = (time.monotonic(), cpu)
+        return self.current
 
-    def over(self, wall0: float, cpu0: float | None, limit: float) -> bool:
-        def used():
-            now = self.cpu()
-            return None if now is None or cpu0 is None else now - cpu0
-        return limits.exceeded(time.monotonic() - wall0, used, limit)
-
-    def over_problem(self) -> bool:
-        return time.monotonic() >= self.hard or self.over(self.wall0, self.cpu0, self.limit)
+    def over_problem(self, cpu: float | None) -> bool:
+        wall0, cpu0 = self.started.get(self.current, (time.monotonic(), cpu))
+        if cpu0 is None:  # the first sample after the clock started
+            self.started[self.current] = (wall0, cpu)
+            cpu0 = cpu
+        return limits.exceeded(time.monotonic() - wall0, lambda: _used(cpu, cpu0), self.limit)
 
     def left(self) -> float:
-        """Seconds the problem may still run, as far as the hard limits go."""
-        return max(0.0, min(self.hard, self.wall0 + limits.WALL_FACTOR * self.limit) - time.monotonic())
+        """Seconds the run may still go on, as far as the hard limits go."""
+        return max(0.0, self.hard - time.monotonic())
 
 
-def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, deadline: float,
-                user=None, sweep=None) -> dict:
-    """Run one problem's graded tests in a child process (restarted after a kill). opts: a
-    grading.Options; user: the student user the workers run as (None: this user); sweep: the
-    folders that user may write in, cleared after each run."""
+def run_problems(problems, kit: Path, work: Path, tests: list[dict], opts, deadline: float,
+                 user=None, sweep=None) -> dict[int, dict]:
+    """Run the graded tests of `problems` in one child pytest process (one interpreter start,
+    one worker zygote for the whole grading), restarted without a test that a time limit
+    stopped. Returns one run record per problem. opts: a grading.Options; user: the student
+    user the workers run as (None: this user); sweep: the folders that user may write in,
+    cleared after each run."""
+    from grader.results import problem_of as _problem_of
+    problem_of = {t["nodeid"]: _problem_of(t) for t in tests}
     pending = [t["nodeid"] for t in tests]
     done: dict[str, dict] = {}
-    started = time.monotonic()
-    status, attempts, outputs, memory, notes = "graded", 0, [], {}, []
+    state = {p: {"status": "graded", "attempts": 0} for p in problems}
+    outputs, memory, notes = [], {}, []
     # Worker folders live outside the (root-only) work folder, so the worker user can reach them.
-    sandbox_base = Path(tempfile.mkdtemp(prefix=f"grade-sandbox-p{problem}-"))
+    sandbox_base = Path(tempfile.mkdtemp(prefix="grade-sandbox-"))
     tag = sandbox_base.name.rsplit("-", 1)[-1] + os.urandom(4).hex()
     userfiles.own_group(sandbox_base, user)  # passable by this grading's student user only
     # The test process's temporary folder (pytest's tmp_path: a script's kit copy) lies outside
     # the work folder, so that lending its parents to a script's user never opens the work folder.
-    scratch = Path(tempfile.mkdtemp(prefix=f"grade-tmp-p{problem}-"))
-    clock = _ProblemClock(tag, opts.per_problem, deadline)
+    scratch = Path(tempfile.mkdtemp(prefix="grade-tmp-"))
+    clocks = _Clocks(problem_of, opts.per_problem, deadline)
     costs = Costs(tag)
-    limit = opts.per_problem
+    attempts, max_attempts = 0, 1 + (MAX_ATTEMPTS - 1) * max(1, len(problems))
+
+    def fail(nodeids, message):
+        for nodeid in nodeids:
+            done.setdefault(nodeid, {"outcome": "failed", "message": message})
+
     while pending:
         attempts += 1
-        run_dir = work / f"p{problem}-run{attempts}"
+        for p in {problem_of[n] for n in pending}:
+            state[p]["attempts"] += 1
+        clocks.enter(pending[0], costs.cpu)
+        run_dir = work / f"run{attempts}"
         run_dir.mkdir()
         home = run_dir / "home"
         home.mkdir()
         events_path, results_path = run_dir / "events.jsonl", run_dir / "results.json"
-        args = pending if attempts > 1 or opts.only else [f"tests/problem_{problem}", "-m", SELECT]
+        args = pending if attempts > 1 or opts.only else [
+            *(f"tests/problem_{p}" for p in problems), "-m", SELECT]
         cmd = [sys.executable, "-m", "pytest", *args, "-q", "--color=no", "-p", "grader.events",
                "--continue-on-collection-errors",
                # pytest-timeout's wall limit must not come before the watchdog's, which counts CPU
@@ -245,16 +272,18 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
             proc = subprocess.Popen(cmd, cwd=REPO_ROOT, env=env,
                                     stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                     stderr=subprocess.STDOUT, start_new_session=True,
-                                    preexec_fn=limits.preexec(clock.left() * (os.cpu_count() or 1) + 60, None,
+                                    preexec_fn=limits.preexec(clocks.left() * (os.cpu_count() or 1) + 60, None,
                                                               opts.memory_gb, opts.file_size_mb))
         except OSError as exc:               # the grader's machine, not the submission
-            status, reason = "crashed", f"Problem {problem}'s tests could not be started ({exc})"
+            for p in state:
+                state[p]["status"] = "crashed"
+            fail(pending, f"the grading's tests could not be started ({exc})")
             break
         output = CappedReader(proc.stdout, opts.output_kb * 1024, opts.output_kb * 1024)
         watch = {"reports": {}, "current": None, "finished": False, "memory": {}, "notes": notes,
                  "costs": costs}
         try:
-            stop = _watch(proc, events_path, watch, clock, opts, problem)
+            stop = _watch(proc, events_path, watch, clocks, opts)
         except BaseException:                  # Ctrl+C, SIGTERM: never leave the child running
             _kill_group(proc)
             raise
@@ -271,12 +300,12 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
         if forged:
             # The harness's file disagrees with what pytest reported test by test: the code
             # under test rewrote it (an atexit handler, say). Nothing of this run counts.
-            for nodeid in pending:
-                done[nodeid] = {"outcome": "failed", "message":
-                                f"Problem {problem}: the results of this run were changed by the code "
-                                "under test (they disagree with pytest's own reports); its tests score zero."}
-            status, reason, pending = "results tampered with", "", []
+            fail(pending, "the results of this run were changed by the code under test (they "
+                          "disagree with pytest's own reports); its tests score zero.")
+            for p in {problem_of[n] for n in pending}:
+                state[p]["status"] = "results tampered with"
             outputs.append(f"tampered results for: {forged[:5]}")
+            pending = []
             break
         for nodeid in list(pending):
             if nodeid in harness:
@@ -290,29 +319,39 @@ def run_problem(problem: int, kit: Path, work: Path, tests: list[dict], opts, de
         culprit = current if current in pending and current not in done else None
         if culprit:
             why = stop[1] if stop else limits.describe_exit(proc.returncode, "the grading process")
-            done[culprit] = {"outcome": "failed", "message": f"Problem {problem}: {why}."}
+            done[culprit] = {"outcome": "failed", "message": f"Problem {problem_of[culprit]}: {why}."}
         progress = [n for n in pending if n in done]
         pending = [n for n in pending if n not in done]
-        if stop and stop[0] == "problem":
-            status = "time limit"
-            reason = stop[1] + ": this test did not run."
+        if stop and stop[0] == "total":
+            fail(pending, stop[1] + ": this test did not run.")
+            for p in {problem_of[n] for n in pending} | {stop[2]}:
+                state[p]["status"] = "time limit"
+            pending = []
             break
-        if pending and (not progress or attempts >= MAX_ATTEMPTS):
-            status = "crashed"
-            reason = (f"Problem {problem}'s grading process stopped (exit status {proc.returncode}) "
-                      "before this test ran.")
+        if stop and stop[0] == "problem":  # that problem's other tests fail; the others go on
+            state[stop[2]]["status"] = "time limit"
+            fail([n for n in pending if problem_of[n] == stop[2]], stop[1] + ": this test did not run.")
+            pending = [n for n in pending if problem_of[n] != stop[2]]
+            continue
+        if pending and (not progress or attempts >= max_attempts):
+            for p in {problem_of[n] for n in pending}:
+                state[p]["status"] = "crashed"
+                fail([n for n in pending if problem_of[n] == p],
+                     f"Problem {p}'s grading process stopped (exit status {proc.returncode}) "
+                     "before this test ran.")
+            pending = []
             break
-        if pending and clock.over_problem():
-            status, reason = "time limit", f"Problem {problem}'s time limit ({limit:.0f} s) was reached before this test ran."
-            break
-        if culprit and status == "graded":
-            status = "graded after a restart"
-    else:
-        reason = ""
-    for nodeid in pending:
-        done[nodeid] = {"outcome": "failed", "message": reason}
+        if culprit and state[problem_of[culprit]]["status"] == "graded":
+            state[problem_of[culprit]]["status"] = "graded after a restart"
     shutil.rmtree(sandbox_base, ignore_errors=True)
     shutil.rmtree(scratch, ignore_errors=True)
-    return {"status": status, "seconds": round(time.monotonic() - started, 1), "attempts": attempts,
-            "memory_mib": memory, "output_tail": "\n".join(outputs)[-20000:], "results": done,
-            "notes": notes, "costs": costs.spent}
+    runs = {}
+    tail = "\n".join(outputs)[-20000:]
+    for i, p in enumerate(problems):
+        spent = costs.spent.get(p, {})
+        runs[p] = {"status": state[p]["status"], "attempts": state[p]["attempts"],
+                   "seconds": round(sum(row["wall"] for row in spent.values()), 1),
+                   "memory_mib": memory, "output_tail": tail,
+                   "results": {n: r for n, r in done.items() if problem_of.get(n) == p},
+                   "notes": notes if i == 0 else [], "costs": spent}
+    return runs

@@ -143,19 +143,30 @@ class TaggedCPU:
     def __init__(self, tag: str):
         self.needle = f"KIT_SANDBOX_TAG={tag}".encode()
         self.seen: dict[tuple[int, str], float] = {}
+        self.others: set[tuple[int, str]] = set()  # processes without the tag, by (pid, start)
 
     def total(self) -> float | None:
-        """The CPU seconds, or None where processes cannot be read (no /proc: macOS)."""
+        """The CPU seconds, or None where processes cannot be read (no /proc: macOS). A process's
+        environment (a read of its memory) is read once; its stat at every call."""
         try:
-            entries = [e for e in Path("/proc").iterdir() if e.name.isdigit()]
+            entries = [e for e in os.listdir("/proc") if e.isdigit()]
         except OSError:
             return None
-        for entry in entries:
+        for pid in entries:
             try:
-                if self.needle not in (entry / "environ").read_bytes():
+                used, started = _stat(pid)
+                key = (int(pid), started)  # pids are reused: a process is its pid and start time
+                if key in self.others:
                     continue
-                used, started = _stat(entry.name)
-                self.seen[(int(entry.name), started)] = used  # (pid, start time): pids are reused
+                if key not in self.seen:
+                    try:
+                        tagged = self.needle in Path(f"/proc/{pid}/environ").read_bytes()
+                    except OSError:  # gone, or another user's: not one of ours
+                        tagged = False
+                    if not tagged:
+                        self.others.add(key)
+                        continue
+                self.seen[key] = used
             except (OSError, IndexError, ValueError):
                 pass
         return sum(self.seen.values())

@@ -169,13 +169,19 @@ class _Zygote:
     def alive(self) -> bool:
         return self.proc.poll() is None
 
-    def fork(self, home: Path, fds, cpu_s: float) -> int:
+    def fork(self, home: Path, fds, cpu_s: float, op: str = "fork", env: dict | None = None,
+             keep=None, rules: str | None = None) -> int:
+        """A child of the zygote as the student user, in `home` (its working folder): a worker
+        serving the pipes `fds` (op "fork"), or the script that the rules file names, with `fds`
+        its stdout and stderr (op "script"). Returns its pid."""
         import json
         import socket
-        msg = {"op": "fork", "home": str(home), "env": limits.env(home), "cpu_s": int(cpu_s)}
+        msg = {"op": op, "home": str(home), "env": env or limits.env(home), "cpu_s": int(cpu_s)}
+        if rules is not None:
+            msg["rules"] = rules
         if self.user is not None:
             msg.update(uid=self.user.pw_uid, gid=self.user.pw_gid, nproc=limits.PROCESSES,
-                       keep=shield.keep_paths(root()))
+                       keep=keep if keep is not None else shield.keep_paths(root()))
             if msg["keep"] is None:
                 del msg["keep"]
         socket.send_fds(self.ctl, [json.dumps(msg).encode()], list(fds))
@@ -207,6 +213,33 @@ def zygote() -> _Zygote:
             _ZYGOTE.pop().kill()
         _ZYGOTE.append(_Zygote())
     return _ZYGOTE[0]
+
+
+class ForkedScript:
+    """A script run forked from the zygote, seen as subprocess.Popen is (poll, wait, returncode,
+    pid): its exit status comes from the zygote, its parent."""
+
+    def __init__(self, zygote: "_Zygote", pid: int):
+        self.zygote, self.pid, self.returncode = zygote, pid, None
+
+    def poll(self):
+        if self.returncode is None and not _running(self.pid):
+            code = self.zygote.exit_code(self.pid)
+            self.returncode = -9 if code is None else code
+        return self.returncode
+
+    def wait(self):
+        while self.poll() is None:
+            time.sleep(0.05)
+        return self.returncode
+
+
+def _running(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state not in ("Z", "X")
 
 
 class WorkerProcess:
@@ -267,11 +300,7 @@ class WorkerProcess:
     def alive(self) -> bool:
         if self.popen is not None:
             return self.popen.poll() is None
-        try:
-            state = Path(f"/proc/{self.pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-        except (OSError, IndexError):
-            return False
-        return state not in ("Z", "X")
+        return _running(self.pid)
 
     def read(self, clock: "limits.Clock", limit: int = codec.MAX_FRAME) -> bytes:
         """One frame from the worker, or raise TimeoutError (the clock expired) / EOFError."""

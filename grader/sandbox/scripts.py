@@ -17,7 +17,7 @@ import pytest
 
 from grader import loading
 from grader.pipes import CappedReader
-from grader.sandbox import accounts, client, limits, shield, userfiles
+from grader.sandbox import accounts, client, limits, processes, shield, userfiles
 
 OUTPUT_LIMIT = 1 << 20  # bytes of a script's stdout / stderr kept
 
@@ -104,12 +104,26 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
     os.chmod(rules, 0o644)
     env = limits.env(home)
     env["PYTHONUNBUFFERED"] = "1"
-    proc = subprocess.Popen(client.runtime_command("--script", str(rules)), cwd=cwd, env=env,
-                            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            start_new_session=True,
-                            preexec_fn=limits.preexec(timeout * (os.cpu_count() or 1) + 60, user,
-                                                     keep=shield.keep_paths(client.root(), *roots, cwd)))
-    out, err = CappedReader(proc.stdout, OUTPUT_LIMIT), CappedReader(proc.stderr, OUTPUT_LIMIT)
+    keep = shield.keep_paths(client.root(), *roots, cwd)
+    cpu_s = timeout * (os.cpu_count() or 1) + 60
+    if client.MODE == "fork":
+        # Forked from the zygote, which imported TensorFlow once: a script run saves that import.
+        zygote = processes.zygote()
+        r_out, w_out = os.pipe()
+        r_err, w_err = os.pipe()
+        try:
+            pid = zygote.fork(cwd, (w_out, w_err), cpu_s, op="script", env=env, keep=keep, rules=str(rules))
+        finally:
+            os.close(w_out)
+            os.close(w_err)
+        proc = processes.ForkedScript(zygote, pid)
+        stdout_pipe, stderr_pipe = os.fdopen(r_out, "rb"), os.fdopen(r_err, "rb")
+    else:
+        proc = subprocess.Popen(client.runtime_command("--script", str(rules)), cwd=cwd, env=env,
+                                stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                start_new_session=True, preexec_fn=limits.preexec(cpu_s, user, keep=keep))
+        stdout_pipe, stderr_pipe = proc.stdout, proc.stderr
+    out, err = CappedReader(stdout_pipe, OUTPUT_LIMIT), CappedReader(stderr_pipe, OUTPUT_LIMIT)
     clock = limits.Clock(proc.pid, timeout)  # CPU time, at most the wall time: load does not count
     try:
         while proc.poll() is None and not clock.expired():

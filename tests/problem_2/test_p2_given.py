@@ -769,3 +769,29 @@ def test_base_model_summary_goes_to_a_file_and_a_short_form_is_printed(tmp_path,
     assert "last_pooling" in printed and "block39" in printed and "block0 " not in printed
     assert f"{model.count_params():,}" in printed and "base_model_summary.txt" in printed
     assert len(printed.splitlines()) < 25
+
+
+# ---- the stand-in backbone (--weights stand-in) ----------------------------------------------
+
+def test_stand_in_backbone_has_the_interface_the_scripts_rely_on(tmp_path, monkeypatch, capsys):
+    """A 299 x 299 x 3 input, layers[-2] "mixed10" of 8 x 8 x 2048 (detect.py's regions), the
+    2048-vector last; the same network every run; retrain.py passes the name through."""
+    base = utils.create_base_model(utils.STAND_IN)
+    assert "stand-in backbone" in capsys.readouterr().err
+    assert tuple(base.input.shape) == (None, 299, 299, 3)
+    assert tuple(base.output.shape) == (None, 2048)
+    assert base.layers[-2].name == "mixed10" and tuple(base.layers[-2].output.shape) == (None, 8, 8, 2048)
+    x = np.random.default_rng(0).uniform(-1, 1, (2, 299, 299, 3)).astype(np.float32)
+    import keras
+    conv = np.asarray(keras.Model(base.input, base.layers[-2].output)(x))
+    np.testing.assert_allclose(np.asarray(base(x)), conv.mean(axis=(1, 2)), rtol=1e-4, atol=1e-5)
+    again = utils.create_base_model(utils.STAND_IN)
+    np.testing.assert_array_equal(np.asarray(again(x)), np.asarray(base(x)))
+
+    make_class_folders(tmp_path / "train", per_class=(1, 1, 1), size=(40, 56))
+    retrain = load(2, "retrain")
+    seen = []
+    monkeypatch.setattr(retrain, "retrain", lambda image_dir, weights, steps: seen.append(weights))
+    monkeypatch.chdir(tmp_path)
+    retrain.main(["--image_dir", "train", "--weights", "stand-in"])
+    assert seen == [utils.STAND_IN], "--weights stand-in reaches create_base_model as its name, not a path"

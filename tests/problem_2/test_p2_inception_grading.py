@@ -235,13 +235,20 @@ def test_end_to_end_commands_on_the_course_images(tmp_path):
 
     def run(args, timeout=180):
         result = run_script(work, args, timeout=timeout)
+        if result.returncode != 0 and "stand-in" in args and "not found: stand-in" in result.stderr:
+            # a retrain.py from before --weights stand-in: the untrained Inception-v3 (slower)
+            args = [a if a != "stand-in" else "none" for a in args]
+            result = run_script(work, args, timeout=timeout)
         if result.returncode != 0:
             pytest.fail(f"Problem 2 (iv): `python {' '.join(map(str, args))}` failed "
                         f"({result.returncode}):\n{(result.stdout + result.stderr)[-3000:]}",
                         pytrace=False)
         return result.stdout + result.stderr
 
-    out = run(["retrain.py", "--image_dir", "datasets/train", "--weights", "none", "--steps", "20"])
+    # The stand-in backbone (Inception-v3's interface: 8 x 8 x 2048 "mixed10", a 2048-vector)
+    # makes this a check that the scripts work together, in seconds; the parts' own tests run
+    # the real Inception-v3 where its shapes matter.
+    out = run(["retrain.py", "--image_dir", "datasets/train", "--weights", "stand-in", "--steps", "20"])
     assert "near chance" in out, "an untrained backbone must say accuracy will be near chance"
     for run_dir in ("train", "graph"):
         assert list((work / "retrain_logs" / run_dir).glob("events.out.tfevents.*")), run_dir

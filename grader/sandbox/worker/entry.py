@@ -90,31 +90,68 @@ def zygote_main(ctl_fd: int) -> None:
         if pid == 0:
             try:
                 ctl.close()
-                os.setsid()  # a session of its own: killpg stops it and all it may start
-                if request.get("keep") is not None:
-                    walls.private_temp(request["keep"])  # as root: empty temp folders of its own
-                os.environ.update(request["env"])
-                import tempfile
-                tempfile.tempdir = None  # the zygote's was cached at import: take this TMPDIR
-                os.chdir(request["home"])
-                import resource
-                cpu = int(request.get("cpu_s", 0))
-                if cpu:
-                    resource.setrlimit(resource.RLIMIT_CPU, (cpu, cpu))
-                if request.get("uid") is not None:  # the zygote is root's: the worker switches
-                    resource.setrlimit(resource.RLIMIT_NPROC, (int(request["nproc"]),) * 2)
-                    os.setgroups([])
-                    os.setgid(int(request["gid"]))
-                    os.setuid(int(request["uid"]))
-                    if os.getuid() != int(request["uid"]) or os.geteuid() == 0:
-                        os._exit(70)
+                _become(request)
             except BaseException:
                 os._exit(70)  # never run submission code as anyone else
+            if request["op"] == "script":
+                _script_child(request["rules"], fds)
             runtime.serve(fds[0], fds[1])
             os._exit(0)
         for fd in fds:
             os.close(fd)
         ctl.sendall(json.dumps({"pid": pid}).encode() + b"\n")
+
+
+def _become(request: dict) -> None:
+    """In a forked child of the zygote: a session of its own, private temporary folders, the
+    request's environment, folder and limits, then the student user (raises when it cannot)."""
+    os.setsid()  # a session of its own: killpg stops it and all it may start
+    if request.get("keep") is not None:
+        walls.private_temp(request["keep"])  # as root: empty temp folders of its own
+    os.environ.update(request["env"])
+    import tempfile
+    tempfile.tempdir = None  # the zygote's was cached at import: take this TMPDIR
+    os.chdir(request["home"])
+    import resource
+    cpu = int(request.get("cpu_s", 0))
+    if cpu:
+        resource.setrlimit(resource.RLIMIT_CPU, (cpu, cpu))
+    if request.get("uid") is not None:  # the zygote is root's: the child switches
+        resource.setrlimit(resource.RLIMIT_NPROC, (int(request["nproc"]),) * 2)
+        os.setgroups([])
+        os.setgid(int(request["gid"]))
+        os.setuid(int(request["uid"]))
+        if os.getuid() != int(request["uid"]) or os.geteuid() == 0:
+            raise PermissionError("the switch to the student user failed")
+
+
+def _script_child(rules: str, fds) -> None:
+    """A script run forked from the zygote (its libraries already imported): stdout and stderr
+    are the two pipes the trusted side passed; it ends as `python SCRIPT` would."""
+    import atexit
+    import traceback
+    null = os.open(os.devnull, os.O_RDONLY)
+    os.dup2(null, 0)
+    os.dup2(fds[0], 1)
+    os.dup2(fds[1], 2)
+    for fd in (null, *fds):
+        os.close(fd)
+    code = 0
+    try:
+        run_script_main([rules])
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else 0 if exc.code is None else 1
+        if not isinstance(exc.code, int) and exc.code is not None:
+            print(exc.code, file=sys.stderr)
+    except BaseException:  # noqa: BLE001 (as the interpreter does: the traceback, status 1)
+        traceback.print_exc()
+        code = 1
+    try:
+        atexit._run_exitfuncs()
+        sys.stdout.flush()
+        sys.stderr.flush()
+    finally:
+        os._exit(code & 0xFF)
 
 
 def main(argv: list[str]) -> None:
