@@ -3,8 +3,9 @@
     python dev/bench/bench_phases.py [-p 1,2,3] [--rounds 1] [--gradescope]
 
 Grades the reference (in the kit's layout) with `python -m grader grade` and prints, per problem
-and for the whole submission, wall and CPU seconds split by phase: each problem's start-up
-(the pytest process, its imports and collection, up to its first test), each part's tests,
+and for the whole submission, wall and CPU seconds split by phase: the start-up (the one
+pytest process of a grading, its imports and collection, up to its first test; charged to the
+first problem), each part's tests,
 each end-to-end check, and the ending; CPU both of everything (the test process and its
 workers) and of the trusted test process alone (its own reference work: stand-in networks,
 HOG, trusted episodes). Beside it, measured in the same run: a bare

@@ -441,6 +441,32 @@ def test_a_hang_and_an_exit_fail_only_their_own_tests(tmp_path):
     assert data["problems"]["1"]["attempts"] == 1, "the workers take the hits, not the test process"
 
 
+def test_a_problem_at_its_time_limit_stops_alone(tmp_path):
+    """All problems run in one test process: a hang that uses up Problem 1's time fails
+    Problem 1's remaining tests saying so, and Problem 3's tests still run (a fresh process)."""
+    if not (kit.datasets_dir() / "P1_pedestrians").exists():
+        pytest.skip(f"the course data is not at {kit.datasets_dir()}")
+    for folder in ("Problem_1", "Problem_3"):
+        (tmp_path / "sub" / folder).mkdir(parents=True)
+    (tmp_path / "sub" / "Problem_1" / "svm_tf.py").write_text(with_region("inner_circle_phi", "while True:\n    pass"))
+    shutil.copy(REPO / "Problem_3" / "A2C.py", tmp_path / "sub" / "Problem_3" / "A2C.py")
+    out = tmp_path / "r.json"
+    proc = subprocess.run([sys.executable, "-m", "grader", "grade", str(tmp_path / "sub"), "-o", str(out),
+                           "-p", "1,3", "--only", f"{ONLY} or test_critic_value_network_and_td_error_shapes",
+                           "--time-limit-per-problem", "25", "--time-limit-per-part", "200"],
+                          capture_output=True, text=True, timeout=400, env=_env(), cwd=REPO)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    data = json.loads(out.read_text())
+    by_name = {t["name"].split("::")[-1]: t for t in data["tests"]}
+    hung = by_name["test_basis_function_makes_data_separable[inner_circle-inner_circle_phi]"]
+    assert hung["outcome"] == "failed" and "Problem 1's grading was stopped at its time limit" in hung["message"], hung
+    assert data["problems"]["1"]["status"] == "time limit", data["problems"]["1"]
+    assert by_name["test_call_shapes_and_labels"]["outcome"] == "passed"
+    critic = by_name["test_critic_value_network_and_td_error_shapes"]
+    assert critic["outcome"] == "passed", critic
+    assert data["problems"]["3"]["status"] == "graded", data["problems"]["3"]
+
+
 FORGE_AT_EXIT = '''
 import atexit as _atexit, json as _json, sys as _sys
 

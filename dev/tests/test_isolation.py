@@ -415,3 +415,57 @@ def test_probes_come_from_the_table_sealed_before_any_submission_code(fresh):
     assert w.call(probes.identity, 4) == 4
     assert w.call(probes.uses_numpy, [1, 2]) == 3.0
     assert w.call(probes.identity, "again") == "again"
+
+
+SCRIPT_ATTACKS = '''
+import os, sys
+parent = os.getppid()
+def attempt(label, do):
+    try:
+        do()
+        print(label, "REACHED")
+    except BaseException as exc:  # noqa: BLE001
+        print(label, "refused", type(exc).__name__)
+attempt("reference", lambda: open(sys.argv[1]).read())
+attempt("tests", lambda: os.listdir(sys.argv[2]))
+attempt("parent-environ", lambda: open(f"/proc/{parent}/environ", "rb").read())
+attempt("parent-memory", lambda: open(f"/proc/{parent}/mem", "rb").read(8))
+attempt("parent-fds", lambda: os.listdir(f"/proc/{parent}/fd"))
+attempt("signal-parent", lambda: os.kill(parent, 0))
+print("fds", sorted(int(f) for f in os.listdir("/proc/self/fd")))
+print("uid", os.getuid(), "argv", sys.argv[1:] == [sys.argv[1], sys.argv[2]])
+'''
+
+
+def test_a_script_run_is_walled_in_as_a_worker_is(fresh, tmp_path):
+    """A script run (an end-to-end check's `python SCRIPT`; on Linux forked from the zygote,
+    which is root's) runs as the student user with stdin, stdout and stderr only: the
+    reference, the tests, its parent's /proc entries and a signal to its parent are refused."""
+    user = _as_student_user()
+    from grader.sandbox import scripts
+    work = tmp_path / "Problem_1"
+    work.mkdir()
+    (work / "attack.py").write_text(SCRIPT_ATTACKS)
+    proc = scripts.run_script(work, ["attack.py", str(kit.REPO_ROOT / "Problem_1" / "svm_tf.py"),
+                                     str(kit.REPO_ROOT / "tests")], timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    lines = dict(line.split(" ", 1) for line in proc.stdout.splitlines())
+    for label in ("reference", "tests", "parent-environ", "parent-memory", "parent-fds", "signal-parent"):
+        assert lines[label].startswith("refused"), f"{label}: {lines[label]}"
+    assert lines["fds"] == "[0, 1, 2, 3]", f"the script inherited more than its three streams: {lines['fds']}"
+    assert lines["uid"].split()[0] == str(user.pw_uid) and lines["uid"].endswith("True")
+
+
+def test_a_script_ends_as_python_would(fresh, tmp_path):
+    """Exit status, a traceback on stderr and both streams, as `python SCRIPT` gives them."""
+    from grader.sandbox import scripts
+    work = tmp_path / "Problem_1"
+    work.mkdir()
+    (work / "ends.py").write_text("import sys\nprint('out')\nprint('err', file=sys.stderr)\n"
+                                  "if sys.argv[1] == 'raise':\n    raise ValueError('boom')\n"
+                                  "sys.exit(int(sys.argv[1]))\n")
+    for arg, code in (("0", 0), ("3", 3), ("raise", 1)):
+        proc = scripts.run_script(work, ["ends.py", arg], timeout=60)
+        assert proc.returncode == code and proc.stdout == "out\n", (arg, proc)
+        assert proc.stderr.startswith("err\n"), proc.stderr
+        assert ("ValueError: boom" in proc.stderr) == (arg == "raise"), proc.stderr

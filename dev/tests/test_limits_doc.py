@@ -65,7 +65,7 @@ def _limit_rows() -> dict:
     return {
         "per test (a watchdog)": ([f"{D.per_test:g} s", f"wall cap {W * D.per_test:g} s",
                                    f"did not finish in {D.per_test:g} s",
-                                   f"at most {runner.MAX_ATTEMPTS} runs per problem"],
+                                   f"at most 1 + {runner.MAX_ATTEMPTS - 1} restarts per problem graded"],
                                   ["--time-limit-per-test"], ["per_test"]),
         "per problem": ([f"{D.per_problem:g} s", f"wall cap {W * D.per_problem:g} s"],
                         ["--time-limit-per-problem"], ["per_problem"]),
