@@ -268,7 +268,8 @@ def saliency_rel_error(M, top_class, base, kernel, bias, path, raw, n_pixels=24)
                                                    rng.integers(0, w, n_pixels))]
 
         def score(images):
-            x = tf.image.resize(images / 127.5 - 1.0, (IMG_SIZE, IMG_SIZE)).numpy()
+            # resize computes in float32 whatever it is given (float64 only makes it slower)
+            x = tf.image.resize((images / 127.5 - 1.0).astype(np.float32), (IMG_SIZE, IMG_SIZE)).numpy()
             return score_from_input(x)
 
         ref = fd_saliency(score, raw.astype(np.float64), pixels, eps=4.0)
