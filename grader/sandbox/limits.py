@@ -94,10 +94,23 @@ def exceeded(wall: float, cpu, allowance: float) -> bool:
     return (wall if used is None else used) > allowance
 
 
+def _fields(pid) -> list[str]:
+    """/proc/PID/stat after the command name (which may hold spaces and parentheses)."""
+    return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+
+
 def _stat(pid) -> tuple[float, str]:
     """(CPU seconds of user + system, all threads; start time) of a live process from /proc."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    fields = _fields(pid)
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK"), fields[19]
+
+
+def running(pid: int) -> bool:
+    """Whether the process is alive (not gone, not a zombie waiting for its parent)."""
+    try:
+        return _fields(pid)[0] not in ("Z", "X")
+    except (OSError, IndexError):
+        return False
 
 
 def cpu_seconds(pid: int) -> float | None:

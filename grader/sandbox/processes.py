@@ -223,7 +223,7 @@ class ForkedScript:
         self.zygote, self.pid, self.returncode = zygote, pid, None
 
     def poll(self):
-        if self.returncode is None and not _running(self.pid):
+        if self.returncode is None and not limits.running(self.pid):
             code = self.zygote.exit_code(self.pid)
             self.returncode = -9 if code is None else code
         return self.returncode
@@ -232,14 +232,6 @@ class ForkedScript:
         while self.poll() is None:
             time.sleep(0.05)
         return self.returncode
-
-
-def _running(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except (OSError, IndexError):
-        return False
-    return state not in ("Z", "X")
 
 
 class WorkerProcess:
@@ -300,7 +292,7 @@ class WorkerProcess:
     def alive(self) -> bool:
         if self.popen is not None:
             return self.popen.poll() is None
-        return _running(self.pid)
+        return limits.running(self.pid)
 
     def read(self, clock: "limits.Clock", limit: int = codec.MAX_FRAME) -> bytes:
         """One frame from the worker, or raise TimeoutError (the clock expired) / EOFError."""
