@@ -240,7 +240,9 @@ def run_problems(problems, kit: Path, work: Path, tests: list[dict], opts, deadl
         args = pending if attempts > 1 or opts.only else [
             *(f"tests/problem_{p}" for p in problems), "-m", SELECT]
         cmd = [sys.executable, "-m", "pytest", *args, "-q", "--color=no", "-p", "grader.events",
-               "--continue-on-collection-errors",
+               # its garbage collections at the end take seconds of a large heap, for warnings
+               # that grading does not read
+               "-p", "no:unraisableexception", "--continue-on-collection-errors",
                # pytest-timeout's wall limit must not come before the watchdog's, which counts CPU
                f"--timeout={limits.WALL_FACTOR * opts.per_test + 60:.0f}",
                f"--results-json={results_path}"]  # the kit copy's path goes in the environment

@@ -12,8 +12,12 @@ import pytest
 
 from kit import load, make_problem_dir
 
-nbformat = pytest.importorskip("nbformat")
-nbclient = pytest.importorskip("nbclient")
+
+
+def notebook_modules():
+    """(nbformat, nbclient), imported by the tests that run the notebook: at module level their
+    import (seconds) would be paid by every collection of tests/problem_1, a grading's too."""
+    return pytest.importorskip("nbformat"), pytest.importorskip("nbclient")
 
 KEYS = ("train_pos", "train_neg", "eval_pos", "eval_neg", "test_pos", "test_neg")
 
@@ -25,6 +29,7 @@ def write_tiny_dataset(path, n=3):
 
 def save_with_outputs(path):
     """The notebook as a student saves it after running it: outputs and counts in every cell."""
+    nbformat = notebook_modules()[0]
     nb = nbformat.read(path, as_version=4)
     for i, cell in enumerate(nb.cells):
         if cell.cell_type == "code":
@@ -34,6 +39,7 @@ def save_with_outputs(path):
 
 
 def execute(problem_dir):
+    nbformat, nbclient = notebook_modules()
     nb = nbformat.read(problem_dir / "hog_visualization.ipynb", as_version=4)
     client = nbclient.NotebookClient(nb, timeout=120, kernel_name="python3",
                                      resources={"metadata": {"path": str(problem_dir)}})
@@ -93,6 +99,7 @@ def test_nbconvert_execute_without_a_display_never_waits_on_widgets(tmp_path):
     """`jupyter nbconvert --execute hog_visualization.ipynb` on a machine without a display and
     without HOG_NO_WIDGETS: no front end would draw the sliders, so the notebook turns them off
     by itself and runs to its end."""
+    nbformat = notebook_modules()[0]
     import subprocess
     import sys
 
