@@ -5,8 +5,8 @@
 1. One submission (the reference, in the kit's layout), interleaved rounds of:
    baseline   python -m pytest tests/problem_N -m "part or e2e" --kit-root=SUB --results-json=F
               (the same graded tests in one plain pytest process per problem)
-   grade.py   python -m grader grade SUB --problems N (discovery, a process per problem with
-              limits, the per-test watchdog, merged results)
+   grade.py   python -m grader grade SUB --problems N (discovery, one test process with
+              limits for the problems graded, the per-test watchdog, merged results)
    and, with --full, the plain `pytest tests/problem_N --kit-root=SUB` (every test of the
    folder, the grader command before grade.py); with --before DIR, DIR/grader/commands/grade.py of a
    checkout of an earlier version of the kit (`git worktree add DIR REV`),

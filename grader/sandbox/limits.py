@@ -58,6 +58,9 @@ def env(home: Path) -> dict:
             "CUDA_VISIBLE_DEVICES": "", "TF_CPP_MIN_LOG_LEVEL": "2", "KERAS_HOME": str(home / ".keras"),
             "MPLCONFIGDIR": str(home / ".matplotlib"), "KIT_DATASETS": str(layout.datasets_dir()),
             "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", str(os.cpu_count() or 1)),
+            # The probes' networks and batches are small: TensorFlow's thread pools cost more CPU
+            # (threads that spin waiting for work) than they save in time.
+            "TF_NUM_INTRAOP_THREADS": "1", "TF_NUM_INTEROP_THREADS": "1",
             "KIT_SANDBOX_TAG": TAG}
 
 
