@@ -112,7 +112,8 @@ def _watch(proc, events_path: Path, watch: dict, clocks: "_Clocks", opts) -> tup
             elif e["event"] == "finished":
                 watch["finished"], watch["memory"] = True, e.get("memory_mib", {})
                 watch["notes"] += [n for n in e.get("notes") or () if isinstance(n, str) and n not in watch["notes"]]
-        costs.sample()
+        if new or rc is not None or time.monotonic() - costs.at >= 1.0:  # a /proc scan a second,
+            costs.sample()                                                 # and at each event
         if rc is not None:
             return None
         problem, stop = clocks.current, None
@@ -141,13 +142,14 @@ class Costs:
     seconds of each problem's phases (start-up to the first test, each test, between and after
     tests), the CPU of every process of the grading (the test process, its workers, the scripts
     it runs) and of the test process alone (the trusted side). Sampled at each look of the
-    watchdog (a /proc scan, about 1 ms): a process that lives less than one look is missed.
+    watchdog's events and once a second between them (a /proc scan, a few ms): a process that
+    starts and ends between two samples is missed.
     `cpu` is the latest sample of the whole tree: the time limits read it too."""
 
     def __init__(self, tag: str):
         self.tree, self.spent, self.pid, self.last = limits.TaggedCPU(tag), {}, None, None
         self.phase, self.problem = "start-up", 0
-        self.cpu = self.tree.total()
+        self.cpu, self.at = self.tree.total(), time.monotonic()
 
     def begin(self, pid: int, problem: int) -> None:
         self.pid, self.phase, self.problem, self.last = pid, "start-up", problem, None
@@ -158,8 +160,8 @@ class Costs:
         self.phase, self.problem = phase, problem
 
     def sample(self) -> None:
-        self.cpu = self.tree.total()
-        now = (time.monotonic(), self.cpu, limits.cpu_seconds(self.pid))
+        self.cpu, self.at = self.tree.total(), time.monotonic()
+        now = (self.at, self.cpu, limits.cpu_seconds(self.pid))
         if self.last is not None:
             rows = self.spent.setdefault(self.problem, {})
             row = rows.setdefault(self.phase, {"wall": 0.0, "cpu": 0.0, "trusted_cpu": 0.0})

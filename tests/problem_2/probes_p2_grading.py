@@ -158,13 +158,13 @@ def conv_regions(path, kernel, bias, base="tiny", layout=0):
     return runtime.module("detect").compute_convolutional_KxK_classification(model, str(path))
 
 
-def inception_conv_regions(path, weights_path, kernel, bias):
-    """conv regions on Inception-v3 (random weights, the test's: read from weights_path)."""
+def inception_conv_regions(path, seed, kernel, bias):
+    """conv regions on Inception-v3 (random weights, the test's: drawn from the same seed)."""
     import keras
 
+    keras.utils.set_random_seed(seed)
     base = keras.applications.InceptionV3(input_shape=(IMG_SIZE, IMG_SIZE, 3), include_top=False,
                                           pooling="avg", weights=None)
-    base.load_weights(str(weights_path))
     model = full_model(base, kernel, bias, LAYOUTS[0])
     return runtime.module("detect").compute_convolutional_KxK_classification(model, str(path))
 

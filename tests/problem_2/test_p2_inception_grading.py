@@ -12,6 +12,7 @@
 import io
 import json
 import re
+import secrets
 import shutil
 import socket
 import subprocess
@@ -38,9 +39,14 @@ keras = pytest.importorskip("keras")
 
 @pytest.fixture(scope="module")
 def inception():
-    """Inception-v3 as retrain.py builds it (random weights) and a full model on it."""
+    """Inception-v3 as retrain.py builds it, with random weights drawn from a seed of this run (a
+    worker builds the same network from the seed: no 90 MB of weights to pass), and a full model
+    on it."""
+    seed = secrets.randbelow(2**31)
+    keras.utils.set_random_seed(seed)
     base = keras.applications.InceptionV3(input_shape=(IMG_SIZE, IMG_SIZE, 3), include_top=False,
                                           pooling="avg", weights=None)
+    base.seed = seed
     rng = np.random.default_rng(0)
     classifier = keras.layers.Dense(3, name="classifier")
     model = keras.Sequential([base, classifier, keras.layers.Softmax()])
@@ -70,11 +76,9 @@ def test_conv_on_inception_v3_gives_8x8_regions(inception):
                  "mixed10, the last convolution: the mean of their scores is the whole image's."):
         folder = w.new_dir("inception")
         path = write_image(folder / "img.jpg", smooth_image(240, 320, seed=1))
-        # The worker builds the same Inception-v3 with this fixture's weights, and the full
-        # model Sequential([base, classifier, softmax]) with its classifier (kernel, bias).
-        base.save_weights(folder / "inception.weights.h5")
-        out = np.asarray(w.call(probes.inception_conv_regions, path,
-                                folder / "inception.weights.h5", kernel, bias))
+        # The worker builds the same Inception-v3 from this fixture's seed, and the full model
+        # Sequential([base, classifier, softmax]) with its classifier (kernel, bias).
+        out = np.asarray(w.call(probes.inception_conv_regions, path, base.seed, kernel, bias))
         assert out.shape == (8, 8, 3), f"K = 8 for Inception-v3 at 299 x 299, got shape {out.shape}"
         image = tf.image.resize(tf.io.decode_jpeg(tf.io.read_file(str(path))), (IMG_SIZE, IMG_SIZE))
         pooled = np.asarray(base.predict_on_batch(image[None] / 127.5 - 1), np.float64)[0]
