@@ -19,6 +19,8 @@ import os
 import re
 import time
 
+import pytest
+
 from grader.feedback import without_rewrite_dumps
 
 _PATH = os.environ.get("GRADE_EVENTS")
@@ -103,3 +105,24 @@ def pytest_sessionfinish(session, exitstatus):
     from grader import run  # the run's grading notes (a region that could not be found, ...)
     _emit({"event": "finished", "exitstatus": int(exitstatus), "memory_mib": _memory(),
            "notes": list(run.NOTES.values())})
+    _EXIT.append(int(exitstatus))
+
+
+_EXIT: list = []
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    """The grading process ends here, once everything is written: the exit handlers run (the
+    workers', the zygote's and the sandbox folder's clean-up), then the process exits without
+    the interpreter's teardown of TensorFlow and its objects (a second or more of CPU)."""
+    if not _EXIT:
+        return
+    import atexit
+    import sys
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        stream.flush()
+    if _handle is not None:
+        _handle.close()
+    os._exit(_EXIT[0])
