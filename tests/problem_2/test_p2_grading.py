@@ -381,8 +381,10 @@ def test_brute_force_windows_are_preprocessed_like_the_training_images():
 def planted_cells(rng, grid, border):
     """Where a red and a green pattern go (in that order), drawn per grading so that no code
     can know them beforehand: `border` cells or more from the image's edges, at least 3 cells
-    apart."""
-    inner = [(i, j) for i in range(border, grid[0] - border) for j in range(border, grid[1] - border)]
+    apart; on a square grid off its diagonal (a grid read with its rows and columns swapped
+    would find a pattern at (i, i) where it is)."""
+    inner = [(i, j) for i in range(border, grid[0] - border) for j in range(border, grid[1] - border)
+             if i != j or grid[0] != grid[1]]
     while True:
         a, b = (inner[k] for k in rng.choice(len(inner), 2, replace=False))
         if max(abs(a[0] - b[0]), abs(a[1] - b[1])) >= 3:
