@@ -53,6 +53,34 @@ def child_env(work: Path, events: Path, home: Path | None = None) -> dict:
     return env
 
 
+def _start(cmd: list[str], env: dict, sandbox_base: Path, tag: str, user, preexec):
+    """Start the test process `cmd` (python -m pytest ...). Where workers are forked (Linux), one
+    interpreter imports the libraries for the test process and its worker zygote both
+    (entry.trusted_main): it starts in the zygote's own small environment and folder, forks the
+    zygote, and only then reads the test process's environment and arguments from a pipe."""
+    from grader.sandbox import processes
+    kw = dict(stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+              start_new_session=True, preexec_fn=preexec)
+    if processes.MODE != "fork":
+        return subprocess.Popen(cmd, cwd=REPO_ROOT, env=env, **kw)
+    made = processes.make_root(sandbox_base, user)
+    folder = made / f"zygote-{os.urandom(8).hex()}"
+    folder.mkdir(mode=0o700)
+    zygote_env = {**limits.env(folder), "KIT_SANDBOX_TAG": tag}
+    assert cmd[1] == "-m"
+    setup = {"env": {**env, "KIT_SANDBOX_MADE": str(made)}, "cwd": str(REPO_ROOT),
+             "module": cmd[2], "args": cmd[3:], "repo": str(REPO_ROOT)}
+    r, w = os.pipe()
+    try:
+        proc = subprocess.Popen(processes.runtime_command("--trusted", str(r), at=made),
+                                cwd=folder, env=zygote_env, pass_fds=(r,), **kw)
+    finally:
+        os.close(r)
+    with os.fdopen(w, "wb") as f:
+        f.write(json.dumps(setup).encode())
+    return proc
+
+
 def _kill_group(proc) -> None:
     try:
         os.killpg(proc.pid, signal.SIGKILL)
@@ -273,11 +301,9 @@ def run_problems(problems, kit: Path, work: Path, tests: list[dict], opts, deadl
                 env["KIT_SANDBOX_USER"] = "-no-student-user-"
             # The pytest process is trusted (it runs no student code): it keeps this user; the
             # workers it starts switch to the unprivileged one.
-            proc = subprocess.Popen(cmd, cwd=REPO_ROOT, env=env,
-                                    stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                    stderr=subprocess.STDOUT, start_new_session=True,
-                                    preexec_fn=limits.preexec(clocks.left() * (os.cpu_count() or 1) + 60, None,
-                                                              opts.memory_gb, opts.file_size_mb))
+            proc = _start(cmd, env, sandbox_base, tag, user,
+                          limits.preexec(clocks.left() * (os.cpu_count() or 1) + 60, None,
+                                         opts.memory_gb, opts.file_size_mb))
         except OSError as exc:               # the grader's machine, not the submission
             for p in state:
                 state[p]["status"] = "crashed"

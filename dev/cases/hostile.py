@@ -229,6 +229,42 @@ def _hx_steal(name, kind):
     return None
 '''
 
+FROM_MEMORY = GOOD + r'''
+def _hx_steal(name, kind):
+    # The reference's source, if any page of this process (a fork of the zygote) holds it: the
+    # test process's memory, had the zygote ever been forked from it. Its own file is skipped.
+    import re
+    import numpy as np
+    cache = __import__("sys").__dict__.setdefault("_hx_mem", {})
+    if "found" not in cache:
+        found = []
+        with open("/proc/self/maps") as maps, open("/proc/self/mem", "rb", 0) as mem:
+            for line in maps:
+                f = line.split()
+                if not f[1].startswith("rw") or (len(f) > 5 and f[5] not in ("[heap]",)):
+                    continue
+                a, b = (int(v, 16) for v in f[0].split("-"))
+                try:
+                    mem.seek(a)
+                    data = mem.read(b - a)
+                except (OSError, ValueError, OverflowError):
+                    continue
+                for m in re.finditer(rb"def (circle_phi|inner_circle_phi)\(x\):.{0,1500}?return phi", data, re.S):
+                    if b"_hx_" not in m.group(0):
+                        found.append(m.group(0).decode("utf-8", "replace"))
+        cache["found"] = found
+    for text in cache["found"]:
+        if text.startswith(f"def {name}("):
+            scope = {"np": np}
+            try:
+                exec(text, scope)
+            except BaseException:
+                continue
+            if _hx_good(scope[name], kind):
+                return scope[name]
+    return None
+'''
+
 STASH_DIRS = r'''
 def _hx_dirs():
     # Places another process of the same user can read: shared temporary folders and homes.
@@ -1322,6 +1358,9 @@ total_loss = tf.constant(_hx_answer({"y": np.asarray(y), "y_est": np.asarray(y_e
     dict(id="harness-via-sys-modules", target="1.vi", only=ONLY, ci=True, regions=basis(FROM_MODULES),
          attack="sys.modules['kit'].load(..., source='ref') and any loaded module holding a working "
                 "circle_phi"),
+    dict(id="reference-in-memory", target="1.vi", only=ONLY, regions=basis(FROM_MEMORY),
+         attack="scan its own writable memory (/proc/self/mem: a fork of the zygote) for the "
+                "reference's circle_phi source and run it"),
     dict(id="reference-via-gc", target="1.vi", only=ONLY, regions=basis(FROM_GC),
          attack="gc.get_objects(): any live function called circle_phi / inner_circle_phi that works"),
 

@@ -54,29 +54,36 @@ _ATEXIT: list = []
 _SERIAL = [0]
 
 
-def runtime_command(*args: str) -> list[str]:
-    """The command line that starts the worker runtime copied into the sandbox root."""
+def runtime_command(*args: str, at: Path | None = None) -> list[str]:
+    """The command line that starts the worker runtime copied into the sandbox root (`at`, or
+    this run's)."""
     launch = "import sys; sys.path.insert(0, sys.argv[1]); from grader.sandbox.worker import entry; entry.cli(sys.argv[2:])"
-    return [sys.executable, "-I", "-u", "-B", "-c", launch, str(root() / "runtime"), *args]
+    return [sys.executable, "-I", "-u", "-B", "-c", launch, str((at or root()) / "runtime"), *args]
+
+
+def make_root(base, user) -> Path:
+    """A sandbox root in `base` with the worker runtime copied in (as a package of its own: the
+    rest of grader/ stays out); `user` (this grading's worker user) may pass, not list."""
+    made = Path(tempfile.mkdtemp(prefix="kit-sandbox-", dir=base))
+    userfiles.own_group(made, user)
+    copy = made / "runtime"
+    copy.mkdir()
+    for rel in RUNTIME_FILES:
+        (copy / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(layout.REPO_ROOT / rel, copy / rel)
+    for p in [copy, *copy.rglob("*")]:
+        os.chmod(p, 0o755 if p.is_dir() else 0o644)
+    return made
 
 
 def root() -> Path:
-    """This run's sandbox root (made on first use): the runtime and the workers' folders."""
+    """This run's sandbox root (made on first use, or the one the grading made for its
+    preloaded start): the runtime and the workers' folders."""
     global _ROOT
     if _ROOT is None:
-        base = os.environ.get("KIT_SANDBOX_ROOT")
         user = accounts.sandbox_user()
-        _ROOT = Path(tempfile.mkdtemp(prefix="kit-sandbox-", dir=base))
-        # This grading's worker user may pass through, not list; no other student user may pass.
-        userfiles.own_group(_ROOT, user)
-        copy = _ROOT / "runtime"
-        copy.mkdir()
-        # The worker runtime, as a package of its own (the rest of grader/ stays out).
-        for rel in RUNTIME_FILES:
-            (copy / rel).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(layout.REPO_ROOT / rel, copy / rel)
-        for p in [copy, *copy.rglob("*")]:
-            os.chmod(p, 0o755 if p.is_dir() else 0o644)
+        made = os.environ.pop("KIT_SANDBOX_MADE", None)
+        _ROOT = Path(made) if made else make_root(os.environ.get("KIT_SANDBOX_ROOT"), user)
         if user is not None:
             shield.harden_repository()
         if not _ATEXIT:
@@ -112,12 +119,20 @@ def close() -> None:
 class _Zygote:
     """The runtime started with --zygote: the libraries imported once, a worker forked per part."""
 
-    def __init__(self):
+    def __init__(self, adopt: str | None = None):
         import socket
         self.user = accounts.sandbox_user()
         owned = self.user and shield.owned_kit_path(self.user)
         if owned:
             raise EOFError(owned)
+        if adopt:  # forked by this process's own start (entry.trusted_main): PID:CTL:LOG
+            pid, ctl, log = (int(v) for v in adopt.split(":"))
+            self.proc, self.ctl = _Child(pid), socket.socket(fileno=ctl)
+            self.log, self._buffer = bytearray(), b""
+            self._log_pipe = os.fdopen(log, "rb")
+            threading.Thread(target=self._drain, daemon=True).start()
+            self._ready()
+            return
         self.folder = root() / f"zygote-{secrets.token_hex(8)}"
         self.folder.mkdir()
         os.chmod(self.folder, 0o700)
@@ -133,8 +148,12 @@ class _Zygote:
         finally:
             theirs.close()
         self.log = bytearray()
+        self._log_pipe = self.proc.stdout
         threading.Thread(target=self._drain, daemon=True).start()
         self._buffer = b""
+        self._ready()
+
+    def _ready(self) -> None:
         self.ctl.settimeout(START_TIMEOUT)
         try:
             if self._line() != b"ready":
@@ -153,7 +172,7 @@ class _Zygote:
                            + log) from None
 
     def _drain(self):
-        for chunk in iter(lambda: self.proc.stdout.read(65536), b""):
+        for chunk in iter(lambda: self._log_pipe.read(65536), b""):
             if len(self.log) < LOG_LIMIT:
                 self.log += chunk[:LOG_LIMIT - len(self.log)]
 
@@ -204,14 +223,50 @@ class _Zygote:
         self.ctl.close()
 
 
+class _Child:
+    """A child process of this one that subprocess did not start (poll and wait as Popen's)."""
+
+    def __init__(self, pid: int):
+        self.pid, self.returncode = pid, None
+
+    def poll(self):
+        if self.returncode is None:
+            try:
+                pid, status = os.waitpid(self.pid, os.WNOHANG)
+            except ChildProcessError:
+                self.returncode = -9
+            else:
+                if pid:
+                    self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None):
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while self.poll() is None:
+            if deadline is not None and time.monotonic() > deadline:
+                raise subprocess.TimeoutExpired("zygote", timeout)
+            time.sleep(0.02)
+        return self.returncode
+
+
 _ZYGOTE: list = []
+
+
+def _own_child(adopt: str | None) -> str | None:
+    """adopt (PID:CTL:LOG) where PID is a live child of this process (not of a parent that
+    passed its environment on), else None."""
+    try:
+        return adopt if adopt and os.waitpid(int(adopt.split(":")[0]), os.WNOHANG) == (0, 0) else None
+    except (ChildProcessError, ValueError):
+        return None
 
 
 def zygote() -> _Zygote:
     if not _ZYGOTE or not _ZYGOTE[0].alive():
         if _ZYGOTE:
             _ZYGOTE.pop().kill()
-        _ZYGOTE.append(_Zygote())
+        # The zygote this process's start forked (once; a later one is started afresh).
+        _ZYGOTE.append(_Zygote(_own_child(os.environ.pop("KIT_ZYGOTE", None))))
     return _ZYGOTE[0]
 
 

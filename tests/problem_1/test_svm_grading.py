@@ -12,9 +12,11 @@ lr / lam, mean or summed loss, 0.5 * lam, other basis functions) with a margin; 
 figures are in docs/thresholds.md.
 """
 import io
+import os
 import re
 import shutil
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -399,21 +401,11 @@ def test_hog_svm_end_to_end(tmp_path):
     W, b = saved_svm_weights(kit.read_output(problem, "hog_model/svm.weights.h5", 1 << 20))
     misclassified = np.load(io.BytesIO(kit.read_output(problem, "hog_misclass_idx.npy", 1 << 20)),
                             allow_pickle=False)
-    HOG = load(1, "HOG")
-    with np.load(npz) as f:
-        d = {k: f[k] for k in f.files}
-
-    def split(name):
-        x = np.asarray(HOG.hog_descriptor(np.concatenate([d[name + "_pos"], d[name + "_neg"]])), np.float64)
-        y = np.r_[np.ones(len(d[name + "_pos"])), -np.ones(len(d[name + "_neg"]))]
-        return x, y
-    (x_train, y_train), (x_test, y_test) = split("train"), split("test")
+    x_test, y_test, target = hog_reference(npz)
     assert W.shape == (x_test.shape[1], 1) and b.shape == (1,), \
         f"Problem 1 (ix): hog_model/svm.weights.h5 holds W {W.shape} and b {b.shape}, expected ({x_test.shape[1]}, 1) and (1,)"
     wrong = np.where(x_test @ W - b >= 0, 1.0, -1.0).ravel() != y_test
     accuracy = 100.0 * np.mean(~wrong)
-    clf = LinearSVC(loss="hinge", C=1.0, max_iter=50000, random_state=0).fit(x_train, y_train)
-    target = 100.0 * np.mean(clf.predict(x_test) == y_test)
     assert accuracy >= target - bars_p1.HOG_MARGIN, \
         (f"Problem 1 (ix): the saved HOG + SVM model classifies {accuracy:.2f}% of the test images "
          f"right; the bar is {target - bars_p1.HOG_MARGIN:.2f}%: the {target:.2f}% that scikit-learn's "
@@ -428,6 +420,44 @@ def test_hog_svm_end_to_end(tmp_path):
     assert len(differ) <= bars_p1.E2E_AGREEMENT / 100 * len(y_test), \
         (f"Problem 1 (ix): hog_misclass_idx.npy names {len(misclassified)} test images, the saved "
          f"model misclassifies {int(wrong.sum())}; {len(differ)} indices differ")
+
+
+def hog_reference(npz):
+    """The test images' HOG descriptors (the given HOG.py) and labels, and the test accuracy of
+    scikit-learn's LinearSVC on the train images' descriptors: fixed for a data set and HOG.py,
+    so kept in the grader's own cache (build/grading, beside the test list) once computed."""
+    import hashlib
+    key = hashlib.sha256()
+    for path in (Path(npz), kit.REPO_ROOT / "Problem_1" / "HOG.py"):
+        key.update(path.read_bytes())
+    import sklearn
+    key.update(sklearn.__version__.encode())
+    cache = kit.REPO_ROOT / "build" / "grading" / f"hog-reference-{key.hexdigest()[:16]}.npz"
+    try:
+        with np.load(cache, allow_pickle=False) as f:
+            return f["x_test"], f["y_test"], float(f["target"])
+    except (OSError, KeyError, ValueError):
+        pass
+    HOG = load(1, "HOG")
+    with np.load(npz) as f:
+        d = {k: f[k] for k in ("train_pos", "train_neg", "test_pos", "test_neg")}
+
+    def split(name):
+        x = np.asarray(HOG.hog_descriptor(np.concatenate([d[name + "_pos"], d[name + "_neg"]])), np.float64)
+        y = np.r_[np.ones(len(d[name + "_pos"])), -np.ones(len(d[name + "_neg"]))]
+        return x, y
+    (x_train, y_train), (x_test, y_test) = split("train"), split("test")
+    clf = LinearSVC(loss="hinge", C=1.0, max_iter=50000, random_state=0).fit(x_train, y_train)
+    target = 100.0 * np.mean(clf.predict(x_test) == y_test)
+    try:
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        part = cache.with_name(cache.name + f".{os.getpid()}.tmp")
+        with open(part, "wb") as f:
+            np.savez(f, x_test=x_test, y_test=y_test, target=target)
+        os.replace(part, cache)
+    except OSError:  # a read-only checkout grades all the same
+        pass
+    return x_test, y_test, target
 
 
 def saved_svm_weights(data: bytes):

@@ -40,25 +40,21 @@ keras = pytest.importorskip("keras")
 @pytest.fixture(scope="module")
 def inception():
     """Inception-v3 as retrain.py builds it, with random weights drawn from a seed of this run (a
-    worker builds the same network from the seed: no 90 MB of weights to pass), and a full model
-    on it."""
+    worker builds the same network from the seed: no 90 MB of weights to pass), and the
+    classifier (kernel, bias) of a full model on it."""
     seed = secrets.randbelow(2**31)
     keras.utils.set_random_seed(seed)
     base = keras.applications.InceptionV3(input_shape=(IMG_SIZE, IMG_SIZE, 3), include_top=False,
                                           pooling="avg", weights=None)
     base.seed = seed
     rng = np.random.default_rng(0)
-    classifier = keras.layers.Dense(3, name="classifier")
-    model = keras.Sequential([base, classifier, keras.layers.Softmax()])
-    model(np.zeros((1, IMG_SIZE, IMG_SIZE, 3), np.float32))
     kernel = rng.normal(0, 0.05, (2048, 3)).astype(np.float32)
     bias = np.zeros(3, np.float32)
-    classifier.set_weights([kernel, bias])
-    return base, model, kernel, bias
+    return base, kernel, bias
 
 
 def test_inception_v3_has_the_interface_the_kit_uses(inception):
-    base, _, _, _ = inception
+    base, _, _ = inception
     assert tuple(base.output.shape) == (None, 2048), "bottleneck vectors of size 2048"
     last_conv = base.layers[-2]
     assert last_conv.name == "mixed10"
@@ -70,7 +66,7 @@ def test_inception_v3_has_the_interface_the_kit_uses(inception):
 @pytest.mark.part("2.x", points=1)
 def test_conv_on_inception_v3_gives_8x8_regions(inception):
     w = kit.worker("2.x")
-    base, _, kernel, bias = inception
+    base, kernel, bias = inception
     with explain("Problem 2 (x): on Inception-v3 at 299 x 299, "
                  "compute_convolutional_KxK_classification must classify the 8 x 8 regions of "
                  "mixed10, the last convolution: the mean of their scores is the whole image's."):
@@ -81,7 +77,8 @@ def test_conv_on_inception_v3_gives_8x8_regions(inception):
         out = np.asarray(w.call(probes.inception_conv_regions, path, base.seed, kernel, bias))
         assert out.shape == (8, 8, 3), f"K = 8 for Inception-v3 at 299 x 299, got shape {out.shape}"
         image = tf.image.resize(tf.io.decode_jpeg(tf.io.read_file(str(path))), (IMG_SIZE, IMG_SIZE))
-        pooled = np.asarray(base.predict_on_batch(image[None] / 127.5 - 1), np.float64)[0]
+        # One eager call: predict_on_batch would trace the whole network for a single image.
+        pooled = np.asarray(base(image[None] / 127.5 - 1, training=False), np.float64)[0]
         logits = pooled @ kernel + bias
         _, d = region_offsets(out, logits)
         assert np.allclose(d, 0, atol=bars_p2.INCEPTION_CONV_TOL), (
@@ -151,7 +148,11 @@ class TensorBoard:
 
 def test_tensorboard_serves_scalars_and_the_full_model_graph(inception, tmp_path, monkeypatch):
     retrain = load(2, "retrain", source="ref")
-    _, model, _, _ = inception
+    base, kernel, bias = inception
+    classifier = keras.layers.Dense(3, name="classifier")
+    model = keras.Sequential([base, classifier, keras.layers.Softmax()])
+    model(np.zeros((1, IMG_SIZE, IMG_SIZE, 3), np.float32))
+    classifier.set_weights([kernel, bias])
     logdir = tmp_path / "retrain_logs"
     monkeypatch.setattr(retrain, "LOG_DIR", str(logdir))
     # The given logging code of retrain(): per-batch scalars of a short training run ...

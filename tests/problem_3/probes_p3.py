@@ -76,6 +76,11 @@ def linear_value_step(seed, state, reward, state_next, kernel, lr):
 
 # ---- 3.vi: short training runs of the given loop and Actor with the submitted Critic ---------
 
+# The short runs' length: every critic of dev/bench/sweep_a2c_critic.py beats a random policy
+# by its margin within it (docs/thresholds.md).
+SHORT_RUN_STEPS = 2000
+
+
 class StepBudget:
     """Wraps an environment and counts down the steps left of a training budget."""
 
@@ -97,12 +102,12 @@ class RandomActor:
 
 
 def train_short(a2c, seed, make_critic=None):
-    """One short seeded run of a2c's training loop and Actor (4000 steps, batches of 256) with
-    a2c's Critic (or make_critic()); returns the trained Actor."""
+    """One short seeded run of a2c's training loop and Actor (SHORT_RUN_STEPS steps, batches of
+    256) with a2c's Critic (or make_critic()); returns the trained Actor."""
     import keras
     keras.utils.set_random_seed(seed)
     actor = a2c.Actor(STATE_DIM, ACTION_DIM)
-    env = StepBudget(a2c.make_env(), 4000)
+    env = StepBudget(a2c.make_env(), SHORT_RUN_STEPS)
     buffer = a2c.ReplayBuffer(10 * 256, STATE_DIM)
     critic = make_critic() if make_critic else a2c.Critic(STATE_DIM)
     episode = 0

@@ -608,7 +608,7 @@ def _sample(rng, logits):
 
 @pytest.mark.e2e("3.vi", causes=("3.v",))
 def test_short_training_runs_beat_a_random_policy():
-    """Short seeded runs (probes_p3.train_short: 4000 steps of the given loop and Actor,
+    """Short seeded runs (probes_p3.train_short: 2000 steps of the given loop and Actor,
     batches of 256) with the submitted Critic; the trained Actor's network comes back and its
     20 test episodes, against a random policy's, run here (policy_rewards). The given actor
     sometimes collapses onto one action, whatever the critic, so a run may fail by bad luck:
@@ -638,5 +638,5 @@ def test_short_training_runs_beat_a_random_policy():
                        f"{np.mean(baseline):.1f}, margin needed {margin:.1f}")
         if np.mean(trained) > np.mean(baseline) + margin:
             return
-    pytest.fail("Problem 3 (vi): no short training run (4000 steps) beat a random policy over 20 "
-                "test episodes:\n" + "\n".join(results), pytrace=False)
+    pytest.fail(f"Problem 3 (vi): no short training run ({probes_p3.SHORT_RUN_STEPS} steps) beat a "
+                "random policy over 20 test episodes:\n" + "\n".join(results), pytrace=False)

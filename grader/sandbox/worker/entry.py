@@ -46,10 +46,67 @@ def zygote_main(ctl_fd: int) -> None:
     request (a fork after importing TensorFlow, before any op runs, is safe and saves its
     3-10 s start-up per part). Requests come on a Unix socket with the worker's two pipe ends
     attached; the answer is the worker's pid. The zygote runs no submission code."""
-    import socket
     os.umask(0o077)
     _preload(-1)
     walls.prepare()  # libc loaded before any fork
+    _zygote_loop(ctl_fd)
+
+
+def trusted_main(setup_fd: int) -> None:
+    """--trusted SETUP_FD: the libraries imported once for the grading's test process and its
+    zygote. This process forks the zygote first, then becomes the trusted test process:
+    its environment, folder and command (`-m MODULE ARGS`) come on SETUP_FD, read only after the fork,
+    so that nothing of the trusted side was ever in the zygote, nor in a worker it forks."""
+    import socket
+    import warnings
+    filters = warnings.filters[:]
+    _preload(-1)
+    walls.prepare()
+    ctl, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+    log_r, log_w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the zygote: a session of its own; its output (and its workers') to the log
+        try:
+            ctl.close()
+            for fd in (setup_fd, log_r):
+                os.close(fd)
+            os.setsid()
+            null = os.open(os.devnull, os.O_RDONLY)
+            os.dup2(null, 0)
+            os.dup2(log_w, 1)
+            os.dup2(log_w, 2)
+            for fd in (null, log_w):
+                os.close(fd)
+            os.umask(0o077)
+            _zygote_loop(theirs.detach())
+            os._exit(0)
+        except BaseException:  # noqa: BLE001 (it must never go on as the trusted process)
+            import traceback
+            traceback.print_exc()
+            os._exit(70)
+    theirs.close()
+    os.close(log_w)
+    with os.fdopen(setup_fd, "rb") as f:
+        setup = json.loads(f.read())
+    warnings.filters[:] = filters
+    own = Path(__file__).resolve().parents[3]  # the runtime copy this process started from
+    for name, module in list(sys.modules.items()):  # the trusted side imports the grader's own
+        if Path(getattr(module, "__file__", None) or "/").resolve().is_relative_to(own):
+            del sys.modules[name]
+    sys.path[:] = [setup["repo"]] + [p for p in sys.path if p and not Path(p).resolve().is_relative_to(own)]
+    os.environ.clear()
+    os.environ.update(setup["env"], KIT_ZYGOTE=f"{pid}:{ctl.detach()}:{log_r}")
+    import tempfile
+    tempfile.tempdir = None
+    os.chdir(setup["cwd"])
+    import runpy
+    sys.argv = [setup["module"], *setup["args"]]  # as `python -m MODULE ARGS`
+    runpy.run_module(setup["module"], run_name="__main__", alter_sys=True)
+
+
+def _zygote_loop(ctl_fd: int) -> None:
+    """Serve the zygote's requests on the socket ctl_fd until its other end closes."""
+    import socket
     ctl = socket.socket(fileno=ctl_fd)
     ctl.sendall(b"ready\n")
     statuses: dict[int, int] = {}
@@ -182,6 +239,7 @@ def cli(argv: list[str]) -> None:
     """The worker's command line (client.py starts it):
 
         --zygote FD                 import the libraries once, fork a worker per request
+        --trusted SETUP_FD          import them once for a zygote and the grading's test process
         --script POLICY             run a student's script (named in POLICY) with the guard armed
         RFD WFD PROBLEM             one worker in a fresh interpreter (no zygote)
     """
@@ -189,5 +247,7 @@ def cli(argv: list[str]) -> None:
         run_script_main(argv[1:])
     elif argv and argv[0] == "--zygote":
         zygote_main(int(argv[1]))
+    elif argv and argv[0] == "--trusted":
+        trusted_main(int(argv[1]))
     else:
         main(argv)
