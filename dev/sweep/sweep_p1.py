@@ -203,7 +203,8 @@ def main():
 
 def hog(variants, lrs, lams):
     from sklearn.svm import LinearSVC
-    npz = ROOT.parent / "shared" / "datasets" / "P1_pedestrians" / "pedestrian_dataset.npz"
+    datasets = os.environ.get("KIT_DATASETS") or ROOT.parent / "shared" / "datasets"
+    npz = Path(datasets) / "P1_pedestrians" / "pedestrian_dataset.npz"
     ref = module({})
     (x_train, y_train), (x_eval, y_eval), (x_pred, y_true) = ref.get_hog_data(str(npz))
     svc = LinearSVC(loss="hinge", C=1.0, max_iter=50000, random_state=0).fit(x_train, y_train.ravel())

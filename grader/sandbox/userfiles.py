@@ -154,6 +154,7 @@ def writable_places(user, skip=()) -> list[str]:
     import stat as st
     uid, gids = user.pw_uid, {user.pw_gid}
     skip = tuple(os.path.realpath(s) for s in skip if s) + ("/proc", "/sys")
+    skipped = {s.rstrip("/") or "/" for s in skip}
     found, seen = [], set()
 
     def can(mode, owner, group, bit):   # bit: 2 write, 1 pass
@@ -189,10 +190,9 @@ def writable_places(user, skip=()) -> list[str]:
             try:
                 with os.scandir(d) as it:
                     for e in it:
-                        if e.is_dir(follow_symlinks=False):
-                            p = e.path
-                            if not any(p == s or p.startswith(s.rstrip("/") + "/") for s in skip):
-                                stack.append(p)
+                        # (d lies outside every skipped folder: a child lies inside one only if it is one)
+                        if e.is_dir(follow_symlinks=False) and e.path not in skipped:
+                            stack.append(e.path)
             except OSError:
                 pass
     return sorted(set(found))

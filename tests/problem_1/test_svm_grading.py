@@ -14,7 +14,6 @@ figures are in docs/thresholds.md.
 import io
 import os
 import re
-import shutil
 import warnings
 from pathlib import Path
 
@@ -380,10 +379,11 @@ def test_get_hog_data_features_and_labels(tiny_pedestrians):
 @pytest.mark.needs_shared
 @pytest.mark.e2e("1.ix", causes=("1.ii", "1.viii"))
 def test_hog_svm_end_to_end(tmp_path):
-    """`python svm_tf.py --type hog`, started from another folder, with the data set in Problem_1."""
+    """`python svm_tf.py --type hog`, started from another folder, with the data set in Problem_1
+    (a quarter of its eval images: photographs())."""
     npz = shared_dataset("P1_pedestrians", "pedestrian_dataset.npz")
     problem = make_problem_dir(tmp_path / "kit", 1)
-    shutil.copy(npz, problem / "pedestrian_dataset.npz")
+    np.savez(problem / "pedestrian_dataset.npz", **photographs(npz))
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     proc = run_script(elsewhere, [problem / "svm_tf.py", "--type", "hog"], timeout=280)
@@ -420,6 +420,13 @@ def test_hog_svm_end_to_end(tmp_path):
     assert len(differ) <= bars_p1.E2E_AGREEMENT / 100 * len(y_test), \
         (f"Problem 1 (ix): hog_misclass_idx.npy names {len(misclassified)} test images, the saved "
          f"model misclassifies {int(wrong.sum())}; {len(differ)} indices differ")
+
+
+def photographs(npz) -> dict:
+    """The photographs 1.ix's run gets: all train and test images, a quarter of the eval images
+    (used only for the validation metrics it prints each epoch: the epochs take half the time)."""
+    with np.load(npz) as f:
+        return {k: f[k][::bars_p1.HOG_E2E_EVAL_EVERY] if k.startswith("eval") else f[k] for k in f.files}
 
 
 def hog_reference(npz):

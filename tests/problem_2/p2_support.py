@@ -236,15 +236,18 @@ def region_offsets(out, pooled):
 
 
 def fd_saliency(score, x, pixels, eps):
-    """Finite-difference M_ij = max_c |d score / d x_ijc| at the given (i, j) pixels of x."""
-    batch = []
+    """Finite-difference M_ij = max_c |d score / d x_ijc| at the given (i, j) pixels of x (a
+    batch of 6 images per pixel: one batch of all would take seconds to allocate)."""
+    s = []
     for i, j in pixels:
+        batch = []
         for c in range(3):
             for sign in (1, -1):
                 xp = x.copy()
                 xp[i, j, c] += sign * eps
                 batch.append(xp)
-    s = np.asarray(score(np.stack(batch)), np.float64).reshape(len(pixels), 3, 2)
+        s.append(np.asarray(score(np.stack(batch)), np.float64))
+    s = np.stack(s).reshape(len(pixels), 3, 2)
     grad = (s[..., 0] - s[..., 1]) / (2 * eps)
     return np.abs(grad).max(axis=1)
 
