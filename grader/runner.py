@@ -53,11 +53,12 @@ def child_env(work: Path, events: Path, home: Path | None = None) -> dict:
     return env
 
 
-def _start(cmd: list[str], env: dict, sandbox_base: Path, tag: str, user, preexec):
+def start_test_process(cmd: list[str], env: dict, sandbox_base, tag: str, user, preexec=None):
     """Start the test process `cmd` (python -m pytest ...). Where workers are forked (Linux), one
     interpreter imports the libraries for the test process and its worker zygote both
     (entry.trusted_main): it starts in the zygote's own small environment and folder, forks the
-    zygote, and only then reads the test process's environment and arguments from a pipe."""
+    zygote, and only then reads the test process's environment and arguments from a pipe.
+    `env` must hold KIT_SANDBOX_TAG=tag (the zygote's and the test process's one tag)."""
     from grader.sandbox import processes
     kw = dict(stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
               start_new_session=True, preexec_fn=preexec)
@@ -301,7 +302,7 @@ def run_problems(problems, kit: Path, work: Path, tests: list[dict], opts, deadl
                 env["KIT_SANDBOX_USER"] = "-no-student-user-"
             # The pytest process is trusted (it runs no student code): it keeps this user; the
             # workers it starts switch to the unprivileged one.
-            proc = _start(cmd, env, sandbox_base, tag, user,
+            proc = start_test_process(cmd, env, sandbox_base, tag, user,
                           limits.preexec(clocks.left() * (os.cpu_count() or 1) + 60, None,
                                          opts.memory_gb, opts.file_size_mb))
         except OSError as exc:               # the grader's machine, not the submission
