@@ -70,7 +70,7 @@ def start_test_process(cmd: list[str], env: dict, sandbox_base, tag: str, user, 
     zygote_env = {**limits.env(folder), "KIT_SANDBOX_TAG": tag}
     assert cmd[1] == "-m"
     setup = {"env": {**env, "KIT_SANDBOX_MADE": str(made)}, "cwd": str(REPO_ROOT),
-             "module": cmd[2], "args": cmd[3:], "repo": str(REPO_ROOT)}
+             "module": cmd[2], "args": cmd[3:]}
     r, w = os.pipe()
     try:
         proc = subprocess.Popen(processes.runtime_command("--trusted", str(r), at=made),

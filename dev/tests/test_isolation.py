@@ -469,3 +469,29 @@ def test_a_script_ends_as_python_would(fresh, tmp_path):
         assert proc.returncode == code and proc.stdout == "out\n", (arg, proc)
         assert proc.stderr.startswith("err\n"), proc.stderr
         assert ("ValueError: boom" in proc.stderr) == (arg == "raise"), proc.stderr
+
+
+@pytest.mark.skipif(workers.MODE != "fork", reason="the shared start is Linux's (workers forked)")
+def test_the_test_process_and_its_zygote_share_a_start_and_nothing_trusted(tmp_path):
+    """runner.start_test_process: one interpreter imports the libraries, forks the zygote, then
+    becomes the test process with the environment and arguments it reads from a pipe. What it
+    was given never reaches the zygote (its environment or its memory): a worker, a fork of the
+    zygote, cannot find it."""
+    from grader import runner
+    from grader.sandbox import accounts
+    out, tag = tmp_path / "report.json", os.urandom(8).hex()
+    secret = "trusted-" + os.urandom(12).hex()
+    env = {**runner.child_env(tmp_path, tmp_path / "events.jsonl"), "KIT_SANDBOX_TAG": tag,
+           "PRELOAD_PROBE_SECRET": secret,
+           "PYTHONPATH": os.pathsep.join([str(kit.REPO_ROOT), str(Path(__file__).parent)])}
+    proc = runner.start_test_process([os.sys.executable, "-m", "preload_probe", str(out)], env,
+                                     tmp_path, tag, accounts.sandbox_user())
+    output = proc.communicate(timeout=300)[0].decode("utf-8", "replace")
+    assert proc.returncode == 0 and out.is_file(), output[-3000:]
+    r = __import__("json").loads(out.read_text())
+    assert r["own_secret"] == secret and r["my_memory_holds"], r  # the probe can see it where it is
+    assert r["tensorflow_preloaded"], "the test process starts with the libraries imported"
+    assert r["grader"] == str(kit.REPO_ROOT / "grader" / "__init__.py"), r["grader"]
+    assert r["cwd"] == str(kit.REPO_ROOT) and r["argv"][1:] == [str(out)], r
+    assert r["zygote_parent"] == r["me"] and r["adopted_pid"] == r["zygote_pid"], r
+    assert not r["zygote_environ_holds"] and not r["zygote_memory_holds"], r

@@ -93,7 +93,9 @@ def trusted_main(setup_fd: int) -> None:
     for name, module in list(sys.modules.items()):  # the trusted side imports the grader's own
         if Path(getattr(module, "__file__", None) or "/").resolve().is_relative_to(own):
             del sys.modules[name]
-    sys.path[:] = [setup["repo"]] + [p for p in sys.path if p and not Path(p).resolve().is_relative_to(own)]
+    # As `python -m` has it: the folder it starts in, then $PYTHONPATH, then the rest.
+    extra = [p for p in setup["env"].get("PYTHONPATH", "").split(os.pathsep) if p]
+    sys.path[:] = [setup["cwd"], *extra] + [p for p in sys.path if p and not Path(p).resolve().is_relative_to(own)]
     os.environ.clear()
     os.environ.update(setup["env"], KIT_ZYGOTE=f"{pid}:{ctl.detach()}:{log_r}")
     import tempfile
