@@ -34,6 +34,5 @@ HOG_FEATURE_TOL = 1e-5       # max abs difference of the descriptors to the nump
 SELFCHECK_HOG_FEATURE_TOL = 1e-4  # the self-check's, looser: it only tells a split's own images from others
 
 # ---- 1.ix: `python svm_tf.py --type hog`, end to end ----------------------------------------
-HOG_E2E_EVAL_EVERY = 4       # the run's eval split: every 4th photograph (it only prints val metrics)
 HOG_MARGIN = 8.0             # the saved model's test accuracy may trail LinearSVC's by this many points
 E2E_AGREEMENT = 1.0          # max percent of test images where the printed / saved results and the model differ

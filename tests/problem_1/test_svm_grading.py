@@ -422,11 +422,14 @@ def test_hog_svm_end_to_end(tmp_path):
          f"model misclassifies {int(wrong.sum())}; {len(differ)} indices differ")
 
 
+E2E_EVAL_EVERY = 4  # 1.ix's run gets every 4th eval photograph (they feed printed metrics only)
+
+
 def photographs(npz) -> dict:
     """The photographs 1.ix's run gets: all train and test images, a quarter of the eval images
     (used only for the validation metrics it prints each epoch: the epochs take half the time)."""
     with np.load(npz) as f:
-        return {k: f[k][::bars_p1.HOG_E2E_EVAL_EVERY] if k.startswith("eval") else f[k] for k in f.files}
+        return {k: f[k][::E2E_EVAL_EVERY] if k.startswith("eval") else f[k] for k in f.files}
 
 
 def hog_reference(npz):
