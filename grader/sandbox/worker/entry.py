@@ -49,7 +49,16 @@ def zygote_main(ctl_fd: int) -> None:
     os.umask(0o077)
     _preload(-1)
     walls.prepare()  # libc loaded before any fork
+    _freeze()
     _zygote_loop(ctl_fd)
+
+
+def _freeze() -> None:
+    """Leave the libraries' objects out of every later garbage collection (gc.freeze): a
+    collection in a forked child would otherwise walk them all, and write to their pages."""
+    import gc
+    gc.collect()
+    gc.freeze()
 
 
 def trusted_main(setup_fd: int) -> None:
@@ -62,6 +71,7 @@ def trusted_main(setup_fd: int) -> None:
     filters = warnings.filters[:]
     _preload(-1)
     walls.prepare()
+    _freeze()
     ctl, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
     log_r, log_w = os.pipe()
     pid = os.fork()
