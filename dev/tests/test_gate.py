@@ -114,7 +114,8 @@ def test_the_gate_reports_wrong_labels_and_its_test_selection_changes_nothing(tm
     for mode in ("selected", "rerun-all"):
         out = tmp_path / f"{mode}.json"
         extra = ["--rerun-all"] if mode == "rerun-all" else []
-        proc = run_gate("-p", "1", "--cases-file", str(cases), "-o", str(out), *extra)
+        # (the self-check's agreement is test_gate_ci_subset_passes's: not run twice more here)
+        proc = run_gate("-p", "1", "--cases-file", str(cases), "-o", str(out), "--no-selfcheck", *extra)
         assert proc.returncode == 1, proc.stdout[-3000:] + proc.stderr[-3000:]
         assert proc.stdout.count("WRONG") == 2, proc.stdout[-3000:]
         runs[mode] = json.loads(out.read_text())
