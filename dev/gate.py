@@ -331,15 +331,10 @@ def grade_problem(problem: int, cases: list[dict], work: Path, timeout: int, rer
            "-p", "dev.gate", f"--gate-plan={plan_path}", f"--gate-out={out_path}", "-qq", "--no-header",
            # a wall-time net for the trusted process; the code under test has its CPU-time limits
            f"--timeout={limits.WALL_FACTOR * timeout:.0f}", "-p", "no:randomly"]
-    # As the grade command starts it: the libraries imported once for it and its worker zygote.
-    from grader import runner
-    from grader.sandbox import accounts
-    env["KIT_SANDBOX_TAG"] = tag = os.urandom(8).hex()
-    proc = runner.start_test_process(cmd, env, None, tag, accounts.sandbox_user())
-    output = proc.communicate()[0].decode("utf-8", "replace")
+    proc = subprocess.run(cmd, cwd=REPO_ROOT, env=env, capture_output=True, text=True)
     if not out_path.is_file():
         raise SystemExit(f"gate: grading Problem {problem} did not finish (exit {proc.returncode}):\n"
-                         f"{output[-8000:]}")
+                         f"{proc.stdout[-4000:]}\n{proc.stderr[-4000:]}")
     return json.loads(out_path.read_text())
 
 
