@@ -47,16 +47,17 @@ def zygote_main(ctl_fd: int) -> None:
     3-10 s start-up per part). Requests come on a Unix socket with the worker's two pipe ends
     attached; the answer is the worker's pid. The zygote runs no submission code."""
     os.umask(0o077)
-    _preload(-1)
-    walls.prepare()  # libc loaded before any fork
-    _freeze()
+    _import_for_forks()
     _zygote_loop(ctl_fd)
 
 
-def _freeze() -> None:
-    """Leave the libraries' objects out of every later garbage collection (gc.freeze): a
-    collection in a forked child would otherwise walk them all, and write to their pages."""
+def _import_for_forks() -> None:
+    """Every problem's libraries and libc imported before any fork, their objects left out of
+    every later garbage collection (gc.freeze): a collection in a forked child would otherwise
+    walk them all, and write to their pages."""
     import gc
+    _preload(-1)
+    walls.prepare()
     gc.collect()
     gc.freeze()
 
@@ -69,9 +70,7 @@ def trusted_main(setup_fd: int) -> None:
     import socket
     import warnings
     filters = warnings.filters[:]
-    _preload(-1)
-    walls.prepare()
-    _freeze()
+    _import_for_forks()
     ctl, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
     log_r, log_w = os.pipe()
     pid = os.fork()
