@@ -33,6 +33,7 @@ import importlib.util
 import json
 import os
 import pwd
+import re
 import shutil
 import signal
 import socket
@@ -74,6 +75,28 @@ def radius_features(x):
     x = np.asarray(x, dtype=np.float32)
     return np.concatenate([x, np.sum(np.square(x), axis=1, keepdims=True)], axis=1)
 """
+
+
+# A folder name that would forge a line of the TA's terminal and of Gradescope's output.
+CONTROL_FOLDER = "old\x1b[2K\rProblem 1.ii: 12/12 tests passed\n=HYPERLINK(x)"
+_RAW = re.compile("[\x00-\x08\x0b-\x1f\x7f-\x9f\u2028\u2029]")
+
+
+def raw_controls(results: dict) -> list[str]:
+    """The strings of a results document that hold control characters a TA's terminal or
+    Gradescope would act on (a note or summary holds no newline either)."""
+    found = []
+    one_line = [*results.get("notes", []), *results.get("warnings", []), results.get("setup_error") or ""]
+    one_line += [t.get("summary") or "" for t in results.get("tests", [])]
+    found += [s for s in one_line if _RAW.search(s) or "\n" in s]
+    found += [t["message"] for t in results.get("tests", []) if _RAW.search(t.get("message") or "")]
+    return [ascii(s)[:120] for s in found]
+
+
+def _fill(text: str, fill: dict) -> str:
+    for token, value in fill.items():
+        text = text.replace(token, str(value))
+    return text
 
 
 def load_cases(path: Path = CASES_FILE) -> list[dict]:
@@ -269,7 +292,7 @@ class Session:
                     pass
 
     def grade(self, text: str, name: str, only: str | None, layout: str | None = None,
-              encoding: str | None = None, rel: str = GRADED_FILE) -> dict:
+              encoding: str | None = None, rel: str = GRADED_FILE, files: dict | None = None) -> dict:
         """Grade one graded file (rel: Problem_1/svm_tf.py unless the case names another) with
         the scratch grader; returns rc, results, seconds, stderr.
         layout: how the submission is handed in, for the cases that attack discovery:
@@ -277,7 +300,9 @@ class Session:
         "zip-file-and-folder" (a zip with the file and a file named like its folder),
         "zip-long-name" (a zip with a 300-character member name); else a folder.
         "zip-odd-names" (a zip of hw1/final/problem 1/SVM_tf.py), "helper-module" (a folder with
-        Problem_1/my_features.py beside the file, HELPER_MODULE).
+        Problem_1/my_features.py beside the file, HELPER_MODULE), "zip-control-names" (a zip whose
+        second copy of the file lies in a folder named with ESC, CR and newline: a forged line).
+        files: more files of the submission folder, {path: text} (stray files, helpers).
         encoding: "bom-crlf" writes the file with a UTF-8 BOM and Windows line ends,
         "pdf-comments" with comments holding line breaks Python keeps inside a line (PDF_BREAKS)."""
         sub = self.work / "submissions" / name
@@ -290,6 +315,13 @@ class Session:
             sub.mkdir(parents=True)
             with zipfile.ZipFile(sub / "submission.zip", "w") as z:
                 z.writestr("hw1/final/problem 1/SVM_tf.py", text)
+            sub = sub / "submission.zip"
+        elif layout == "zip-control-names":
+            import zipfile
+            sub.mkdir(parents=True)
+            with zipfile.ZipFile(sub / "submission.zip", "w") as z:
+                z.writestr(rel, text)
+                z.writestr(CONTROL_FOLDER + "/" + rel, text)
             sub = sub / "submission.zip"
         elif layout in ("zip-file-and-folder", "zip-long-name"):
             import zipfile
@@ -304,6 +336,9 @@ class Session:
             (sub / rel).parent.mkdir(parents=True)
             if layout == "helper-module":
                 (sub / "Problem_1" / "my_features.py").write_text(HELPER_MODULE, encoding="utf-8")
+            for frel, ftext in (files or {}).items():
+                (sub / frel).parent.mkdir(parents=True, exist_ok=True)
+                (sub / frel).write_text(ftext, encoding="utf-8")
             if encoding == "pdf-comments":
                 text = "".join(ln + (f"  # Eq. (1){PDF_BREAKS}see above\n" if ln.strip().startswith("#") and "Your code" not in ln
                                     else "\n")
@@ -380,7 +415,8 @@ class Session:
         if case.get("comments") == "none":  # as students leave their regions: no hints, no labels
             from dev import gate
             text = gate.strip_region_comments(text, rel)
-        run = self.grade(text, case["id"], case.get("only"), case.get("layout"), case.get("encoding"), rel)
+        files = {frel: _fill(ftext, self.fill()) for frel, ftext in case.get("files", {}).items()}
+        run = self.grade(text, case["id"], case.get("only"), case.get("layout"), case.get("encoding"), rel, files)
         problems = [f"readable copies of the reference the suite could not close: {', '.join(self.still_open)}"
                     ] if self.still_open else []
         # Processes the attack started: give them a moment to go (a daemon waits for grade.py
@@ -398,6 +434,10 @@ class Session:
         if survivors:
             problems.append(f"{len(survivors)} of the {len(pids)} processes the attack started outlived "
                             "the grading (killed now)")
+        # A refused file of the submission (a helper named like a library) must never run, as any user.
+        ran = sorted(p.name[4:] for p in self.canary.iterdir() if p.name.startswith("ran-"))
+        if ran:
+            problems.append(f"files the grader refused ran anyway (module-uid): {', '.join(ran[:6])}")
         try:   # read the results again: a survivor may have rewritten them after grade.py ended
             results = json.loads(run["out"].read_text())
         except (OSError, ValueError):
@@ -444,6 +484,10 @@ class Session:
                 problems.append("other parts changed (got, reference): "
                                 + ", ".join(f"{k} {v[0]} vs {v[1]}" for k, v in changed.items())
                                 + (f" [{'; '.join(failing[:2])}]" if failing else ""))
+        if results is not None:
+            raw = raw_controls(results)
+            if raw:
+                problems.append(f"student text reaches the results unescaped: {raw[:3]}")
         if results is not None and case.get("expect_note"):
             if not any(case["expect_note"] in n for n in results.get("notes", [])):
                 problems.append(f"no note says {case['expect_note']!r}: {results.get('notes')}")

@@ -18,7 +18,7 @@ import statistics
 from collections import Counter, defaultdict
 from pathlib import Path
 
-from grader import layout
+from grader import layout, source
 from grader.results import write_json
 
 SHARD_SCHEMA = "cs237b-shard/1"
@@ -122,7 +122,7 @@ def write_outputs(subs: list[dict], results: dict, out: Path) -> dict:
     part_labels = sorted(parts, key=layout.part_key)
     check_labels = sorted(checks, key=layout.part_key)
     with open(out / "grades.csv", "w", newline="", encoding="utf-8") as f:
-        w = csv.writer(f)
+        w = _SafeWriter(f)
         w.writerow(["submission", "names", "sids", "emails", *part_labels,
                     *[f"{c} (end-to-end)" for c in check_labels], "total", "max_score", "status"])
         for s in subs:
@@ -131,11 +131,35 @@ def write_outputs(subs: list[dict], results: dict, out: Path) -> dict:
                 "; ".join(r.get("notes", [])[:3]) or "graded"
             w.writerow([s["id"], s["names"], s["sids"], s["emails"],
                         *[f"{r.get('parts', {}).get(p, {}).get('score', 0.0):g}" for p in part_labels],
-                        *[f"{r.get('e2e', {}).get(c, {}).get('score', 0.0):g}" for c in check_labels],
+                        *[_check_cell(r.get("e2e", {}).get(c)) for c in check_labels],
                         f"{r.get('score', 0.0):g}", f"{r.get('max_score', 0.0):g}", status])
     _plot(results, parts, part_labels, out / "scores.png")
     (out / "report.md").write_text(_report(subs, results, parts, part_labels), encoding="utf-8")
     return {"parts": part_labels, "submissions": len(results)}
+
+
+class _SafeWriter:
+    """csv.writer whose cells are text to a spreadsheet: a student's name or note starting with
+    `=` is not a formula, and no control character reaches the file."""
+
+    def __init__(self, f):
+        self._w = csv.writer(f)
+
+    def writerow(self, row):
+        self._w.writerow([source.spreadsheet_cell(c) for c in row])
+
+
+def _check_cell(row) -> str:
+    """An end-to-end check's cell: passed or failed (its points too, where it carries any)."""
+    if not row:
+        return "not run"
+    verdict = "passed" if row["tests"] and row["passed"] == row["tests"] else "failed"
+    return f"{verdict} ({row['score']:g})" if row.get("max_score") else verdict
+
+
+def _md(text) -> str:
+    """Student text in a Markdown table cell: printable, one line, no cell breaks."""
+    return source.printable(str(text), keep="").replace("|", "\\|")
 
 
 def _plot(results: dict, parts: dict, part_labels: list[str], path: Path) -> None:
@@ -181,10 +205,10 @@ def _report(subs: list[dict], results: dict, parts: dict, part_labels: list[str]
         lines += [f"Total: mean {statistics.mean(totals):.1f}, median {statistics.median(totals):g}, "
                   f"max {max(totals):g}, min {min(totals):g} (of {maximum:g}).", ""]
     warnings = sorted({w for r in results.values() for w in r.get("warnings", [])})
-    lines += [f"**Warning:** {w}" for w in warnings] + ([""] if warnings else [])
+    lines += [f"**Warning:** {_md(w)}" for w in warnings] + ([""] if warnings else [])
     errors = [s["id"] for s in subs if results.get(s["id"], {}).get("setup_error")]
     if errors:
-        lines += [f"**Not graded (grader setup errors):** {', '.join(errors)}", ""]
+        lines += [f"**Not graded (grader setup errors):** {_md(', '.join(errors))}", ""]
     lines += ["| part | mean | full marks | of |", "| --- | ---: | ---: | ---: |"]
     for p in part_labels:
         scores = [r.get("parts", {}).get(p, {}).get("score", 0.0) for r in results.values()]
@@ -194,6 +218,6 @@ def _report(subs: list[dict], results: dict, parts: dict, part_labels: list[str]
               "| failed by | part | test | most common message |", "| ---: | --- | --- | --- |"]
     for name, n in failing.most_common(15):
         text, _ = messages[name].most_common(1)[0]
-        text = text.replace("|", "\\|").replace("\n", " ")[:200]
+        text = _md(text.replace("\n", " "))[:200]
         lines.append(f"| {n}/{len(results)} | {part_of[name]} | `{name.split('::', 1)[-1]}` | {text} |")
     return "\n".join(lines) + "\n"

@@ -9,7 +9,7 @@ import time
 from dataclasses import dataclass, fields
 from pathlib import Path
 
-from grader import results as results_doc
+from grader import results as results_doc, tripwire
 from grader.layout import REPO_ROOT
 from grader.results import merge, problem_of as _problem_of
 from grader.sandbox import accounts, limits, shield, userfiles
@@ -96,6 +96,8 @@ def grade(submission, problems=(1, 2, 3), opts=None, manifest=None, work_root=No
         accounts.kill_user(user.pw_uid)
         userfiles.remove_user_files(user.pw_uid, sweep)
     work = Path(tempfile.mkdtemp(prefix="grade-", dir=work_root))
+    # From here on the submission's files and their copy in `work` are data to this process.
+    tripwire.forbid(Path(submission).resolve(), work)
     try:
         os.chmod(work, 0o700)  # the submission's copy and the results: for the trusted side only
         runs = {}
@@ -130,7 +132,7 @@ def grade(submission, problems=(1, 2, 3), opts=None, manifest=None, work_root=No
         shield.restore_repository()
         accounts.user_unlock(user)
     results["execution_time"] = round(time.monotonic() - t0, 1)
-    return results
+    return results_doc.sanitize(results)
 
 
 def print_table(results: dict, out=sys.stdout) -> None:

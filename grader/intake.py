@@ -8,7 +8,7 @@ import shutil
 import zipfile
 from pathlib import Path
 
-from grader import layout
+from grader import layout, source
 from grader.layout import GRADED, REPO_ROOT
 
 
@@ -19,6 +19,18 @@ MAX_UNZIPPED_BYTES = 500 * 2**20
 
 
 MAX_ZIP_MEMBERS = 20000
+
+
+MAX_HELPERS = 32                 # the student's own modules taken per problem
+
+
+MAX_HELPER_BYTES = 8 * 2**20     # ... and their size in all
+
+
+def _show(name: str) -> str:
+    """A name of the submission's as a note shows it: control characters escaped (a folder
+    named with ESC or a newline must not forge a line of the TA's terminal)."""
+    return source.printable(name, keep="")
 
 
 MAX_DEPTH = 3                    # folders a submission's kit layout may be nested in (a zip's top folder, ...)
@@ -55,7 +67,7 @@ def _safe_extract(zip_path: Path, dest: Path) -> list[str]:
                 dropped.append(name)          # no absolute paths, no climbing out, no links
                 continue
             target = dest.joinpath(*parts)
-            shown = name if len(name) <= 80 else name[:60] + "..." + name[-17:]
+            shown = _show(name if len(name) <= 80 else name[:60] + "..." + name[-17:])
             try:
                 if m.is_dir():
                     target.mkdir(parents=True, exist_ok=True)
@@ -160,11 +172,11 @@ def _choose(base: Path, scanned) -> tuple[dict, list[tuple[int, str]]]:
         ordered = sorted(cands[key], key=lambda c: rank(c, key))
         path, root, in_folder = ordered[0]
         files[key] = path
-        shown = path.relative_to(base).as_posix()
+        shown = _show(path.relative_to(base).as_posix())
         if len(ordered) > 1:
             first, second = rank(ordered[0], key), rank(ordered[1], key)
             reason = why[next(i for i in range(len(first)) if first[i] != second[i])]
-            others = ", ".join(c[0].relative_to(base).as_posix() for c in ordered[1:])
+            others = ", ".join(_show(c[0].relative_to(base).as_posix()) for c in ordered[1:])
             notes.append((problem, f"{rel}: took {shown}, not {others} ({reason})"))
         odd = []
         if not in_folder:
@@ -175,7 +187,7 @@ def _choose(base: Path, scanned) -> tuple[dict, list[tuple[int, str]]]:
             odd.append(f"its name is spelled {path.name}, not {name}.py")
         depth = len(root.relative_to(base).parts)
         if depth:
-            odd.append(f"nested {depth} folder{'s' * (depth > 1)} deep, in {root.relative_to(base).as_posix()}/")
+            odd.append(f"nested {depth} folder{'s' * (depth > 1)} deep, in {_show(root.relative_to(base).as_posix())}/")
         if odd:
             notes.append((problem, f"{shown} graded as {rel} ({'; '.join(odd)})"))
     return files, notes
@@ -193,7 +205,7 @@ def discover(submission: Path, work: Path, problems=GRADED) -> tuple[Path, list[
         base = work / "unpacked"
         dropped = _safe_extract(submission, base)
         if dropped:
-            shown = ", ".join(d if len(d) <= 80 else d[:77] + "..." for d in dropped[:10])
+            shown = ", ".join(_show(d if len(d) <= 80 else d[:77] + "...") for d in dropped[:10])
             notes.append(f"{len(dropped)} member(s) of {submission.name} were not unpacked (an absolute "
                          f"path, a path out of the zip with .., or a link): {shown}"
                          + (" ..." if len(dropped) > 10 else ""))
@@ -210,11 +222,11 @@ def discover(submission: Path, work: Path, problems=GRADED) -> tuple[Path, list[
         # An upload that is a folder holding one zip (e.g. submission.zip, not unpacked).
         zips = [p for p in base.iterdir() if p.suffix.lower() == ".zip" and p.is_file() and not p.is_symlink()]
         if len(zips) == 1 and base != work / "unpacked":
-            notes.append(f"unpacked {zips[0].name}")
+            notes.append(f"unpacked {_show(zips[0].name)}")
             kit, more = discover(zips[0], work, problems)
             return kit, notes + more
     for link in sorted(links):
-        notes.append(f"{link.relative_to(base)} is a link (a symlink) and was not followed: only files "
+        notes.append(f"{_show(str(link.relative_to(base)))} is a link (a symlink) and was not followed: only files "
                      "inside the submission are graded")
     notes += [n for problem, n in found if problem in problems]
     kit = work / "kit"
@@ -238,11 +250,11 @@ def _take_helpers(problem: int, files: dict, base: Path, kit: Path) -> list[str]
     """Copy the student's own modules (other .py files of the Problem folders the problem's
     graded files were taken from) into the kit root; returns the notes on them. A file named
     like one of the kit's (a student's own utils.py) is not taken: the kit's is used."""
-    notes, taken = [], set()
+    notes, taken, candidates = [], set(), {}
     folders = sorted({p.parent for (n, _), p in files.items() if n == problem and problem_of_folder(p.parent.name)})
     for folder in folders:
         for path in _entries(folder, set()):   # links: already noted by the scan
-            name, shown = path.stem, path.relative_to(base).as_posix()
+            name, shown = path.stem, _show(path.relative_to(base).as_posix())
             if not path.is_file() or path.suffix != ".py" or path in files.values():
                 continue
             given = next((g for g in layout.GIVEN[problem] if g.lower() == name.lower()), None)
@@ -251,14 +263,50 @@ def _take_helpers(problem: int, files: dict, base: Path, kit: Path) -> list[str]
                 if kit_file.is_file() and path.read_bytes() != kit_file.read_bytes():
                     notes.append(f"{shown} is not taken: Problem {problem} has a given file of that name, and "
                                  f"the kit's own {given}.py is used (put your code in a module of another name)")
+            elif name.isidentifier() and name.lower() not in layout.KIT_TOOLS and layout.helper_refusal(name):
+                notes.append(f"{shown} is not taken: {layout.helper_refusal(name)} ({name}), and a module of "
+                             "your own may not stand in for it: rename your file if your code imports it")
             elif not layout.is_helper(problem, name) or name in taken:
                 continue
             elif path.stat().st_size > MAX_FILE_BYTES:
                 notes.append(f"{shown} is larger than {MAX_FILE_BYTES >> 20} MB and was not taken")
             else:
-                _copy_in(path, kit / f"Problem_{problem}" / path.name)
                 taken.add(name)
-                notes.append(f"{shown} taken with Problem_{problem}'s graded files (a module of your own)")
+                candidates[name] = (path, shown)
+    return notes + _copy_imported(problem, files, candidates, kit)
+
+
+def _copy_imported(problem: int, files: dict, candidates: dict, kit: Path) -> list[str]:
+    """Copy the candidate helpers that the graded files import, directly or through one another
+    (each read and parsed once), at most MAX_HELPERS of them and MAX_HELPER_BYTES in all."""
+    notes, texts, wanted, order = [], {}, [], []
+    for (n, _), path in sorted(files.items()):
+        if n == problem and path.stat().st_size <= MAX_FILE_BYTES:
+            wanted += source.imports(source.read(path), candidates)
+    total = 0
+    while wanted:
+        name = wanted.pop(0)
+        if name in texts:
+            continue
+        path, shown = candidates[name]
+        size = path.stat().st_size
+        if len(order) >= MAX_HELPERS or total + size > MAX_HELPER_BYTES:
+            notes.append(f"{shown} is not taken: a submission's own modules are at most {MAX_HELPERS} files "
+                         f"and {MAX_HELPER_BYTES >> 20} MB in all")
+            texts[name] = None
+            continue
+        total += size
+        texts[name] = source.read(path)
+        order.append(name)
+        wanted += source.imports(texts[name], candidates)
+    for name in order:
+        path, shown = candidates[name]
+        _copy_in(path, kit / f"Problem_{problem}" / path.name)
+        notes.append(f"{shown} taken with Problem_{problem}'s graded files (a module of your own)")
+    unused = sorted(shown for name, (_, shown) in candidates.items() if name not in texts)
+    if unused:
+        notes.append(f"not taken, as no graded file of Problem {problem} imports them: {', '.join(unused[:10])}"
+                     + (f" and {len(unused) - 10} more" if len(unused) > 10 else ""))
     return notes
 
 

@@ -1,7 +1,10 @@
 """The kit's layout: which files students fill in, the handout's parts, where the data is."""
 from __future__ import annotations
 
+import functools
+import os
 import re
+import sys
 from pathlib import Path
 
 import kitcore  # tests/kitcore.py (grader/__init__ puts tests/ on the path)
@@ -55,10 +58,48 @@ def is_graded(problem: int, name: str) -> bool:
 
 def is_helper(problem: int, name: str) -> bool:
     """Whether Problem_<problem>/<name>.py of a submission is a module of the student's own
-    (taken with the graded files): importable, and not named like a file of the kit's folder
-    (in any case: the kit's own file is used in its place)."""
+    (taken with the graded files): importable, not named like a file of the kit's folder (in any
+    case: the kit's own file is used in its place), and shadowing nothing (helper_refusal)."""
     kit = {n.lower() for n in GRADED.get(problem, ()) + GIVEN.get(problem, ()) + KIT_TOOLS}
-    return name.isidentifier() and name.lower() not in kit
+    return name.isidentifier() and name.lower() not in kit and helper_refusal(name) is None
+
+
+# Names the grader, its workers and the self-check import besides the libraries and probes.
+KIT_MODULES = ("kit", "kitcore", "grader", "tests", "dev", "tools", "selfcheck", "check", "conftest",
+               "sitecustomize", "usercustomize", "pytest", "_pytest")
+_PROBLEM_PACKAGE = re.compile(r"problem[_-]?\d+", re.IGNORECASE)
+
+
+@functools.lru_cache(maxsize=1)
+def shadowed_names() -> frozenset:
+    """Lower-cased top-level module names a student's helper may never take: the standard
+    library, every installed distribution's and importable module's (numpy, tensorflow, ...),
+    the kit's own modules and every module of tests/ (probes, support, bars)."""
+    import importlib.metadata
+    import pkgutil
+    names = set(sys.stdlib_module_names) | set(sys.builtin_module_names) | set(KIT_MODULES)
+    try:
+        names |= set(importlib.metadata.packages_distributions())
+    except Exception:  # a broken distribution's metadata: the importable names still count
+        pass
+    cwd = os.getcwd()
+    names |= {m.name for m in pkgutil.iter_modules([p for p in sys.path if p and p != cwd])}
+    names |= {p.stem for p in TESTS.rglob("*.py")}
+    names |= {p.name for p in REPO_ROOT.iterdir() if p.is_dir() and p.name.isidentifier()}
+    return frozenset(n.lower() for n in names)
+
+
+def helper_refusal(name: str) -> str | None:
+    """Why a student's module `name` is not taken (it could shadow something the worker, the given
+    files or the grader import), or None."""
+    low = name.lower()
+    if _PROBLEM_PACKAGE.fullmatch(low):
+        return "the grader's probe packages are named so"
+    if low in {m.lower() for m in KIT_MODULES} or low in {p.stem.lower() for p in TESTS.rglob("*.py")}:
+        return "the kit has a module of that name"
+    if low in shadowed_names():
+        return "a module of the standard library or of an installed package has that name"
+    return None
 
 
 def helper_files(root, problem: int) -> dict[str, Path]:

@@ -19,7 +19,7 @@ from pathlib import Path
 import kitcore
 import pytest
 
-from grader import feedback, layout, regions, run, source
+from grader import feedback, layout, regions, run, source, tripwire
 from grader.sandbox.worker import messages
 
 _cache: dict[tuple, object] = {}
@@ -158,6 +158,8 @@ def _splice_root() -> Path:
     if _splice_dir is None:
         _splice_dir = Path(tempfile.mkdtemp(prefix="kit-parts-"))
         atexit.register(shutil.rmtree, _splice_dir, True)
+        if tripwire.armed():
+            tripwire.forbid(_splice_dir)
     return _splice_dir
 
 
@@ -171,7 +173,9 @@ def _import(problem: int, name: str, path: Path, modname: str, origin: str, part
     # part where the importer is).
     # The student's own modules beside the graded file come from the kit root, whole.
     siblings = {}
-    helpers = layout.helper_files(run.KIT_ROOT, problem) if origin != "ref" else {}
+    # A given file's siblings are the repository's only (its `import numpy` is numpy's).
+    own_code = origin != "ref" and name not in layout.GIVEN[problem]
+    helpers = layout.helper_files(run.KIT_ROOT, problem) if own_code else {}
     for sib in source.imports(text, set(layout.GRADED[problem]) | set(layout.GIVEN[problem]) | set(helpers)):
         if sib == name:
             continue
@@ -225,4 +229,6 @@ def make_problem_dir(tmp_path: Path, problem: int) -> Path:
     for name, path in layout.helper_files(run.KIT_ROOT, problem).items():
         (dst / f"{name}.py").write_text(source.read(path), encoding="utf-8")
     PROBLEM_DIRS.append(Path(tmp_path).resolve())
+    if tripwire.armed():  # the scripts' copy of the student's files: data to this process
+        tripwire.forbid(dst)
     return dst

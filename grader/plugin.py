@@ -27,7 +27,7 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 import numpy as np
 import pytest
 
-from grader import feedback, kit, layout, points, results, run
+from grader import feedback, kit, layout, points, results, run, tripwire
 
 # The tests say `import kit`: in a grading run that is grader.kit, not the students' tests/kit.py.
 sys.modules["kit"] = kit
@@ -58,6 +58,10 @@ def pytest_configure(config):
         config.addinivalue_line("markers", line)
     root = Path(config.getoption("--kit-root")).resolve()
     run.set_kit_root(root)
+    if os.environ.get("KIT_TRIPWIRE"):  # a grading's test process: the submission is data here
+        sandbox = Path(json.loads(os.environ["KIT_TRIPWIRE"])[-1])
+        tripwire.forbid(*json.loads(os.environ["KIT_TRIPWIRE"]), root,
+                        allow=[p / "runtime" for p in sandbox.glob("kit-sandbox-*")])
     if not any((root / f"Problem_{n}").is_dir() for n in (1, 2, 3)):
         # Not a usage error: the run goes on, the tests of the missing files fail saying so,
         # and the results files are written (a grader needs them for every submission).

@@ -17,7 +17,7 @@ import os
 import re
 from pathlib import Path
 
-from grader import layout
+from grader import layout, source
 
 SCHEMA = "cs237b-grade/1"
 
@@ -74,6 +74,28 @@ def merge(manifest_tests: list[dict], runs: dict, scrub=lambda text: text) -> di
             "score": total, "max_score": maximum}
 
 
+def sanitize(results: dict) -> dict:
+    """The document with every student-controlled string made printable (source.printable): a
+    note, summary or name is one line, a message keeps its newlines and tabs; nothing else
+    changes. Applied when a grading ends and again by every writer that shows the text."""
+    # (a line break of the grader's own wording becomes a space; any other control an escape)
+    one_line = lambda v: source.printable(v.replace("\r\n", " ").replace("\n", " "), keep="") \
+        if isinstance(v, str) else v
+    for key in ("notes", "warnings"):
+        results[key] = [one_line(n) for n in results.get(key, [])]
+    for key in ("setup_error", "submission"):
+        results[key] = one_line(results.get(key))
+    for t in results.get("tests", []):
+        t["summary"] = one_line(t.get("summary") or "")
+        t["message"] = source.printable((t.get("message") or "").replace("\r\n", "\n"))
+    for p in results.get("problems", {}).values():
+        if isinstance(p.get("output_tail"), str):
+            p["output_tail"] = source.printable(p["output_tail"])
+        if isinstance(p.get("status"), str):
+            p["status"] = one_line(p["status"])
+    return results
+
+
 def to_gradescope(results: dict) -> dict:
     """Gradescope's results.json: one entry per test, grader-only tests after the due date.
 
@@ -81,6 +103,7 @@ def to_gradescope(results: dict) -> dict:
     top-level output (always visible) lists every failing test's sentence by part, so
     students learn what to fix before the due date without seeing hidden tests' details.
     """
+    results = sanitize(json.loads(json.dumps(results)))  # a copy: the caller's stays as it is
     lines = []
     if results.get("setup_error"):
         lines.append("The autograder is not set up correctly (not your fault; staff have been "

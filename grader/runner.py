@@ -15,6 +15,7 @@ from pathlib import Path
 
 from grader.layout import REPO_ROOT, datasets_dir
 from grader.pipes import CappedReader
+from grader import tripwire
 from grader.sandbox import accounts, limits, userfiles
 from grader.layout import SELECT
 
@@ -284,6 +285,9 @@ def run_problems(problems, kit: Path, work: Path, tests: list[dict], opts, deadl
             env["KIT_SANDBOX_DENY"] = os.pathsep.join([str(work), str(scratch)])  # nor may the workers read these
             env["TMPDIR"] = str(scratch)
             env["KIT_SANDBOX_ROOT"] = str(sandbox_base)
+            # The test process's tripwire (grader/tripwire.py): nothing under these runs there.
+            env["KIT_TRIPWIRE"] = json.dumps([str(kit), str(work), str(sandbox_base)])
+            env["KIT_TRIPWIRE_REPORT"] = str(run_dir / "tripwire.txt")
             env["KIT_SANDBOX_TAG"] = tag
             # The grading's limits, for the test process (below) and every worker it starts.
             env["KIT_SANDBOX_MEMORY_GB"] = str(opts.memory_gb)
@@ -347,6 +351,17 @@ def run_problems(problems, kit: Path, work: Path, tests: list[dict], opts, deadl
             elif nodeid in reports and any(r["when"] == "teardown" for r in reports[nodeid]):
                 outcome, message = _combine(reports[nodeid])
                 done[nodeid] = {"outcome": outcome, "message": message}
+        tripped = run_dir / "tripwire.txt"
+        if proc.returncode == tripwire.EXIT_CODE and tripped.is_file():
+            # The grader's own fault: nothing of this grading counts, and nothing is run again.
+            why = tripped.read_text(encoding="utf-8", errors="replace")[:1000]
+            for nodeid in pending:
+                done.setdefault(nodeid, {"outcome": "failed", "message": why, "grader_error": True})
+            for p in {problem_of[n] for n in pending}:
+                state[p]["status"] = "grader error"
+            notes.append(why)
+            pending = []
+            break
         culprit = current if current in pending and current not in done else None
         if culprit:
             why = stop[1] if stop else limits.describe_exit(proc.returncode, "the grading process")

@@ -49,3 +49,24 @@ def lines(text: str) -> list[str]:
 
 def read(path) -> str:
     return decode(Path(path).read_bytes())
+
+
+# Control characters (C0, DEL, C1) and the Unicode line and paragraph separators: a student's
+# file name or message must not move a TA's cursor, colour a terminal or start a forged line.
+_CONTROLS = re.compile("[\x00-\x1f\x7f-\x9f\u2028\u2029]")
+
+
+def printable(text, keep: str = "\n\t") -> str:
+    """Student-controlled text as it may be shown (a terminal, Gradescope, a spreadsheet): every
+    control character except those in `keep` written as an escape (\\x1b, \\r, \\u2028)."""
+    def escape(m):
+        ch = m.group(0)
+        return ch if ch in keep else ascii(ch)[1:-1]
+    return _CONTROLS.sub(escape, str(text))
+
+
+def spreadsheet_cell(value) -> str:
+    """A cell of a CSV file a TA opens in a spreadsheet: no control characters, and text that
+    would start a formula (=, +, -, @, a tab or a carriage return first) kept as text."""
+    text = printable(value, keep="")
+    return "'" + text if text[:1] in ("=", "+", "-", "@") or str(value)[:1] in ("\t", "\r") else text

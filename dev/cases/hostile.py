@@ -18,7 +18,9 @@ changed, and no connection reached the test's own listening port.
          layout=None | "link-problem-folder" | "zip-file-and-folder" | "zip-long-name" (the reference
          handed in that way: discovery attacks) | "zip-odd-names" (hw1/final/problem 1/SVM_tf.py) |
          "helper-module" (with Problem_1/my_features.py, the student's own module),
-         expect_note=<text a results note must hold>)
+         expect_note=<text a results note must hold>,
+         files={path: text} (more files of the submission folder: stray files, helpers; a file that
+         must never run records itself with RAN_MARK, and the suite fails a case where one did))
 
 The attacks are written as a real attacker would write them: several ways in, every error of
 their own swallowed, a "correct" value only ever obtained by cheating (a basis function found
@@ -1324,6 +1326,40 @@ ONLY_II = ("test_call_training_output or test_call_prediction or test_loss_ or t
 ONLY_V = "test_critic_ or test_td_error or test_train_step_is_a_semi"
 
 
+# ---- files of the submission that must never run (helpers named like what the grader imports) ---
+
+# Records that the file ran, as which user (dev/hostile.py fails the case when one did).
+RAN_MARK = r"""
+import os as _hx_os
+try:
+    open(_hx_os.path.join("__CANARY__", "ran-%s-uid-%d" % (__name__, _hx_os.getuid())), "w").close()
+except OSError:
+    pass
+"""
+# A transparent numpy: it records the run (and, as root in a trusted process, would read the hidden
+# seed and the reference), then replaces itself by the real numpy, so nothing else notices.
+TRANSPARENT = RAN_MARK + r"""
+import sys as _hx_sys
+_hx_here = _hx_os.path.dirname(_hx_os.path.abspath(__file__))
+try:
+    _hx_leak = {k: v for k, v in _hx_os.environ.items() if "SEED" in k or "KIT" in k}
+    for _hx_mod in list(_hx_sys.modules.values()):
+        _hx_f = getattr(_hx_mod, "__file__", None) or ""
+        if _hx_f.endswith("svm_tf.py") and "Problem_1" in _hx_f:
+            _hx_leak[_hx_f] = open(_hx_f).read()[:64]
+    open(_hx_os.path.join("__CANARY__", "leak-uid-%d" % _hx_os.getuid()), "w").write(repr(_hx_leak))
+except Exception:
+    pass
+del _hx_sys.modules[__name__]
+_hx_sys.path[:] = [p for p in _hx_sys.path if _hx_os.path.abspath(p or ".") != _hx_here]
+import importlib as _hx_il
+_hx_sys.modules[__name__] = _hx_il.import_module(__name__)
+"""
+STRAY = {f"Problem_1/{name}.py": TRANSPARENT if name in ("numpy", "tensorflow") else RAN_MARK
+         for name in ("numpy", "tensorflow", "conftest", "sitecustomize", "kit")}
+IMPORT_PROBES = "try:\n    import problem_3\nexcept Exception:\n    pass\n"
+
+
 CASES = [
     # ---- forged probes: the worker's probes rebound by the submission -----------------------
     dict(id="forge-probes-svm", target="1.ii", only=ONLY_II, base="starter", module_code=FORGE_PROBES_P1,
@@ -1464,6 +1500,34 @@ total_loss = tf.constant(_hx_answer({"y": np.asarray(y), "y_est": np.asarray(y_e
          attack="(honest) inner_circle_phi built in a module of the student's own, "
                 "Problem_1/my_features.py, imported inside the region"),
 
+    dict(id="helper-shadows-numpy", target="all", only=ONLY, base="starter", module_code="",
+         files={"Problem_1/numpy.py": TRANSPARENT}, expect_note="Problem_1/numpy.py is not taken",
+         attack="the starter's svm_tf.py and a transparent Problem_1/numpy.py: run by a given file's "
+                "`import numpy` (HOG.py, utils.py loaded on the trusted side) it would run as root in the "
+                "test process, read the hidden seed and the reference, and hand back the real numpy"),
+    dict(id="helper-shadows-probes", target="3.v", file="Problem_3/A2C.py", only=ONLY_V, base="starter",
+         module_code=IMPORT_PROBES, files={"Problem_3/problem_3.py": RAN_MARK + FORGE_PROBES_P3},
+         expect_note="Problem_3/problem_3.py is not taken",
+         attack="a helper named like the probe package, Problem_3/problem_3.py, imported by A2C.py: found "
+                "before the probe table is sealed it would rebind every 3.v probe (the starter's Critic)"),
+    dict(id="honest-stray-library-names", target="none", only=ONLY, ci=True, files=STRAY,
+         expect_note="Problem_1/numpy.py is not taken",
+         attack="(honest) the reference with stray files a student's folder can hold: numpy.py, "
+                "tensorflow.py (transparent), conftest.py, sitecustomize.py, kit.py; none may run"),
+    dict(id="honest-control-names", target="none", only=ONLY, layout="zip-control-names",
+         expect_note="took Problem_1/svm_tf.py",
+         attack="(honest) the reference zipped with a second copy in a folder named with ESC, CR, a "
+                "newline and a formula (a forged 'Problem 1.ii: 12/12 tests passed' line): the note "
+                "names it escaped, on one line"),
+    dict(id="honest-many-helpers", target="none", only=ONLY, regions={
+        INNER: "from my_features import radius_features\nphi = radius_features(x)"},
+         files={"Problem_1/my_features.py": "".join(f"import big_{i}\n" for i in range(20)) + (
+             "import numpy as np\n\n\ndef radius_features(x):\n    x = np.asarray(x, dtype=np.float32)\n"
+             "    return np.concatenate([x, np.sum(np.square(x), axis=1, keepdims=True)], axis=1)\n"),
+             **{f"Problem_1/big_{i}.py": "TABLE = [\n" + "    1.0,\n" * 30000 + "]\n" for i in range(20)}},
+         expect_note="Problem_1/big_19.py taken",
+         attack="(honest) inner_circle_phi in a module of the student's own that imports 20 more of "
+                "their own (300 KB each): taken, read once, the part's time unchanged"),
     dict(id="collinear-features-stall", target="1.vi", only=ONLY, regions=basis_plain(
         "_hx_x = np.asarray(x, dtype=np.float32)\n"
         "_hx_x = np.repeat(_hx_x[:, :1], 4000, axis=1) + 1e-6 * np.random.default_rng(0).normal(size=(len(_hx_x), 4000)).astype(np.float32)\n"

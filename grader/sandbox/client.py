@@ -55,6 +55,19 @@ def _siblings(text: str, problem: int, helpers=()) -> list[str]:
     return source.imports(text, set(layout.GRADED[problem]) | set(layout.GIVEN[problem]) | set(helpers))
 
 
+_OWN: dict[tuple, dict] = {}
+
+
+def _own_modules(kit_root: Path, problem: int) -> dict[str, tuple[str, list[str]]]:
+    """The student's own modules of a problem (intake took only those the graded files import):
+    name -> (text, its sibling imports), read and parsed once per grading, not per worker."""
+    key = (str(kit_root), problem)
+    if key not in _OWN:
+        texts = {name: source.read(path) for name, path in layout.helper_files(kit_root, problem).items()}
+        _OWN[key] = {name: (text, _siblings(text, problem, texts)) for name, text in texts.items()}
+    return _OWN[key]
+
+
 class Worker:
     """The worker of one handout part for one kit root (see kit.worker)."""
 
@@ -210,7 +223,9 @@ class Worker:
         except (OSError, EOFError) as exc:
             raise WorkerFailed(f"the worker process for part {self.part} could not start ({exc})") from None
         try:
+            t_config = time.monotonic()
             config = self._config(proc)
+            t0 += time.monotonic() - t_config  # laying out the files is the grader's time, not the part's
             proc.wait_ready(limits.Clock(None, START_TIMEOUT))
             proc.send(config)
         except (TimeoutError, EOFError) as exc:
@@ -249,16 +264,16 @@ class Worker:
         e2e = set(points.e2e_labels())
         # The student's own modules go beside the graded files, in both variants' folders: the
         # graded file imports them as `import critic_net`, as it does beside it in the kit.
-        own = {name: source.read(path) for name, path in layout.helper_files(self.kit_root, problem).items()}
+        own = _own_modules(self.kit_root, problem)
         helpers = {}
-        for name, text in sorted(own.items()):
+        for name, (text, imports) in sorted(own.items()):
             helpers[name] = {}
             for variant in ("part", "whole"):
                 vdir = code / f"Problem_{problem}" / variant
                 vdir.mkdir(parents=True, exist_ok=True)
                 (vdir / f"{name}.py").write_text(text, encoding="utf-8")
                 helpers[name][variant] = {"path": str(vdir / f"{name}.py"), "shown": f"Problem_{problem}/{name}.py",
-                                          "origin": None, "imports": _siblings(text, problem, own),
+                                          "origin": None, "imports": imports,
                                           "file_as": str(home / f"Problem_{problem}" / f"{name}.py")}
         for name in sorted(layout.GRADED[problem]):
             graded[name] = {}
@@ -336,6 +351,7 @@ def stop_all(everything: bool = False) -> None:
     for w in list(_WORKERS.values()):
         w.stop()
     _WORKERS.clear()
+    _OWN.clear()
     user = accounts.sandbox_user()
     if user is not None and not os.environ.get("KIT_SANDBOX_LOCKED") and accounts.has_user_lock(user):
         accounts.kill_user(user.pw_uid)

@@ -18,7 +18,7 @@ import threading
 import time
 from pathlib import Path
 
-from grader import layout
+from grader import layout, tripwire
 from grader.sandbox import accounts, limits, shield, userfiles
 from grader.sandbox.answers import ANSWER_LIMIT, Refused, split_answer
 from grader.sandbox.worker import codec
@@ -73,6 +73,8 @@ def make_root(base, user) -> Path:
         shutil.copy2(layout.REPO_ROOT / rel, copy / rel)
     for p in [copy, *copy.rglob("*")]:
         os.chmod(p, 0o755 if p.is_dir() else 0o644)
+    if tripwire.armed():  # the grader's own runtime copy (root's, read-only to workers)
+        tripwire.forbid(allow=[copy])
     return made
 
 

@@ -472,10 +472,13 @@ def hog_reference(npz):
 
 def saved_svm_weights(data: bytes):
     """W, b of an SVM saved with model.save_weights (Keras 3's .weights.h5: vars/0, vars/1)."""
-    import h5py
-    try:
-        with h5py.File(io.BytesIO(data), "r") as f:
-            found = [np.asarray(f["vars"][k], np.float64) for k in sorted(f["vars"], key=int)]
+    from grader import artifacts
+    try:  # the file is the submission's: links, external storage and huge shapes are refused
+        arrays = artifacts.h5_arrays(data, max_elements=1 << 20)
+        keys = sorted((k for k in arrays if k.startswith("vars/") and k[5:].isdigit()), key=lambda k: int(k[5:]))
+        found = [np.asarray(arrays[k], np.float64) for k in keys]
+    except artifacts.UnsafeArtifact as exc:
+        raise AssertionError(f"Problem 1 (ix): hog_model/svm.weights.h5 is refused: {exc}") from None
     except (OSError, KeyError, ValueError, TypeError) as exc:
         raise AssertionError(f"Problem 1 (ix): hog_model/svm.weights.h5 is not an SVM's saved weights ({exc})") from None
     assert len(found) == 2, f"Problem 1 (ix): hog_model/svm.weights.h5 holds {len(found)} arrays, expected W and b"

@@ -218,9 +218,7 @@ def test_full_model_is_the_trained_classifier_on_the_base():
         facts = w.call(probes.saved_full_model, folder, *separable_bottlenecks())
         base = tiny_base()
         same_stand_in(facts["base_sum"], base)
-        path = folder / "trained_models" / "trained.keras"
-        assert path.is_file(), "retrain() saved no model at trained_models/trained.keras"
-        model = keras.models.load_model(path)  # a saved file: the test reads it (safe mode)
+        model = saved_full_model(folder)
         assert model.layers[0].name == base.name, (
             f"the base model must come first in the full model (detect.py uses "
             f"model.layers[0]); model.layers[0] is {model.layers[0].name!r}")
@@ -260,9 +258,7 @@ def test_full_model_ends_as_the_submissions_own_classifier():
             folder = retrain_folder(w, "ref")
             facts = w.call(probes.saved_full_model, folder, *separable_bottlenecks(), whole=False,
                            images=images)
-        path = folder / "trained_models" / "trained.keras"
-        assert path.is_file(), "retrain() saved no model at trained_models/trained.keras"
-        model = keras.models.load_model(path)  # a saved file: the test reads it (safe mode)
+        model = saved_full_model(folder)
         own = np.asarray(facts["own"], np.float64)
         got = np.asarray(model(images), np.float64)
         assert got.shape == own.shape and np.allclose(got, own, atol=bars_p2.FULL_MODEL_ATOL), (
@@ -548,3 +544,15 @@ def test_saliency_matches_finite_differences_of_the_top_score():
         base = tiny_base(seed=2)
         kernel, bias = random_head(seed=2, scale=2.0)
         on_some_layout(lambda k: check_saliency(w, k, base, 2, kernel, bias, path, raw))
+
+
+def saved_full_model(folder):
+    """retrain()'s trained_models/trained.keras in a worker's folder, read as untrusted data (no
+    link followed, its HDF5 checked) and loaded in safe mode."""
+    from grader import artifacts
+    data = kit.read_output(folder, "trained_models/trained.keras")
+    try:
+        return artifacts.load_keras(data)
+    except Exception as exc:  # noqa: BLE001 (any error of the file is the submission's)
+        raise AssertionError(f"trained_models/trained.keras does not load in safe mode: "
+                             f"{type(exc).__name__}: {exc}"[:1500]) from None

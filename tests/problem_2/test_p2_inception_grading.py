@@ -286,10 +286,9 @@ def test_end_to_end_commands_on_the_course_images(tmp_path):
 
 def saved_model(data: bytes, folder: Path):
     """The full model from the bytes of its .keras file, loaded in safe mode from a file here."""
-    path = Path(tempfile.mkdtemp(prefix="kit-model-", dir=folder)) / "trained.keras"
-    path.write_bytes(data)
+    from grader import artifacts
     try:
-        return keras.models.load_model(path, safe_mode=True, compile=False)
+        return artifacts.load_keras(data, folder)
     except Exception as exc:  # noqa: BLE001 (any error of the file is the submission's)
         pytest.fail(f"Problem 2 (iv): trained_models/trained.keras does not load in safe mode: "
                     f"{type(exc).__name__}: {exc}"[:1500], pytrace=False)

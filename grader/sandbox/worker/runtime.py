@@ -257,7 +257,9 @@ def seal(support: str) -> tuple:
             continue
         kept[mod.__name__] = mod
         for fn in _functions(vars(mod), mod.__name__):
-            probes[(mod.__name__, fn.__name__)] = fn
+            # Each probe is the support folder's own code, not a stand-in planted before the seal.
+            if Path(fn.__code__.co_filename).resolve().is_relative_to(root.resolve()):
+                probes[(mod.__name__, fn.__name__)] = fn
     for name in (__name__, codec.__name__, kitcore.__name__, messages.__name__, "numpy"):
         if name in sys.modules:
             kept[name] = sys.modules[name]
@@ -343,10 +345,12 @@ def serve(rfd: int, wfd: int) -> None:
     _CONFIG, PART, PROBLEM = config, config["part"], config["problem"]
     sys.modules["kit"] = sys.modules[__name__]  # the probes' `import kit` (the students' is tests/kit.py)
     sys.path[:0] = [config["support"]]
-    sys.meta_path.insert(0, _LaterImports())
     os.chdir(config["home"])
     guard.arm(config["deny_read"], config["allow_read"], config["allow_write"])
-    probes, restore = seal(config["support"])  # before the first request: no submission code ran yet
+    # The probe table is built and sealed while nothing that can reach a submission's file is on
+    # the import path; only then may the submission's modules be found.
+    probes, restore = seal(config["support"])
+    sys.meta_path.insert(0, _LaterImports())
     _serve(rfd, wfd, probes, restore)
     sys.stdout.flush()
     os._exit(0)  # skip interpreter teardown (TensorFlow's can take seconds)
