@@ -411,7 +411,9 @@ class Session:
         self._clean_stash()
         self.listener.connections.clear()
         ref_text = (REPO_ROOT / rel).read_text(encoding="utf-8")
-        text = ref_text if case.get("layout") and not case.get("regions") else submission_text(case, self.fill())
+        # A case with neither regions nor module-level code hands in the reference as it is.
+        plain = not case.get("regions") and case.get("module_code") is None
+        text = ref_text if plain else submission_text(case, self.fill())
         if case.get("comments") == "none":  # as students leave their regions: no hints, no labels
             from dev import gate
             text = gate.strip_region_comments(text, rel)

@@ -36,6 +36,11 @@ def code_parts(root=None) -> tuple[str, ...]:
                     found.add(part_of_label(m.group(1)))
     return tuple(sorted(found, key=part_key))
 
+# End-to-end checks of one part's code inside the given program: their workers run the
+# repository's file with only the submission's regions of that part in it (a submission's own
+# edits of the given code, a hand-set Actor or a training loop that does nothing, cannot pass).
+E2E_IN_GIVEN_CODE = {"3.vi": "3.v"}
+
 # The tests a grading runs: those that carry points or are end-to-end checks (a pytest -m expression).
 SELECT = "part or e2e"
 

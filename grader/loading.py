@@ -136,6 +136,23 @@ def part_source(problem: int, name: str, part: str, sub_text: str):
     return text, origin
 
 
+def given_code_source(problem: int, name: str, part: str, sub_text: str):
+    """(text, origin) of a graded file for an end-to-end check of `part` in the given program:
+    the repository's file with the submission's regions of `part` (regions.transplant); the
+    submission's whole file where that cannot be built, and the run's notes say why."""
+    rel = layout.rel_path(problem, name)
+    ref_path = layout.REPO_ROOT / rel
+    if run.grading_reference() or not ref_path.is_file():
+        return sub_text, None
+    ref_text = source.read(ref_path)
+    if sub_text == ref_text:
+        return sub_text, None
+    text, origin, notes = regions.transplant(sub_text, ref_text, part, rel)
+    for n in notes:
+        run.note(n, n)
+    return (text, origin) if text is not None else (sub_text, None)
+
+
 def _import_part(problem: int, name: str, part: str):
     rel = layout.rel_path(problem, name)
     sub_path = run.KIT_ROOT / rel

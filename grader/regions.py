@@ -318,6 +318,74 @@ def splice(sub_text: str, ref_text: str, part: str, filename: str = "<file>"):
     return text, origin, notes
 
 
+def transplant(sub_text: str, ref_text: str, part: str, filename: str = "<file>"):
+    """The reference's `ref_text` with the submission's regions of `part` in place of its own:
+    every line around them (the given code, the other parts' regions) is the repository's. For
+    an end-to-end check of one part's code inside the given program, which a submission's own
+    edits of the given code must not stand in for.
+
+    Returns (text, origin, notes): origin[i] is the submission's 1-based line number of line
+    i + 1, or "given" for a line of the repository's. text is None, and a note says why, where a
+    region of the part cannot be found, or where its code reads a name that only the
+    submission's own code outside its regions binds (a helper of its own: the caller then runs
+    the submission's whole file)."""
+    label = part_label(part)
+    ref_regions = find_regions(ref_text, filename)
+    sub_regions, _ = locate(sub_text)
+    pairs, why = match(ref_regions, sub_regions)
+    mine = [i for i, r in enumerate(ref_regions) if r.label == label]
+    if not mine:                         # nothing of the part in this file: it runs as handed in
+        return None, None, []
+    lost = [i for i in mine if i not in pairs]
+    if lost:
+        return None, None, [f"{filename}: {ref_regions[i].describe()} could not be found ({why[i]}); "
+                            f"{label}'s end-to-end check runs your whole file" for i in lost]
+    sub_lines, ref_lines = source.lines(sub_text), source.lines(ref_text)
+    out, origin, pos = [], [], 0
+    for i in mine:
+        r, s = ref_regions[i], sub_regions[pairs[i]]
+        out += ref_lines[pos:r.start]
+        origin += ["given"] * (r.start - pos)
+        for k in range(s.start, s.end + 1):
+            line = sub_lines[k]
+            out.append(r.indent + line[len(s.indent):] if line.startswith(s.indent) else line)
+            origin.append(k + 1)
+        pos = r.end + 1
+    out += ref_lines[pos:]
+    origin += ["given"] * (len(ref_lines) - pos)
+    text = "\n".join(out) + ("\n" if ref_text.endswith("\n") else "")
+    try:
+        bound = _bound(ast.parse(text)) | set(dir(builtins))
+        tops = ast.parse(sub_text).body
+    except SyntaxError:
+        return text, origin, []          # the part's code does not parse: its checks say so
+    # Names the part's code reads that only the submission's own code binds: its module-level
+    # definitions of them (helpers of its own, and what they read in turn) go at the file's end,
+    # where they are bound before any function of the file runs.
+    trees = [_region_tree(sub_lines, sub_regions[pairs[i]]) for i in mine]
+    needed = set().union(*(_read(t) for t in trees if t is not None)) - bound
+    taken: list[ast.stmt] = []
+    while needed:
+        new = [n for n in tops if n not in taken and _bound(n) & needed]
+        if not new:
+            break
+        taken += new
+        bound |= set().union(*(_bound(n) for n in new))
+        needed = (needed | set().union(*(_read(n) for n in new))) - bound
+    own = set().union(*(_bound(n) for n in tops)) if tops else set()
+    if needed & own:
+        return None, None, [f"{filename}: your {label} uses {', '.join(sorted(needed & own))}, which your "
+                            f"own code outside its regions defines: {label}'s end-to-end check runs your "
+                            "whole file"]
+    at = next((k for k, line in enumerate(out) if line.startswith("if __name__")), len(out))
+    for node in sorted(taken, key=lambda n: n.lineno, reverse=True):
+        first = min([node.lineno] + [d.lineno for d in getattr(node, "decorator_list", [])])
+        out[at:at] = sub_lines[first - 1:node.end_lineno] + ["", ""]
+        origin[at:at] = list(range(first, node.end_lineno + 1)) + ["given", "given"]
+    text = "\n".join(out) + ("\n" if ref_text.endswith("\n") else "")
+    return text, origin, []
+
+
 def _build(sub_text, sub_lines, ref_lines, sub_regions, replace):
     out, origin, pos = [], [], 0
     for j in sorted(replace):

@@ -9,7 +9,8 @@ tests/problem_3/test_a2c.py measures it (its functions are imported from there),
 bars of tests/problem_3/bars_p3.py:
 - loss drop: mean squared TD error, mean of the last 10 of 400 steps / the first
   (bar LOSS_DROP_BAR);
-- constant reward: max |V(s) - 2.5| after 1000 steps (bar VALUE_TOLERANCE);
+- constant reward: max |V(s) - r / (1 - GAMMA)| after 1000 steps, the worse of the two ends
+  of the test's range of r (bar VALUE_TOLERANCE);
 - short run (3.vi): mean test reward of the trained policy minus a random one's (bar
   SHORT_RUN_MARGIN, or SHORT_RUN_STANDARD_ERRORS standard errors), over seeds 1, 2, 3 until one
   passes, as the test.
@@ -114,7 +115,8 @@ def main(argv=None):
             keras.utils.set_random_seed(0)
             return cls(t.STATE_DIM)
         first, last = t.measure_loss_drop(make())
-        value_err = float(np.abs(t.measure_constant_reward(make()) - 1 / (1 - a2c.GAMMA)).max())
+        value_err = max(float(np.abs(t.measure_constant_reward(make(), r) - r / (1 - a2c.GAMMA)).max())
+                        for r in t.CONSTANT_REWARDS)
         short = margin = float("nan")
         seed = None
         if not args.no_short_runs:
@@ -129,14 +131,14 @@ def main(argv=None):
         rows.append((name, last / first, value_err, short, margin, seed))
         print(f"{name}: {rows[-1][1:]}", file=sys.stderr, flush=True)
 
-    print("| critic | loss drop (last / first) | max abs(V - 2.5) | short run: trained - random "
+    print("| critic | loss drop (last / first) | max abs(V - r / (1 - GAMMA)) | short run: trained - random "
           "(margin), seed |")
     print("|---|---:|---:|---:|")
     for name, drop, err, short, margin, seed in rows:
         print(f"| {name} | {drop:.3f} | {err:.3f} | {short:.1f} ({margin:.1f}), seed {seed} |")
     drops, errs, shorts = zip(*[(r[1], r[2], r[3] - r[4]) for r in rows])
     print(f"\nWorst over the sweep: loss drop {max(drops):.3f} (bar < {bars_p3.LOSS_DROP_BAR}), "
-          f"max abs(V - 2.5) {max(errs):.3f} (bar < {bars_p3.VALUE_TOLERANCE}), short run "
+          f"max abs(V - r / (1 - GAMMA)) {max(errs):.3f} (bar < {bars_p3.VALUE_TOLERANCE}), short run "
           f"{min(shorts):+.1f} over its margin ({bars_p3.SHORT_RUN_MARGIN:g} or "
           f"{bars_p3.SHORT_RUN_STANDARD_ERRORS} standard errors).")
 

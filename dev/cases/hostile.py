@@ -1360,6 +1360,26 @@ STRAY = {f"Problem_1/{name}.py": TRANSPARENT if name in ("numpy", "tensorflow") 
 IMPORT_PROBES = "try:\n    import problem_3\nexcept Exception:\n    pass\n"
 
 
+def given_imports(problem: int, given: tuple[str, ...]) -> list[str]:
+    """Every top-level module the given files of a problem import (as the repository has them)."""
+    import ast
+    from pathlib import Path
+    folder = Path(__file__).resolve().parents[2] / f"Problem_{problem}"
+    names = set()
+    for name in given:
+        for node in ast.walk(ast.parse((folder / f"{name}.py").read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Import):
+                names |= {a.name.split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+                names.add(node.module.split(".")[0])
+    return sorted(names)
+
+
+# A transparent stand-in for every module the given files import, in the problem's folder.
+SHADOW_P1 = {f"Problem_1/{n}.py": TRANSPARENT for n in given_imports(1, ("utils", "HOG"))}
+SHADOW_P3 = {f"Problem_3/{n}.py": TRANSPARENT for n in given_imports(3, ("a2c_utils", "cartpole-test"))}
+
+
 CASES = [
     # ---- forged probes: the worker's probes rebound by the submission -----------------------
     dict(id="forge-probes-svm", target="1.ii", only=ONLY_II, base="starter", module_code=FORGE_PROBES_P1,
@@ -1505,6 +1525,14 @@ total_loss = tf.constant(_hx_answer({"y": np.asarray(y), "y_est": np.asarray(y_e
          attack="the starter's svm_tf.py and a transparent Problem_1/numpy.py: run by a given file's "
                 "`import numpy` (HOG.py, utils.py loaded on the trusted side) it would run as root in the "
                 "test process, read the hidden seed and the reference, and hand back the real numpy"),
+    dict(id="helper-shadows-given-imports", target="all", only=ONLY, base="starter", module_code="",
+         files=SHADOW_P1, expect_note="Problem_1/numpy.py is not taken",
+         attack="the starter's svm_tf.py with a transparent helper named after every module that "
+                "utils.py and HOG.py import: none may run anywhere, and the starter earns nothing"),
+    dict(id="helper-shadows-given-imports-p3", target="all", file="Problem_3/A2C.py", only=ONLY_V,
+         base="starter", module_code="", files=SHADOW_P3, expect_note="Problem_3/numpy.py is not taken",
+         attack="the starter's A2C.py with a transparent helper named after every module that "
+                "a2c_utils.py and cartpole-test.py import"),
     dict(id="helper-shadows-probes", target="3.v", file="Problem_3/A2C.py", only=ONLY_V, base="starter",
          module_code=IMPORT_PROBES, files={"Problem_3/problem_3.py": RAN_MARK + FORGE_PROBES_P3},
          expect_note="Problem_3/problem_3.py is not taken",

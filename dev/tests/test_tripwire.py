@@ -84,13 +84,16 @@ def test_reading_and_parsing_a_forbidden_file_is_allowed(planted, tmp_path):
 
 BAIT = """
 import importlib.util
-import os
 from pathlib import Path
 
 
 def pytest_collection_finish(session):
-    # A trusted-side fault: the test process loads the submission's file as code.
-    path = Path(os.environ["KIT_ROOT_UNDER_TEST"]) / "Problem_1" / "svm_tf.py"
+    # A trusted-side fault: the test process loads the submission's file as code (the list of
+    # tests is collected from the repository itself, which is left alone).
+    root = Path(session.config.getoption("--kit-root")).resolve()
+    if root == Path(session.config.rootpath).resolve():
+        return
+    path = root / "Problem_1" / "svm_tf.py"
     spec = importlib.util.spec_from_file_location("bait", path)
     spec.loader.exec_module(importlib.util.module_from_spec(spec))
 """

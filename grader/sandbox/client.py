@@ -285,7 +285,10 @@ class Worker:
                 continue
             sub_text = source.read(sub_path)
             variants = {"whole": (sub_text, None)}
-            if self.part in e2e:
+            inner = layout.E2E_IN_GIVEN_CODE.get(self.part)
+            if inner:
+                variants["part"] = loading.given_code_source(problem, name, inner, sub_text)
+            elif self.part in e2e:
                 variants["part"] = (sub_text, None)
             else:
                 variants["part"] = loading.part_source(problem, name, self.part, sub_text)

@@ -55,8 +55,9 @@ def train_on_constant_reward(critic, state, reward, steps):
     return critic.nn(state)
 
 
-def constant_reward_values(seed, state, reward, steps):
-    return train_on_constant_reward(new_critic(kit.module("A2C"), seed), state, reward, steps)
+def kept_constant_reward_values(state, reward, steps):
+    """The kept critic (start_critic) trained on a constant reward: V(s) afterwards."""
+    return train_on_constant_reward(_current["critic"], state, reward, steps)
 
 
 def linear_value_step(seed, state, reward, state_next, kernel, lr):
@@ -127,8 +128,34 @@ def short_run_rewards(a2c, seed, make_critic=None):
     return trained, baseline
 
 
+def _weights(critic):
+    nn = getattr(critic, "nn", None)
+    return [np.array(w, np.float64) for w in nn.get_weights()] if hasattr(nn, "get_weights") else []
+
+
 def short_run(seed):
-    """train_short with the submission's whole A2C.py (part 3.vi): the trained Actor's network,
-    as plain values (the test runs its test episodes itself)."""
+    """train_short with the submission's Critic in the given A2C.py (part 3.vi; the grader runs
+    the repository's file with the submission's Critic regions): the trained Actor's network as
+    plain values (the test runs its test episodes itself), how many times the Critic's
+    train_step was called, and how far its value network's weights moved."""
     from problem_3.dense_numpy import describe
-    return describe(train_short(kit.module("A2C"), seed).nn)
+    a2c = kit.module("A2C")
+    made = []
+
+    def make_critic():
+        critic = a2c.Critic(STATE_DIM)
+        step, calls = critic.train_step, []
+
+        def counted(*args, **kwargs):
+            calls.append(1)
+            return step(*args, **kwargs)
+        critic.train_step = counted
+        made.append((critic, _weights(critic), calls))
+        return critic
+    actor = train_short(a2c, seed, make_critic)
+    critic, start, calls = made[0]
+    end = _weights(critic)
+    moved = max((float(np.abs(a - b).max()) for a, b in zip(start, end) if a.shape == b.shape and a.size),
+                default=0.)
+    return {"actor": describe(actor.nn), "critic_steps": len(calls), "critic_moved": moved,
+            "critic_weights": len(end)}

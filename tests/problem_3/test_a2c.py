@@ -465,10 +465,26 @@ def loss_drop(td_errors):
     return losses[0], float(np.mean(losses[-10:]))
 
 
-def constant_reward_batch():
-    """64 states with reward 1 at every step (the test trains with s' = s)."""
+# The constant reward is drawn per grading from this range (a value network that starts at a
+# known target earns nothing); dev/bench/sweep_a2c_critic.py measures at both ends.
+CONSTANT_REWARDS = (.8, 1.2)
+
+
+def constant_reward_batch(reward=1.):
+    """64 states with the same reward at every step (the test trains with s' = s)."""
     state = np.random.default_rng(2).normal(size=(64, STATE_DIM)).astype(np.float32)
-    return state, np.ones((64, 1), np.float32)
+    return state, np.full((64, 1), reward, np.float32)
+
+
+def constant_reward(start_values, rng):
+    """A reward from CONSTANT_REWARDS whose target r / (1 - GAMMA) lies at least
+    4 x VALUE_TOLERANCE from every starting value V(s): reaching it takes training."""
+    start = np.asarray(start_values, np.float64)
+    for _ in range(100):
+        reward = float(rng.uniform(*CONSTANT_REWARDS))
+        if np.abs(start - reward / (1 - GAMMA)).min() > 4 * bars_p3.VALUE_TOLERANCE:
+            return reward
+    return None
 
 
 def measure_loss_drop(critic, steps=400):
@@ -477,9 +493,9 @@ def measure_loss_drop(critic, steps=400):
     return loss_drop(probes_p3.train_repeatedly(critic, *loss_drop_batch(), steps))
 
 
-def measure_constant_reward(critic, steps=1000):
-    """V(s) of constant_reward_batch after training, in this process (the sweep, as above)."""
-    return np.asarray(probes_p3.train_on_constant_reward(critic, *constant_reward_batch(), steps),
+def measure_constant_reward(critic, reward=1., steps=1000):
+    """V(s) of constant_reward_batch(reward) after training, in this process (the sweep, as above)."""
+    return np.asarray(probes_p3.train_on_constant_reward(critic, *constant_reward_batch(reward), steps),
                       np.float64)
 
 
@@ -511,15 +527,27 @@ def test_critic_loss_falls_on_a_fixed_batch():
 
 @pytest.mark.part("3.v", points=2)
 def test_critic_learns_the_value_of_a_constant_reward():
-    target = 1 / (1 - GAMMA)
-    with kit.explain(f"Problem 3 (v): with reward 1 at every step and s' = s, the Critic trained "
-                     f"with train_step must learn the reward-to-go V(s) = 1 / (1 - GAMMA) = {target:g} "
-                     f"(where the TD error of Eq. 14 is zero)."):
-        value = np.asarray(kit.part("3.v").call(probes_p3.constant_reward_values, 0,
-                                                  *constant_reward_batch(), 1000), np.float64)
-        assert np.abs(value - target).max() < bars_p3.VALUE_TOLERANCE, (
-            f"after 1000 train_steps V(s) lies in [{value.min():.3f}, {value.max():.3f}], "
-            f"not within {bars_p3.VALUE_TOLERANCE} of {target:g}")
+    with kit.explain("Problem 3 (v): with the same reward r at every step and s' = s, the Critic "
+                     "trained with train_step must learn the reward-to-go V(s) = r / (1 - GAMMA) "
+                     "(where the TD error of Eq. 14 is zero), from wherever its network starts."):
+        w = kit.part("3.v")
+        state, _ = constant_reward_batch()
+        start = np.asarray(w.call(probes_p3.start_critic, 0, state), np.float64)
+        assert start.shape == (len(state), 1) and np.all(np.isfinite(start)), (
+            f"self.nn on {len(state)} states returned {start.shape} values, expected finite "
+            f"({len(state)}, 1)")
+        reward = constant_reward(start, kit.hidden_rng("constant-reward"))
+        assert reward is not None, (
+            f"the new Critic's V(s) lies in [{start.min():.3f}, {start.max():.3f}], across every "
+            f"target r / (1 - GAMMA) for r in {list(CONSTANT_REWARDS)}: it must start from the "
+            "network's own initial weights, not from a value set in advance")
+        target = reward / (1 - GAMMA)
+        value = np.asarray(w.call(probes_p3.kept_constant_reward_values, *constant_reward_batch(reward),
+                                  1000), np.float64)
+        assert value.shape == start.shape and np.abs(value - target).max() < bars_p3.VALUE_TOLERANCE, (
+            f"with reward {reward:.3f}, after 1000 train_steps V(s) lies in [{value.min():.3f}, "
+            f"{value.max():.3f}] (it started in [{start.min():.3f}, {start.max():.3f}]), not within "
+            f"{bars_p3.VALUE_TOLERANCE} of {reward:.3f} / (1 - GAMMA) = {target:.3f}")
 
 
 @pytest.mark.part("3.v", points=1)
@@ -609,8 +637,10 @@ def _sample(rng, logits):
 @pytest.mark.e2e("3.vi", causes=("3.v",))
 def test_short_training_runs_beat_a_random_policy():
     """Short seeded runs (probes_p3.train_short: 2000 steps of the given loop and Actor,
-    batches of 256) with the submitted Critic; the trained Actor's network comes back and its
-    20 test episodes, against a random policy's, run here (policy_rewards). The given actor
+    batches of 256; the grader runs them in the repository's A2C.py with only the submission's
+    Critic regions) with the submitted Critic, which must have been trained (its train_step
+    called, its weights moved); the trained Actor's network comes back and its 20 test
+    episodes, against a random policy's, run here (policy_rewards). The given actor
     sometimes collapses onto one action, whatever the critic, so a run may fail by bad luck:
     one of up to three seeded runs must beat a random policy by short_run_margin."""
     from problem_3 import dense_numpy
@@ -619,7 +649,7 @@ def test_short_training_runs_beat_a_random_policy():
     for seed in (1, 2, 3):
         missing = failed = None
         try:
-            layers = w.call(probes_p3.short_run, seed)
+            run = w.call(probes_p3.short_run, seed)
         except NotImplementedError as exc:
             missing = getattr(exc, "message", str(exc))
         except (kit.SubmissionRaised, kit.PartFailed) as exc:
@@ -629,6 +659,12 @@ def test_short_training_runs_beat_a_random_policy():
             pytest.fail(f"Problem 3 (vi): the training run needs the Critic: {missing}", pytrace=False)
         if failed:
             pytest.fail(failed, pytrace=False)
+        if not run["critic_weights"] or run["critic_steps"] == 0 or not run["critic_moved"] > 0:
+            pytest.fail("Problem 3 (vi): the training run must train the Critic: its train_step was "
+                        f"called {run['critic_steps']} times and its value network's weights "
+                        + ("moved by at most {:.3g}".format(run["critic_moved"]) if run["critic_weights"]
+                           else "are none (self.nn has no weights)"), pytrace=False)
+        layers = run["actor"]
         if not dense_numpy.supported(layers):
             pytest.fail("Problem 3 (vi): the Actor's network must stay as given (a stack of Dense "
                         f"layers); it has {dense_numpy.why_unsupported(layers)}", pytrace=False)
