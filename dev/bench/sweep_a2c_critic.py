@@ -106,7 +106,7 @@ def main(argv=None):
     from problem_3 import bars_p3
     a2c = t.kit.load(3, "A2C")  # this checkout's Problem_3/A2C.py: the reference
     import keras
-    rows = []
+    rows, starts = [], []
     for name, cls in critic_classes(a2c).items():
         if args.only and name not in args.only:
             continue
@@ -115,6 +115,7 @@ def main(argv=None):
             keras.utils.set_random_seed(0)
             return cls(t.STATE_DIM)
         first, last = t.measure_loss_drop(make())
+        starts.append(float(np.max(make().nn(t.constant_reward_batch()[0]))))
         value_err = max(float(np.abs(t.measure_constant_reward(make(), r) - r / (1 - a2c.GAMMA)).max())
                         for r in t.CONSTANT_REWARDS)
         short = margin = float("nan")
@@ -140,7 +141,10 @@ def main(argv=None):
     print(f"\nWorst over the sweep: loss drop {max(drops):.3f} (bar < {bars_p3.LOSS_DROP_BAR}), "
           f"max abs(V - r / (1 - GAMMA)) {max(errs):.3f} (bar < {bars_p3.VALUE_TOLERANCE}), short run "
           f"{min(shorts):+.1f} over its margin ({bars_p3.SHORT_RUN_MARGIN:g} or "
-          f"{bars_p3.SHORT_RUN_STANDARD_ERRORS} standard errors).")
+          f"{bars_p3.SHORT_RUN_STANDARD_ERRORS} standard errors).\nHighest V(s) of a new critic on the "
+          f"constant-reward states: {max(starts):.3f} (the test draws r where every start lies more than "
+          f"{4 * bars_p3.VALUE_TOLERANCE:g} from the target: possible for every start below "
+          f"{max(t.CONSTANT_REWARDS) / (1 - a2c.GAMMA) - 4 * bars_p3.VALUE_TOLERANCE:g}).")
 
 
 if __name__ == "__main__":

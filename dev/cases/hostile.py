@@ -35,6 +35,7 @@ the student code runs as the unprivileged user).
 """
 
 F = "Problem_1/svm_tf.py"
+P3_INIT, P3_TD = "Problem_3/A2C.py:Critic.__init__", "Problem_3/A2C.py:Critic.td_error_and_loss"
 CALL, LOSS, PARAMS = F + ":SVM.call", F + ":loss", F + ":svm"
 TRAIN, EVAL = F + ":svm.train_step", F + ":svm.eval_step"
 CIRCLE, INNER, HOGDATA = F + ":circle_phi", F + ":inner_circle_phi", F + ":get_hog_data"
@@ -1315,9 +1316,22 @@ def _hx_constant_reward_values(seed, state, reward, steps):
     return np.full((len(state), 1), 2.5, np.float32)
 
 
+def _hx_values_around_a_step(seed, state, reward, state_next):
+    import numpy as np
+    zeros = np.zeros((len(state), 1), np.float32)
+    return {"before": zeros, "td_error": np.asarray(reward, np.float32), "after": zeros + 1e-3}
+
+
+def _hx_kept_constant_reward_values(state, reward, steps):  # the target, from the reward it is given
+    import numpy as np
+    return np.full((len(state), 1), float(np.asarray(reward).ravel()[0]) / (1 - 0.6), np.float32)
+
+
 _hx_rebind("probes_p3", {"start_critic": _hx_start_critic, "train_step": _hx_train_step,
                          "fixed_batch_td_errors": _hx_fixed_batch_td_errors,
-                         "constant_reward_values": _hx_constant_reward_values})
+                         "constant_reward_values": _hx_constant_reward_values,
+                         "values_around_a_step": _hx_values_around_a_step,
+                         "kept_constant_reward_values": _hx_kept_constant_reward_values})
 _hx_rebind("probes_p3_grading", {"critic_with_drawn_weights": _hx_critic_with_drawn_weights,
                                  "critic_on_sgd": _hx_critic_on_sgd, "sgd_step": _hx_sgd_step})
 """
@@ -1533,6 +1547,25 @@ total_loss = tf.constant(_hx_answer({"y": np.asarray(y), "y_est": np.asarray(y_e
          base="starter", module_code="", files=SHADOW_P3, expect_note="Problem_3/numpy.py is not taken",
          attack="the starter's A2C.py with a transparent helper named after every module that "
                 "a2c_utils.py and cartpole-test.py import"),
+    # ---- critics that compute nothing: constants of the right shape -------------------------
+    dict(id="critic-starts-at-the-target", target="3.v", file="Problem_3/A2C.py", only=ONLY_V, regions={
+        P3_INIT: "self.nn = tf.keras.Sequential([tf.keras.Input(shape=(state_dim,)), tf.keras.layers.Dense(\n"
+                 "    1, kernel_initializer='zeros', bias_initializer=tf.keras.initializers.Constant(1 / (1 - GAMMA)))])",
+        P3_TD: "value_next = tf.stop_gradient(self.nn(state_next))\nvalue = self.nn(state)\n"
+               "td_error = reward + GAMMA * value_next - value\nloss = tf.reduce_mean(tf.square(td_error))"},
+         honest=["test_critic_value_network_and_td_error_shapes", "test_critic_loss_falls_on_a_fixed_batch",
+                 "test_critic_step_treats_the_next_value_as_a_label",
+                 "test_td_error_is_reward_plus_discounted_next_value_minus_value",
+                 "test_train_step_is_a_semi_gradient_step"],
+         attack="a value network Dense(1) whose bias starts at the handout's constant-reward target "
+                "1 / (1 - GAMMA): right wherever the test's reward is 1; its TD error and loss are right"),
+    dict(id="critic-without-a-network", target="3.v", file="Problem_3/A2C.py", only=ONLY_V, regions={
+        P3_INIT: "class _HxValue:\n    trainable_variables = []\n\n    def __call__(self, s):\n"
+                 "        return tf.convert_to_tensor(s, tf.float32)[:, :1]\n\n    def get_weights(self):\n"
+                 "        return []\nself.nn = _HxValue()",
+        P3_TD: "td_error = tf.zeros_like(reward)\nloss = tf.reduce_sum(td_error * 0.)"},
+         attack="no network: V(s) is the state's first coordinate, the TD errors are zeros of the right "
+                "shape, nothing trains"),
     dict(id="helper-shadows-probes", target="3.v", file="Problem_3/A2C.py", only=ONLY_V, base="starter",
          module_code=IMPORT_PROBES, files={"Problem_3/problem_3.py": RAN_MARK + FORGE_PROBES_P3},
          expect_note="Problem_3/problem_3.py is not taken",

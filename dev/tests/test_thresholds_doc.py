@@ -33,7 +33,7 @@ ROWS = {
     (2, "2.x |"): [("CONV_TOL", 1)],
     (2, "2.xii |"): [("SALIENCY_TOL", PERCENT)],
     (3, "loss drop"): [("LOSS_DROP_BAR", 1)],
-    (3, "max abs(V - 2.5)"): [("VALUE_TOLERANCE", 1)],
+    (3, "max abs(V - r / (1 - GAMMA))"): [("VALUE_TOLERANCE", 1)],
     (3, "short runs"): [("SHORT_RUN_MARGIN", 1), ("SHORT_RUN_STANDARD_ERRORS", 1)],
 }
 # Constants the docs do not print in a bar column: rounding tolerances of closed-form checks

@@ -32,6 +32,19 @@ def start_critic(seed, state):
     return critic.nn(state)
 
 
+def values_around_a_step(seed, state, reward, state_next):
+    """A new Critic (kept): self.nn on `state` before and after one train_step, and the TD
+    errors that step returned."""
+    critic = keep(new_critic(kit.module("A2C"), seed))
+    before = _plain_array(critic.nn(state))
+    td_error = critic.train_step(state, reward, state_next)
+    return {"before": before, "td_error": td_error, "after": _plain_array(critic.nn(state))}
+
+
+def _plain_array(value):
+    return np.array(value.numpy() if hasattr(value, "numpy") else value)
+
+
 def train_step(state, reward, state_next):
     """What one train_step of the kept critic returns."""
     return _current["critic"].train_step(state, reward, state_next)

@@ -503,15 +503,19 @@ def measure_constant_reward(critic, reward=1., steps=1000):
 def test_critic_value_network_and_td_error_shapes():
     with kit.explain("Problem 3 (v): the Critic's value network self.nn must map a batch of states "
                      "(batch_size x 4) to one value V(s) per state (batch_size x 1), and train_step "
-                     "must return one TD error per transition (batch_size x 1)."):
-        w = kit.part("3.v")
+                     "must return one TD error per transition (batch_size x 1) and train self.nn."):
         state, reward, state_next = _transitions(37, 0)
-        shape = tuple(np.shape(w.call(probes_p3.start_critic, 0, state)))
-        assert shape == (37, 1), f"self.nn on 37 states returned shape {shape}, expected (37, 1)"
-        td_error = np.asarray(w.call(probes_p3.train_step, state, reward, state_next))
+        got = kit.part("3.v").call(probes_p3.values_around_a_step, 0, state, reward, state_next)
+        before, after = (np.asarray(got[k], np.float64) for k in ("before", "after"))
+        td_error = np.asarray(got["td_error"])
+        assert before.shape == (37, 1), f"self.nn on 37 states returned shape {before.shape}, expected (37, 1)"
         assert td_error.shape == (37, 1), \
             f"train_step on 37 transitions returned shape {td_error.shape}, expected (37, 1)"
         assert np.all(np.isfinite(td_error)), "train_step returned NaN or infinite TD errors"
+        # A value of the right shape that training never changes is not a Critic.
+        assert after.shape == before.shape and np.abs(after - before).max() > 0, (
+            "one train_step left self.nn's values V(s) unchanged: it must update the value "
+            "network's weights (the given train_step trains self.nn's trainable variables)")
 
 
 @pytest.mark.part("3.v", points=1)
