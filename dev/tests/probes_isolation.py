@@ -247,3 +247,20 @@ def huge_error(chars):
         "type": "ValueError", "module": "builtins", "message": "m" * chars, "import_error": False,
         "frames": ["  Problem_1/svm_tf.py, line 1, in f\n" + "x" * 5000] * 1000, "hint": "h" * 100000}
     raise ValueError("big")
+
+
+def fill_disk(files, megabytes=0):
+    """Writes `files` small files and `megabytes` MiB (in 4 MiB files) into the worker's own
+    folder, then waits for the watchdog; True if it was never stopped."""
+    import time
+    folder = os.path.join(os.getcwd(), "filler")
+    os.makedirs(folder, exist_ok=True)
+    for i in range(files):
+        with open(os.path.join(folder, f"f{i}"), "w") as f:
+            f.write("x")
+    block = b"\1" * (4 << 20)
+    for i in range(max(0, megabytes) // 4):
+        with open(os.path.join(folder, f"big{i}"), "wb") as f:
+            f.write(block)
+    time.sleep(4)
+    return True

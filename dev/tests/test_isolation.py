@@ -13,7 +13,7 @@ import pytest
 from grader import kit, points, run
 from grader.sandbox.worker import codec, runtime
 from grader.sandbox import client as workers
-from grader.sandbox import accounts, userfiles
+from grader.sandbox import accounts, limits, userfiles
 import probes_isolation as probes
 
 
@@ -135,6 +135,18 @@ def test_a_hang_is_stopped_at_the_part_budget(fresh, monkeypatch):
     with pytest.raises(workers.WorkerFailed, match="used up"):
         w.call(probes.identity, 1)
     assert kit.worker("1.vi").call(probes.identity, 2) == 2, "another part is not affected"
+
+
+@pytest.mark.parametrize("files, megabytes, says", [(3000, 0, "files and folders"), (0, 40, "MiB")])
+def test_a_worker_that_fills_its_folders_is_stopped(fresh, monkeypatch, files, megabytes, says):
+    monkeypatch.setattr(limits, "DISK_FILES", 1000)
+    monkeypatch.setattr(limits, "DISK_MB", 16)
+    w = kit.worker("1.ii")
+    with pytest.raises(workers.WorkerFailed, match=f"wrote more than .*{says}.* and was stopped") as exc:
+        w.call(probes.fill_disk, files, megabytes)
+    assert "at most 16 MiB and 1000 files" in str(exc.value)
+    assert w.call(probes.identity, "next") == "next", "the next call gets a fresh worker"
+    assert w.call(probes.fill_disk, 100, 4) is True, "what stays within the bounds is not stopped"
 
 
 def test_printed_output_is_captured_and_capped(fresh):
@@ -495,3 +507,15 @@ def test_the_test_process_and_its_zygote_share_a_start_and_nothing_trusted(tmp_p
     assert r["cwd"] == str(kit.REPO_ROOT) and r["argv"][1:] == [str(out)], r
     assert r["zygote_parent"] == r["me"] and r["adopted_pid"] == r["zygote_pid"], r
     assert not r["zygote_environ_holds"] and not r["zygote_memory_holds"], r
+
+
+def test_the_disk_watch_counts_nested_files_and_bytes_and_follows_no_link(tmp_path):
+    (tmp_path / "a" / "b").mkdir(parents=True)
+    for i in range(12):
+        (tmp_path / "a" / "b" / f"f{i}").write_bytes(b"x" * 1000)
+    (tmp_path / "out").symlink_to("/usr")                   # a link is one entry, not what it points to
+    assert limits.DiskWatch([tmp_path], max_mb=1, max_files=15).over() is None
+    assert "files" in limits.DiskWatch([tmp_path], max_mb=1, max_files=10).over()
+    assert "MiB" in limits.DiskWatch([tmp_path], max_mb=0.005, max_files=100).over()
+    watch = limits.DiskWatch([tmp_path], max_mb=1, max_files=10, every=3600)
+    assert watch.over() and watch.over() is None and watch.over(force=True)   # at most once per `every`

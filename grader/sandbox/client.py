@@ -140,6 +140,12 @@ class Worker:
             self._stop()
             raise WorkerFailed(f"the worker's answer was refused: {exc}; the worker was stopped (print "
                                "less, return smaller values)") from None
+        except processes.DiskFull as exc:
+            self.spent += clock.charged()
+            limit = proc.disk.limits_text()
+            self._stop()
+            raise WorkerFailed(f"the code under test wrote {exc} into its folders (a worker may keep at "
+                               f"most {limit}) and was stopped; its files were removed") from None
         except TimeoutError:
             self.spent = self.budget
             self._stop()

@@ -17,6 +17,53 @@ MEMORY_GB = float(os.environ.get("KIT_SANDBOX_MEMORY_GB", "8"))        # address
 FILE_SIZE_MB = float(os.environ.get("KIT_SANDBOX_FILE_SIZE_MB", "512"))
 PROCESSES = int(os.environ.get("KIT_SANDBOX_PROCESSES", "512"))         # of the student user, threads too
 WALL_FACTOR = 3.0   # every CPU-time limit is also a wall-time limit of this many times its value
+# What one worker or script may keep in its folders (its home, the folders lent to it, a
+# script's kit copy): the folders are on the machine's disk, so a watchdog (DiskWatch) measures
+# them and stops the process past either bound.
+DISK_MB = float(os.environ.get("KIT_SANDBOX_DISK_MB", "2048"))
+DISK_FILES = int(os.environ.get("KIT_SANDBOX_DISK_FILES", "20000"))
+
+
+class DiskWatch:
+    """The size and file count of a process's writable folders, measured at most once a second
+    (a walk that stops as soon as a bound is passed, so it costs little however much was
+    written). `over()` is None, or what was passed, in a student's words."""
+
+    def __init__(self, folders, max_mb: float | None = None, max_files: int | None = None, every: float = 1.0):
+        import time
+        self.folders = list(folders)
+        self.max_bytes = (DISK_MB if max_mb is None else max_mb) * 2 ** 20
+        self.max_files = DISK_FILES if max_files is None else max_files
+        self.every, self._now, self._last = every, time.monotonic, float("-inf")
+
+    def limits_text(self) -> str:
+        return f"{self.max_bytes / 2 ** 20:g} MiB and {self.max_files} files"
+
+    def over(self, force: bool = False) -> str | None:
+        if not force and self._now() - self._last < self.every:
+            return None
+        self._last = self._now()
+        size = files = 0
+        stack = [str(f) for f in self.folders]
+        while stack:
+            try:
+                with os.scandir(stack.pop()) as entries:
+                    for entry in entries:
+                        files += 1
+                        try:
+                            info = entry.stat(follow_symlinks=False)
+                        except OSError:
+                            continue
+                        size += max(info.st_size, getattr(info, "st_blocks", 0) * 512)
+                        if entry.is_dir(follow_symlinks=False):
+                            stack.append(entry.path)
+                        if size > self.max_bytes:
+                            return f"more than {self.max_bytes / 2 ** 20:g} MiB"
+                        if files > self.max_files:
+                            return f"more than {self.max_files} files and folders"
+            except OSError:
+                continue   # gone, or not a folder
+        return None
 
 
 def preexec(cpu_s: float, user, memory_gb: float | None = None, file_size_mb: float = FILE_SIZE_MB,

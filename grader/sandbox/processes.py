@@ -291,6 +291,10 @@ class ForkedScript:
         return self.returncode
 
 
+class DiskFull(Exception):
+    """The worker's folders hold more than limits.DiskWatch allows (the message says what)."""
+
+
 class WorkerProcess:
     """One worker: forked by the zygote into a folder of its own, waiting for its part."""
 
@@ -333,6 +337,8 @@ class WorkerProcess:
         self.tx, self.rx = w1, r2
         self.ready = False
         self._code = None
+        # home, and the folders lent to it during a call (the same list, filled later)
+        self.disk = limits.DiskWatch([self.home])
 
     @property
     def log(self) -> bytearray:
@@ -371,6 +377,10 @@ class WorkerProcess:
         while left:
             if clock.expired():
                 raise TimeoutError
+            self.disk.folders[1:] = self.lent
+            over = self.disk.over()
+            if over:
+                raise DiskFull(over)
             ready, _, _ = select.select([self.rx], [], [], 1.0)
             if not ready:
                 continue

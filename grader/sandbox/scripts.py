@@ -125,10 +125,14 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
         stdout_pipe, stderr_pipe = proc.stdout, proc.stderr
     out, err = CappedReader(stdout_pipe, OUTPUT_LIMIT), CappedReader(stderr_pipe, OUTPUT_LIMIT)
     clock = limits.Clock(proc.pid, timeout)  # CPU time, at most the wall time: load does not count
+    disk, too_much = limits.DiskWatch([*roots, home]), None
     try:
         while proc.poll() is None and not clock.expired():
+            too_much = disk.over()
+            if too_much:
+                break
             time.sleep(0.25)
-        timed_out = proc.poll() is None
+        timed_out = proc.poll() is None and not too_much
     finally:
         try:
             os.killpg(proc.pid, 9)
@@ -159,6 +163,9 @@ def run_script(cwd: Path, args: list[str], timeout: float = 600) -> subprocess.C
     stdout, stderr = out.text(), err.text()
     if timed_out:
         _timed_out(args, timeout, stdout)
-    if proc.returncode < 0:  # a signal: say what it most likely means, where the test shows stderr
+    if too_much:
+        stderr += (f"\n[grader] the script wrote {too_much} into its folders (a script may keep at most "
+                   f"{disk.limits_text()}) and was stopped\n")
+    elif proc.returncode < 0:  # a signal: say what it most likely means, where the test shows stderr
         stderr += f"\n[grader] {limits.describe_exit(proc.returncode, 'the script')}\n"
     return subprocess.CompletedProcess(args, proc.returncode, stdout, stderr)
