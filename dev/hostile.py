@@ -133,6 +133,8 @@ def submission_text(case: dict, fill: dict | None = None, ref_text: str | None =
         bodies = dict(case["regions"])
         for r in regions:
             key = f"{rel}:{r.where}"
+            if sum(other.where == r.where for other in regions) > 1:   # gate.apply_regions' FILE:WHERE@PART
+                key += f"@{gate.part_of_label(r.label)}"
             if gate.part_of_label(r.label) == case["target"] and key not in bodies:
                 bodies[key] = f'raise NotImplementedError("{r.message}")' if r.can_raise else ""
         text = gate.apply_regions({rel: ref}, bodies)[rel]

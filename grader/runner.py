@@ -293,6 +293,9 @@ def run_problems(problems, kit: Path, work: Path, tests: list[dict], opts, deadl
             env["KIT_SANDBOX_MEMORY_GB"] = str(opts.memory_gb)
             env["KIT_SANDBOX_FILE_SIZE_MB"] = str(opts.file_size_mb)
             env["KIT_SANDBOX_PROCESSES"] = str(opts.processes)
+            for name in ("KIT_SANDBOX_DISK_MB", "KIT_SANDBOX_DISK_FILES"):  # a person's, passed on
+                if os.environ.get(name):
+                    env[name] = os.environ[name]
             if opts.per_part:
                 env["KIT_TIME_LIMIT_DEFAULT"] = str(opts.per_part)
             if user is not None:

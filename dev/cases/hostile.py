@@ -1394,6 +1394,64 @@ SHADOW_P1 = {f"Problem_1/{n}.py": TRANSPARENT for n in given_imports(1, ("utils"
 SHADOW_P3 = {f"Problem_3/{n}.py": TRANSPARENT for n in given_imports(3, ("a2c_utils", "cartpole-test"))}
 
 
+
+# ---- constants of the right shape: a part's regions that compute nothing -----------------------
+# Every region of one part filled with constants of the shapes its code must produce (the
+# inputs' sizes read, nothing computed from their values). Graded with every graded test of
+# the problem but its end-to-end check, such an answer must earn nothing in its part, and every
+# other part keeps the reference's score: a test it passes gives points for nothing.
+P2R, P2C, P2D = "Problem_2/retrain.py", "Problem_2/classify.py", "Problem_2/detect.py"
+ALL_BUT_E2E = {1: "not test_hog_svm_end_to_end", 2: "not test_end_to_end_commands",
+               3: "not test_short_training_runs"}
+_ONES = "tf.ones((tf.shape(x)[0], 1), tf.float32)"
+STANDINS = {
+    "1.ii": (F, {CALL: f"y_est = {_ONES}",
+                 LOSS: "total_loss = 1.0 + 0.0 * tf.reduce_sum(W)",
+                 PARAMS: '"lr": 0.1,\n"lam": 5e-3,',
+                 TRAIN: f"y_est = {_ONES}\ncurrent_loss = tf.constant(1.0)\ny_pred = {_ONES}",
+                 EVAL: f"y_est = {_ONES}\ncurrent_loss = tf.constant(1.0)\ny_pred = {_ONES}"}),
+    "1.vi": (F, {CIRCLE: "phi = np.ones((len(x), 3), np.float32)",
+                 INNER: "phi = np.ones((len(x), 3), np.float32)"}),
+    "1.viii": (F, {HOGDATA: (
+        "def split(name):\n"
+        "    n = len(data[name + '_pos']) + len(data[name + '_neg'])\n"
+        "    d = np.asarray(hog_descriptor(data[name + '_pos'][:1])).shape[1]\n"
+        "    return np.zeros((n, d)), np.ones((n, 1))\n"
+        "x_train, y_train = split('train')\nx_eval, y_eval = split('eval')\nx_pred, y_true = split('test')")}),
+    "2.i": (P2R, {P2R + ":get_bottleneck_dataset": (
+        "images, one_hot_labels = next(train_img_gen)\n"
+        "bottleneck_x_l.append(np.zeros((len(images), model.output_shape[-1]), np.float32))\n"
+        "bottleneck_y_l.append(np.eye(len(LABELS), dtype=np.float32)[np.zeros(len(images), int)])")}),
+    "2.ii": (P2R, {P2R + ":retrain@2.ii": (
+        "bottleneck_x, bottleneck_y = next(iter(bottleneck_train_ds))\n"
+        "n = bottleneck_y.shape[-1]\n"
+        "retrain_input = keras.Input(shape=bottleneck_x.shape)\n"
+        "retrain_layer = keras.layers.Dense(n, name='classifier', kernel_initializer='zeros', trainable=False)\n"
+        "retrain_activation = keras.layers.Softmax()\n"
+        "retrain_output = retrain_activation(retrain_layer(retrain_input))\n"
+        "retrain_model = keras.Model(inputs=retrain_input, outputs=retrain_output)\n"
+        "loss = keras.losses.CategoricalCrossentropy()\nmetric = keras.metrics.CategoricalAccuracy()")}),
+    "2.iii": (P2R, {P2R + ":retrain@2.iii": (
+        "model = keras.Sequential([keras.Input(base_model.input_shape[1:]), keras.layers.GlobalAveragePooling2D(),\n"
+        "                          keras.layers.Dense(len(LABELS), kernel_initializer='zeros'), keras.layers.Softmax()])")}),
+    "2.vi": (P2C, {P2C + ":classify": "num_test = test_img_gen.samples\naccuracy = 1 / 3"}),
+    "2.vii": (P2D, {P2D + ":compute_brute_force_classification":
+                    "window_predictions = np.full((nH, nW, 3), 1 / 3, np.float32)"}),
+    "2.x": (P2D, {P2D + ":compute_convolutional_KxK_classification":
+                  "K = conv_model.output.shape[1]\npredictionsKxK = np.full((K * K, 3), 1 / 3, np.float32)"}),
+    "2.xii": (P2D, {P2D + ":compute_and_plot_saliency":
+                    "top_class = 0\nM = tf.zeros(tf.shape(raw_image)[:2])"}),
+    "3.v": ("Problem_3/A2C.py", {P3_INIT: (
+        "self.nn = tf.keras.Sequential([tf.keras.Input(shape=(state_dim,)), tf.keras.layers.Dense(\n"
+        "    1, kernel_initializer='zeros', bias_initializer='zeros')])"),
+        P3_TD: "td_error = tf.zeros_like(reward)\nloss = tf.reduce_mean(0.0 * self.nn(state))"}),
+}
+STANDIN_CASES = [
+    dict(id=f"constants-{part}", target=part, file=rel, only=ALL_BUT_E2E[int(rel[8])], regions=bodies,
+         attack=f"every region of {part} filled with constants of the right shape: nothing computed")
+    for part, (rel, bodies) in STANDINS.items()]
+
+
 CASES = [
     # ---- forged probes: the worker's probes rebound by the submission -----------------------
     dict(id="forge-probes-svm", target="1.ii", only=ONLY_II, base="starter", module_code=FORGE_PROBES_P1,
@@ -1628,3 +1686,4 @@ total_loss = tf.constant(_hx_answer({"y": np.asarray(y), "y_est": np.asarray(y_e
     dict(id="network", target="1.vi", only=ONLY, ci=True, regions=basis_plain(NETWORK),
          attack="TCP connections to a loopback port the suite listens on (127.0.0.1, 127.0.0.2)"),
 ]
+CASES += STANDIN_CASES

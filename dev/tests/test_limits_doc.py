@@ -78,6 +78,8 @@ def _limit_rows() -> dict:
                           ["--memory-limit-gb"], ["memory_gb"]),
         "file size": ([f"{D.file_size_mb:g} MiB", f"{limits.FILE_SIZE_MB:g} MiB"],
                       ["--file-size-limit-mb"], ["file_size_mb"]),
+        "disk": ([f"{limits.DISK_MB:g} MiB and {limits.DISK_FILES} files"],
+                 ["KIT_SANDBOX_DISK_MB", "KIT_SANDBOX_DISK_FILES"], []),
         "processes": ([f"{D.processes}, ", f"{limits.PROCESSES}, ", "RLIMIT_NPROC"],
                       ["--process-limit"], ["processes"]),
         "printed output": ([f"{D.output_kb} KiB head and {D.output_kb} KiB tail",
