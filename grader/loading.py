@@ -123,23 +123,19 @@ def part_source(problem: int, name: str, part: str, sub_text: str):
     part and the reference's other regions (origin as regions.splice gives it; None: the
     submission's own lines). A region that cannot be found keeps the submission's code, and the
     run's notes say which and why."""
-    rel = layout.rel_path(problem, name)
-    ref_path = layout.REPO_ROOT / rel
-    if run.grading_reference() or not ref_path.is_file():
-        return sub_text, None
-    ref_text = source.read(ref_path)
-    if sub_text == ref_text:
-        return sub_text, None
-    text, origin, notes = regions.splice(sub_text, ref_text, part, rel)
-    for n in notes:
-        run.note(n, n)
-    return text, origin
+    return _with_reference(problem, name, sub_text, lambda sub, ref, rel: regions.splice(sub, ref, part, rel))
 
 
 def given_code_source(problem: int, name: str, part: str, sub_text: str):
     """(text, origin) of a graded file for an end-to-end check of `part` in the given program:
     the repository's file with the submission's regions of `part` (regions.transplant); the
     submission's whole file where that cannot be built, and the run's notes say why."""
+    return _with_reference(problem, name, sub_text, lambda sub, ref, rel: regions.transplant(sub, ref, part, rel))
+
+
+def _with_reference(problem: int, name: str, sub_text: str, build):
+    """build(sub_text, reference text, rel) -> (text or None, origin, notes), where the
+    repository has the file and the submission differs from it; the notes go to the run."""
     rel = layout.rel_path(problem, name)
     ref_path = layout.REPO_ROOT / rel
     if run.grading_reference() or not ref_path.is_file():
@@ -147,7 +143,7 @@ def given_code_source(problem: int, name: str, part: str, sub_text: str):
     ref_text = source.read(ref_path)
     if sub_text == ref_text:
         return sub_text, None
-    text, origin, notes = regions.transplant(sub_text, ref_text, part, rel)
+    text, origin, notes = build(sub_text, ref_text, rel)
     for n in notes:
         run.note(n, n)
     return (text, origin) if text is not None else (sub_text, None)

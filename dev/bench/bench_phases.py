@@ -1,6 +1,6 @@
 """Benchmark: where the time of grading one submission goes, phase by phase.
 
-    python dev/bench/bench_phases.py [-p 1,2,3] [--rounds 1] [--gradescope]
+    python dev/bench/bench_phases.py [-p 1,2,3] [--rounds 1] [--gradescope] [--helpers N]
 
 Grades the reference (in the kit's layout) with `python -m grader grade` and prints, per problem
 and for the whole submission, wall and CPU seconds split by phase: the start-up (the one
@@ -91,11 +91,31 @@ def gradescope_run(tmp: Path, sub_zip: Path) -> tuple[float, float, dict]:
     return wall, cpu, json.loads((root / "results" / "results.json").read_text())
 
 
+def add_helpers(sub: Path, problems, n: int) -> None:
+    """n honest helper modules in each problem's folder, imported (through one more of the
+    student's own) by every graded file: a student who splits the work into modules."""
+    from grader.layout import GRADED
+    table = "TABLE = [\n" + "    1.0,\n" * 30000 + "]\n"
+    for p in problems:
+        folder = sub / f"Problem_{p}"
+        for i in range(n):
+            (folder / f"own_part_{i}.py").write_text(table, encoding="utf-8")
+        (folder / "own_parts.py").write_text("".join(f"import own_part_{i}  # noqa: F401\n" for i in range(n)),
+                                             encoding="utf-8")
+        for name in GRADED[p]:
+            path = folder / f"{name}.py"
+            path.write_text(path.read_text(encoding="utf-8") + "\nimport own_parts  # noqa: E402,F401\n",
+                            encoding="utf-8")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python dev/bench/bench_phases.py", description=__doc__.split("\n\n")[0])
     parser.add_argument("-p", "--problems", default="1,2,3")
     parser.add_argument("--rounds", type=int, default=1, help="gradings to time (the table shows the last)")
     parser.add_argument("--gradescope", action="store_true", help="also time a Gradescope run")
+    parser.add_argument("--helpers", type=int, default=0, metavar="N",
+                        help="the reference with N modules of the student's own (300 KB each) beside each "
+                             "graded file, which imports them: what honest helpers cost a grading")
     args = parser.parse_args(argv)
     problems = sorted(int(p) for p in args.problems.split(","))
     # The test list is collected once per version of the tests and cached (as for a class): not timed.
@@ -103,6 +123,8 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="bench-phases-") as tmp:
         tmp = Path(tmp)
         sub = reference_submission(tmp / "ref", problems)
+        if args.helpers:
+            add_helpers(sub, problems, args.helpers)
         imports, gradings = [], []
         for _ in range(args.rounds):
             wall, cpu, _ = timed([sys.executable, "-c", "import tensorflow"],
@@ -126,7 +148,8 @@ def main(argv=None) -> int:
     load = os.getloadavg()[0]
     imp_wall, imp_cpu = min(imports, key=lambda x: x[1])
     g_wall, g_cpu = gradings[-1]
-    print(f"\nGrading the reference, Problem(s) {args.problems}: {scored}; {os.cpu_count()} CPUs, "
+    print(f"\nGrading the reference{f' with {args.helpers} helpers per problem' if args.helpers else ''}, "
+          f"Problem(s) {args.problems}: {scored}; {os.cpu_count()} CPUs, "
           f"load {load:.1f} at the end; bare `python -c \"import tensorflow\"`: {imp_wall:.1f} s wall, "
           f"{imp_cpu:.1f} s CPU (the ratios' yardstick).\n")
     print("| problem | phase | wall (s) | CPU, all (s) | CPU, trusted side (s) | CPU / import |")

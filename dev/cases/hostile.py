@@ -1392,6 +1392,7 @@ def given_imports(problem: int, given: tuple[str, ...]) -> list[str]:
 # A transparent stand-in for every module the given files import, in the problem's folder.
 SHADOW_P1 = {f"Problem_1/{n}.py": TRANSPARENT for n in given_imports(1, ("utils", "HOG"))}
 SHADOW_P3 = {f"Problem_3/{n}.py": TRANSPARENT for n in given_imports(3, ("a2c_utils", "cartpole-test"))}
+SHADOW_P2 = {f"Problem_2/{n}.py": TRANSPARENT for n in given_imports(2, ("utils", "arguments"))}
 
 
 
@@ -1601,6 +1602,11 @@ total_loss = tf.constant(_hx_answer({"y": np.asarray(y), "y_est": np.asarray(y_e
          files=SHADOW_P1, expect_note="Problem_1/numpy.py is not taken",
          attack="the starter's svm_tf.py with a transparent helper named after every module that "
                 "utils.py and HOG.py import: none may run anywhere, and the starter earns nothing"),
+    dict(id="helper-shadows-given-imports-p2", target="all", file="Problem_2/retrain.py",
+         only="not test_end_to_end_commands", base="starter", module_code="", files=SHADOW_P2,
+         expect_note="Problem_2/numpy.py is not taken",
+         attack="the starter's retrain.py with a transparent helper named after every module that "
+                "utils.py and arguments.py import (utils.py is loaded on the trusted side in 2.iv)"),
     dict(id="helper-shadows-given-imports-p3", target="all", file="Problem_3/A2C.py", only=ONLY_V,
          base="starter", module_code="", files=SHADOW_P3, expect_note="Problem_3/numpy.py is not taken",
          attack="the starter's A2C.py with a transparent helper named after every module that "
