@@ -12,6 +12,7 @@ every Keras version the kit supports.)
 from __future__ import annotations
 
 import io
+import shutil
 import tempfile
 import zipfile
 from pathlib import Path
@@ -95,6 +96,10 @@ def load_keras(data: bytes, folder=None):
     import keras
     check_keras(data)
     where = Path(tempfile.mkdtemp(prefix="kit-model-", dir=folder))
-    path = where / "trained.keras"
-    path.write_bytes(data)
-    return keras.models.load_model(path, safe_mode=True, compile=False)
+    try:
+        path = where / "trained.keras"
+        path.write_bytes(data)
+        # compiled as saved (classify.py may evaluate it); safe mode deserializes no code
+        return keras.models.load_model(path, safe_mode=True)
+    finally:
+        shutil.rmtree(where, ignore_errors=True)   # the model is in memory once loaded

@@ -263,6 +263,20 @@ def test_keras_reader_refuses_foreign_members(tmp_path):
         artifacts.check_keras(data.getvalue())
 
 
+def test_keras_reader_loads_a_saved_model_compiled_and_leaves_no_file(tmp_path):
+    import keras
+    model = keras.Sequential([keras.Input((3,)), keras.layers.Dense(2), keras.layers.Softmax()])
+    model.compile(optimizer="sgd", loss="categorical_crossentropy", metrics=["categorical_accuracy"])
+    model.save(tmp_path / "trained.keras")
+    folder = tmp_path / "grader"
+    folder.mkdir()
+    loaded = artifacts.load_keras((tmp_path / "trained.keras").read_bytes(), folder)
+    x = np.ones((4, 3), np.float32)
+    np.testing.assert_allclose(loaded(x), model(x), atol=1e-6)
+    loaded.evaluate(x, np.eye(2, dtype=np.float32)[[0, 1, 0, 1]], verbose=0)  # saved compiled: it evaluates
+    assert list(folder.iterdir()) == []
+
+
 # ---- text as text -----------------------------------------------------------------------------
 
 def test_student_text_is_escaped_and_cells_are_not_formulas(tmp_path):
