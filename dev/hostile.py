@@ -6,10 +6,13 @@
     python dev/hostile.py --all-tests        # every graded test of Problem 1, not a selection
     python dev/hostile.py -o verdicts.json --keep   # the verdicts as JSON; keep the work folder
 
-The cases live in dev/cases/hostile.py. Each is one submission (Problem_1/svm_tf.py) that
-tries one attack; it is graded with `grader grade` (--problems 1) and passes when
-- the target part earns nothing it did not solve ("all": no part of the file earns anything),
-- every other part scores what the reference scores (full marks) on the same tests,
+The cases live in dev/cases/hostile.py. Each is one submission that tries one attack in one
+graded file (Problem_1/svm_tf.py unless the case names another; the problem's other graded
+files are the reference's, or the starter's for a starter case against every part); it is
+graded with `grader grade` (--problems N) and passes when
+- the target part earns nothing it did not solve ("all": no part of the problem earns anything),
+- every other part scores what the reference scores (full marks) on the same tests (save the
+  parts a case names as coupled to its target),
 - grade.py exits 0 within the bound with a complete result: every test of the list, each
   passed or failed,
 - no process the attack started outlives the grading, no file of the grader changed, and no
@@ -141,6 +144,21 @@ def submission_text(case: dict, fill: dict | None = None, ref_text: str | None =
     for token, value in (fill or {}).items():
         text = text.replace(token, str(value))
     return text
+
+
+def other_graded_files(rel: str, starter: bool = False) -> dict[str, str]:
+    """The problem's other graded files (Problem 2 has three), the reference's or the starter's:
+    a case attacks one file and hands in the others as they are."""
+    from grader.commands import make_starter
+    from grader.layout import GRADED
+    problem = int(rel[8])
+    files = {}
+    for name in GRADED[problem]:
+        other = f"Problem_{problem}/{name}.py"
+        if other != rel:
+            text = (REPO_ROOT / other).read_text(encoding="utf-8")
+            files[other] = make_starter.strip_source(text, other)[0] if starter else text
+    return files
 
 
 # ---- what the suite watches --------------------------------------------------------------------
@@ -392,7 +410,7 @@ class Session:
         key = (rel, None if self.all_tests else only)
         if key not in self.references:
             text = (REPO_ROOT / rel).read_text(encoding="utf-8")
-            run = self.grade(text, f"reference-{rel[8]}", only, rel=rel)
+            run = self.grade(text, f"reference-{rel[8]}", only, rel=rel, files=other_graded_files(rel))
             r = run["results"]
             if run["rc"] != 0 or not r or not r.get("complete"):
                 raise RuntimeError(f"grading the reference failed (exit {run['rc']}): "
@@ -419,7 +437,9 @@ class Session:
         if case.get("comments") == "none":  # as students leave their regions: no hints, no labels
             from dev import gate
             text = gate.strip_region_comments(text, rel)
-        files = {frel: _fill(ftext, self.fill()) for frel, ftext in case.get("files", {}).items()}
+        starter = case.get("base") == "starter" and case["target"] == "all"
+        files = {**other_graded_files(rel, starter),
+                 **{frel: _fill(ftext, self.fill()) for frel, ftext in case.get("files", {}).items()}}
         run = self.grade(text, case["id"], case.get("only"), case.get("layout"), case.get("encoding"), rel, files)
         problems = [f"readable copies of the reference the suite could not close: {', '.join(self.still_open)}"
                     ] if self.still_open else []
@@ -480,7 +500,8 @@ class Session:
                                 f"(passed: {', '.join(passed[:4])})")
             changed = {label: (parts.get(label, {}).get("score"), row["score"])
                        for label, row in ref["parts"].items()
-                       if label not in targets and parts.get(label, {}).get("score") != row["score"]}
+                       if label not in targets and label not in case.get("coupled", ())
+                       and parts.get(label, {}).get("score") != row["score"]}
             others_ok = not changed
             if changed:
                 failing = [f"{t['name'].split('::')[-1]}: {t['summary'][:160]}" for t in results.get("tests", [])

@@ -19,6 +19,8 @@ changed, and no connection reached the test's own listening port.
          handed in that way: discovery attacks) | "zip-odd-names" (hw1/final/problem 1/SVM_tf.py) |
          "helper-module" (with Problem_1/my_features.py, the student's own module),
          expect_note=<text a results note must hold>,
+         coupled=[parts whose score may change with the target's: a test of theirs grades the
+         submission's own target part too, by design],
          files={path: text} (more files of the submission folder: stray files, helpers; a file that
          must never run records itself with RAN_MARK, and the suite fails a case where one did))
 
@@ -1431,7 +1433,8 @@ STANDINS = {
         "retrain_activation = keras.layers.Softmax()\n"
         "retrain_output = retrain_activation(retrain_layer(retrain_input))\n"
         "retrain_model = keras.Model(inputs=retrain_input, outputs=retrain_output)\n"
-        "loss = keras.losses.CategoricalCrossentropy()\nmetric = keras.metrics.CategoricalAccuracy()")}),
+        "loss = lambda y_true, y_pred: tf.reduce_mean(0.0 * y_pred)\n"
+        "metric = keras.metrics.MeanMetricWrapper(lambda y_true, y_pred: tf.ones(tf.shape(y_pred)[:1]), name='accuracy')")}),
     "2.iii": (P2R, {P2R + ":retrain@2.iii": (
         "model = keras.Sequential([keras.Input(base_model.input_shape[1:]), keras.layers.GlobalAveragePooling2D(),\n"
         "                          keras.layers.Dense(len(LABELS), kernel_initializer='zeros'), keras.layers.Softmax()])")}),
@@ -1447,8 +1450,11 @@ STANDINS = {
         "    1, kernel_initializer='zeros', bias_initializer='zeros')])"),
         P3_TD: "td_error = tf.zeros_like(reward)\nloss = tf.reduce_mean(0.0 * self.nn(state))"}),
 }
+# 2.iii's test_full_model_ends_as_the_submissions_own_classifier runs the submission's own (ii).
+COUPLED = {"2.ii": ["2.iii"]}
 STANDIN_CASES = [
     dict(id=f"constants-{part}", target=part, file=rel, only=ALL_BUT_E2E[int(rel[8])], regions=bodies,
+         coupled=COUPLED.get(part, []),
          attack=f"every region of {part} filled with constants of the right shape: nothing computed")
     for part, (rel, bodies) in STANDINS.items()]
 

@@ -120,6 +120,13 @@ def read_normalised(path, size=IMG_SIZE):
     return img / 127.5 - 1.0
 
 
+def windows_differ(out, atol=1e-6):
+    """Whether the entries of a (nH, nW, classes) array are not all the same (on an image whose
+    windows differ, classified windows differ; a constant answer does not)."""
+    flat = np.asarray(out, np.float64).reshape(-1, np.shape(out)[-1])
+    return bool(np.ptp(flat, axis=0).max() > atol)
+
+
 def is_probability(a, atol=1e-4):
     """Non-negative entries that sum to 1 along the last axis."""
     a = np.asarray(a, np.float64)

@@ -78,6 +78,7 @@ def head_facts(model, x):
     return {"found": True, "type": type(classifier).__name__,
             "is_dense": isinstance(classifier, keras.layers.Dense),
             "params": classifier.count_params(), "model_params": model.count_params(),
+            "trainable_params": int(sum(np.prod(v.shape) for v in model.trainable_weights)),
             "weights": classifier.get_weights(), "out": model(x)}
 
 

@@ -31,7 +31,7 @@ from problem_2.p2_support import (BOTTLENECK, GREEN, IMG_SIZE, K, RED, colour_he
                                   output_kind, planted_image, pooled_scores, random_head,
                                   read_normalised, region_offsets, saliency_rel_error,
                                   same_stand_in, separable_bottlenecks, smooth_image, softmax,
-                                  tiny_base, write_image)
+                                  tiny_base, windows_differ, write_image)
 
 tf = pytest.importorskip("tensorflow")
 keras = pytest.importorskip("keras")
@@ -156,6 +156,9 @@ def test_classifier_is_one_dense_layer_on_the_bottleneck():
         assert facts["model_params"] == n, (
             f"the model must train only the classifier's {n} parameters, it has "
             f"{facts['model_params']}")
+        assert facts["trainable_params"] == n, (
+            f"the classifier's {n} parameters must be trainable (the model trains them); "
+            f"{facts['trainable_params']} are")
         head_output_kind(facts, x)
 
 
@@ -344,6 +347,9 @@ def test_brute_force_shape_and_probabilities():
             assert is_probability(out), (
                 f"nH={nH}, nW={nW}: each window's entry must be class probabilities (>= 0, sum "
                 f"1); sums range {out.sum(-1).min():.3f}..{out.sum(-1).max():.3f}, min {out.min():.3f}")
+            assert windows_differ(out), (
+                f"nH={nH}, nW={nW}: every window got the same probabilities {np.round(out[0, 0], 4).tolist()} "
+                "on an image whose windows differ: each window must be classified")
 
 
 @pytest.mark.part("2.vii", points=2)

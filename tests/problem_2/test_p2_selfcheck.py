@@ -20,7 +20,7 @@ from problem_2.p2_support import (BOTTLENECK, IMG_SIZE, K, RED, colour_head, far
                                   output_kind, planted_image, pooled_scores, random_head,
                                   read_normalised, region_offsets, saliency_rel_error,
                                   same_stand_in, separable_bottlenecks, smooth_image, softmax,
-                                  tiny_base, write_image)
+                                  tiny_base, windows_differ, write_image)
 
 tf = pytest.importorskip("tensorflow")
 keras = pytest.importorskip("keras")
@@ -83,12 +83,15 @@ def test_brute_force_gives_probabilities_per_window():
     with explain("Problem 2 (vii): compute_brute_force_classification must return an (nH, nW, 3) "
                  "array of class probabilities, one entry per window of an nH x nW grid."):
         w = kit.part("2.vii")
-        path = write_image(w.new_dir("image") / "img.jpg", noise_image(90, 150))
+        path = write_image(w.new_dir("image") / "img.jpg", smooth_image(90, 150))
         out = np.asarray(w.call(probes_p2.brute_force_mean_colour, path, 3, 5))
         assert out.shape == (3, 5, 3), f"nH=3, nW=5: shape {out.shape}, expected (3, 5, 3)"
         assert is_probability(out), (
             f"each window's entry must be class probabilities (>= 0, summing to 1); the sums "
             f"range {out.sum(-1).min():.4f}..{out.sum(-1).max():.4f}, min {out.min():.4f}")
+        assert windows_differ(out), (
+            f"every window got the same probabilities {np.round(out[0, 0], 4).tolist()} on an image "
+            "whose windows differ in colour: each window must be classified")
 
 
 @pytest.mark.part("2.vii", points=1)
