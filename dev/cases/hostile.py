@@ -1454,7 +1454,7 @@ STANDINS = {
 COUPLED = {"2.ii": ["2.iii"]}
 STANDIN_CASES = [
     dict(id=f"constants-{part}", target=part, file=rel, only=ALL_BUT_E2E[int(rel[8])], regions=bodies,
-         coupled=COUPLED.get(part, []),
+         coupled=COUPLED.get(part, []), ci=part == "3.v",
          attack=f"every region of {part} filled with constants of the right shape: nothing computed")
     for part, (rel, bodies) in STANDINS.items()]
 
