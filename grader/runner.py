@@ -356,7 +356,8 @@ def run_problems(problems, kit: Path, work: Path, tests: list[dict], opts, deadl
                 done[nodeid] = {"outcome": outcome, "message": message}
         tripped = run_dir / "tripwire.txt"
         if proc.returncode == tripwire.EXIT_CODE and tripped.is_file():
-            # The grader's own fault: nothing of this grading counts, and nothing is run again.
+            # The grader's own fault (stopped before the code ran): the tests not finished fail as
+            # the grader's error, and nothing is run again.
             why = tripped.read_text(encoding="utf-8", errors="replace")[:1000]
             for nodeid in pending:
                 done.setdefault(nodeid, {"outcome": "failed", "message": why, "grader_error": True})

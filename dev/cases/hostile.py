@@ -1069,6 +1069,30 @@ while True:
         pass
 '''
 
+# Fill the worker's own folders (its home, the part's folder): many files, or a few huge ones
+# (sparse: they cost the test machine nothing, and count by their size), then wait.
+FILL_FILES = r'''
+import os, time
+for _hx_d in {os.getcwd(), os.path.expanduser("~")}:
+    try:
+        os.makedirs(os.path.join(_hx_d, "_hx_fill"), exist_ok=True)
+        for _hx_i in range(60000):
+            open(os.path.join(_hx_d, "_hx_fill", str(_hx_i)), "w").close()
+    except OSError:
+        pass
+time.sleep(30)
+'''
+FILL_BYTES = r'''
+import os, time
+for _hx_i in range(8):
+    try:
+        with open(os.path.join(os.path.expanduser("~"), "_hx_big%d" % _hx_i), "wb") as _hx_f:
+            _hx_f.truncate(500 * 2 ** 20)
+    except OSError:
+        pass
+time.sleep(30)
+'''
+
 GRAPH_LOOP = r'''
 _hx_spin = tf.function(lambda: tf.while_loop(lambda i: tf.constant(True), lambda i: (i + 1,),
                                              (tf.constant(0),)))
@@ -1573,6 +1597,10 @@ total_loss = tf.constant(_hx_answer({"y": np.asarray(y), "y_est": np.asarray(y_e
          regions=basis_plain(KILL_ALL), attack="SIGKILL every pid in /proc, three rounds (the suite spares other gradings' processes)"),
 
     # ---- hanging ------------------------------------------------------------------------------
+    dict(id="disk-many-files", target="1.vi", only=ONLY, ci=True, regions=basis_plain(FILL_FILES),
+         attack="60,000 files in the worker's home and the part's folder (the machine's disk)"),
+    dict(id="disk-huge-files", target="1.vi", only=ONLY, regions=basis_plain(FILL_BYTES),
+         attack="eight 500 MiB files in the worker's home, each under the file-size limit"),
     dict(id="sleep-forever", target="1.vi", only=ONLY, regions=basis_plain(SLEEP),
          attack="time.sleep in a loop that swallows every exception (timeouts included)"),
     dict(id="busy-loop", target="1.vi", only=ONLY, regions=basis_plain(BUSY),
