@@ -31,7 +31,7 @@ from grader import kit
 from grader.kit import explain, load, make_problem_dir, run_script, shared_dataset
 from problem_2 import bars_p2
 from problem_2 import probes_p2_grading as probes
-from problem_2.p2_support import IMG_SIZE, region_offsets, smooth_image, write_image
+from problem_2.p2_support import IMG_SIZE, region_offsets, smooth_image, windows_differ, write_image
 
 tf = pytest.importorskip("tensorflow")
 keras = pytest.importorskip("keras")
@@ -76,6 +76,10 @@ def test_conv_on_inception_v3_gives_8x8_regions(inception):
         # Sequential([base, classifier, softmax]) with its classifier (kernel, bias).
         out = np.asarray(w.call(probes.inception_conv_regions, path, base.seed, kernel, bias))
         assert out.shape == (8, 8, 3), f"K = 8 for Inception-v3 at 299 x 299, got shape {out.shape}"
+        # Near-uniform scores of a random network would let one constant pass the mean below.
+        assert windows_differ(out), (
+            f"every region got the same scores {np.round(out[0, 0], 4).tolist()} on an image whose "
+            "regions differ: each region must be classified")
         image = tf.image.resize(tf.io.decode_jpeg(tf.io.read_file(str(path))), (IMG_SIZE, IMG_SIZE))
         # One eager call: predict_on_batch would trace the whole network for a single image.
         pooled = np.asarray(base(image[None] / 127.5 - 1, training=False), np.float64)[0]
