@@ -326,9 +326,10 @@ def transplant(sub_text: str, ref_text: str, part: str, filename: str = "<file>"
 
     Returns (text, origin, notes): origin[i] is the submission's 1-based line number of line
     i + 1, or "given" for a line of the repository's. text is None, and a note says why, where a
-    region of the part cannot be found, or where its code reads a name that only the
-    submission's own code outside its regions binds (a helper of its own: the caller then runs
-    the submission's whole file)."""
+    region of the part cannot be found (the caller then runs the submission's whole file, as the
+    part's own tests do). A name the part's code reads that only the submission's own code
+    binds (a helper of its own) comes along as its top-level definition, unless that also
+    rebinds a name of the given code: then a note says so."""
     label = part_label(part)
     ref_regions = find_regions(ref_text, filename)
     sub_regions, _ = locate(sub_text)
@@ -364,26 +365,30 @@ def transplant(sub_text: str, ref_text: str, part: str, filename: str = "<file>"
     # where they are bound before any function of the file runs.
     trees = [_region_tree(sub_lines, sub_regions[pairs[i]]) for i in mine]
     needed = set().union(*(_read(t) for t in trees if t is not None)) - bound
+    given = set().union(*(_bound(n) for n in ast.parse(text).body))
     taken: list[ast.stmt] = []
     while needed:
-        new = [n for n in tops if n not in taken and _bound(n) & needed]
+        # never a statement that also rebinds a name of the given code (`K, train = 1, fake`)
+        new = [n for n in tops if n not in taken and _bound(n) & needed and not _bound(n) & given]
         if not new:
             break
         taken += new
         bound |= set().union(*(_bound(n) for n in new))
         needed = (needed | set().union(*(_read(n) for n in new))) - bound
     own = set().union(*(_bound(n) for n in tops)) if tops else set()
-    if needed & own:
-        return None, None, [f"{filename}: your {label} uses {', '.join(sorted(needed & own))}, which your "
-                            f"own code outside its regions defines: {label}'s end-to-end check runs your "
-                            "whole file"]
+    notes = []
+    if needed & own:   # bound by the submission, but only inside the given code or with a name of it
+        notes.append(f"{filename}: your {label} uses {', '.join(sorted(needed & own))}, which your own "
+                     f"code outside its regions defines where the given code is: {label}'s end-to-end "
+                     "check runs the given code without it (define it at the top level of the file, "
+                     "on its own)")
     at = next((k for k, line in enumerate(out) if line.startswith("if __name__")), len(out))
     for node in sorted(taken, key=lambda n: n.lineno, reverse=True):
         first = min([node.lineno] + [d.lineno for d in getattr(node, "decorator_list", [])])
         out[at:at] = sub_lines[first - 1:node.end_lineno] + ["", ""]
         origin[at:at] = list(range(first, node.end_lineno + 1)) + ["given", "given"]
     text = "\n".join(out) + ("\n" if ref_text.endswith("\n") else "")
-    return text, origin, []
+    return text, origin, notes
 
 
 def _build(sub_text, sub_lines, ref_lines, sub_regions, replace):

@@ -47,6 +47,14 @@ def test_a_helper_of_the_students_own_comes_along():
     assert all(lines[i] == source.lines(sub)[o - 1] for i, o in enumerate(origin) if isinstance(o, int))
 
 
+def test_a_helper_statement_that_rebinds_the_given_code_is_left_out():
+    sub = REF.replace("class Critic:", "HIDDEN, train = 64, None\n\n\nclass Critic:", 1)
+    sub = sub.replace("            128, activation=\"relu\", name=\"critic_h1\",",
+                      "            HIDDEN, activation=\"relu\", name=\"critic_h1\",", 1)
+    text, _, notes = regions.transplant(sub, REF, "3.v", A2C)
+    assert text is not None and "HIDDEN, train" not in text and "HIDDEN" in notes[0]   # still the given code
+
+
 def test_a_lost_region_runs_the_whole_file_and_says_why():
     sub = REF.replace("######### Your code starts here #########", "", 1)
     text, _, notes = regions.transplant(sub, REF, "3.v", A2C)
