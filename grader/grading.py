@@ -9,7 +9,7 @@ import time
 from dataclasses import dataclass, fields
 from pathlib import Path
 
-from grader import results as results_doc, tripwire
+from grader import layout, results as results_doc, tripwire
 from grader.layout import REPO_ROOT
 from grader.results import merge, problem_of as _problem_of
 from grader.sandbox import accounts, limits, shield, userfiles
@@ -97,7 +97,7 @@ def grade(submission, problems=(1, 2, 3), opts=None, manifest=None, work_root=No
         userfiles.remove_user_files(user.pw_uid, sweep)
     work = Path(tempfile.mkdtemp(prefix="grade-", dir=work_root))
     # From here on the submission's files and their copy in `work` are data to this process.
-    tripwire.forbid(Path(submission).resolve(), work)
+    tripwire.forbid(Path(submission).resolve(), work, allow=layout.own_code())
     try:
         os.chmod(work, 0o700)  # the submission's copy and the results: for the trusted side only
         runs = {}

@@ -36,6 +36,14 @@ def code_parts(root=None) -> tuple[str, ...]:
                     found.add(part_of_label(m.group(1)))
     return tuple(sorted(found, key=part_key))
 
+def own_code() -> list[Path]:
+    """The repository's code a trusted process runs: the grader, the tests and the given files.
+    The tripwire allows them even where a submission's folder holds them (an instructor grading
+    the repository itself in place)."""
+    given = [REPO_ROOT / rel_path(p, name) for p, names in GIVEN.items() for name in names]
+    return [REPO_ROOT / "grader", REPO_ROOT / "tests", *given]
+
+
 # End-to-end checks of one part's code inside the given program: their workers run the
 # repository's file with only the submission's regions of that part in it (a submission's own
 # edits of the given code, a hand-set Actor or a training loop that does nothing, cannot pass).

@@ -62,6 +62,20 @@ def test_running_a_forbidden_file_stops_the_process(planted, tmp_path, how):
     assert "helper.py" in report.read_text() and "fault of the grader" in report.read_text()
 
 
+def test_the_repositorys_own_code_may_run_where_a_submission_holds_it(tmp_path):
+    # An instructor grading the repository in place: its grader, tests and given files still
+    # run; a submission kept inside the repository does not.
+    proc = run_python(f"""
+        from pathlib import Path
+        from grader import layout, tripwire
+        repo = Path({str(REPO)!r})
+        tripwire.forbid(repo, allow=layout.own_code())
+        print(tripwire.forbidden(repo / "grader" / "kit.py"), tripwire.forbidden(repo / "Problem_1" / "HOG.py"),
+              tripwire.forbidden(repo / "Problem_1" / "svm_tf.py"), tripwire.forbidden(repo / "subs" / "a.py"))
+        """, tmp_path)
+    assert proc.stdout.split() == ["False", "False", "True", "True"], (proc.stdout, proc.stderr)
+
+
 def test_reading_and_parsing_a_forbidden_file_is_allowed(planted, tmp_path):
     proc = run_python(f"""
         import ast

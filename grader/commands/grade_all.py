@@ -38,7 +38,7 @@ from pathlib import Path
 REPO_ROOT = Path(__file__).resolve().parents[2]
 if str(REPO_ROOT) not in sys.path:  # run as a file: the grader package is two folders up
     sys.path.insert(0, str(REPO_ROOT))
-from grader import cli, tripwire  # noqa: E402
+from grader import cli, layout, tripwire  # noqa: E402
 from grader.class_report import MergeError, merge, shard_name, shard_of, write_outputs, write_shard_record  # noqa: E402
 from grader.grading import Options  # noqa: E402
 from grader.results import SCHEMA, write_json  # noqa: E402
@@ -235,7 +235,7 @@ def main(argv=None) -> int:
     if not src.is_dir():
         print(f"{NAME}: {src} is not a folder of submissions", file=sys.stderr)
         return 2
-    tripwire.forbid(src.resolve())  # the class's files are data to this process
+    tripwire.forbid(src.resolve(), allow=layout.own_code())  # the class's files are data to this process
     subs = find_submissions(src)
     if not subs:
         print(f"{NAME}: {src} holds no submission (a folder or a .zip per submission)", file=sys.stderr)
