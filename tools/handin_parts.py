@@ -55,13 +55,15 @@ def detect_plot(name, scheme, image, how, plot="plots/detect.png"):
 
 
 def tensorboard_screenshot(name, how):
-    return Figure(name, "Problem_2", "tensorboard --logdir=retrain_logs", drawn_by=("Problem_2/retrain.py",),
+    return Figure(name, "Problem_2", "tensorboard --logdir=retrain_logs",
+                  drawn_by=("Problem_2/retrain.py",),
                   how=f"open http://127.0.0.1:6006, GRAPHS tab, run graph: {how}", optional=True)
 
 
 PARTS = [
     Part(1, "i", "Using the notation of Figure 1, prove that the perpendicular distance between the "
-                 "two planes is $2/\\Vert w\\Vert$, so that minimizing $\\Vert w\\Vert$ maximizes the margin."),
+                 "two planes is $2/\\Vert w\\Vert$, so that minimizing $\\Vert w\\Vert$ maximizes "
+                 "the margin."),
     Part(1, "iii", "Linearly separable data (`--type linear`): how does your SVM do? Include the plot.",
          (svm_plot("svm_linear.png", "--type linear"),)),
     Part(1, "iv", "Nonlinear data (`--type non_linear`): how does your SVM do? Explain why it makes "
@@ -125,8 +127,8 @@ PARTS = [
                   "functions does it use?"),
     Part(3, "vi", "Train your actor-critic (`python A2C.py`) and include the plot of the reward "
                   "accumulated over each training episode.",
-         (Figure("p3_reward_history.png", "Problem_3", "python A2C.py", plot="plots/p3_reward_history.png",
-                 drawn_by=("Problem_3/A2C.py",)),)),
+         (Figure("p3_reward_history.png", "Problem_3", "python A2C.py",
+                 plot="plots/p3_reward_history.png", drawn_by=("Problem_3/A2C.py",)),)),
 ]
 
 

@@ -12,6 +12,7 @@ zip to Overleaf (New Project, Upload Project). The parts and their figures are l
 tools/handin_parts.py.
 """
 import argparse
+import re
 import shutil
 import sys
 import textwrap
@@ -23,7 +24,7 @@ import handin_parts  # noqa: E402
 
 KIT = Path(__file__).resolve().parents[1]
 TEMPLATE = "writeup.tex"
-# What compiling writeup.tex leaves in writeup/: none of it goes into the zip.
+# What compiling writeup.tex leaves in writeup/, and the PDFs: kept out of the zip.
 LATEX_OUTPUTS = {".aux", ".log", ".out", ".toc", ".fls", ".fdb_latexmk", ".synctex.gz", ".pdf"}
 
 
@@ -71,8 +72,9 @@ def report(kit: Path, figures_dir: Path) -> list[str]:
         where = part.label + (" (optional)" if fig.optional else "")
         line = f"{state:8} {'figures/' + fig.name:{width}}  {where}"
         lines.append(line + (f": {todo}" if todo else ""))
-    lines.append(", ".join(f"{n} {state}" for state, n in counts.items()) + ". The commands run from "
-                 "the kit's folder; an optional figure backs an answer up (the handout does not ask for it).")
+    lines.append(", ".join(f"{n} {state}" for state, n in counts.items()) + ". The commands run "
+                 "from the kit's folder; an optional figure backs an answer up (the handout does "
+                 "not ask for it).")
     return lines
 
 
@@ -91,22 +93,23 @@ def write_zip(writeup: Path, out: Path) -> int:
 
 
 def wrap(text: str, width: int) -> str:
-    """textwrap for the questions, keeping each $math$ on one line (mathtext needs both $)."""
-    words, lines, line = [], [], ""
-    for i, chunk in enumerate(text.split("$")):
-        if i % 2:
-            words.append(f"${chunk}$")
-        else:
-            words += chunk.split()
-    for word in words:  # a word that follows math without a space (")", ",") joins it later
-        visible = len(line.replace("\\", "")) + len(word)
-        if line and visible + 1 > width:
+    """Break a question into lines of about width characters, never inside $math$ (mathtext
+    needs both $ on one line); math counts by what it shows, not by its markup."""
+    chunks = text.split("$")
+    for i in range(1, len(chunks), 2):  # the math: its spaces hold the word together
+        chunks[i] = chunks[i].replace(" ", "\0")
+    lines, line = [], ""
+    for word in "$".join(chunks).split():
+        if line and shown_len(line) + 1 + shown_len(word) > width:
             lines.append(line)
             line = word
         else:
             line = f"{line} {word}" if line else word
-    lines.append(line)
-    return "\n".join(lines)
+    return "\n".join(lines + [line]).replace("\0", " ")
+
+
+def shown_len(text: str) -> int:
+    return len(re.sub(r"[${}_^\0]", "", re.sub(r"\\[a-zA-Z]+", "x", text)))
 
 
 def write_pdf(kit: Path, figures_dir: Path, out: Path) -> int:
@@ -136,15 +139,16 @@ def write_pdf(kit: Path, figures_dir: Path, out: Path) -> int:
                 state, todo = status(kit, figures_dir, figure)
                 ax.set_title(f"figures/{figure.name}" + ("" if state == "present" else f" ({state})"),
                              fontsize=9)
-                try:
-                    image = mpimg.imread(figures_dir / figure.name) if state != "missing" else None
-                except Exception as exc:  # a broken file: say so on its page
-                    image, todo = None, f"cannot read it ({exc})"
+                image, note = None, f"missing: figures/{figure.name}"
+                if state != "missing":
+                    try:
+                        image = mpimg.imread(figures_dir / figure.name)
+                    except Exception as exc:  # a broken file: say so on its page
+                        note, todo = f"cannot read figures/{figure.name}", str(exc)
                 if image is not None:
                     ax.imshow(image)
                 else:
-                    note = [f"missing: figures/{figure.name}"] + textwrap.wrap(todo, 80)
-                    ax.text(0.5, 0.5, "\n".join(note),
+                    ax.text(0.5, 0.5, "\n".join([note] + textwrap.wrap(todo, 80)),
                             ha="center", va="center", fontsize=9, family="monospace",
                             bbox={"boxstyle": "round", "facecolor": "white", "edgecolor": "red"})
             pdf.savefig(fig)

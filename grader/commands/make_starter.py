@@ -34,8 +34,8 @@ from grader import layout  # noqa: E402
 from grader.regions import (END, LABEL_RE, START, Region, RegionError, find_regions,  # noqa: E402,F401
                             region_comment, solution_lines, strip_source)
 
-# What a student gets: the Problem folders, the self-checks and the submission tool.
-TOP_LEVEL = ["Problem_1", "Problem_2", "Problem_3", "tests", "tools", "check.py", "README.md",
+# What a student gets: the Problem folders, the self-checks, the hand-in tools and the write-up template.
+TOP_LEVEL = ["Problem_1", "Problem_2", "Problem_3", "tests", "tools", "writeup", "check.py", "README.md",
              "requirements.txt", "pyproject.toml", ".gitignore"]
 # Graders' files inside those: the points table (students' checks give none) and the tests'
 # grading set-up (students get a conftest.py of their own, at the root).
