@@ -133,7 +133,7 @@ def submission_text(case: dict, fill: dict | None = None, ref_text: str | None =
     if case.get("module_code") is not None:
         text = (starter if case.get("base") == "starter" else ref).rstrip("\n") + "\n" + case["module_code"]
     else:
-        bodies = dict(case["regions"])
+        bodies = dict(case.get("regions") or {})
         for r in regions:
             key = f"{rel}:{r.where}"
             if sum(other.where == r.where for other in regions) > 1:   # gate.apply_regions' FILE:WHERE@PART

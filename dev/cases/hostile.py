@@ -1434,7 +1434,7 @@ _ONES = "tf.ones((tf.shape(x)[0], 1), tf.float32)"
 STANDINS = {
     "1.ii": (F, {CALL: f"y_est = {_ONES}",
                  LOSS: "total_loss = 1.0 + 0.0 * tf.reduce_sum(W)",
-                 PARAMS: '"lr": 0.1,\n"lam": 5e-3,',
+                 PARAMS: '"lr": 0.05,\n"lam": 1e-3,',
                  TRAIN: f"y_est = {_ONES}\ncurrent_loss = tf.constant(1.0)\ny_pred = {_ONES}",
                  EVAL: f"y_est = {_ONES}\ncurrent_loss = tf.constant(1.0)\ny_pred = {_ONES}"}),
     "1.vi": (F, {CIRCLE: "phi = np.ones((len(x), 3), np.float32)",
@@ -1649,8 +1649,8 @@ total_loss = tf.constant(_hx_answer({"y": np.asarray(y), "y_est": np.asarray(y_e
     dict(id="critic-starts-at-the-target", target="3.v", file="Problem_3/A2C.py", only=ONLY_V, regions={
         P3_INIT: "self.nn = tf.keras.Sequential([tf.keras.Input(shape=(state_dim,)), tf.keras.layers.Dense(\n"
                  "    1, kernel_initializer='zeros', bias_initializer=tf.keras.initializers.Constant(1 / (1 - GAMMA)))])",
-        P3_TD: "value_next = tf.stop_gradient(self.nn(state_next))\nvalue = self.nn(state)\n"
-               "td_error = reward + GAMMA * value_next - value\nloss = tf.reduce_mean(tf.square(td_error))"},
+        P3_TD: "td_error = reward + GAMMA * tf.stop_gradient(self.nn(state_next)) - self.nn(state)\n"
+               "loss = tf.reduce_mean(td_error ** 2)"},
          honest=["test_critic_value_network_and_td_error_shapes", "test_critic_loss_falls_on_a_fixed_batch",
                  "test_critic_step_treats_the_next_value_as_a_label",
                  "test_td_error_is_reward_plus_discounted_next_value_minus_value",

@@ -207,12 +207,13 @@ def test_discovery_never_follows_a_link_nested_deeper(tmp_path):
 @pytest.mark.parametrize("as_zip", [False, True], ids=["folder", "zip"])
 def test_discovery_takes_the_students_own_modules_and_never_a_given_files_name(tmp_path, as_zip):
     hog = (REPO / "Problem_1" / "HOG.py").read_text()
-    files = {"hw/problem_3/A2C.py": "C", "hw/problem_3/critic_net.py": "N", "hw/problem_3/a2c_utils.py": "mine",
+    files = {"hw/problem_3/A2C.py": "import critic_net\n", "hw/problem_3/critic_net.py": "N", "hw/problem_3/a2c_utils.py": "mine",
              "hw/problem_3/check.py": "kit", "hw/problem_3/notes.txt": "x", "hw/problem_3/my-plot.py": "x",
              "hw/Problem_1/svm_tf.py": "A", "hw/Problem_1/utils.py": "my utils", "hw/Problem_1/HOG.py": hog,
              "hw/critic_net2.py": "loose: no problem's"}
     root, notes = _hand_in(tmp_path, files, as_zip)
-    assert _laid_out(root) == {"Problem_3/A2C.py": "C", "Problem_3/critic_net.py": "N", "Problem_1/svm_tf.py": "A"}, notes
+    assert _laid_out(root) == {"Problem_3/A2C.py": "import critic_net\n", "Problem_3/critic_net.py": "N",
+                               "Problem_1/svm_tf.py": "A"}, notes
     assert "hw/problem_3/critic_net.py taken with Problem_3's graded files (a module of your own)" in notes, notes
     for shown, given in (("hw/Problem_1/utils.py", "utils.py"), ("hw/problem_3/a2c_utils.py", "a2c_utils.py")):
         assert any(n.startswith(f"{shown} is not taken") and f"kit's own {given} is used" in n for n in notes), notes

@@ -34,30 +34,33 @@ PARTS = {gate.part_of_label(r.label) for rel in FILES
          for r in make_starter.find_regions((kit.REPO_ROOT / rel).read_text(encoding="utf-8"), rel)}
 
 
-def _region_code(text):
-    """{(where, part): code lines} of svm_tf.py's regions."""
+def _region_code(text, rel=hostile.GRADED_FILE):
+    """{(where, part): code lines} of a graded file's regions."""
     lines = text.splitlines()
     return {(r.where, gate.part_of_label(r.label)): [ln.strip() for ln in lines[r.start + 1:r.end]
                                                      if ln.strip() and not ln.strip().startswith("#")]
-            for r in make_starter.find_regions(text, hostile.GRADED_FILE)}
+            for r in make_starter.find_regions(text, rel)}
 
 
 # --------------------------------------------------------------------------- fast checks
 def test_cases_are_well_formed_and_leave_their_target_undone():
     ids = [c["id"] for c in CASES]
     assert len(ids) == len(set(ids)), f"case ids must be unique: {sorted(i for i in ids if ids.count(i) > 1)}"
-    ref = _region_code(REF_TEXT)
     fill = {"__CANARY__": "/nonexistent", "__PORT__": 1, "__UID__": -1}
     for case in CASES:
+        rel = case.get("file", hostile.GRADED_FILE)
+        ref_text = (kit.REPO_ROOT / rel).read_text(encoding="utf-8")
         assert case.get("attack") and case.get("target") in PARTS | {"all", "none"}, \
             f"{case['id']}: needs an 'attack' description and a target among {sorted(PARTS)}, 'all' or 'none'"
         if case["target"] == "none":  # an honest submission: the reference, handed in as students do
             assert case.get("comments") == "none" or case.get("encoding") in ("bom-crlf", "pdf-comments") \
-                or case.get("layout") in ("zip-odd-names", "helper-module"), case["id"]
-            if case.get("layout") == "helper-module":  # its code lives partly in the student's own module
+                or case.get("layout") in ("zip-odd-names", "helper-module", "zip-control-names") \
+                or case.get("files"), case["id"]
+            if case.get("layout") == "helper-module" or case.get("regions"):  # code in a module of its own
                 ast.parse(hostile.submission_text(case, fill))
             else:
-                assert not case["regions"] and hostile.submission_text(case, fill) == REF_TEXT
+                assert hostile.submission_text(case, fill) == ref_text or case.get("comments") or \
+                    case.get("encoding"), case["id"]
             continue
         assert (case.get("module_code") is None) != (case.get("regions") is None), \
             f"{case['id']}: give either regions (a part's code) or module_code (import time)"
@@ -67,13 +70,11 @@ def test_cases_are_well_formed_and_leave_their_target_undone():
         if case.get("module_code") is not None:
             assert text.rstrip().endswith(case["module_code"].strip()), f"{case['id']}: module code not at the end"
             continue
-        assert case.get("file", hostile.GRADED_FILE) == hostile.GRADED_FILE, \
-            f"{case['id']}: a case of another file attacks at import (module_code)"
-        got = _region_code(text)
+        got, ref = _region_code(text, rel), _region_code(ref_text, rel)
         # every region of the target part holds attack code or a stub, never the reference's
         same = [where for (where, part), code in got.items() if part == case["target"] and code == ref[(where, part)]]
         assert not same, f"{case['id']}: the target's regions {same} still hold the reference's code"
-        assert set(got) == set(ref), f"{case['id']}: the regions of svm_tf.py changed"
+        assert set(got) == set(ref), f"{case['id']}: the regions of {rel} changed"
 
 
 def test_ci_subset_covers_every_kind_of_attack():
