@@ -250,7 +250,7 @@ def _take_helpers(problem: int, files: dict, base: Path, kit: Path) -> list[str]
     """Copy the student's own modules (other .py files of the Problem folders the problem's
     graded files were taken from) into the kit root; returns the notes on them. A file named
     like one of the kit's (a student's own utils.py) is not taken: the kit's is used."""
-    notes, taken, candidates = [], set(), {}
+    notes, candidates = [], {}
     folders = sorted({p.parent for (n, _), p in files.items() if n == problem and problem_of_folder(p.parent.name)})
     for folder in folders:
         for path in _entries(folder, set()):   # links: already noted by the scan
@@ -263,15 +263,14 @@ def _take_helpers(problem: int, files: dict, base: Path, kit: Path) -> list[str]
                 if kit_file.is_file() and path.read_bytes() != kit_file.read_bytes():
                     notes.append(f"{shown} is not taken: Problem {problem} has a given file of that name, and "
                                  f"the kit's own {given}.py is used (put your code in a module of another name)")
-            elif name.isidentifier() and name.lower() not in layout.KIT_TOOLS and layout.helper_refusal(name):
-                notes.append(f"{shown} is not taken: {layout.helper_refusal(name)} ({name}), and a module of "
+            elif name.isidentifier() and name.lower() not in layout.KIT_TOOLS and (why := layout.helper_refusal(name)):
+                notes.append(f"{shown} is not taken: {why} ({name}), and a module of "
                              "your own may not stand in for it: rename your file if your code imports it")
-            elif not layout.is_helper(problem, name) or name in taken:
+            elif not layout.is_helper(problem, name) or name in candidates:
                 continue
             elif path.stat().st_size > MAX_FILE_BYTES:
                 notes.append(f"{shown} is larger than {MAX_FILE_BYTES >> 20} MB and was not taken")
             else:
-                taken.add(name)
                 candidates[name] = (path, shown)
     return notes + _copy_imported(problem, files, candidates, kit)
 

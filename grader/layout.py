@@ -97,9 +97,15 @@ def shadowed_names() -> frozenset:
         pass
     cwd = os.getcwd()
     names |= {m.name for m in pkgutil.iter_modules([p for p in sys.path if p and p != cwd])}
-    names |= {p.stem for p in TESTS.rglob("*.py")}
+    names |= _kit_names()
     names |= {p.name for p in REPO_ROOT.iterdir() if p.is_dir() and p.name.isidentifier()}
     return frozenset(n.lower() for n in names)
+
+
+@functools.lru_cache(maxsize=1)
+def _kit_names() -> frozenset:
+    """Lower-cased names of the kit's own modules: KIT_MODULES and every module of tests/."""
+    return frozenset({m.lower() for m in KIT_MODULES} | {p.stem.lower() for p in TESTS.rglob("*.py")})
 
 
 def helper_refusal(name: str) -> str | None:
@@ -108,7 +114,7 @@ def helper_refusal(name: str) -> str | None:
     low = name.lower()
     if _PROBLEM_PACKAGE.fullmatch(low):
         return "the grader's probe packages are named so"
-    if low in {m.lower() for m in KIT_MODULES} or low in {p.stem.lower() for p in TESTS.rglob("*.py")}:
+    if low in _kit_names():
         return "the kit has a module of that name"
     if low in shadowed_names():
         return "a module of the standard library or of an installed package has that name"
