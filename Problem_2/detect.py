@@ -4,8 +4,10 @@
     python detect.py --scheme conv --image datasets/catswithdogs/<image>.jpg
     python detect.py --scheme saliency --image datasets/test/<class>/<image>.jpg
 
-brute and conv plot class probability maps to ../plots/detect.png, saliency plots the
-saliency map to ../plots/saliency.png. Needs trained_models/trained.keras (run retrain.py).
+brute and conv plot class probability maps to ../plots/detect.png (and keep each scheme's
+own copy: ../plots/detect_brute.png, ../plots/detect_conv.png, for the write-up), saliency
+plots the saliency map to ../plots/saliency.png. Needs trained_models/trained.keras (run
+retrain.py).
 """
 import os
 
@@ -30,6 +32,8 @@ from utils import (IMG_SHAPE, IMG_SIZE, LABELS, InputError, check_image_file,  #
 
 PROBLEM_DIR = os.path.dirname(os.path.abspath(__file__))
 DETECT_PLOT = "../plots/detect.png"
+# detect.png holds the last run's maps; the write-up needs both schemes', so each keeps a copy.
+SCHEME_PLOTS = {"brute": "../plots/detect_brute.png", "conv": "../plots/detect_conv.png"}
 SALIENCY_PLOT = "../plots/saliency.png"
 # Written on every figure when set (main sets it for a model on an untrained backbone).
 FIGURE_NOTE = None
@@ -157,7 +161,7 @@ def compute_and_plot_saliency(model, image_path):
     return M, top_class
 
 
-def plot_classification(image_path, classification_array):
+def plot_classification(image_path, classification_array, scheme=None):
     classification_array = np.asarray(classification_array)
     nH, nW, _ = classification_array.shape
     image_data = decode_jpeg(image_path).numpy()
@@ -173,18 +177,21 @@ def plot_classification(image_path, classification_array):
         p.set_aspect(aspect_ratio * nW / nH)
     fig.colorbar(shown, ax=maps.tolist(), shrink=0.8, label="probability (same scale in all maps)")
     axes[1, 1].imshow(image_data)
-    _save_and_show(DETECT_PLOT)
+    _save_and_show(DETECT_PLOT, SCHEME_PLOTS.get(scheme))
 
 
-def _save_and_show(path):
+def _save_and_show(path, copy=None):
     if FIGURE_NOTE:
         import textwrap
 
         plt.gcf().suptitle(textwrap.fill(FIGURE_NOTE, 75), color="red", fontsize=8,
                            fontweight="bold")
     maybe_makedirs(os.path.dirname(path))
-    plt.savefig(path)
-    print(f"Plot saved to {os.path.abspath(path)}")
+    # The note also goes into the PNG's text, where tools/make_writeup.py reads it.
+    metadata = {"Warning": FIGURE_NOTE} if FIGURE_NOTE else None
+    for target in [path] + ([copy] if copy else []):
+        plt.savefig(target, metadata=metadata)
+    print(f"Plot saved to {os.path.abspath(path)}" + (f" (and {os.path.abspath(copy)})" if copy else ""))
     if matplotlib.get_backend().lower() != "agg":
         plt.show()
     plt.close()
@@ -201,9 +208,11 @@ def main(argv=None):
             model = load_trained_model()
             FIGURE_NOTE = untrained_note()
             if flags.scheme == "brute":
-                plot_classification(image, compute_brute_force_classification(model, image, 8, 8))
+                plot_classification(image, compute_brute_force_classification(model, image, 8, 8),
+                                    scheme="brute")
             elif flags.scheme == "conv":
-                plot_classification(image, compute_convolutional_KxK_classification(model, image))
+                plot_classification(image, compute_convolutional_KxK_classification(model, image),
+                                    scheme="conv")
             else:
                 compute_and_plot_saliency(model, image)
 

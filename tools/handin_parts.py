@@ -49,9 +49,10 @@ def svm_plot(name, options):
     return Figure(name, "Problem_1", f"python svm_tf.py {options}", plot=f"plots/{name}", drawn_by=SVM)
 
 
-def detect_plot(name, scheme, image, how, plot="plots/detect.png"):
+def detect_plot(name, scheme, image, how, plot=None):
+    """detect.py keeps each detection scheme's own copy of detect.png (detect_brute.png, ...)."""
     return Figure(name, "Problem_2", f"python detect.py --scheme {scheme} --image {image}",
-                  plot=plot, drawn_by=DETECT, how=how)
+                  plot=plot or f"plots/detect_{scheme}.png", drawn_by=DETECT, how=how)
 
 
 def tensorboard_screenshot(name, how):

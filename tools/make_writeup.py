@@ -1,12 +1,13 @@
 """Gather the figures of your write-up (the PDF half of the hand-in) and say what is left to do.
 
     python tools/make_writeup.py                 # copy the plots into writeup/figures/, report
-    python tools/make_writeup.py --take p2_viii_detect_brute.png   # keep the plot just made
+    python tools/make_writeup.py --take p2_xiii_saliency_correct.png   # keep the plot just made
     python tools/make_writeup.py --zip           # writeup.zip, to upload to Overleaf
     python tools/make_writeup.py --pdf           # writeup/figures.pdf: each part and its plots
 
-It prints one line per figure: present, missing (with the command that makes it) or stale
-(older than the graded file whose code drew it: run the command again). Write your answers
+It prints one line per figure: present, missing (with the command that makes it), stale
+(older than the graded file whose code drew it: run the command again) or untrained (drawn
+with an untrained backbone: retrain with the ImageNet weights, then run it again). Write your answers
 in writeup/writeup.tex and compile it in writeup/ (latexmk -pdf writeup.tex), or upload the
 zip to Overleaf (New Project, Upload Project). The parts and their figures are listed in
 tools/handin_parts.py.
@@ -51,8 +52,19 @@ def how_to_make(fig) -> str:
     return steps
 
 
+def png_warning(path: Path) -> str:
+    """The "Warning" text a script wrote into a PNG (detect.py: an untrained backbone), or ""."""
+    try:
+        from PIL import Image  # Pillow: installed with matplotlib
+
+        with Image.open(path) as image:
+            return str(getattr(image, "text", {}).get("Warning", ""))
+    except Exception:  # not a PNG, or unreadable: nothing said
+        return ""
+
+
 def status(kit: Path, figures_dir: Path, fig) -> tuple[str, str]:
-    """("present" | "missing" | "stale", what to do)."""
+    """("present" | "missing" | "stale" | "untrained", what to do)."""
     path = figures_dir / fig.name
     if not path.is_file():
         return "missing", how_to_make(fig)
@@ -60,19 +72,24 @@ def status(kit: Path, figures_dir: Path, fig) -> tuple[str, str]:
              if (kit / rel).is_file() and (kit / rel).stat().st_mtime > path.stat().st_mtime]
     if newer:
         return "stale", f"older than {', '.join(newer)}; again: {how_to_make(fig)}"
+    if "UNTRAINED" in png_warning(path):
+        return "untrained", ("drawn with an untrained backbone (retrain.py --weights none or a "
+                             "stand-in); retrain with the ImageNet weights (python retrain.py), "
+                             f"then again: {how_to_make(fig)}")
     return "present", ""
 
 
 def report(kit: Path, figures_dir: Path) -> list[str]:
-    lines, counts = [], {"present": 0, "missing": 0, "stale": 0}
+    lines, counts = [], {"present": 0, "missing": 0, "stale": 0, "untrained": 0}
     width = max(len(fig.name) for _, fig in handin_parts.figures()) + len("figures/")
     for part, fig in handin_parts.figures():
         state, todo = status(kit, figures_dir, fig)
         counts[state] += 1
         where = part.label + (" (optional)" if fig.optional else "")
-        line = f"{state:8} {'figures/' + fig.name:{width}}  {where}"
+        line = f"{state:9} {'figures/' + fig.name:{width}}  {where}"
         lines.append(line + (f": {todo}" if todo else ""))
-    lines.append(", ".join(f"{n} {state}" for state, n in counts.items()) + ". The commands run "
+    lines.append(", ".join(f"{n} {state}" for state, n in counts.items() if n or state != "untrained")
+                 + ". The commands run "
                  "from the kit's folder; an optional figure backs an answer up (the handout does "
                  "not ask for it).")
     return lines
@@ -168,8 +185,8 @@ def main(argv=None):
                "Overleaf (New Project, Upload Project).")
     parser.add_argument("--take", action="append", default=[], metavar="FIGURE",
                         help="copy the kit's plot of FIGURE into writeup/figures/ now, e.g. "
-                             "p2_viii_detect_brute.png right after its detect.py run: detect.png "
-                             "and saliency.png are overwritten by each run, so they are kept "
+                             "p2_xiii_saliency_correct.png right after its detect.py run: "
+                             "saliency.png is overwritten by each run, so each is kept "
                              "this way (may be repeated)")
     parser.add_argument("--zip", nargs="?", const="", metavar="FILE",
                         help="also zip the writeup folder for Overleaf (default FILE: "
@@ -179,7 +196,7 @@ def main(argv=None):
                              "figures, for a write-up made without LaTeX (default FILE: "
                              "writeup/figures.pdf)")
     parser.add_argument("--kit", type=Path, default=KIT, metavar="DIR",
-                        help="the kit's folder, with plots/ and writeup/ (default: %(default)s)")
+                        help="the kit's folder, with plots/ and writeup/ (default: the folder above tools/)")
     args = parser.parse_args(argv)
 
     kit = args.kit.resolve()

@@ -172,7 +172,7 @@ def run_tool(kit, *args, capsys):
 def lines_by_figure(out: str) -> dict:
     found = {}
     for line in out.splitlines():
-        m = re.match(r"(present|missing|stale) +figures/(\S+)", line)
+        m = re.match(r"(present|missing|stale|untrained) +figures/(\S+)", line)
         if m:
             found[m.group(2)] = (m.group(1), line)
     return found
@@ -229,6 +229,20 @@ def test_a_graded_file_changed_after_its_plot_makes_it_stale(kit, capsys):
     draw_png(kit / "plots" / "p3_reward_history.png", "again")
     os.utime(kit / "plots" / "p3_reward_history.png", (later + 1, later + 1))
     assert lines_by_figure(run_tool(kit, capsys=capsys))["p3_reward_history.png"][0] == "present"
+
+
+def test_a_plot_drawn_on_an_untrained_backbone_says_so(kit, capsys):
+    make_every_figure(kit, capsys)
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(2, 1.5))  # what detect.py writes for a --weights none model
+    fig.savefig(kit / "plots" / "detect_conv.png", dpi=50,
+                metadata={"Warning": "UNTRAINED BACKBONE (retrain.py --weights none): ..."})
+    plt.close(fig)
+    report = lines_by_figure(run_tool(kit, capsys=capsys))
+    state, line = report["p2_xi_detect_conv.png"]
+    assert state == "untrained" and "python retrain.py" in line and "--scheme conv" in line, line
+    assert [n for n, (s, _) in report.items() if s != "present"] == ["p2_xi_detect_conv.png"]
 
 
 def pdf_pages(path: Path) -> int:

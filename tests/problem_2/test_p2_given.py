@@ -9,6 +9,7 @@ import socket
 from pathlib import Path
 
 import numpy as np
+import PIL.Image
 import pytest
 
 from kit import load, make_problem_dir, run_script
@@ -392,6 +393,7 @@ def test_scripts_write_beside_themselves_from_any_folder(scripts, tmp_path, monk
     monkeypatch.setattr(mods["detect"], "load_trained_model", lambda: "model")
     monkeypatch.setattr(mods["detect"], "compute_convolutional_KxK_classification",
                         lambda model, image: np.full((8, 8, 3), 1 / 3))
+    untrained_model_dir(problem)  # a --weights none model: the plots must say so
 
     for cwd, image in [(kit, "Problem_2/img.jpg"), (problem, "img.jpg")]:
         monkeypatch.chdir(cwd)
@@ -400,9 +402,12 @@ def test_scripts_write_beside_themselves_from_any_folder(scripts, tmp_path, monk
                               "--weights", "none", "--steps", "3"])
         mods["detect"].main(["--scheme", "conv", "--image", image])
         assert os.getcwd() == str(cwd), "main() must go back to the folder it started in"
-        plot = tmp_path / "kit" / "plots" / "detect.png"
-        assert plot.is_file(), f"run from {cwd}: the plot must go to ../plots/ of Problem_2"
-        plot.unlink()
+        for name in ("detect.png", "detect_conv.png"):
+            plot = tmp_path / "kit" / "plots" / name
+            assert plot.is_file(), f"run from {cwd}: {name} must go to ../plots/ of Problem_2"
+            with PIL.Image.open(plot) as png:  # where tools/make_writeup.py reads it
+                assert "UNTRAINED" in png.text.get("Warning", ""), "--weights none: the PNG says so"
+            plot.unlink()
     assert not (tmp_path / "plots").exists()
     expected = [(str(problem), str(problem / "datasets" / "train"), None, 7),
                 (str(problem), str(kit / "mine"), None, 3)]
@@ -438,8 +443,9 @@ def test_detection_maps_share_one_fixed_scale_and_say_untrained(scripts, tmp_pat
     write_image(problem / "img.jpg", smooth_image(300, 400))
     figures = capture_figures(monkeypatch)
     detect.main(["--scheme", "conv", "--image", "Problem_2/img.jpg"])
-    (path, fig), = figures
-    assert path == "../plots/detect.png"
+    assert [path for path, _ in figures] == ["../plots/detect.png", "../plots/detect_conv.png"], \
+        "the handout's plot, and the scheme's own copy for the write-up"
+    fig = figures[0][1]
     maps = [ax for ax in fig.axes if ax.images and ax.get_title().endswith("probability")]
     assert len(maps) == 3
     for ax in maps:
