@@ -1,7 +1,7 @@
 """Problem 3: an actor-critic agent for Gymnasium's CartPole-v0, in TensorFlow 2.
 
     python A2C.py                          # train 90 episodes, plot, run 3 test episodes, export
-    python A2C.py --episodes 30 --seed 5   # shorter run, another seed
+    python A2C.py --episodes 60 --seed 5   # shorter run, another seed
     python A2C.py --render gif             # test episodes as ../plots/p3_test_episodes.gif
 
 The actor (given) is a softmax policy pi(a|s); the critic (Problem 3 (v)) learns the
@@ -308,7 +308,7 @@ def train(env, actor, critic, num_episodes=NUM_EPISODES, batch_size=BATCH_SIZE,
     state_dim = env.observation_space.shape[0]
     if replay_buffer is None:
         replay_buffer = ReplayBuffer(buffer_size, state_dim)
-    reward_history = []
+    reward_history, trained = [], False
     try:
         print(f"Training episodes (reward +1 per step; a failed episode's last step counts "
               f"FAILURE_REWARD = {FAILURE_REWARD:g} instead):")
@@ -332,6 +332,10 @@ def train(env, actor, critic, num_episodes=NUM_EPISODES, batch_size=BATCH_SIZE,
 
                 # once the replay buffer holds enough samples, we train the critic then the actor
                 if len(replay_buffer) >= batch_size:
+                    if not trained:  # said once, so a short run shows where training began
+                        print(f"The replay buffer holds {batch_size} transitions: training starts "
+                              f"(episode {i_episode + 1})")
+                        trained = True
                     # we sample batch_size transitions from our replay buffer
                     states, actions, rewards, states_next = replay_buffer.sample(batch_size)
                     # compute the TD error using the critic (and train it)
@@ -349,6 +353,10 @@ def train(env, actor, critic, num_episodes=NUM_EPISODES, batch_size=BATCH_SIZE,
                   flush=True)
     except KeyboardInterrupt:
         print(f"training interrupted after {len(reward_history)} episodes")
+    if not trained:
+        print(f"Not trained: training starts once the replay buffer holds {batch_size} "
+              f"transitions, and these episodes stored {len(replay_buffer)}. Run more episodes "
+              f"(the default {NUM_EPISODES} trains).")
     return np.array(reward_history)
 
 

@@ -255,11 +255,13 @@ def test_failure_reward_only_when_the_episode_terminates(a2c, capsys):
     assert "FAILURE_REWARD" in out.splitlines()[0], "the first line says what the rewards count"
 
 
-def test_training_starts_once_a_batch_is_stored(a2c):
+def test_training_starts_once_a_batch_is_stored(a2c, capsys):
     env = ScriptedEnv(lengths=[6, 6], ends=["truncated", "terminated"])
     actor, critic = RecordingActor(), RecordingCritic()
     a2c.train(env, actor, critic, num_episodes=2, batch_size=4, buffer_size=8)
     assert len(critic.calls) == len(actor.calls) == 12 - 4 + 1
+    out = capsys.readouterr().out
+    assert out.count("training starts (episode 1)") == 1 and "Not trained" not in out, out
     for (s, r, s2), (sa, a, td) in zip(critic.calls, actor.calls):
         assert s.shape == s2.shape == (4, STATE_DIM) and r.shape == a.shape == (4, 1)
         np.testing.assert_array_equal(sa, s)                    # the same batch for both
@@ -267,6 +269,16 @@ def test_training_starts_once_a_batch_is_stored(a2c):
         np.testing.assert_array_equal(s2[:, 0], s[:, 0] + 1)    # whole transitions
     # the buffer keeps the last 8: the last batch comes from steps 4..11
     assert critic.calls[-1][0][:, 0].min() >= 4
+
+
+def test_a_run_too_short_to_train_says_so(a2c, capsys):
+    env = ScriptedEnv(lengths=[3, 4], ends=["terminated", "truncated"])
+    actor, critic = RecordingActor(), RecordingCritic()
+    a2c.train(env, actor, critic, num_episodes=2, batch_size=50)
+    assert not critic.calls and not actor.calls
+    out = capsys.readouterr().out
+    assert "Not trained" in out and "holds 50 transitions" in out and "stored 7" in out, out
+    assert "training starts (" not in out
 
 
 def test_ctrl_c_stops_training_and_keeps_the_finished_episodes(a2c, capsys):
