@@ -240,3 +240,91 @@ def test_the_command_line():
                 ["class", "--merge", "a", "--out-dir", "g"], ["--out-dir", "g"]):
         with pytest.raises(SystemExit):
             grade_all.parse_args(bad)
+
+
+def _sharded(tmp_path, n=3):
+    """Nine made-up submissions graded in n finished shards, one folder each: (subs, folders)."""
+    subs = [{"id": f"s{i}", "path": f"/class/s{i}", "names": "", "sids": "", "emails": ""} for i in range(9)]
+    dirs = [tmp_path / f"shard-{k}" for k in range(1, n + 1)]
+    for k, d in enumerate(dirs, 1):
+        (d / "results").mkdir(parents=True)
+        for s in subs:
+            if class_report.shard_of(s, n) == k:
+                (d / "results" / f"{s['id']}.json").write_text(json.dumps(_results(2.0)))
+        class_report.write_shard_record(d, k, n, subs, "d", finished=True)
+    return subs, dirs
+
+
+def test_a_merge_that_lacks_a_result_names_the_shard_and_writes_no_grades(tmp_path, capsys):
+    subs, dirs = _sharded(tmp_path)
+    lost = next(s["id"] for s in subs if class_report.shard_of(s, 3) == 2)
+    (dirs[1] / "results" / f"{lost}.json").unlink()     # a shard's folder cleaned by hand, say
+    out = tmp_path / "class"
+    assert grade_all.main(["--merge", *map(str, dirs), "--out-dir", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"the results of {lost} (shard 2/3) cannot be read" in err and "--shard 2/3" in err, err
+    # unfinished and missing shards: named, and no grades.csv either
+    class_report.write_shard_record(dirs[0], 1, 3, subs, "d", finished=False)
+    assert grade_all.main(["--merge", *map(str, dirs), "--out-dir", str(out)]) == 2
+    assert grade_all.main(["--merge", str(dirs[2]), "--out-dir", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "shard 1/3 (in" in err and "has not finished" in err and "shard 1/3, 2/3 missing" in err, err
+    assert not (out / "grades.csv").exists(), "a merge that fails writes no grades.csv"
+
+
+def test_a_merge_warns_of_submissions_not_completely_graded(tmp_path, capsys):
+    """A shard that finished may hold a grading that did not (a grade killed by the OOM killer):
+    the merge keeps the row, as one run would, and says which and what to do."""
+    subs, dirs = _sharded(tmp_path)
+    killed = next(s["id"] for s in subs if class_report.shard_of(s, 3) == 3)
+    (dirs[2] / "results" / f"{killed}.json").write_text(json.dumps(
+        {**_results(0.0), "complete": False, "setup_error": "grader grade failed (exit -9): "}))
+    out = tmp_path / "class"
+    assert grade_all.main(["--merge", *map(str, dirs), "--out-dir", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert f"1 submission(s) not completely graded, with 0 points in grades.csv: {killed};" in err, err
+    assert "--shard K/N commands again" in err
+    with open(out / "grades.csv", newline="") as f:
+        rows = {r["submission"]: r for r in csv.DictReader(f)}
+    assert len(rows) == 9 and rows[killed]["status"].startswith("setup error: grader grade failed"), rows[killed]
+    _sharded(tmp_path / "fine")
+    assert grade_all.main(["--merge", *map(str, (tmp_path / "fine").glob("shard-*")),
+                           "--out-dir", str(tmp_path / "fine-class")]) == 0
+    assert "not completely graded" not in capsys.readouterr().err
+
+
+def test_a_shard_run_again_grades_only_what_it_lacks(tmp_path, monkeypatch):
+    """A shard's rerun (its task cancelled, its node rebooted) grades only its own submissions
+    whose results are not complete: not those graded before, not another shard's."""
+    src = tmp_path / "class"
+    for i in range(9):
+        (src / f"s{i}").mkdir(parents=True)
+    src.chmod(0o700)
+    graded = []
+
+    def grade_one(sub, out, manifest_path, args):
+        graded.append(sub["id"])
+        out.write_text(json.dumps(_results(2.0)))
+        return _results(2.0)
+
+    monkeypatch.setattr(grade_all, "_grade_one", grade_one)
+    monkeypatch.setattr(grade_all, "check_setup", lambda problems: None)
+    monkeypatch.setattr(grade_all, "build_manifest", lambda only: {"digest": "d", "tests": []})
+    monkeypatch.setattr(grade_all.tripwire, "forbid", lambda *paths, allow=(): None)
+    subs = grade_all.find_submissions(src)
+    mine = [s["id"] for s in subs if class_report.shard_of(s, 3) == 3]
+    assert len(mine) >= 3, mine
+    out = tmp_path / "out"
+    (out / "results").mkdir(parents=True)
+    # as the cancelled task left it: one graded, one interrupted, its record unfinished
+    (out / "results" / f"{mine[0]}.json").write_text(json.dumps(_results(2.0)))
+    (out / "results" / f"{mine[1]}.json").write_text(json.dumps(
+        {**_results(0.0), "complete": False, "notes": ["grading was interrupted"]}))
+    class_report.write_shard_record(out, 3, 3, subs, "d", finished=False)
+    argv = [str(src), "--out-dir", str(out), "--shard", "3/3", "-j", "1", "-p", "1"]
+    assert grade_all.main(argv) == 0
+    assert sorted(graded) == sorted(mine[1:]), f"shard 3/3 is {mine}; graded {graded}"
+    assert json.loads((out / "shard-3-of-3.json").read_text())["finished"] is True
+    assert sorted(p.stem for p in (out / "results").glob("*.json")) == sorted(mine)
+    graded.clear()
+    assert grade_all.main(argv) == 0 and graded == [], "a finished shard's rerun grades nothing"

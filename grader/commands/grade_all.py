@@ -185,6 +185,16 @@ class _Progress:
             print(file=sys.stderr)
 
 
+def _warn_not_graded(results: dict, again: str) -> None:
+    """Say which submissions' grading did not complete (a setup error on the node, a grade
+    killed by the OOM killer): grades.csv holds them, with zero points, as one run would."""
+    failed = [sid for sid, r in results.items() if r.get("complete") is not True or r.get("setup_error")]
+    if failed:
+        print(f"{NAME}: warning: {len(failed)} submission(s) not completely graded, with 0 points in "
+              f"grades.csv: {', '.join(failed[:10])}{', ...' if len(failed) > 10 else ''}; {again}",
+              file=sys.stderr)
+
+
 # --------------------------------------------------------------------------- the command
 def parse_args(argv=None):
     parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
@@ -230,6 +240,11 @@ def main(argv=None) -> int:
             return 2
         print(f"merged {len(args.merge)} folder(s); wrote {out / 'grades.csv'}, {out / 'scores.png'}, "
               f"{out / 'report.md'}")
+        record = json.loads(next(Path(args.merge[0]).glob("shard-*-of-*.json")).read_text(encoding="utf-8"))
+        _warn_not_graded({s["id"]: json.loads((out / "results" / f"{s['id']}.json").read_text(encoding="utf-8"))
+                          for s in record["submissions"]},
+                         "run their shards' grade-all --shard K/N commands again (they grade them again), "
+                         "then --merge again")
         return 0
     src = Path(args.submissions)
     if not src.is_dir():
@@ -307,6 +322,7 @@ def main(argv=None) -> int:
               f"DIR1 ... DIR{n} --out-dir OUT")
         return 0
     write_outputs(subs, results, out)
+    _warn_not_graded(results, "run the same command again (it grades them again)")
     print(f"graded {len(todo)} submissions in {took:.0f} s ({len(results)} in all); wrote "
           f"{out / 'grades.csv'}, {out / 'scores.png'}, {out / 'report.md'}")
     return 0
