@@ -75,13 +75,15 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _children(pid: int) -> list[int]:
+def _steps(conf: Path) -> list[int]:
+    """The live slurmstepd processes of this cluster (they carry its SLURM_CONF)."""
     found = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
+    for proc in Path("/proc").glob("[0-9]*"):
         try:
-            if int(stat.read_text().rsplit(")", 1)[1].split()[1]) == pid:
-                found.append(int(stat.parent.name))
-        except (OSError, ValueError, IndexError):
+            if (proc / "comm").read_text().strip() == "slurmstepd" and \
+                    f"SLURM_CONF={conf}".encode() in (proc / "environ").read_bytes().split(b"\0"):
+                found.append(int(proc.name))
+        except OSError:
             pass
     return found
 
@@ -142,7 +144,7 @@ class Slurm:
             end = time.monotonic() + 30
             # a job's slurmstepd reports to slurmd as it ends: let it, before slurmd goes
             while time.monotonic() < end and (self.run("squeue", "-h", check=False).stdout.strip()
-                                              or _children(self.procs[2].pid)):
+                                              or _steps(self.tmp / "slurm.conf")):
                 time.sleep(0.5)
         for proc in reversed(self.procs):
             proc.terminate()
@@ -152,8 +154,8 @@ class Slurm:
                 proc.kill()
                 proc.wait()
 
-    def run(self, *cmd, check=True, cwd=None):
-        proc = subprocess.run(cmd, capture_output=True, text=True, env=self.env, cwd=cwd, timeout=60)
+    def run(self, *cmd, check=True):
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=self.env, timeout=60)
         if check:
             assert proc.returncode == 0, f"{' '.join(cmd)} exited {proc.returncode}: {proc.stderr}"
         return proc
@@ -225,6 +227,8 @@ def test_a_node_that_cannot_grade_fails_its_task_with_the_reason(slurm):
     assert not out.exists(), "nothing is graded on a node that failed its check"
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(900)  # three gradings in a row, each task's check first: past 300 s on 2 loaded cores
 def test_a_class_by_a_slurm_array_with_a_task_cancelled_and_rerun(slurm):
     t0 = time.monotonic()
     src, out = slurm.tmp / "class", slurm.tmp / "grades"
@@ -237,10 +241,10 @@ def test_a_class_by_a_slurm_array_with_a_task_cancelled_and_rerun(slurm):
     # Shard 2 holds three of the four (test_grade_all pins the hash); cancel its task once it
     # has graded one of them.
     shard2 = out / "shard-2" / "results"
-    _wait("a first result of shard 2", lambda: any(map(_complete, shard2.glob("*.json"))), 300,
+    _wait("a first result of shard 2", lambda: any(map(_complete, shard2.glob("*.json"))), 240,
           [slurm.tmp / f"slurm-{array}_2.out"])
     slurm.run("scancel", f"{array}_2")
-    tasks = slurm.wait_done(array, 300)
+    tasks = slurm.wait_done(array, 240)
     assert tasks["1"]["JobState"] == "COMPLETED", f"{tasks['1']}\n{_log(slurm, f'slurm-{array}_1.out')}"
     assert tasks["2"]["JobState"] == "CANCELLED", tasks["2"]
     kept = {p: p.stat().st_mtime_ns for p in (out / "shard-1" / "results").glob("*.json")}
@@ -259,7 +263,7 @@ def test_a_class_by_a_slurm_array_with_a_task_cancelled_and_rerun(slurm):
     rerun = slurm.sbatch("--array=2", f"--output={slurm.tmp}/slurm-%A_%a.out", *grade)
     merge = slurm.sbatch(f"--dependency=afterok:{rerun}", f"--output={slurm.tmp}/slurm-%j.out",
                          SCRIPT, "--merge", str(out))
-    assert slurm.wait_done(merge, 400)[merge]["JobState"] == "COMPLETED", _log(slurm, f"slurm-{merge}.out")
+    assert slurm.wait_done(merge, 360)[merge]["JobState"] == "COMPLETED", _log(slurm, f"slurm-{merge}.out")
     assert slurm.jobs(rerun)["2"]["JobState"] == "COMPLETED"
 
     # The per-task logs: the node's check, then the grading; the rerun resumed its own shard.
