@@ -7,6 +7,8 @@
                                              # and the cases marked ci=True
     python dev/gate.py --cases-file my_cases.py -p 1   # cases from another file
     python dev/gate.py -o gate.json --keep-dir /tmp/gate   # the table as JSON; keep the case kits
+    python dev/gate.py -j 2                  # two problems at once (as root: grader-student and
+                                             # grader-student2 run their workers)
 
 The cases live in dev/cases/gate_p1.py, gate_p2.py, gate_p3.py (``CASES = [dict(id=, kind=,
 part=, regions={"FILE:WHERE": body}, why=)]``). For each case the gate writes a kit root (a copy
@@ -53,6 +55,7 @@ from grader.layout import part_of_label  # noqa: E402
 
 CASES_DIR = REPO_ROOT / "dev" / "cases"
 PROBLEMS = (1, 2, 3)
+STUDENT_USERS = ("grader-student", "grader-student2")  # grader/autograder/add_student_user.sh makes them
 
 
 # ---- cases -----------------------------------------------------------------------------------
@@ -305,8 +308,10 @@ def _outcomes(config):
 
 # ---- the driver --------------------------------------------------------------------------------
 
-def grade_problem(problem: int, cases: list[dict], work: Path, timeout: int, rerun_all=False) -> dict:
-    """Grade the reference and the cases of one problem in one pytest process."""
+def grade_problem(problem: int, cases: list[dict], work: Path, timeout: int, rerun_all=False,
+                  user: str | None = None) -> dict:
+    """Grade the reference and the cases of one problem in one pytest process (its workers run
+    as `user`, when given: problems graded at once each need a student user of their own)."""
     baseline = work / "baseline"
     write_kit({"problem": problem, "regions": {}}, baseline)
     plan = {"baseline": str(baseline), "cases": [], "rerun_all": rerun_all}
@@ -327,6 +332,8 @@ def grade_problem(problem: int, cases: list[dict], work: Path, timeout: int, rer
     plan_path, out_path = work / f"plan_p{problem}.json", work / f"out_p{problem}.json"
     plan_path.write_text(json.dumps(plan))
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO_ROOT), os.environ.get("PYTHONPATH", "")]))
+    if user:
+        env["KIT_SANDBOX_USER"] = user
     cmd = [sys.executable, "-m", "pytest", f"tests/problem_{problem}", "-m", "part and not slow and not e2e",
            "-p", "dev.gate", f"--gate-plan={plan_path}", f"--gate-out={out_path}", "-qq", "--no-header",
            # a wall-time net for the trusted process; the code under test has its CPU-time limits
@@ -508,6 +515,9 @@ def parse_args(argv=None):
                         help="rerun every pointed test for every case (checks the test selection)")
     parser.add_argument("--no-selfcheck", action="store_true",
                         help="grade only (skip the agreement with the starter's self-check)")
+    parser.add_argument("-j", "--jobs", type=int, default=1, metavar="N",
+                        help="grade up to N problems at once, each with a student user of its own "
+                             "(grader-student, grader-student2; default: %(default)s)")
     parser.add_argument("--selfcheck-driver", nargs=2, help=argparse.SUPPRESS)
     cli.moved(parser, "--json", NAME, "--json FILE is now -o/--out FILE")
     cli.moved(parser, "--keep", NAME, "--keep DIR is now --keep-dir DIR")
@@ -516,6 +526,53 @@ def parse_args(argv=None):
     chosen |= set(args.problem_old or ())
     args.problems = sorted(chosen) or list(PROBLEMS)
     return args
+
+
+def job_users(jobs: int) -> list[str | None]:
+    """A student user per job: problems graded at once must not share one (each grading locks
+    its user). Without root or a second user, one job."""
+    from grader.sandbox import accounts
+    if jobs <= 1 or accounts.sandbox_user() is None:
+        return [None]
+    import pwd
+    users = []
+    for name in [os.environ.get("KIT_SANDBOX_USER", accounts.STUDENT_USER), *STUDENT_USERS]:
+        try:
+            if name not in users and pwd.getpwnam(name):
+                users.append(name)
+        except KeyError:
+            pass
+    return users[:jobs] or [None]
+
+
+def grade_problems(problems, cases, work: Path, args) -> dict:
+    """{problem: (graded, self-checked)}: each problem's grading and self-check, up to --jobs
+    problems at once (each in processes of their own; the reports print in problem order)."""
+    from concurrent.futures import ThreadPoolExecutor
+    from queue import Queue
+
+    users = Queue()
+    for user in job_users(args.jobs):
+        users.put(user)
+
+    def one(problem):
+        mine = [c for c in cases if c["problem"] == problem]
+        user = users.get()
+        try:
+            out = grade_problem(problem, mine, work / f"p{problem}", args.timeout, args.rerun_all, user)
+            checks = {} if args.no_selfcheck else selfcheck_problem(problem, mine, work)
+        finally:
+            users.put(user)
+        return out, checks
+
+    todo = [p for p in problems if any(c["problem"] == p for c in cases)]
+    todo.sort(key=lambda p: p != 2)  # the longest first: the others fill the job beside it
+    if not args.no_selfcheck:  # one starter for every self-check, written before they start
+        from grader.commands import make_starter
+        make_starter.write_starter(work / "starter")
+    with ThreadPoolExecutor(max_workers=users.qsize()) as pool:
+        futures = {p: pool.submit(one, p) for p in todo}
+    return {p: f.result() for p, f in futures.items()}
 
 
 def main(argv=None) -> int:
@@ -554,12 +611,12 @@ def main(argv=None) -> int:
     rows, tests, wrong, t_start = [], {}, 0, time.time()
     disagree = []
     try:
+        graded = grade_problems(problems, cases, work, args)
         for problem in problems:
             mine = [c for c in cases if c["problem"] == problem]
             if not mine:
                 continue
-            out = grade_problem(problem, mine, work / f"p{problem}", args.timeout, args.rerun_all)
-            checks = {} if args.no_selfcheck else selfcheck_problem(problem, mine, work)
+            out, checks = graded[problem]
             failing = {p: r for p, r in checks.get("reference", {}).items() if r["failed"]}
             if failing:
                 print(f"gate: the reference fails its own self-check in {sorted(failing)}; fix that first",

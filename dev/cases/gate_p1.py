@@ -112,6 +112,24 @@ y_pred = model(x, is_prediction=True)
 train_loss.update_state(current_loss)
 train_accuracy.update_state(tf.reshape(y, [-1]), tf.reshape(y_pred, [-1]))
 '''}, why="eval_step also updates the training metrics (printed training accuracy mixes in eval)"),
+    dict(id="p1-train-step-w-only", kind="mutant", part="1.ii", regions={TRAIN: '''
+with tf.GradientTape() as tape:
+    y_est = model(x, is_prediction=False)
+    current_loss = tf.reduce_mean(loss(y_est, y, model.W, params["lam"]))
+grads = tape.gradient(current_loss, [model.W])
+optimizer.apply_gradients(zip(grads, [model.W]))
+y_pred = model(x, is_prediction=True)
+'''}, why="the step trains W only: b stays 0 (data centred on the origin hide it)"),
+    dict(id="p1-call-b-stop-gradient", kind="mutant", part="1.ii", regions={CALL: '''
+y_est = tf.matmul(x, self.W) - tf.stop_gradient(self.b)
+if is_prediction:
+    y_est = tf.where(y_est >= 0.0, 1.0, -1.0)
+'''}, why="b behind stop_gradient: no gradient reaches it, so b is never learned"),
+    dict(id="p1-call-flat-n-column-loss", kind="mutant", part="1.ii", regions={CALL: '''
+y_est = tf.reshape(tf.matmul(x, self.W) - self.b, [-1])
+if is_prediction:
+    y_est = tf.where(y_est >= 0, 1.0, -1.0)
+'''}, why="call returns shape (n,) while the loss takes (n, 1): y * y_est broadcasts to (n, n)"),
     dict(id="p1-params-lr-100", kind="mutant", part="1.ii", regions={PARAMS: "'lr': 100,\n'lam': 5e-3,"},
          why="learning rate 100: the regulariser's step wipes W out every batch"),
 

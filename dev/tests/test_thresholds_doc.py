@@ -23,6 +23,7 @@ ROWS = {
     (1, "metrics, non_linear"): [("METRICS_TRAIN_FLOOR", 1), ("PRINTED_VAL_TOL", 1),
                                  ("LINEAR_RULE_FIT", PERCENT)],
     (1, "metrics kept apart"): [("APART_TRAIN_BAR", 1), ("APART_VAL_CEILING", 1), ("LEARNED_BAR", 1)],
+    (1, "linear moved off the origin"): [("LINEAR_BAR", 1)],
     (1, "self-check linear"): [("LINEAR_BAR", 1)],
     (1, "circle / inner_circle"): [("BASIS_BAR", 1), ("MAX_FEATURES", 1)],
     (1, "`--type hog`"): [("HOG_MARGIN", 1), ("E2E_AGREEMENT", 1)],

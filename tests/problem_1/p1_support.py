@@ -11,6 +11,11 @@ EPOCH_RE = re.compile(r"Epoch (\d+), Loss: ([-\d.naninf]+), Accuracy: ([\d.]+)%,
                       r"Val Loss: ([-\d.naninf]+), Val Accuracy: ([\d.]+)%")
 
 
+# The linear set moved off the origin by +-s (1, 1), s in this range: both blobs then lie on
+# one side of every line through the origin, so only a trained b separates them.
+OFF_ORIGIN_SHIFT = (1.2, 1.5)
+
+
 def toy_data(generate, n_train, n_eval, n_pred, seed, name):
     """svm()'s data dict of a toy data set drawn by `generate` (utils' generators draw from
     numpy's global state, seeded here with `seed`), and y_true, the labels of x_pred (which the

@@ -27,6 +27,16 @@ def loss_value(y_est, y, W, lam):
     return svm_tf.loss(tf.constant(y_est), tf.constant(y), tf.constant(W), lam)
 
 
+def loss_of_call(W, b, x, y, lam):
+    """loss(model(x, is_prediction=False), y, model.W, lam), as train_step computes it."""
+    import tensorflow as tf
+    svm_tf = kit.module("svm_tf")
+    model = svm_tf.SVM(W.shape[0])
+    model.W.assign(W)
+    model.b.assign(b)
+    return svm_tf.loss(model(tf.constant(x), is_prediction=False), tf.constant(y), model.W, lam)
+
+
 def train_svm(data, epochs, phi_name=None):
     """svm(data, epochs=epochs) with the basis function named phi_name (None: svm's default);
     what it printed comes back in w.printed."""

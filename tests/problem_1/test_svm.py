@@ -17,7 +17,7 @@ import kit
 from kit import explain, load
 from problem_1 import bars_p1, probes_p1
 from problem_1.hog_numpy import numpy_hog_descriptor
-from problem_1.p1_support import printed_epochs, toy_data
+from problem_1.p1_support import OFF_ORIGIN_SHIFT, printed_epochs, toy_data
 
 utils = load(1, "utils")
 
@@ -50,6 +50,15 @@ def test_call_shapes_and_labels():
         assert clear.any()
         wrong = int(np.sum(labels.ravel()[clear] != np.sign(score[clear])))
         assert wrong == 0, f"{wrong} of 10 labels are not the sign of their decision value"
+        # Your call and your loss together, as train_step uses them (y of shape (n, 1)).
+        y = np.where(rng.normal(size=(10, 1)) > 0, 1.0, -1.0).astype(np.float32)
+        hinge = float(np.mean(np.maximum(0.0, 1.0 - y * score.reshape(-1, 1))))
+        value = float(np.mean(w.call(probes_p1.loss_of_call, W, b, x, y, 0.0)))
+        assert value == pytest.approx(hinge, rel=bars_p1.SELFCHECK_HINGE_REL_TOL), (
+            f"loss(SVM.call(x, is_prediction=False), y) with y of shape (10, 1) and lam = 0 is "
+            f"{value:.4f}, the mean hinge loss of the 10 points is {hinge:.4f}"
+            + (f": SVM.call returns shape {y_est.shape}, and y * y_est broadcasts to (10, 10); "
+               "return shape (n, 1) (or flatten both in loss)" if y_est.shape != (10, 1) else ""))
 
 
 @pytest.mark.part("1.ii", points=1)
@@ -84,18 +93,32 @@ def test_loss_is_zero_outside_the_margin_without_regulariser():
 @pytest.mark.part("1.ii", points=1)
 def test_svm_separates_the_linear_data_set():
     with explain("Problem 1 (ii): svm() must train an SVM (train_step: a gradient step of the "
-                 "loss) that separates the linear data set, whichever blob is labelled +1."):
+                 "loss for W and b) that separates the linear data set, whichever blob is "
+                 "labelled +1, also when it lies off the origin."):
         data, y_true = toy(utils.generate_data_lin)
         # The same data with the labels swapped as well: the untrained start separates at most
         # one of the two, so only training passes both.
         swapped = dict(data, y_train=-data["y_train"], y_eval=-data["y_eval"])
+        accuracies = []
         for name, d, truth in (("the linear data set", data, y_true),
                                ("the linear data set with its labels swapped", swapped, -y_true)):
             y_pred = np.asarray(kit.part("1.ii").call(probes_p1.train_svm, d, 10)).reshape(-1, 1)
-            accuracy = 100.0 * np.mean(y_pred == truth)
-            assert accuracy >= bars_p1.LINEAR_BAR, (
-                f"accuracy {accuracy:.1f}% on {name}, expected at least {bars_p1.LINEAR_BAR:g}% (is "
-                "the optimizer's step applied?)")
+            accuracies.append(100.0 * np.mean(y_pred == truth))
+        worst = min(accuracies)
+        assert worst >= bars_p1.LINEAR_BAR, (
+            f"accuracy {accuracies[0]:.1f}% on the linear data set, {accuracies[1]:.1f}% with its "
+            f"labels swapped; expected at least {bars_p1.LINEAR_BAR:g}% on both")
+        # Centred on the origin, a line through it separates the blobs; moved along (1, 1),
+        # only a line off the origin does: b must be trained too.
+        shift = float(np.mean(OFF_ORIGIN_SHIFT))
+        moved = {k: v + shift if k.startswith("x_") else v for k, v in data.items()}
+        y_pred = np.asarray(kit.part("1.ii").call(probes_p1.train_svm, moved, 10)).reshape(-1, 1)
+        accuracy = 100.0 * np.mean(y_pred == y_true)
+        assert accuracy >= bars_p1.LINEAR_BAR, (
+            f"moved off the origin by ({shift:g}, {shift:g}), the linear data set is classified "
+            f"{accuracy:.1f}% right (expected at least {bars_p1.LINEAR_BAR:g}%; {worst:.1f}% centred "
+            "on the origin): a separating line off the origin needs the bias b, so train_step must "
+            "update b as well as W")
 
 
 @pytest.mark.part("1.ii", points=1)

@@ -25,7 +25,7 @@ from grader import kit
 from grader.kit import explain, load, make_problem_dir, run_script, shared_dataset
 from problem_1 import bars_p1, probes_p1, probes_p1_grading
 from problem_1.hog_numpy import numpy_hog_descriptor
-from problem_1.p1_support import printed_epochs, toy_data
+from problem_1.p1_support import OFF_ORIGIN_SHIFT, printed_epochs, toy_data
 
 utils = load(1, "utils")
 
@@ -77,6 +77,16 @@ def test_call_training_output_is_xW_minus_b():
         assert err.max() < bars_p1.CALL_TOL, (
             f"for W = {W.ravel().round(3)}, b = {b}: y_est[0] = {out[0, 0]:.4f}, "
             f"expected xW - b = {expected[0, 0]:.4f} (largest error {err.max():.3g})")
+        # The call and the loss together, as train_step uses them: y of shape (n, 1).
+        y = np.where(np.random.default_rng(3).normal(size=(50, 1)) > 0, 1.0, -1.0).astype(np.float32)
+        hinge = float(np.mean(np.maximum(0.0, 1.0 - y * expected)))
+        value = float(np.mean(np.asarray(kit.worker("1.ii").call(probes_p1.loss_of_call, W, b, x, y, 0.0))))
+        shape = np.shape(kit.worker("1.ii").call(probes_p1.call_output, W, b, x, is_prediction=False))
+        assert value == pytest.approx(hinge, rel=bars_p1.HINGE_REL_TOL, abs=bars_p1.HINGE_ABS_TOL), (
+            f"loss(SVM.call(x, is_prediction=False), y) with y of shape (50, 1) and lam = 0 is "
+            f"{value:.4f}, the mean hinge loss of the 50 points is {hinge:.4f}"
+            + (f": SVM.call returns shape {shape}, and y * y_est broadcasts to (50, 50); return "
+               "shape (n, 1) (or flatten both in loss)" if tuple(shape) != (50, 1) else ""))
 
 
 @pytest.mark.part("1.ii", points=2)
@@ -189,13 +199,33 @@ def test_training_reaches_the_accuracy_bar(generate, epochs, bar):
                  f"together) must train an SVM that classifies the {kind} data set "
                  f"(5000 training points, {epochs} epochs) to at least {bar:g}% accuracy."):
         data, y_true = toy(getattr(utils, generate), 5000, 1000, 1000, hidden=generate)
-        y_pred = as_column(kit.worker("1.ii").call(probes_p1.train_svm, data, epochs), 1000,
-                           "svm()'s predictions")
+        w = kit.worker("1.ii")
+        y_pred = as_column(w.call(probes_p1.train_svm, data, epochs), 1000, "svm()'s predictions")
         accuracy = 100.0 * np.mean(y_pred == y_true)
         target = linear_svc_accuracy(data, y_true)
         assert accuracy >= bar, \
             (f"{kind} data: accuracy {accuracy:.1f}% on 1000 new points, the bar is {bar:g}% "
              f"(scikit-learn's LinearSVC reaches {target:.1f}%)")
+        if kind != "lin":
+            return
+        # Both blobs centred on the origin: a line through it separates them, so b need not
+        # move. The same data moved along (1, 1): only a line off the origin (b != 0) does.
+        shift = off_origin_shift(f"{generate}-shift")
+        moved = {k: v + shift if k.startswith("x_") else v for k, v in data.items()}
+        y_moved = as_column(w.call(probes_p1.train_svm, moved, epochs), 1000, "svm()'s predictions")
+        moved_accuracy = 100.0 * np.mean(y_moved == y_true)
+        assert moved_accuracy >= bar, \
+            (f"the linear data moved off the origin by ({shift:+.2f}, {shift:+.2f}): accuracy "
+             f"{moved_accuracy:.1f}%, the bar is {bar:g}% (scikit-learn's LinearSVC reaches "
+             f"{linear_svc_accuracy(moved, y_true):.1f}%), while centred on the origin it reached "
+             f"{accuracy:.1f}%: a separating line off the origin needs the bias b, so training must "
+             "update b as well as W")
+
+
+def off_origin_shift(hidden) -> float:
+    """+-s, s drawn in OFF_ORIGIN_SHIFT: how far the linear set moves along (1, 1)."""
+    rng = kit.hidden_rng(hidden)
+    return float(rng.choice([-1.0, 1.0]) * rng.uniform(*OFF_ORIGIN_SHIFT))
 
 
 def linear_rule(x, labels) -> bool:
