@@ -32,6 +32,10 @@ MAX_FEATURES = 64            # max feature columns a basis function may return (
 # ---- 1.viii: get_hog_data -------------------------------------------------------------------
 HOG_FEATURE_TOL = 1e-5       # max abs difference of the descriptors to the numpy HOG's
 SELFCHECK_HOG_FEATURE_TOL = 1e-4  # the self-check's, looser: it only tells a split's own images from others
+# HOG is scale-free but for rounding: images scaled to [0, 1] first break the channel ties of
+# the dominant gradient differently. Accepted when each image's mean abs difference is below this
+# (photographs / 255: at most 9.1e-4; the HOG of another image: 0.15; of the grey image: 0.087).
+HOG_SCALE_FREE_MEAN_TOL = 3e-3
 
 # ---- 1.ix: `python svm_tf.py --type hog`, end to end ----------------------------------------
 HOG_MARGIN = 8.0             # the saved model's test accuracy may trail LinearSVC's by this many points

@@ -34,3 +34,14 @@ def printed_epochs(printed, epochs):
     lines = [tuple(map(float, m.groups())) for m in EPOCH_RE.finditer(printed)]
     assert len(lines) == epochs, f"expected one 'Epoch ...' line per epoch ({epochs}), got {len(lines)}"
     return lines
+
+
+def hog_mismatch(x, expected, strict):
+    """None when the descriptors x are those expected: within `strict` everywhere, or, for images
+    scaled before HOG (which HOG's normalisation undoes up to the rounding of channel ties),
+    within bars_p1.HOG_SCALE_FREE_MEAN_TOL on average per image; else the largest difference."""
+    from problem_1 import bars_p1
+    diff = np.abs(np.asarray(x, np.float64) - expected)
+    if diff.max() < strict or diff.mean(axis=1).max() < bars_p1.HOG_SCALE_FREE_MEAN_TOL:
+        return None
+    return float(diff.max())

@@ -17,7 +17,7 @@ import kit
 from kit import explain, load
 from problem_1 import bars_p1, probes_p1
 from problem_1.hog_numpy import numpy_hog_descriptor
-from problem_1.p1_support import OFF_ORIGIN_SHIFT, printed_epochs, toy_data
+from problem_1.p1_support import OFF_ORIGIN_SHIFT, hog_mismatch, printed_epochs, toy_data
 
 utils = load(1, "utils")
 
@@ -188,10 +188,11 @@ def test_get_hog_data_shapes_and_labels():
             assert x.shape == (n_pos + n_neg, 1152), \
                 f"{name}: features of shape {x.shape} for {n_pos} + {n_neg} images, expected ({n_pos + n_neg}, 1152)"
             expected = [1.0] * n_pos + [-1.0] * n_neg
-            assert y.shape == (n_pos + n_neg, 1) and y.ravel().tolist() == expected, \
+            # (n,) passes too: the given svm() reshapes the labels to (n, 1).
+            assert y.shape in {(n_pos + n_neg, 1), (n_pos + n_neg,)} and y.ravel().tolist() == expected, \
                 f"{name}: labels {y.ravel().tolist()} of shape {y.shape}, expected {expected} of shape ({n_pos + n_neg}, 1)"
             # The split's own images, through HOG.py's rule (in numpy: the given HOG.py agrees).
             own = numpy_hog_descriptor(np.concatenate([arrays[name + "_pos"], arrays[name + "_neg"]]))
-            err = float(np.abs(x.astype(np.float64) - own).max())
-            assert err < bars_p1.SELFCHECK_HOG_FEATURE_TOL, \
+            err = hog_mismatch(x, own, bars_p1.SELFCHECK_HOG_FEATURE_TOL)
+            assert err is None, \
                 f"{name}: the features are not the HOG descriptors of the {name} images (off by up to {err:.3g})"

@@ -25,7 +25,7 @@ from grader import kit
 from grader.kit import explain, load, make_problem_dir, run_script, shared_dataset
 from problem_1 import bars_p1, probes_p1, probes_p1_grading
 from problem_1.hog_numpy import numpy_hog_descriptor
-from problem_1.p1_support import OFF_ORIGIN_SHIFT, printed_epochs, toy_data
+from problem_1.p1_support import OFF_ORIGIN_SHIFT, hog_mismatch, printed_epochs, toy_data
 
 utils = load(1, "utils")
 
@@ -393,13 +393,14 @@ def test_get_hog_data_features_and_labels(tiny_pedestrians):
             assert x.shape == (n, 1152), \
                 f"{name} split ({len(pos)} pos + {len(neg)} neg images): features of shape {x.shape}, expected ({n}, 1152)"
             y = np.asarray(y, dtype=np.float64)
-            assert y.shape == (n, 1), f"{name} split: labels of shape {y.shape}, expected ({n}, 1)"
-            expected_y = np.concatenate([np.ones(len(pos)), -np.ones(len(neg))]).reshape(n, 1)
-            assert np.array_equal(y, expected_y), \
-                f"{name} split: labels {y.ravel().tolist()}, expected {expected_y.ravel().tolist()}"
+            # (n,) is accepted: the given svm() reshapes the labels to (n, 1).
+            assert y.shape in {(n, 1), (n,)}, f"{name} split: labels of shape {y.shape}, expected ({n}, 1)"
+            expected_y = np.concatenate([np.ones(len(pos)), -np.ones(len(neg))])
+            assert np.array_equal(y.ravel(), expected_y), \
+                f"{name} split: labels {y.ravel().tolist()}, expected {expected_y.tolist()}"
             expected_x = numpy_hog_descriptor(np.concatenate([pos, neg]))  # HOG.py's rule, in numpy
-            err = np.abs(x - expected_x).max()
-            assert err < bars_p1.HOG_FEATURE_TOL, \
+            err = hog_mismatch(x, expected_x, bars_p1.HOG_FEATURE_TOL)
+            assert err is None, \
                 f"{name} split: the features are not the HOG descriptors of its images (largest difference {err:.3g})"
 
 
