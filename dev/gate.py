@@ -49,7 +49,7 @@ from pathlib import Path
 REPO_ROOT = Path(__file__).resolve().parents[1]
 if str(REPO_ROOT) not in sys.path:  # run as a script: the grader package is beside dev/
     sys.path.insert(0, str(REPO_ROOT))
-from grader import layout, regions, source  # noqa: E402
+from grader import feedback, layout, regions, source  # noqa: E402
 from grader.sandbox import limits  # noqa: E402
 from grader.layout import part_of_label  # noqa: E402
 
@@ -609,7 +609,7 @@ def main(argv=None) -> int:
     work.mkdir(parents=True, exist_ok=True)
     os.chmod(work, 0o700)  # the case kits are the reference with a region changed: the grader's only
     rows, tests, wrong, t_start = [], {}, 0, time.time()
-    disagree = []
+    disagree, faults = [], []
     try:
         graded = grade_problems(problems, cases, work, args)
         for problem in problems:
@@ -650,6 +650,11 @@ def main(argv=None) -> int:
                 print(f"{case['id'][:33]:<34}{case['kind']:<9}{case['part']:<7}"
                       + "".join(f"{points[p][0]:>5g}/{points[p][1]:<4g}" for p in parts)
                       + f"{len(res['rerun']):>7}{res['seconds']:>6.0f}  {'ok' if ok else 'WRONG'}: {why}")
+                for nodeid, r in res["results"].items():  # what a student would be shown
+                    if r["outcome"] == "failed":
+                        shown = r["message"].replace(str(REPO_ROOT), "<kit>").replace(str(work), "<grading>")
+                        faults += [(case["id"], nodeid.split("::")[-1], f)
+                                   for f in feedback.message_faults(shown, [work])]
                 if not ok:
                     for nodeid, r in res["results"].items():
                         if r["outcome"] == "failed":
@@ -670,11 +675,16 @@ def main(argv=None) -> int:
                   "; ".join(f"{c['id']} ({c['kind']}): {why}" for c, why in mine)))
         for row in rows:
             row["selfcheck"] = next((why for c, why in disagree if c["id"] == row["id"]), "agrees")
+    if faults:
+        print("\nFailure messages that break the rules of what a student is shown "
+              "(grader.feedback.message_faults):")
+        for case_id, test, fault in faults:
+            print(f"  {case_id} {test}: {fault}")
     print(f"\n{len(rows)} cases, {wrong} wrong verdicts, {len(disagree)} disagreements with the "
-          f"self-check, {time.time() - t_start:.0f} s")
+          f"self-check, {len(faults)} message faults, {time.time() - t_start:.0f} s")
     if args.out:
         Path(args.out).write_text(json.dumps({"cases": rows, "tests": tests}, indent=1))
-    return 1 if wrong or disagree else 0
+    return 1 if wrong or disagree or faults else 0
 
 
 if __name__ == "__main__":

@@ -113,9 +113,10 @@ def failure_text(exc: BaseException, sentence=None) -> str:
     frames = exc.frames if hasattr(exc, "type_name") else student_frames(exc.__traceback__)
     if frames and not what.startswith("Could not import"):
         lines.append("Where, in your code (most recent call last):\n" + "".join(frames).rstrip())
+    text = messages.short_lines("\n".join(lines))  # a dump of values is summarised
     if run.FULL_TRACE:
-        lines.append("Full traceback:\n" + "".join(traceback.format_exception(exc)).rstrip())
-    return "\n".join(lines)
+        text += "\nFull traceback:\n" + "".join(traceback.format_exception(exc)).rstrip()
+    return text
 
 
 GRADER_FAULT = "the grader itself failed in this check"
@@ -178,3 +179,49 @@ def explain(sentence: str):
             raise ExplainedFailure(text, f"{sentence} ({GRADER_FAULT}, not your code: tell the course "
                                    "staff)", grader_error=True) from None
         raise ExplainedFailure(failure_text(exc, sentence), sentence) from None
+
+
+_FRAME = re.compile(r'^\s*File "([^"]+)", line (\d+), in (\S+)')
+_PROBLEM_FILE = re.compile(r"(Problem_\d/[^/]+\.py)$")
+
+
+def script_failure(command: str, proc, hide=()) -> str:
+    """How a script run that failed reads to a student: the command and its exit status, its last
+    lines of output, and of a traceback only the frames in the Problem files and the error itself
+    (the sandbox's own frames and the grader's folders are not theirs to read). `hide`: folders
+    whose paths are cut from the text (the grading's temporary copy of the kit)."""
+    err = (proc.stderr or "").rstrip().splitlines()
+    starts = [i for i, line in enumerate(err) if line.startswith("Traceback")]
+    shown = err[:starts[-1]][-8:] if starts else err[-12:]
+    if starts:
+        body = err[starts[-1]:]
+        frames = [f"  {m.group(1)}, line {f.group(2)}, in {f.group(3)}"
+                  for f in map(_FRAME.match, body) if f
+                  for m in [_PROBLEM_FILE.search(f.group(1))] if m]
+        error = next((line for line in reversed(body) if line.strip() and not line.startswith(" ")), "")
+        shown += (["Where, in the Problem files (most recent call last):", *frames] if frames else []) + [error]
+    out = (proc.stdout or "").rstrip().splitlines()[-10:]
+    text = "\n".join([f"`{command}` exited with status {proc.returncode}."]
+                     + (["Its last output:", *out] if out else []) + shown)
+    for folder in hide:
+        text = text.replace(f"{folder}/", "").replace(str(folder), ".")
+    text = text.replace(str(layout.datasets_dir().resolve()), "<data>")
+    return messages.short_lines(text)
+
+
+def message_faults(text: str, folders=()) -> list[str]:
+    """What in a failure message breaks the rules of what a student is shown: a line over
+    messages.MAX_LINE characters, a frame of the grader's or the tests' own code, a path of the
+    grader's machine (the repository, temporary folders, `folders`). [] when it keeps them."""
+    faults = []
+    places = [str(layout.REPO_ROOT), "/tmp/", "/var/tmp/", "/run/kit-grader", *map(str, folders)]
+    for line in (text or "").split("\n"):
+        if len(line) > messages.MAX_LINE:
+            faults.append(f"a line of {len(line)} characters")
+        frame = _FRAME.match(line)
+        if frame and re.search(r"(^|[/<])(grader|tests|dev)/|<kit>/", frame.group(1)):
+            faults.append(f"a frame of the grader: {line.strip()[:120]}")
+        hit = next((p for p in places if p in line), None)
+        if hit:
+            faults.append(f"a path of the grader's machine ({hit}): {line.strip()[:120]}")
+    return faults

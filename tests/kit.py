@@ -243,7 +243,7 @@ def failure_text(exc: BaseException, sentence=None) -> str:
     frames = _your_frames(exc.__traceback__)
     if frames:
         lines.append("Where (most recent call last):\n" + "".join(frames).rstrip())
-    return "\n".join(lines)
+    return kitcore.short_lines("\n".join(lines))  # a dump of values is summarised
 
 
 class ExplainedFailure(pytest.fail.Exception):

@@ -112,6 +112,17 @@ _KERAS_WRAP = re.compile(r"^Exception encountered when calling (?P<where>[\w.]+)
                          r"(\n\s*\nArguments received by .*)?$", re.S)
 
 
+MAX_LINE = 300  # characters: a longer line of a message (a dump of values) is summarised
+
+
+def short_lines(text: str, width: int = MAX_LINE) -> str:
+    """text with every line of more than `width` characters cut, saying how long it was."""
+    keep = width - 40
+    return "\n".join(line if len(line) <= width else
+                     f"{line[:keep]} ... ({len(line) - keep} more characters)"
+                     for line in text.split("\n"))
+
+
 def clean_message(text: str) -> str:
     """An error's message as a student should read it: no terminal colour codes, and Keras 3's
     "Exception encountered when calling SVM.call()" wrapper reduced to the error inside it."""

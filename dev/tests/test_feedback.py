@@ -141,3 +141,47 @@ def test_no_results_message_holds_pytest_internals(tmp_path):
     assert "np.False_" not in message and "<function" not in message and "where" not in message, message
     # The failures' own messages stay, one per layout.
     assert message.count("M is never negative; min(M) = -0.25") == 2, message
+
+
+# ---- what a student is shown: short lines, their own frames, no grader paths ------------------
+
+SANDBOX_TRACEBACK = """Loading the data...
+Traceback (most recent call last):
+  File "/tmp/kit-sandbox-1a2b/runner/entry.py", line 88, in <module>
+    run()
+  File "{kit}/Problem_1/svm_tf.py", line 300, in <module>
+    main()
+  File "{kit}/Problem_1/svm_tf.py", line 280, in main
+    svm(data)
+  File "{repo}/grader/sandbox/worker/entry.py", line 3, in f
+    raise ValueError("x")
+ValueError: labels of shape (7,) {long}
+"""
+
+
+def test_a_failed_script_shows_its_own_frames_and_the_error_only(tmp_path):
+    from types import SimpleNamespace
+    kit = tmp_path / "kit"
+    err = SANDBOX_TRACEBACK.format(kit=kit, repo=feedback.layout.REPO_ROOT, long="0, " * 500)
+    proc = SimpleNamespace(returncode=1, stdout="Epoch 1, Loss: 0.5\n" * 30, stderr=err)
+    text = feedback.script_failure("python svm_tf.py --type hog", proc, hide=[kit, tmp_path])
+    assert text.startswith("`python svm_tf.py --type hog` exited with status 1.")
+    assert "  Problem_1/svm_tf.py, line 300, in <module>" in text and "line 280, in main" in text
+    assert "entry.py" not in text and "ValueError: labels of shape (7,)" in text
+    assert text.count("Epoch 1") == 10 and "Loading the data..." in text
+    assert feedback.message_faults(text, [tmp_path]) == [], text
+    # The raw output breaks every rule the summary keeps.
+    raw = feedback.message_faults(proc.stdout + err, [tmp_path])
+    assert any("characters" in f for f in raw) and any("frame of the grader" in f for f in raw)
+    assert any("path of the grader's machine" in f for f in raw)
+
+
+def test_long_lines_are_summarised_on_both_sides():
+    from grader.sandbox.worker import messages
+    line = "labels [" + "1.0, " * 400 + "]"
+    short = messages.short_lines(f"first\n{line}\nlast")
+    first, middle, last = short.split("\n")
+    assert (first, last) == ("first", "last") and len(middle) <= messages.MAX_LINE
+    assert f"({len(line) - (messages.MAX_LINE - 40)} more characters)" in middle
+    exc = AssertionError(line)
+    assert max(map(len, feedback.failure_text(exc, "Problem 1 (viii): ...").split("\n"))) <= messages.MAX_LINE

@@ -134,6 +134,8 @@ def test_gate_ci_subset_passes():
     """The representative subset: per handout part its first variant and first mutant, and the
     cases marked ci=True (regions without their comments). `python dev/gate.py` runs the whole
     list (every variant and mistake), as instructors do after changing a graded test."""
-    proc = run_gate("--ci", timeout=1500)
+    # -j 2: two problems at once (each with a student user of its own, as root): 1.7x faster on 2 cores
+    proc = run_gate("--ci", "-j", "2", timeout=1500)
     assert proc.returncode == 0, proc.stdout[-6000:] + proc.stderr[-3000:]
     assert "wrong verdicts" in proc.stdout and " 0 wrong verdicts" in proc.stdout
+    assert " 0 message faults" in proc.stdout, proc.stdout[-3000:]

@@ -22,6 +22,7 @@ import pytest
 from sklearn.svm import LinearSVC
 
 from grader import kit
+from grader.feedback import script_failure
 from grader.kit import explain, load, make_problem_dir, run_script, shared_dataset
 from problem_1 import bars_p1, probes_p1, probes_p1_grading
 from problem_1.hog_numpy import numpy_hog_descriptor
@@ -418,8 +419,8 @@ def test_hog_svm_end_to_end(tmp_path):
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     proc = run_script(elsewhere, [problem / "svm_tf.py", "--type", "hog"], timeout=280)
-    assert proc.returncode == 0, \
-        f"Problem 1 (ix): `python svm_tf.py --type hog` failed:\n{proc.stdout[-1500:]}\n{proc.stderr[-2500:]}"
+    assert proc.returncode == 0, "Problem 1 (ix): " + script_failure(
+        "python svm_tf.py --type hog", proc, hide=[tmp_path / "kit", tmp_path])
     m = re.search(r"Test accuracy: ([\d.]+)%", proc.stdout)
     assert m, f"Problem 1 (ix): no 'Test accuracy' line in the output:\n{proc.stdout[-1500:]}"
     printed = float(m.group(1))

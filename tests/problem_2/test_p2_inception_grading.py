@@ -28,6 +28,7 @@ import numpy as np
 import pytest
 
 from grader import kit
+from grader.feedback import script_failure
 from grader.kit import explain, load, make_problem_dir, run_script, shared_dataset
 from problem_2 import bars_p2
 from problem_2 import probes_p2_grading as probes
@@ -249,9 +250,8 @@ def test_end_to_end_commands_on_the_course_images(tmp_path):
             args = [a if a != "stand-in" else "none" for a in args]
             result = run_script(work, args, timeout=timeout)
         if result.returncode != 0:
-            pytest.fail(f"Problem 2 (iv): `python {' '.join(map(str, args))}` failed "
-                        f"({result.returncode}):\n{(result.stdout + result.stderr)[-3000:]}",
-                        pytrace=False)
+            pytest.fail("Problem 2 (iv): " + script_failure(
+                f"python {' '.join(map(str, args))}", result, hide=[work, tmp_path]), pytrace=False)
         return result.stdout + result.stderr
 
     # The stand-in backbone (Inception-v3's interface: 8 x 8 x 2048 "mixed10", a 2048-vector)

@@ -8,7 +8,7 @@ from __future__ import annotations
 import traceback
 
 
-from kitcore import clean_message, error_chain, hint_for  # noqa: F401  (the one table of hints)
+from kitcore import MAX_LINE, clean_message, error_chain, hint_for, short_lines  # noqa: F401  (the one table of hints)
 
 
 def format_frames(tb, files: dict) -> list[str]:
