@@ -29,6 +29,11 @@ x, y = train_img_gen.next()
 bottleneck_x_l.append(model(x).numpy())
 bottleneck_y_l.append(y)
 '''}, why="Keras 2's gen.next() and calling the model eagerly"),
+    dict(id="p2-i-training-mode", kind="mutant", part="2.i", regions={BOTTLENECK: '''
+images, labels = next(train_img_gen)
+bottleneck_x_l.append(model(images, training=True).numpy())
+bottleneck_y_l.append(labels)
+'''}, why="the base called in training mode: batch statistics and dropout change every feature"),
     dict(id="p2-i-next-twice", kind="mutant", part="2.i", regions={BOTTLENECK: '''
 bottleneck_x_l.append(model.predict_on_batch(next(train_img_gen)[0]))
 bottleneck_y_l.append(next(train_img_gen)[1])

@@ -32,6 +32,10 @@ def tiny_base(filters=BOTTLENECK, seed=0, activation="tanh"):
                             name="conv_1")(inputs)
     x = keras.layers.Conv2D(8, 3, strides=3, activation=activation, kernel_initializer=init,
                             name="conv_2")(x)
+    # As in Inception-v3: batch normalisation and dropout, so that a model called in training
+    # mode (training=True) gives other features than in inference, as the real one does.
+    x = keras.layers.BatchNormalization(name="batch_norm")(x)
+    x = keras.layers.Dropout(0.5, name="dropout")(x)
     x = keras.layers.Conv2D(filters, 3, strides=3, activation=activation, kernel_initializer=init,
                             bias_initializer=keras.initializers.RandomNormal(stddev=1.0),
                             name="last_conv")(x)
