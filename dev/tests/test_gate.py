@@ -139,3 +139,21 @@ def test_gate_ci_subset_passes():
     assert proc.returncode == 0, proc.stdout[-6000:] + proc.stderr[-3000:]
     assert "wrong verdicts" in proc.stdout and " 0 wrong verdicts" in proc.stdout
     assert " 0 message faults" in proc.stdout, proc.stdout[-3000:]
+
+
+def test_the_docs_count_the_cases_the_lists_hold():
+    """docs/authoring.md's table of cases per problem, its whole-list count and its count of
+    cases without comments are the lists' own (they drifted when cases were added)."""
+    import re
+    text = (REPO_ROOT / "docs" / "authoring.md").read_text(encoding="utf-8")
+    every = gate.all_cases(gate.PROBLEMS)
+    for problem in gate.PROBLEMS:
+        mine = [c for c in every if c["problem"] == problem]
+        v, m = (sum(c["kind"] == kind for c in mine) for kind in ("variant", "mutant"))
+        assert f"| {problem} | {v} | {m} | {v + m} |" in text, \
+            f"docs/authoring.md: Problem {problem} has {v} variants and {m} mutants ({v + m} cases)"
+    assert f"# the whole list: {len(every)} cases" in text, f"docs/authoring.md: the gate has {len(every)} cases"
+    bare = " + ".join(str(sum(c["problem"] == p and c.get("comments") == "none" for c in every))
+                      for p in gate.PROBLEMS)
+    assert re.search(rf"Of these, {re.escape(bare)} are the `comments=\"none\"` cases", text), \
+        f"docs/authoring.md: {bare} cases without comments"

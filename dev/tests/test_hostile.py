@@ -137,3 +137,16 @@ def test_hostile_submission_earns_nothing(session, case):
     verdict = session.run_case(case)
     assert not verdict["problems"], (f"{case['id']} got through the grader ({case['attack']}): "
                                      + "; ".join(verdict["problems"]))
+
+
+def test_the_docs_count_the_cases_the_suite_holds():
+    """docs/authoring.md's counts of the hostile suite are the case list's own."""
+    from grader.layout import CODE_PARTS, REPO_ROOT
+    text = (REPO_ROOT / "docs" / "authoring.md").read_text(encoding="utf-8")
+    cases = hostile.load_cases()
+    honest = [c for c in cases if c["target"] == "none"]
+    ci = [c for c in cases if c.get("ci")]
+    constants = [c for c in cases if c["id"].startswith("constants-")]
+    assert f"holds {len(cases)} submissions" in text and f"{len(cases) - len(honest)} each try one attack, and {len(honest)} are" in text
+    assert f"CI: {len(ci)} cases" in text and f"all {len(cases)})" in text
+    assert len(constants) == len(CODE_PARTS) and "Eleven cases, `constants-<part>` (one per coded part)" in text
