@@ -62,7 +62,8 @@ def svm_params_notes(rel: str, text: str) -> list[str]:
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description="Pack your solution for Gradescope.")
-    parser.add_argument("--out", default=str(ROOT / "submission.zip"), help="zip file to write")
+    parser.add_argument("-o", "--out", default=str(ROOT / "submission.zip"), metavar="FILE",
+                        help="zip file to write (default: submission.zip in the kit's folder)")
     args = parser.parse_args(argv)
     for note in check(ROOT):
         print(f"warning: {note}", file=sys.stderr)

@@ -151,7 +151,7 @@ def main(argv=None):
     from grader import cli
     parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
     parser.add_argument("--out-dir", default=str(REPO_ROOT / "build" / "starter"), metavar="DIR",
-                        help="folder to write the starter kit to (replaced; default: %(default)s)")
+                        help="folder to write the starter kit to (replaced; default: build/starter in the repository)")
     parser.add_argument("--zip", default=None, metavar="FILE", help="also pack the kit into this .zip file")
     cli.moved(parser, "--out", NAME, "make-starter writes a folder: use --out-dir DIR (and --zip FILE for the zip)")
     args = parser.parse_args(argv)
