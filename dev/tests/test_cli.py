@@ -73,3 +73,18 @@ def test_dead_options_are_gone(capsys):
     for main in (grade.parse_args, grade_all.main):
         code, _, err = _exit(main, ["x", "--out-dir", "d", "--shared-user"], capsys)
         assert code == 2 and "unrecognized arguments" in err
+
+
+@pytest.mark.parametrize("command", [
+    ["-m", "grader", "make-starter", "--help"],
+    ["tools/make_submission.py", "--help"],
+    ["tools/make_writeup.py", "--help"],
+])
+def test_help_names_no_path_of_this_machine(command):
+    """A default shown in --help is said in words: the repository's path is this machine's."""
+    import subprocess
+    import sys
+    from grader.layout import REPO_ROOT
+    proc = subprocess.run([sys.executable, *command], cwd=REPO_ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert str(REPO_ROOT) not in proc.stdout, proc.stdout
