@@ -28,6 +28,22 @@ current_loss = loss(y_est, y, model.W, params["lam"])
 y_pred = model(x, is_prediction=True)
 '''
 
+def hog_split(images="np.concatenate([pos, neg], axis=0)",
+              labels="np.concatenate([np.ones((len(pos), 1)), -np.ones((len(neg), 1))], axis=0)"):
+    """A get_hog_data region in the reference's shape with the images or the labels changed."""
+    return f'''
+def split(name):
+    pos, neg = data[name + "_pos"], data[name + "_neg"]
+    features = np.asarray(hog_descriptor({images}))
+    labels = {labels}
+    return features, labels
+
+x_train, y_train = split("train")
+x_eval, y_eval = split("eval")
+x_pred, y_true = split("test")
+'''
+
+
 CASES = [
     # ---- 1.ii variants ---------------------------------------------------------------------
     dict(id="p1-call-flat-n", kind="variant", part="1.ii", regions={CALL: '''
@@ -155,41 +171,15 @@ phi = tf.concat([x, tf.expand_dims(x[:, 0] * x[:, 1], 1)], axis=1)
          why="inner_circle_phi uses the circle's x1*x2 instead of the radius"),
 
     # ---- 1.viii variants and mutants -------------------------------------------------------
-    dict(id="p1-hog-scaled-01", kind="variant", part="1.viii", regions={HOGDATA: '''
-def split(name):
-    pos, neg = data[name + "_pos"], data[name + "_neg"]
-    images = np.concatenate([pos, neg], axis=0).astype(np.float32) / 255.0
-    features = np.asarray(hog_descriptor(images))
-    labels = np.concatenate([np.ones((len(pos), 1)), -np.ones((len(neg), 1))], axis=0)
-    return features, labels
-
-x_train, y_train = split("train")
-x_eval, y_eval = split("eval")
-x_pred, y_true = split("test")
-'''}, why="images scaled to [0, 1] first: HOG's normalisation makes the descriptors the same"),
-    dict(id="p1-hog-labels-flat", kind="variant", part="1.viii", regions={HOGDATA: '''
-def split(name):
-    pos, neg = data[name + "_pos"], data[name + "_neg"]
-    features = np.asarray(hog_descriptor(np.concatenate([pos, neg], axis=0)))
-    labels = np.concatenate([np.ones(len(pos)), -np.ones(len(neg))])
-    return features, labels
-
-x_train, y_train = split("train")
-x_eval, y_eval = split("eval")
-x_pred, y_true = split("test")
-'''}, why="labels of shape (n,): the given svm() reshapes them to (n, 1)"),
-    dict(id="p1-hog-grey-images", kind="mutant", part="1.viii", regions={HOGDATA: '''
-def split(name):
-    pos, neg = data[name + "_pos"], data[name + "_neg"]
-    grey = np.concatenate([pos, neg], axis=0).astype(np.float32).mean(axis=-1, keepdims=True)
-    features = np.asarray(hog_descriptor(grey))
-    labels = np.concatenate([np.ones((len(pos), 1)), -np.ones((len(neg), 1))], axis=0)
-    return features, labels
-
-x_train, y_train = split("train")
-x_eval, y_eval = split("eval")
-x_pred, y_true = split("test")
-'''}, why="HOG of the grey images: not the colour HOG the handout asks for (the scale tolerance must not let it through)"),
+    dict(id="p1-hog-scaled-01", kind="variant", part="1.viii",
+         regions={HOGDATA: hog_split(images="np.concatenate([pos, neg], axis=0).astype(np.float32) / 255.0")},
+         why="images scaled to [0, 1] first: HOG's normalisation makes the descriptors the same"),
+    dict(id="p1-hog-labels-flat", kind="variant", part="1.viii",
+         regions={HOGDATA: hog_split(labels="np.concatenate([np.ones(len(pos)), -np.ones(len(neg))])")},
+         why="labels of shape (n,): the given svm() reshapes them to (n, 1)"),
+    dict(id="p1-hog-grey-images", kind="mutant", part="1.viii", regions={HOGDATA: hog_split(
+        images="np.concatenate([pos, neg], axis=0).astype(np.float32).mean(axis=-1, keepdims=True)")},
+         why="HOG of the grey images: not the colour HOG the handout asks for (the scale tolerance must not let it through)"),
     dict(id="p1-hog-vstack-float32", kind="variant", part="1.viii", regions={HOGDATA: '''
 out = []
 for name in ("train", "eval", "test"):
