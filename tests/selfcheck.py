@@ -136,7 +136,14 @@ def _no_check_lines(wanted, code_parts) -> list:
     return lines
 
 
+@pytest.hookimpl(wrapper=True, tryfirst=True)
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    """The self-check's table, first: before pytest's own summaries (its warnings summary)."""
+    _summary(terminalreporter, config)
+    return (yield)
+
+
+def _summary(terminalreporter, config):
     results = config._self_check
     tr = terminalreporter
     wanted = config.getoption("--part")

@@ -123,3 +123,15 @@ def test_the_self_check_gives_the_keras3_hint_of_a_keras2_habit(student_kit, hab
         with student_kit.explain("Problem 1 (ii): call."):
             iter(3)   # "'int' object is not iterable", not inside Sequential
     assert "Keras 3 way" not in str(info.value.msg)
+
+
+def test_the_summary_comes_before_pytests_warnings(starter, tmp_path):
+    """A warning of the student's own code still shows, after the self-check's own table."""
+    import shutil
+    kit = tmp_path / "kit"
+    shutil.copytree(starter, kit, symlinks=True)
+    text = (REPO_ROOT / "Problem_1" / "svm_tf.py").read_text()
+    (kit / "Problem_1" / "svm_tf.py").write_text(text + '\nimport warnings\nwarnings.warn("a warning of my own")\n')
+    code, out = check(kit, "1.vi")
+    assert code == 0 and "a warning of my own" in out, out[-3000:]
+    assert out.index("self-check, part by part") < out.index("warnings summary"), out[-3000:]

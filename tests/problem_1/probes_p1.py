@@ -8,13 +8,18 @@ they run, so that the test process itself starts without it (seconds saved per c
 import kit
 
 
+def _svm(W, b):
+    """The submission's SVM with the weights W, b."""
+    model = kit.module("svm_tf").SVM(W.shape[0])
+    model.W.assign(W)
+    model.b.assign(b)
+    return model
+
+
 def call_output(W, b, x, is_prediction=False):
     """SVM.call on an SVM with weights W, b: model(x, is_prediction=...); None: model(x)."""
     import tensorflow as tf
-    svm_tf = kit.module("svm_tf")
-    model = svm_tf.SVM(W.shape[0])
-    model.W.assign(W)
-    model.b.assign(b)
+    model = _svm(W, b)
     if is_prediction is None:  # the call's own default
         return model(tf.constant(x))
     return model(tf.constant(x), is_prediction=is_prediction)
@@ -30,11 +35,8 @@ def loss_value(y_est, y, W, lam):
 def loss_of_call(W, b, x, y, lam):
     """loss(model(x, is_prediction=False), y, model.W, lam), as train_step computes it."""
     import tensorflow as tf
-    svm_tf = kit.module("svm_tf")
-    model = svm_tf.SVM(W.shape[0])
-    model.W.assign(W)
-    model.b.assign(b)
-    return svm_tf.loss(model(tf.constant(x), is_prediction=False), tf.constant(y), model.W, lam)
+    model = _svm(W, b)
+    return kit.module("svm_tf").loss(model(tf.constant(x), is_prediction=False), tf.constant(y), model.W, lam)
 
 
 def train_svm(data, epochs, phi_name=None):

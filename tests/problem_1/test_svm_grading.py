@@ -71,8 +71,8 @@ def test_call_training_output_is_xW_minus_b():
                  "values y_est = xW - b, one per data point."):
         W, b = known_weights()
         x = np.random.default_rng(1).normal(size=(50, 3)).astype(np.float32)
-        out = as_column(kit.worker("1.ii").call(probes_p1.call_output, W, b, x, is_prediction=False),
-                        50, "y_est")
+        raw = kit.worker("1.ii").call(probes_p1.call_output, W, b, x, is_prediction=False)
+        out = as_column(raw, 50, "y_est")
         expected = x @ W - b
         err = np.abs(out - expected)
         assert err.max() < bars_p1.CALL_TOL, (
@@ -82,7 +82,7 @@ def test_call_training_output_is_xW_minus_b():
         y = np.where(np.random.default_rng(3).normal(size=(50, 1)) > 0, 1.0, -1.0).astype(np.float32)
         hinge = float(np.mean(np.maximum(0.0, 1.0 - y * expected)))
         value = float(np.mean(np.asarray(kit.worker("1.ii").call(probes_p1.loss_of_call, W, b, x, y, 0.0))))
-        shape = np.shape(kit.worker("1.ii").call(probes_p1.call_output, W, b, x, is_prediction=False))
+        shape = np.shape(raw)
         assert value == pytest.approx(hinge, rel=bars_p1.HINGE_REL_TOL, abs=bars_p1.HINGE_ABS_TOL), (
             f"loss(SVM.call(x, is_prediction=False), y) with y of shape (50, 1) and lam = 0 is "
             f"{value:.4f}, the mean hinge loss of the 50 points is {hinge:.4f}"
