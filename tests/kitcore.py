@@ -85,6 +85,11 @@ KERAS3_HINTS = [
     (r"Layer InputLayer has no positional arguments|You cannot add a different Input layer",
      "Keras 3 way: an Input (InputLayer) may only come first in a Sequential; to stack layers on a "
      "model, put the model itself in the list or call it on a tensor (functional API).", None),
+    # Not a Keras 2 habit: the error points at the optimizer, while the cause is in the loss.
+    (r"No gradients provided for any variable",
+     "No gradient reached any weight from your loss: it must depend on the weights through "
+     "TensorFlow operations under the GradientTape (a tf.stop_gradient over all of it, or a "
+     "numpy conversion, cuts that path).", None),
 ]
 
 

@@ -185,3 +185,17 @@ def test_long_lines_are_summarised_on_both_sides():
     assert f"({len(line) - (messages.MAX_LINE - 40)} more characters)" in middle
     exc = AssertionError(line)
     assert max(map(len, feedback.failure_text(exc, "Problem 1 (viii): ...").split("\n"))) <= messages.MAX_LINE
+
+
+def test_no_gradients_points_at_the_loss_not_the_optimizer():
+    """Keras says "No gradients provided for any variable" at apply_gradients; the cause is a
+    loss that does not reach the weights (a stop_gradient over all of it)."""
+    tf = pytest.importorskip("tensorflow")
+    keras = pytest.importorskip("keras")
+    v, opt = tf.Variable(1.0), keras.optimizers.SGD(0.1)
+    with pytest.raises(ValueError) as info:
+        with tf.GradientTape() as tape:
+            loss = tf.stop_gradient(v * 2.0)
+        opt.apply_gradients(zip(tape.gradient(loss, [v]), [v]))
+    text = feedback.failure_text(info.value, "Problem 3 (v): the Critic must learn.")
+    assert "No gradient reached any weight from your loss" in text and "tf.stop_gradient" in text, text
