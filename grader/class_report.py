@@ -49,7 +49,8 @@ def write_shard_record(out: Path, k: int, n: int, subs: list[dict], digest: str,
 
 def merge(dirs: list[Path], out: Path) -> dict:
     """Merge the folders of a class's shards into `out`: results/, manifest.json and the class's
-    outputs, as one run over the whole class writes them. Raises MergeError."""
+    outputs, as one run over the whole class writes them; returns write_outputs' summary with the
+    submissions' results. Raises MergeError."""
     shards: dict[int, tuple[Path, dict]] = {}
     for d in map(Path, dirs):
         files = sorted(d.glob("shard-*-of-*.json"))
@@ -105,7 +106,7 @@ def merge(dirs: list[Path], out: Path) -> dict:
     manifest = shards[1][0] / f"manifest-{shard_name(1, n)}.json"
     if manifest.is_file():
         shutil.copyfile(manifest, out / "manifest.json")
-    return write_outputs(first["submissions"], results, out)
+    return dict(write_outputs(first["submissions"], results, out), results=results)
 
 
 # --------------------------------------------------------------------------- outputs

@@ -30,7 +30,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path[:0] = [str(ROOT), str(ROOT / "tests"), str(ROOT / "Problem_1")]
 from grader.regions import find_regions  # noqa: E402
 from problem_1 import bars_p1  # noqa: E402  (the tests' bars)
-from problem_1.p1_support import OFF_ORIGIN_SHIFT, toy_data  # noqa: E402  (the tests' toy data sets)
+from problem_1.p1_support import OFF_ORIGIN_SHIFT, moved, toy_data  # noqa: E402  (the tests' toy data sets)
 
 REF = (ROOT / "Problem_1" / "svm_tf.py").read_text(encoding="utf-8")
 
@@ -166,13 +166,13 @@ def main():
     for shift in (far, -far):
         settings[f"linear moved by {shift:+g} (1, 1) (1.ii grading: 5000/1000/1000, 10 epochs)"] = (
             "generate_data_lin", 5000, 1000, 1000, 10, f">= {b.LINEAR_BAR}%", shift)
-    for title, (gen, n_tr, n_ev, n_pr, epochs, bar, *moved) in settings.items():
+    for title, (gen, n_tr, n_ev, n_pr, epochs, bar, *shift) in settings.items():
         if args.only not in title:
             continue
         for seed in args.seeds:
             data, y_true = toy(getattr(utils, gen), n_tr, n_ev, n_pr, seed)
-            if moved:
-                data = {k: v + moved[0] if k.startswith("x_") else v for k, v in data.items()}
+            if shift:
+                data = moved(data, shift[0])
             svc = LinearSVC(loss="hinge", C=1.0, max_iter=50000, random_state=0).fit(
                 data["x_train"], data["y_train"].ravel())
             svc_acc = 100.0 * np.mean(svc.predict(data["x_pred"]) == y_true.ravel())

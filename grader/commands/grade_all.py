@@ -234,16 +234,13 @@ def main(argv=None) -> int:
     out = Path(args.out_dir)
     if args.merge is not None:
         try:
-            merge([Path(d) for d in args.merge], out)
+            merged = merge([Path(d) for d in args.merge], out)
         except MergeError as exc:
             print(f"{NAME}: {exc}", file=sys.stderr)
             return 2
         print(f"merged {len(args.merge)} folder(s); wrote {out / 'grades.csv'}, {out / 'scores.png'}, "
               f"{out / 'report.md'}")
-        record = json.loads(next(Path(args.merge[0]).glob("shard-*-of-*.json")).read_text(encoding="utf-8"))
-        _warn_not_graded({s["id"]: json.loads((out / "results" / f"{s['id']}.json").read_text(encoding="utf-8"))
-                          for s in record["submissions"]},
-                         "run their shards' grade-all --shard K/N commands again (they grade them again), "
+        _warn_not_graded(merged["results"], "run their shards' grade-all --shard K/N commands again (they grade them again), "
                          "then --merge again")
         return 0
     src = Path(args.submissions)

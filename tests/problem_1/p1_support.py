@@ -16,6 +16,11 @@ EPOCH_RE = re.compile(r"Epoch (\d+), Loss: ([-\d.naninf]+), Accuracy: ([\d.]+)%,
 OFF_ORIGIN_SHIFT = (1.2, 1.5)
 
 
+def moved(data: dict, shift: float) -> dict:
+    """svm()'s data dict with every point moved by (shift, shift)."""
+    return {k: v + shift if k.startswith("x_") else v for k, v in data.items()}
+
+
 def toy_data(generate, n_train, n_eval, n_pred, seed, name):
     """svm()'s data dict of a toy data set drawn by `generate` (utils' generators draw from
     numpy's global state, seeded here with `seed`), and y_true, the labels of x_pred (which the

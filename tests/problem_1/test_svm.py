@@ -17,7 +17,7 @@ import kit
 from kit import explain, load
 from problem_1 import bars_p1, probes_p1
 from problem_1.hog_numpy import numpy_hog_descriptor
-from problem_1.p1_support import OFF_ORIGIN_SHIFT, hog_mismatch, printed_epochs, toy_data
+from problem_1.p1_support import OFF_ORIGIN_SHIFT, hog_mismatch, moved, printed_epochs, toy_data
 
 utils = load(1, "utils")
 
@@ -111,8 +111,7 @@ def test_svm_separates_the_linear_data_set():
         # Centred on the origin, a line through it separates the blobs; moved along (1, 1),
         # only a line off the origin does: b must be trained too.
         shift = float(np.mean(OFF_ORIGIN_SHIFT))
-        moved = {k: v + shift if k.startswith("x_") else v for k, v in data.items()}
-        y_pred = np.asarray(kit.part("1.ii").call(probes_p1.train_svm, moved, 10)).reshape(-1, 1)
+        y_pred = np.asarray(kit.part("1.ii").call(probes_p1.train_svm, moved(data, shift), 10)).reshape(-1, 1)
         accuracy = 100.0 * np.mean(y_pred == y_true)
         assert accuracy >= bars_p1.LINEAR_BAR, (
             f"moved off the origin by ({shift:g}, {shift:g}), the linear data set is classified "

@@ -26,7 +26,7 @@ from grader.feedback import script_failure
 from grader.kit import explain, load, make_problem_dir, run_script, shared_dataset
 from problem_1 import bars_p1, probes_p1, probes_p1_grading
 from problem_1.hog_numpy import numpy_hog_descriptor
-from problem_1.p1_support import OFF_ORIGIN_SHIFT, hog_mismatch, printed_epochs, toy_data
+from problem_1.p1_support import OFF_ORIGIN_SHIFT, hog_mismatch, moved, printed_epochs, toy_data
 
 utils = load(1, "utils")
 
@@ -212,13 +212,13 @@ def test_training_reaches_the_accuracy_bar(generate, epochs, bar):
         # Both blobs centred on the origin: a line through it separates them, so b need not
         # move. The same data moved along (1, 1): only a line off the origin (b != 0) does.
         shift = off_origin_shift(f"{generate}-shift")
-        moved = {k: v + shift if k.startswith("x_") else v for k, v in data.items()}
-        y_moved = as_column(w.call(probes_p1.train_svm, moved, epochs), 1000, "svm()'s predictions")
+        moved_data = moved(data, shift)
+        y_moved = as_column(w.call(probes_p1.train_svm, moved_data, epochs), 1000, "svm()'s predictions")
         moved_accuracy = 100.0 * np.mean(y_moved == y_true)
         assert moved_accuracy >= bar, \
             (f"the linear data moved off the origin by ({shift:+.2f}, {shift:+.2f}): accuracy "
              f"{moved_accuracy:.1f}%, the bar is {bar:g}% (scikit-learn's LinearSVC reaches "
-             f"{linear_svc_accuracy(moved, y_true):.1f}%), while centred on the origin it reached "
+             f"{linear_svc_accuracy(moved_data, y_true):.1f}%), while centred on the origin it reached "
              f"{accuracy:.1f}%: a separating line off the origin needs the bias b, so training must "
              "update b as well as W")
 
